@@ -1,0 +1,62 @@
+"""Atomic output: write beside the target, then rename over it.
+
+A failure part-way (an exception, a full disk, a killed process) leaves the
+previous file untouched; the temporary file is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+from .errors import InputError
+
+__all__ = ["check_output_dir", "atomic_path", "atomic_write_text"]
+
+
+def check_output_dir(path) -> Path:
+    """Fail early, with the folder named, when an output's folder is missing."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"output folder {str(parent)!r} does not exist; create it first",
+                         str(path))
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str | None = None):
+    """Yield a temporary path beside ``path``; on success rename it over
+    ``path``, on failure delete it.
+
+    The temporary name keeps the target's extension (writers such as USD and
+    OpenImageIO choose the format from it).
+    """
+    path = check_output_dir(path)
+    suffix = suffix if suffix is not None else "".join(path.suffixes[-1:])
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{suffix}",
+                               dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        # mkstemp makes the file 0600; give the result the permissions a
+        # plain open() would (or those of the file it replaces).
+        if path.exists():
+            mode = path.stat().st_mode & 0o777
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def atomic_write_text(path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")

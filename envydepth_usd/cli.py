@@ -1,0 +1,173 @@
+"""The ``envydepth`` command line.
+
+::
+
+    envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fast|exact]
+    envydepth demo [-o FOLDER] [--sample room|courtyard]
+    envydepth info STAGE
+
+Exit status: 0 success, 2 bad input (the message names the file, field or
+value), 1 internal error. Progress goes to stderr; the one-line summary to
+stdout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import traceback
+import warnings
+from pathlib import Path
+
+from . import __version__
+from .errors import EnvyDepthWarning, InputError
+
+__all__ = ["main"]
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SAMPLES_DIR = REPO_ROOT / "sample_stages"
+SAMPLES = {"room": SAMPLES_DIR / "room" / "room.json",
+           "courtyard": SAMPLES_DIR / "courtyard" / "courtyard.json"}
+
+
+def _fmt_power(p):
+    return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
+
+
+def summary_line(recon, seconds: float) -> str:
+    """One line: pixels per layer, VPL count, total power, time."""
+    parts = []
+    for lr in recon.layers:
+        kind = "distant" if not lr.is_local else f"{len(lr.vpls)} VPLs"
+        miss = f", {lr.missed} missed" if lr.missed else ""
+        parts.append(f"{lr.name}: {int(lr.selection.sum())} px ({kind}{miss})")
+    import numpy as np
+    power = sum((lr.vpls.total_power() for lr in recon.layers if len(lr.vpls)),
+                np.zeros(3))
+    return (f"{'; '.join(parts) or 'no layers'} | {recon.vpl_count()} VPLs, "
+            f"total power {_fmt_power(power)} | {seconds:.2f} s")
+
+
+def _run_extract(annotations_path, output, engine, progress, work_height=None):
+    from .annotations import load_annotations
+    from .atomic import check_output_dir
+    from .pipeline import extract
+    from . import usd
+
+    output = Path(output)
+    if output.suffix.lower() not in (".usda", ".usdc", ".usd"):
+        raise InputError(f"output must end in .usda, .usdc or .usd, found {output.suffix or 'no extension'!r}",
+                         str(output))
+    check_output_dir(output)
+    ann = load_annotations(annotations_path)
+    recon = extract(ann, engine=engine, progress=progress, work_height=work_height)
+    t0 = time.perf_counter()
+    usd.write_stage(recon, output, progress=lambda f, m="": progress("usd", f, m))
+    recon.timings["usd"] = time.perf_counter() - t0
+    return recon
+
+
+def cmd_extract(args, progress) -> int:
+    t0 = time.perf_counter()
+    recon = _run_extract(args.annotations, args.output, args.selection, progress)
+    print(summary_line(recon, time.perf_counter() - t0))
+    return 0
+
+
+def write_pictures(recon, folder: Path, stem: str) -> list[Path]:
+    """The demo's PNGs: selections over the probe, false-colour distances."""
+    from .imagefile import write_png
+    from .pictures import distance_map, reconstruction_distance, selection_overlay
+    import numpy as np
+
+    local = np.zeros(recon.owner.shape, dtype=bool)
+    for lr in recon.layers:
+        local |= lr.local
+    paths = [folder / f"{stem}_selections.png", folder / f"{stem}_distance.png"]
+    write_png(paths[0], selection_overlay(recon.radiance, recon.owner, local))
+    write_png(paths[1], distance_map(reconstruction_distance(recon)))
+    return paths
+
+
+def cmd_demo(args, progress) -> int:
+    sample = SAMPLES[args.sample]
+    if not sample.is_file():
+        raise InputError("bundled sample is missing; reinstall from a clean clone", str(sample))
+    folder = Path(args.output)
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    stage = folder / f"{args.sample}.usda"
+    recon = _run_extract(sample, stage, args.selection, progress)
+    pics = write_pictures(recon, folder, args.sample)
+    print(summary_line(recon, time.perf_counter() - t0))
+    print(f"wrote {stage}, {stage.with_name(stage.stem + '_residual.exr').name}, "
+          + ", ".join(p.name for p in pics) + f" in {folder}")
+    return 0
+
+
+def cmd_info(args, progress) -> int:
+    from . import usd
+    print(usd.describe_stage(args.stage))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .selection import ENGINES
+
+    p = argparse.ArgumentParser(prog="envydepth", description=(
+        "Local lighting from one HDR lat-long probe (EnvyDepth): strokes -> selections -> "
+        "primitives -> VPLs -> USD stage."))
+    p.add_argument("--version", action="version", version=f"envydepth {__version__}")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    e = sub.add_parser("extract", help="annotation document -> USD stage")
+    e.add_argument("annotations", help="annotation document (JSON, format 1)")
+    e.add_argument("-o", "--output", required=True, help="stage to write (.usda or .usdc)")
+    e.add_argument("--selection", choices=ENGINES, default="fast",
+                   help="selection engine (default: fast; exact is for small probes)")
+    e.set_defaults(func=cmd_extract)
+
+    d = sub.add_parser("demo", help="run the bundled sample and write pictures")
+    d.add_argument("-o", "--output", default="envydepth-demo", help="output folder (default: ./envydepth-demo)")
+    d.add_argument("--sample", choices=sorted(SAMPLES), default="room")
+    d.add_argument("--selection", choices=ENGINES, default="fast")
+    d.set_defaults(func=cmd_demo)
+
+    i = sub.add_parser("info", help="what a stage holds")
+    i.add_argument("stage")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv=None) -> int:
+    from .progress import StderrProgress
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    progress = StderrProgress(quiet=args.quiet)
+
+    def show_warning(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"warning: {message}\n")
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", EnvyDepthWarning)
+            warnings.showwarning = show_warning
+            return args.func(args, progress)
+    except InputError as e:
+        sys.stderr.write(f"error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted; nothing was overwritten\n")
+        return 130
+    except Exception as e:  # a bug: say so, keep the traceback for the report
+        traceback.print_exc()
+        sys.stderr.write(f"internal error: {type(e).__name__}: {e} "
+                         "(please report it with the traceback above)\n")
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

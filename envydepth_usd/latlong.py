@@ -1,0 +1,128 @@
+"""Lat-long (equirectangular) geometry on USD's DomeLight convention.
+
+The convention is the one UsdLux's DomeLight documents, after the OpenEXR
+lat-long definition (shared/reference/usd-notes.md, section 2): the dome's top
+pole is +Y; the first pixel (top-left) is latitude +pi/2, longitude +pi; the
+last (bottom-right) is latitude -pi/2, longitude -pi; latitude 0, longitude 0
+is +Z and longitude +pi/2 is +X.
+
+With texture coordinates ``u = (column + 0.5) / W`` from the left and
+``v = (row + 0.5) / H`` from the top:
+
+=========  =====================================================
+longitude  ``phi = pi - 2 pi u``
+latitude   ``theta = pi/2 - pi v``
+direction  ``(cos theta sin phi, sin theta, cos theta cos phi)``
+inverse    ``u = 0.5 - atan2(x, z) / (2 pi)  (mod 1)``, ``v = acos(y) / pi``
+=========  =====================================================
+
+Landmarks: ``u = 0.5`` looks along +Z, ``u = 0.25`` along +X, ``u = 0.75``
+along -X, the left and right edges along -Z, the top row +Y.
+
+All functions are pure numpy and broadcast over leading dimensions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions",
+           "pixel_solid_angles", "row_solid_angles", "great_circle_distance",
+           "uv_to_pixel", "pixel_uv"]
+
+
+def uv_to_direction(u, v):
+    """Unit direction of lat-long texture coordinates.
+
+    Parameters
+    ----------
+    u, v : array_like
+        Texture coordinates; ``u`` wraps (any real value), ``v`` in [0, 1]
+        from the top row.
+
+    Returns
+    -------
+    (..., 3) ndarray of float64
+        Unit vectors in the probe frame (+Y up).
+    """
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    u, v = np.broadcast_arrays(u, v)
+    phi = np.pi - 2.0 * np.pi * u
+    theta = 0.5 * np.pi - np.pi * v
+    c = np.cos(theta)
+    return np.stack([c * np.sin(phi), np.sin(theta), c * np.cos(phi)], axis=-1)
+
+
+def direction_to_uv(d):
+    """Lat-long texture coordinates of directions.
+
+    Parameters
+    ----------
+    d : (..., 3) array_like
+        Directions; they need not be normalised (zero vectors give NaN).
+
+    Returns
+    -------
+    u, v : ndarray
+        ``u`` in [0, 1), ``v`` in [0, 1].
+    """
+    d = np.asarray(d, dtype=np.float64)
+    n = np.linalg.norm(d, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y = np.clip(d[..., 1] / n, -1.0, 1.0)
+    u = np.mod(0.5 - np.arctan2(d[..., 0], d[..., 2]) / (2.0 * np.pi), 1.0)
+    v = np.arccos(y) / np.pi
+    return u, v
+
+
+def pixel_uv(height: int, width: int):
+    """Texture coordinates of pixel centres, as ``(H, W)`` arrays ``u, v``."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    return np.meshgrid(u, v)
+
+
+def pixel_directions(height: int, width: int) -> np.ndarray:
+    """Unit direction of every pixel centre, shape ``(H, W, 3)``."""
+    u, v = pixel_uv(height, width)
+    return uv_to_direction(u, v)
+
+
+def row_solid_angles(height: int, width: int) -> np.ndarray:
+    """Exact solid angle of one pixel of each row, shape ``(H,)``.
+
+    A pixel of row ``r`` spans longitudes ``2 pi / W`` and polar angles
+    ``[pi r / H, pi (r + 1) / H]``, so its solid angle is
+    ``(2 pi / W) (cos(pi r / H) - cos(pi (r + 1) / H))``. The whole map sums to
+    ``4 pi`` to rounding.
+    """
+    edges = np.cos(np.pi * np.arange(height + 1) / height)
+    return (2.0 * np.pi / width) * (edges[:-1] - edges[1:])
+
+
+def pixel_solid_angles(height: int, width: int) -> np.ndarray:
+    """Exact solid angle of every pixel, shape ``(H, W)`` (see
+    :func:`row_solid_angles`)."""
+    return np.repeat(row_solid_angles(height, width)[:, None], width, axis=1)
+
+
+def great_circle_distance(a, b):
+    """Angle in radians between directions ``a`` and ``b`` (..., 3).
+
+    Uses ``atan2(|a x b|, a . b)``, accurate for tiny and for near-antipodal
+    angles alike (``acos`` of the dot product is not).
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    cross = np.linalg.norm(np.cross(a, b), axis=-1)
+    dot = np.sum(a * b, axis=-1)
+    return np.arctan2(cross, dot)
+
+
+def uv_to_pixel(u, v, height: int, width: int):
+    """Integer pixel (row, column) that contains texture coordinates (u, v);
+    ``u`` wraps, ``v`` is clamped to the map."""
+    col = np.floor(np.mod(np.asarray(u, dtype=np.float64), 1.0) * width).astype(np.int64) % width
+    row = np.clip(np.floor(np.asarray(v, dtype=np.float64) * height).astype(np.int64), 0, height - 1)
+    return row, col

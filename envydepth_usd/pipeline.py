@@ -1,0 +1,181 @@
+"""The extraction pipeline: probe -> strokes -> selection -> primitives -> VPLs.
+
+:func:`extract` runs the whole one-way flow on a validated annotation
+document and returns a :class:`~envydepth_usd.reconstruction.Reconstruction`;
+writing it as USD is :mod:`.usd`'s job. Degenerate but answerable cases (an
+empty selection, rays that miss their primitive) are warnings
+(:class:`~envydepth_usd.errors.EnvyDepthWarning`); user errors are
+:class:`~envydepth_usd.errors.InputError` naming the layer.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from . import primitives as prim
+from .annotations import Annotations
+from .errors import EnvyDepthWarning, InputError
+from .latlong import pixel_directions, pixel_solid_angles
+from .reconstruction import LayerResult, Reconstruction, VPLSet
+from .selection import ENGINES, partition, propagate, propagate_exact, range_guide, threshold
+from .strokes import rasterize_strokes
+from .vpl import make_vpls
+
+__all__ = ["extract", "compute_selections", "STAGES"]
+
+#: Stage names reported to ``progress`` and in ``Reconstruction.timings``.
+STAGES = ("probe", "strokes", "selection", "primitives", "residual")
+
+
+def _progress(progress, stage, fraction, message=""):
+    if progress is not None:
+        progress(stage, float(fraction), message)
+
+
+def compute_selections(annotations: Annotations, radiance, *, engine="fast",
+                       progress=None, work_height=None):
+    """Seeds and binary selections of every layer (before the partition).
+
+    Returns
+    -------
+    seeds : (K, H, W) float32
+    selections : (K, H, W) bool
+    """
+    if engine not in ENGINES:
+        raise InputError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}",
+                         "--selection")
+    h, w = radiance.shape[:2]
+    layers = annotations.layers
+    params = annotations.selection.resolved()
+    seeds = np.zeros((len(layers), h, w), dtype=np.float32)
+    for k, lay in enumerate(layers):
+        if lay.strokes:
+            seeds[k] = rasterize_strokes(lay.strokes, h, w)
+        _progress(progress, "strokes", (k + 1) / max(len(layers), 1))
+    active = [k for k in range(len(layers)) if (seeds[k] > 0).any()]
+    selections = np.zeros((len(layers), h, w), dtype=bool)
+    if active:
+        guide = range_guide(radiance)
+        kw = dict(sigma_r=params["sigma_r"], sigma_s=params["sigma_s"],
+                  iterations=int(params["iterations"]))
+        if engine == "exact":
+            soft = propagate_exact(guide, seeds[active], **kw)
+        else:
+            soft = propagate(guide, seeds[active], work_height=work_height,
+                             progress=lambda f: _progress(progress, "selection", f), **kw)
+        selections[active] = threshold(soft, params["epsilon"])
+    _progress(progress, "selection", 1.0)
+    return seeds, selections
+
+
+def _layer_where(k, lay):
+    return f"layers[{k}] ({lay.name!r})"
+
+
+def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
+            progress=None, work_height=None) -> Reconstruction:
+    """Run the whole extraction.
+
+    Parameters
+    ----------
+    annotations : Annotations
+        A validated document (see :func:`~envydepth_usd.annotations.load_annotations`).
+    probe : Probe, optional
+        The probe, if already loaded; else it is read from
+        ``annotations.probe_path()`` in ``annotations.probe_colorspace``.
+    engine : {'fast', 'exact'}
+        Selection engine (see :mod:`.selection`).
+    progress : callable, optional
+        ``progress(stage, fraction, message)``; ``stage`` is one of :data:`STAGES`.
+
+    Returns
+    -------
+    Reconstruction
+    """
+    timings = {}
+    t0 = time.perf_counter()
+    if probe is None:
+        from .probe import read_probe
+        probe = read_probe(annotations.probe_path(), annotations.probe_colorspace)
+    radiance = np.asarray(probe.radiance, dtype=np.float32)
+    h, w = radiance.shape[:2]
+    _progress(progress, "probe", 1.0, f"{w}x{h}")
+    timings["probe"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    seeds, selections = compute_selections(annotations, radiance, engine=engine,
+                                           progress=progress, work_height=work_height)
+    timings["selection"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    owner = partition(selections)
+    dirs = pixel_directions(h, w)
+    domega = pixel_solid_angles(h, w)
+    layers = annotations.layers
+    results: list[LayerResult] = []
+    owned_masks = [owner == k for k in range(len(layers))]
+    local_union = np.zeros((h, w), dtype=bool)
+    for k, lay in enumerate(layers):
+        where = _layer_where(k, lay)
+        owned = owned_masks[k]
+        n_owned = int(owned.sum())
+        if n_owned == 0:
+            if not (seeds[k] > 0).any():
+                why = "it has no include stroke"
+            elif selections[k].any():
+                why = "every pixel it selected belongs to an earlier layer"
+            else:
+                why = "its propagation selected nothing"
+            warnings.warn(f"{where}: the selection is empty ({why}); the layer adds nothing",
+                          EnvyDepthWarning, stacklevel=2)
+        p = lay.primitive
+        if not p.is_local or n_owned == 0:
+            results.append(LayerResult(layer=lay, selection=owned,
+                                       local=np.zeros((h, w), dtype=bool),
+                                       vpls=VPLSet.empty()))
+            _progress(progress, "primitives", (k + 1) / len(layers))
+            continue
+        rows, cols = np.nonzero(owned)
+        d = dirs[rows, cols]
+        if p.type == "horizontal_plane":
+            hits = prim.intersect_horizontal_plane(d, p.params["height"], p.max_distance)
+        elif p.type == "vertical_plane":
+            hits = prim.intersect_vertical_plane(d, p.params["distance"],
+                                                 weights=domega[rows, cols],
+                                                 max_distance=p.max_distance, where=where)
+        elif p.type == "extrusion":
+            ref_name = p.params["reference"]
+            ref_k = next(i for i, l in enumerate(layers) if l.name == ref_name)
+            ref_height = layers[ref_k].primitive.params["height"]
+            hits = prim.intersect_extrusion(d, cols, owned, owned_masks[ref_k], ref_height,
+                                            max_distance=p.max_distance, where=where)
+        else:  # pragma: no cover - validated by annotations
+            raise InputError(f"unknown primitive type {p.type!r}", where)
+        ok = hits.hit
+        missed = int((~ok).sum())
+        if missed:
+            extra = f" or lie beyond max_distance {p.max_distance} m" if p.max_distance else ""
+            warnings.warn(f"{where}: {missed} of {n_owned} selected pixels miss the "
+                          f"{p.type}{extra}; they stay in the distant light",
+                          EnvyDepthWarning, stacklevel=2)
+        vpls = make_vpls(d[ok], hits.t[ok], hits.normals[ok],
+                         radiance[rows[ok], cols[ok]], domega[rows[ok], cols[ok]],
+                         np.column_stack([rows[ok], cols[ok]]))
+        local = np.zeros((h, w), dtype=bool)
+        local[rows[ok], cols[ok]] = True
+        local_union |= local
+        results.append(LayerResult(layer=lay, selection=owned, local=local, vpls=vpls,
+                                   missed=missed, geometry=hits.geometry))
+        _progress(progress, "primitives", (k + 1) / len(layers))
+    timings["primitives"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    residual = radiance.copy()
+    residual[local_union] = 0.0
+    timings["residual"] = time.perf_counter() - t0
+    _progress(progress, "residual", 1.0)
+    return Reconstruction(annotations=annotations, radiance=radiance, residual=residual,
+                          owner=owner, layers=results, timings=timings)

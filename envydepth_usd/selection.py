@@ -1,0 +1,409 @@
+"""Selection by edit propagation on the sphere (paper, section 4.1).
+
+The soft selection starts from the seeds (eq. 6: +1 include, -1 exclude, 0
+elsewhere) and is filtered repeatedly with the joint bilateral filter of eq. 7
+
+    S_i^k = sum_j S_j^(k-1) z_ij / sum_j z_ij,
+    z_ij  = exp(-||L_i - L_j||^2 / sigma_r) * exp(-Delta(w_i, w_j)^2 / sigma_s)   (eq. 8)
+
+with Delta the great-circle distance in radians; the binary selection is
+``S > epsilon``. ``sigma_r`` and ``sigma_s`` divide the squared distances
+exactly as eq. 8 writes them, so the spatial kernel is a Gaussian of standard
+deviation ``sqrt(sigma_s / 2)`` radians (0.1 rad, about 5.7 degrees, for the
+default 0.02).
+
+Decisions the paper leaves open (documented in ARCHITECTURE.md):
+
+* **Range encoding.** ``L`` is the per-channel log10 of the linear radiance,
+  ``log10(rgb + delta)`` with ``delta`` = 1e-3 of the probe's mean luminance:
+  equal ratios are equal steps (Weber's law), so a dim floor/wall edge
+  separates as well as a bright one, and the selection does not change with
+  exposure. A tone-mapped encoding squeezes dark interiors to a few code
+  values and loses those edges.
+* **Seeds are held fixed** after every iteration (Dirichlet constraints). A
+  painted include pixel is always selected and an exclude pixel never is;
+  without holding, a thin include stroke beside a broad exclude stroke is
+  averaged away in a few iterations (``tests/test_selection.py`` shows both).
+* **The area equalisation** of the paper (pre-multiplying by the vertical
+  cosine) is done where energy is concerned, with exact pixel solid angles
+  in :mod:`.vpl`; the guide is the unweighted radiance, since the cosine
+  ramp would itself look like an edge toward the poles.
+
+Two engines share this interface:
+
+``propagate_exact``
+    the filter as written, with the full N x N kernel; only for small maps
+    (it is the reference the tests compare with).
+``propagate`` (the default, "fast")
+    the same filter on a sub-sampled grid whose pitch is half the spatial
+    standard deviation (point sub-sampling, as in Banterle et al. 2012's
+    subsampled bilateral filter, so no blended "bridge" pixels appear across
+    edges), with the kernel truncated at three standard deviations and
+    stored as one sparse matrix shared by every layer; then joint bilateral
+    upsampling (Kopf et al. 2007) back to the probe's resolution, guided by
+    the full-resolution range encoding, and the full-resolution seeds held.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .latlong import pixel_directions, row_solid_angles
+
+__all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
+           "select", "partition", "ENGINES", "work_shape"]
+
+ENGINES = ("fast", "exact")
+
+#: Largest map the exact engine accepts (its kernel is N x N float64).
+EXACT_MAX_PIXELS = 8192
+
+
+def range_guide(radiance: np.ndarray) -> np.ndarray:
+    """Range encoding ``L`` of eq. 8: per-channel log10 of the radiance.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+        Linear radiance.
+
+    Returns
+    -------
+    (H, W, 3) ndarray of float32
+        ``log10(rgb + delta)``, ``delta`` = 1e-3 of the solid-angle weighted
+        mean luminance (so the result only shifts when the exposure changes).
+    """
+    rgb = np.maximum(np.asarray(radiance, dtype=np.float64), 0.0)
+    h, w = rgb.shape[:2]
+    wts = row_solid_angles(h, w)
+    mean_y = float(np.einsum("hwc,h->", rgb, wts) / (3.0 * wts.sum() * w))
+    delta = max(1e-3 * mean_y, 1e-12)
+    return np.log10(rgb + delta).astype(np.float32)
+
+
+def _as_stack(seeds):
+    s = np.asarray(seeds, dtype=np.float64)
+    single = s.ndim == 2
+    return (s[None] if single else s), single
+
+
+def _check(guide, seeds, sigma_r, sigma_s, iterations):
+    if guide.ndim != 3 or guide.shape[2] < 1:
+        raise ValueError(f"guide must be (H, W, C), got shape {guide.shape}")
+    if seeds.shape[1:] != guide.shape[:2]:
+        raise ValueError(f"seeds shape {seeds.shape[1:]} does not match guide {guide.shape[:2]}")
+    if not (sigma_r > 0 and sigma_s > 0):
+        raise ValueError(f"sigma_r and sigma_s must be > 0, got {sigma_r}, {sigma_s}")
+    if iterations < 0:
+        raise ValueError(f"iterations must be >= 0, got {iterations}")
+
+
+def _iterate(P, S, held, held_vals, iterations):
+    for _ in range(iterations):
+        S = P @ S
+        if held is not None:
+            S[held] = held_vals
+    return S
+
+
+def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
+                    hold_seeds=True):
+    """The paper's iterative joint bilateral filter with the full kernel.
+
+    Parameters
+    ----------
+    guide : (H, W, C) ndarray
+        Range encoding (see :func:`range_guide`).
+    seeds : (H, W) or (K, H, W) ndarray
+        Seeds per selection: +1 include, -1 exclude, 0 unknown.
+    sigma_r, sigma_s : float
+        Bandwidths of eq. 8 (dividing the squared distances).
+    iterations : int
+        Number of filter passes (the paper uses 200).
+    hold_seeds : bool
+        Reset seeded pixels to their seed after every pass (the project's
+        choice, see the module docstring).
+
+    Returns
+    -------
+    ndarray
+        Soft selection(s), the shape of ``seeds``.
+    """
+    guide = np.asarray(guide, dtype=np.float64)
+    S0, single = _as_stack(seeds)
+    _check(guide, S0, sigma_r, sigma_s, iterations)
+    k, h, w = S0.shape
+    n = h * w
+    if n > EXACT_MAX_PIXELS:
+        raise ValueError(f"the exact engine is for small maps (at most {EXACT_MAX_PIXELS} "
+                         f"pixels); got {w}x{h}. Use the fast engine or downsample.")
+    g = guide.reshape(n, -1)
+    d = pixel_directions(h, w).reshape(n, 3)
+    # Squared distances through Gram matrices (no N x N x C temporaries);
+    # the chord-based angle stays accurate at the small distances that
+    # dominate the kernel.
+    chord = np.sqrt(np.maximum(2.0 - 2.0 * (d @ d.T), 0.0))
+    logw = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0), out=chord)
+    logw **= 2
+    logw /= -sigma_s
+    gg = (g * g).sum(1)
+    rng = gg[:, None] + gg[None, :] - 2.0 * (g @ g.T)
+    np.maximum(rng, 0.0, out=rng)
+    logw -= rng / sigma_r
+    del rng
+    P = np.exp(logw, out=logw)
+    P /= P.sum(axis=1, keepdims=True)
+    S = S0.reshape(k, n).T.copy()
+    held, vals = None, None
+    if hold_seeds:
+        held = S0.reshape(k, n).T != 0
+        vals = S[held]
+    S = _iterate(P, S, held, vals, iterations)
+    out = S.T.reshape(k, h, w)
+    return out[0] if single else out
+
+
+# --------------------------------------------------------------------------
+# fast engine
+
+def work_shape(height: int, width: int, sigma_s: float, work_height: int | None = None):
+    """Grid the fast engine iterates on: pitch about half the spatial
+    standard deviation, never finer than the probe, at least 16 rows."""
+    if work_height is None:
+        std = np.sqrt(sigma_s / 2.0)
+        work_height = int(np.ceil(2.0 * np.pi / std))
+    hc = int(min(height, max(16, work_height)))
+    wc = int(min(width, 2 * hc))
+    return hc, wc
+
+
+def _coarse_directions(hc, wc):
+    return pixel_directions(hc, wc)
+
+
+def _neighbour_pairs(hc, wc, radius):
+    """All (i, j) pixel pairs of an hc x wc lat-long grid whose centres are
+    within ``radius`` radians, with their great-circle distance."""
+    lat = 0.5 * np.pi - np.pi * (np.arange(hc) + 0.5) / hc
+    dirs = pixel_directions(hc, wc).reshape(-1, 3)
+    cols = np.arange(wc)
+    dlon = 2.0 * np.pi / wc
+    rows_i, rows_j, dist = [], [], []
+    for a in range(hc):
+        for b in range(hc):
+            if abs(lat[a] - lat[b]) > radius + 1e-12:
+                continue
+            ca, cb = np.cos(lat[a]), np.cos(lat[b])
+            denom = ca * cb
+            if denom < 1e-12:
+                m = wc // 2
+            else:
+                cphi = (np.cos(radius) - np.sin(lat[a]) * np.sin(lat[b])) / denom
+                if cphi <= -1:
+                    m = wc // 2
+                elif cphi >= 1:
+                    m = 0
+                else:
+                    m = min(wc // 2, int(np.floor(np.arccos(cphi) / dlon)) + 1)
+            offs = np.arange(-m, m + 1)
+            if 2 * m + 1 > wc:
+                offs = np.arange(wc) - wc // 2
+            i = (a * wc + cols)[:, None].repeat(len(offs), 1)
+            j = b * wc + (cols[:, None] + offs[None, :]) % wc
+            i, j = i.ravel(), j.ravel()
+            di, dj = dirs[i], dirs[j]
+            chord = np.linalg.norm(di - dj, axis=1)
+            ang = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+            keep = ang <= radius
+            rows_i.append(i[keep]); rows_j.append(j[keep]); dist.append(ang[keep])
+    return np.concatenate(rows_i), np.concatenate(rows_j), np.concatenate(dist)
+
+
+def _subsample_rows_cols(h, w, hc, wc):
+    """Fine pixel nearest to each coarse pixel centre."""
+    r = np.minimum(((np.arange(hc) + 0.5) * h / hc).astype(np.int64), h - 1)
+    c = np.minimum(((np.arange(wc) + 0.5) * w / wc).astype(np.int64), w - 1)
+    return r, c
+
+
+def _coarse_samples(S0, hc, wc):
+    """Point sub-sampling of the probe onto the work grid, with its seeds.
+
+    Each coarse cell is represented by one fine pixel: the seeded pixel
+    nearest the cell's centre if the cell holds any seed, else the pixel at
+    its centre. A cell is held, for a layer, at the seed of its
+    representative pixel, so a held value always comes with the colour it
+    was painted on (a cell straddling a stroke's end and a window must not
+    pin the window's colour to +1).
+
+    Returns
+    -------
+    rep : (hc * wc,) int
+        Flat fine index of each cell's representative pixel.
+    values : (hc * wc, K) float
+    held : (hc * wc, K) bool
+    """
+    k, h, w = S0.shape
+    rs, cs = _subsample_rows_cols(h, w, hc, wc)
+    rep = (rs[:, None] * w + cs[None, :]).ravel()
+    seeded = np.nonzero((S0 != 0).any(axis=0).ravel())[0]
+    if seeded.size:
+        r, c = np.divmod(seeded, w)
+        cell = (r * hc // h) * wc + (c * wc // w)
+        cr = (np.arange(hc) + 0.5) * h / hc
+        cc = (np.arange(wc) + 0.5) * w / wc
+        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
+        order = np.lexsort((dist, cell))
+        cell_sorted = cell[order]
+        first = np.r_[True, cell_sorted[1:] != cell_sorted[:-1]]
+        rep[cell_sorted[first]] = seeded[order][first]
+    vals = S0.reshape(k, -1)[:, rep].T.astype(np.float64)
+    held = vals != 0
+    return rep, vals, held
+
+
+def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, spatial_std, rows_per_chunk=64):
+    """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
+    fine grid of ``guide``, over the 4 x 4 coarse neighbourhood of each fine
+    pixel (columns wrap across the seam, rows clamp at the poles)."""
+    h, w = guide.shape[:2]
+    k = S_c.shape[1]
+    Sc = S_c.reshape(hc, wc, k)
+    gc = guide_c.reshape(hc, wc, -1)
+    dirs_c = pixel_directions(hc, wc)
+    out = np.empty((k, h, w), dtype=np.float64)
+    x = (np.arange(w) + 0.5) * wc / w - 0.5
+    x0 = np.floor(x).astype(np.int64)
+    inv_s = 1.0 / (2.0 * spatial_std ** 2)
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        rr = np.arange(r0, r1)
+        y = (rr + 0.5) * hc / h - 0.5
+        y0 = np.floor(y).astype(np.int64)
+        fdir = pixel_directions(h, w)[r0:r1] if r1 - r0 < h else pixel_directions(h, w)
+        fg = guide[r0:r1].astype(np.float64)
+        num = np.zeros((r1 - r0, w, k))
+        den = np.zeros((r1 - r0, w))
+        num_s = np.zeros((r1 - r0, w, k))
+        den_s = np.zeros((r1 - r0, w))
+        for dy in (-1, 0, 1, 2):
+            cy = np.clip(y0 + dy, 0, hc - 1)
+            for dx in (-1, 0, 1, 2):
+                cx = (x0 + dx) % wc
+                cd = dirs_c[cy][:, cx]                         # (rows, W, 3)
+                chord2 = ((fdir - cd) ** 2).sum(-1)
+                ws = np.exp(-chord2 * inv_s)                   # chord ~ angle here
+                gdiff = ((fg - gc[cy][:, cx]) ** 2).sum(-1)
+                wgt = ws * np.exp(-gdiff / sigma_r)
+                vals = Sc[cy][:, cx]                           # (rows, W, K)
+                num += wgt[..., None] * vals
+                den += wgt
+                num_s += ws[..., None] * vals
+                den_s += ws
+        # Where no coarse neighbour resembles the fine pixel (a feature the
+        # sub-sampling missed), fall back to the spatial weights alone.
+        weak = den < 1e-8 * den_s
+        res = np.where(weak[..., None], num_s / den_s[..., None],
+                       num / np.maximum(den, 1e-300)[..., None])
+        out[:, r0:r1] = np.moveaxis(res, 2, 0)
+    return out
+
+
+def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
+              hold_seeds=True, work_height=None, progress=None):
+    """Fast edit propagation (the default engine); same contract as
+    :func:`propagate_exact`.
+
+    Parameters
+    ----------
+    work_height : int, optional
+        Rows of the grid the filter iterates on (see :func:`work_shape`);
+        the default follows ``sigma_s``.
+    progress : callable, optional
+        ``progress(fraction)`` called during the iterations.
+
+    Notes
+    -----
+    All K selections are filtered together: the kernel (spatial times range
+    weight) depends only on the probe, so it is built once as a sparse
+    row-normalised matrix and each pass is one sparse-dense product.
+    """
+    guide = np.asarray(guide, dtype=np.float32)
+    S0, single = _as_stack(seeds)
+    _check(guide, S0, sigma_r, sigma_s, iterations)
+    k, h, w = S0.shape
+    hc, wc = work_shape(h, w, sigma_s, work_height)
+    std = np.sqrt(sigma_s / 2.0)
+    if (hc, wc) == (h, w):
+        gc = guide.reshape(h * w, -1).astype(np.float64)
+        Sc = S0.reshape(k, -1).T.copy()
+        held = Sc != 0 if hold_seeds else None
+    else:
+        rep, Sc, held = _coarse_samples(S0, hc, wc)
+        gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
+        if not hold_seeds:
+            held = None
+    i, j, dist = _neighbour_pairs(hc, wc, 3.0 * std)
+    wgt = np.exp(-dist ** 2 / sigma_s - ((gc[i] - gc[j]) ** 2).sum(-1) / sigma_r)
+    n = hc * wc
+    W = sp.csr_matrix((wgt, (i, j)), shape=(n, n))
+    rowsum = np.asarray(W.sum(axis=1)).ravel()
+    P = sp.diags(1.0 / rowsum) @ W
+    P = P.tocsr()
+    vals = Sc[held] if held is not None else None
+    step = max(1, iterations // 20)
+    done = 0
+    S = Sc
+    while done < iterations:
+        m = min(step, iterations - done)
+        S = _iterate(P, S, held, vals, m)
+        done += m
+        if progress is not None:
+            progress(done / max(iterations, 1))
+    if (hc, wc) == (h, w):
+        out = S.T.reshape(k, h, w)
+    else:
+        pitch = np.pi / hc
+        out = _jbu(S, gc, guide, hc, wc, sigma_r, spatial_std=pitch)
+        if hold_seeds:
+            out = np.where(S0 != 0, S0, out)
+    return out[0] if single else out
+
+
+def threshold(soft, epsilon=1e-4):
+    """Binary selection ``S > epsilon`` (the paper uses 1e-4)."""
+    return np.asarray(soft) > epsilon
+
+
+def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
+           epsilon=1e-4, engine="fast", hold_seeds=True, **kwargs):
+    """Propagate and threshold in one call; ``engine`` is one of
+    :data:`ENGINES`. Returns bool selections shaped like ``seeds``."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    fn = propagate if engine == "fast" else propagate_exact
+    soft = fn(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
+              hold_seeds=hold_seeds, **kwargs)
+    return threshold(soft, epsilon)
+
+
+def partition(selections) -> np.ndarray:
+    """The partition rule: layers in order, no pixel in two layers.
+
+    Parameters
+    ----------
+    selections : (K, H, W) bool ndarray
+        Binary selection of each layer, in document order.
+
+    Returns
+    -------
+    (H, W) ndarray of int
+        Index of the first layer that selected the pixel, -1 where none did.
+    """
+    sel = np.asarray(selections, dtype=bool)
+    if sel.shape[0] == 0:
+        return np.full(sel.shape[1:], -1, dtype=np.int64)
+    any_ = sel.any(axis=0)
+    first = np.argmax(sel, axis=0)
+    return np.where(any_, first, -1).astype(np.int64)

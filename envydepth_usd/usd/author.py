@@ -1,0 +1,725 @@
+"""Write a reconstruction as an output stage, format 1.
+
+:func:`write_stage` turns a :class:`~envydepth_usd.reconstruction.Reconstruction`
+into the stage that shared/spec/output-stage.md specifies, plus the distant
+residual as an EXR beside it. The layout is a contract read by pipelines:
+
+==================================  ===========  ==========================================
+prim                                type         content
+==================================  ===========  ==========================================
+``/EnvyDepth`` (defaultPrim)        Xform        the probe frame: origin = probe centre,
+                                                 +Y up, metres
+``/EnvyDepth/Distant``              DomeLight    ``inputs:texture:file =
+                                                 @./<stem>_residual.exr@``,
+                                                 ``inputs:texture:format = "latlong"``,
+                                                 ``inputs:intensity = 1``
+``/EnvyDepth/Layers``               Scope        groups the local layers
+``/EnvyDepth/Layers/<name>``        Xform        ``EnvyDepthLayerAPI`` applied
+                                                 (schemas/schema.usda)
+``.../<name>/Proxy``                Mesh         the primitive's surface over the layer's
+                                                 pixels, vertex ``primvars:displayColor``
+                                                 = linear radiance
+``.../<name>/VPLs``                 Points       one point per VPL: ``points``,
+                                                 ``normals``, ``widths`` and vertex
+                                                 primvars ``envydepth:radiantIntensity``
+                                                 (color3f), ``envydepth:solidAngle``
+                                                 (float, sr), ``envydepth:pixel`` (int2,
+                                                 row and column)
+``.../<name>/Lights``               Xform        variant set ``lightRepresentation``:
+                                                 ``spheres`` (selected), ``instanced``,
+                                                 ``none``
+==================================  ===========  ==========================================
+
+``<name>`` is :func:`~envydepth_usd.annotations.sanitize_prim_name` of the
+layer's name; the original is kept in ``envydepth:layerName``. The root layer
+has ``upAxis = "Y"``, ``metersPerUnit = 1`` and ``customLayerData`` with
+``envydepth:format`` (1), ``envydepth:workingColorspace`` (the colour space of
+every radiance and intensity in the stage) and ``envydepth:annotations``: the
+annotation document as JSON, its ``probe`` path rewritten relative to the
+stage's folder (absolute when no relative path exists; a document without
+a ``source`` has its probe resolved against the current directory first), so
+the stage alone reopens for editing.
+
+Units
+-----
+Lengths are metres in the probe frame. Radiance is the probe's linear
+radiance in the working colour space; ``envydepth:radiantIntensity`` is
+``I = L dOmega d^2 / cos(theta)`` (radiance x m^2, see
+:mod:`envydepth_usd.reconstruction`). A VPL's ``width`` is the diameter of a
+disc with the area of its pixel's footprint on the primitive,
+``sqrt(4 A / pi)`` with ``A = dOmega d^2 / cos(theta)``.
+
+Proxy mesh
+----------
+The vertices are the VPL positions (pixel centres projected onto the
+primitive). Each 2 x 2 block of neighbouring pixels that all belong to the
+layer's VPL set becomes one quad; columns wrap across the u seam (column
+``W - 1`` neighbours column 0). Every quad is wound so that its right-handed
+normal points toward the probe centre (the origin), which is the side the
+VPLs emit to. ``subdivisionScheme`` is ``none``: it is a faceted proxy.
+
+Renderer-facing lights
+----------------------
+The ``spheres`` variant carries at most :data:`MAX_CLUSTERS` SphereLights per
+layer. The layer's VPLs are split into clusters by a deterministic k-means on
+their positions (:func:`cluster_vpls`), and each cluster becomes one
+SphereLight at its intensity-weighted centroid ``c`` (weights: the mean over
+channels of ``I``), radius ``r = min(SPHERE_RADIUS, d_c / 4)`` with
+``d_c = |c|``, ``normalize = false``, ``treatAsPoint = true``, no shaping.
+
+The yardstick is irradiance toward the probe, not total power
+(output-stage.md, "Renderer-facing lights"): a VPL is a one-sided Lambertian
+emitter and a bare sphere emits all around, so a power-matched sphere would
+be about four times too dark toward the room. So the sphere is set to give,
+at the probe centre, the cluster's irradiance there, per channel::
+
+    E_cluster = sum_i I_i max(0, cos theta_i) / d_i^2,
+    cos theta_i = n_i . (-y_i / |y_i|)
+
+(``y_i`` the VPL position, ``n_i`` its normal, ``d_i = |y_i|``). Under the
+UsdLux semantics (shared/reference/usd-notes.md, section 3) an unnormalized
+SphereLight emits radiance ``L = intensity * 2^exposure * color`` from its
+surface. A sphere of uniform radiance ``L`` and radius ``r`` seen from
+distance ``d_c > r`` gives, on a receiver facing it, exactly
+``E = pi L r^2 / d_c^2`` (its radiant intensity is ``pi r^2 L`` in every
+direction; no point-light approximation is involved, and Storm's point-light
+shading with intensity x pi r^2 gives the same number). Hence::
+
+    L = E_cluster * d_c^2 / (pi r^2),
+    inputs:intensity = max over channels of L,
+    inputs:color     = L / inputs:intensity      (white when L = 0).
+
+For a receiver at the probe centre whose normal faces the light the match is
+exact; for other normals and for receivers away from the centre it is an
+approximation whose error shrinks as the clusters shrink (a later issue adds
+budgeted variants and measures it).
+
+The ``instanced`` variant holds the same lights as one PointInstancer
+(``Lights/Instancer``): USD lights cannot vary colour or intensity per
+instance (usd-notes.md, section 4), so there is one SphereLight prototype per
+cluster under ``Instancer/Prototypes``, each instanced once at its centroid.
+The ``none`` variant is empty, for pipelines that read the VPL points.
+
+Atomicity
+---------
+The stage is first built in memory. Then the residual EXR and the stage are
+written to temporary files beside their targets
+(:func:`~envydepth_usd.atomic.atomic_path`) and only when both are complete
+renamed over the targets, the stage first. Any failure before the renames
+leaves the previous stage and residual untouched and removes the temporary
+files. The stage refers to the residual by its final name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, Vt
+
+from ..annotations import Annotations, sanitize_prim_name
+from ..atomic import atomic_path, check_output_dir
+from ..errors import EnvyDepthWarning, InputError
+from ..imagefile import write_exr
+from ..reconstruction import LayerResult, Reconstruction, VPLSet
+
+__all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
+           "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
+           "MAX_CLUSTERS", "SPHERE_RADIUS", "SCHEMA_ATTRIBUTES",
+           "write_stage", "residual_path_for", "proxy_faces", "cluster_vpls",
+           "sphere_lights", "SphereLightParams"]
+
+#: Output stage format number (customLayerData ``envydepth:format``).
+FORMAT_VERSION = 1
+
+#: Stage file extension -> USD file format written.
+STAGE_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
+
+ROOT_PATH = Sdf.Path("/EnvyDepth")
+DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
+LAYERS_PATH = ROOT_PATH.AppendChild("Layers")
+
+#: customLayerData keys.
+KEY_FORMAT = "envydepth:format"
+KEY_ANNOTATIONS = "envydepth:annotations"
+KEY_COLORSPACE = "envydepth:workingColorspace"
+
+VARIANT_SET = "lightRepresentation"
+VARIANTS = ("spheres", "instanced", "none")
+DEFAULT_VARIANT = "spheres"
+
+#: Most SphereLights per layer in the ``spheres`` and ``instanced`` variants.
+MAX_CLUSTERS = 16
+#: Radius of the renderer-facing SphereLights (m), capped at a quarter of
+#: their distance to the probe.
+SPHERE_RADIUS = 0.05
+
+#: The EnvyDepthLayerAPI attributes: name -> (value type, variability).
+SCHEMA_ATTRIBUTES: dict[str, tuple] = {
+    "envydepth:primitive": (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
+    "envydepth:layerName": (Sdf.ValueTypeNames.String, Sdf.VariabilityVarying),
+    "envydepth:height": (Sdf.ValueTypeNames.Float, Sdf.VariabilityVarying),
+    "envydepth:distance": (Sdf.ValueTypeNames.Float, Sdf.VariabilityVarying),
+    "envydepth:reference": (Sdf.ValueTypeNames.String, Sdf.VariabilityVarying),
+    "envydepth:maxDistance": (Sdf.ValueTypeNames.Float, Sdf.VariabilityVarying),
+    "envydepth:normal": (Sdf.ValueTypeNames.Vector3f, Sdf.VariabilityVarying),
+    "envydepth:footAzimuths": (Sdf.ValueTypeNames.FloatArray, Sdf.VariabilityVarying),
+    "envydepth:footDistances": (Sdf.ValueTypeNames.FloatArray, Sdf.VariabilityVarying),
+    "envydepth:pixelCount": (Sdf.ValueTypeNames.Int, Sdf.VariabilityVarying),
+    "envydepth:vplCount": (Sdf.ValueTypeNames.Int, Sdf.VariabilityVarying),
+    "envydepth:missedCount": (Sdf.ValueTypeNames.Int, Sdf.VariabilityVarying),
+}
+
+#: Primitive parameter in the annotation document -> schema attribute.
+_PARAM_ATTRS = {"height": "envydepth:height", "distance": "envydepth:distance",
+                "reference": "envydepth:reference",
+                "max_distance": "envydepth:maxDistance"}
+
+ProgressFn = Callable[[float, str], None]
+
+_warned_unregistered = False
+
+
+# --------------------------------------------------------------------------
+# public entry point
+
+def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None) -> Path:
+    """Write ``recon`` as an output stage (format 1) and its residual EXR.
+
+    Parameters
+    ----------
+    recon : Reconstruction
+        The extraction result. ``recon.residual`` ``(H, W, 3)`` becomes the
+        DomeLight texture; each of ``recon.local_layers`` becomes a layer prim.
+    path : str or os.PathLike
+        The stage file: ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate).
+        The residual goes beside it as ``<stem>_residual.exr``.
+    progress : callable, optional
+        ``progress(fraction, message)``, called with fractions from 0 to 1.
+
+    Returns
+    -------
+    Path
+        The absolute path of the stage written.
+
+    Raises
+    ------
+    InputError
+        If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if the
+        output folder does not exist, or if the files cannot be written.
+        Nothing is changed on disk then.
+
+    Notes
+    -----
+    The write is atomic, and the renderer-facing lights follow the
+    irradiance-at-the-probe rule; see the module docstring.
+    """
+    path = Path(path)
+    fmt = _stage_format(path)
+    check_output_dir(path)
+    path = path.absolute()
+    residual = residual_path_for(path)
+    report = progress if progress is not None else (lambda f, m: None)
+
+    report(0.0, "building the stage")
+    stage = _build_stage(recon, path, residual, report)
+
+    report(0.9, f"writing {residual.name}")
+    with contextlib.ExitStack() as stack:
+        # Both temporary files exist before either is filled; on exit the
+        # stage is renamed first, then the residual (reverse order of entry).
+        tmp_residual = stack.enter_context(atomic_path(residual))
+        tmp_stage = stack.enter_context(atomic_path(path))
+        _write_residual(tmp_residual, recon)
+        report(0.95, f"writing {path.name}")
+        _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
+    report(1.0, f"wrote {path.name} and {residual.name}")
+    return path
+
+
+def residual_path_for(stage_path) -> Path:
+    """The residual EXR written beside a stage: ``<stem>_residual.exr``."""
+    stage_path = Path(stage_path)
+    return stage_path.with_name(f"{stage_path.stem}_residual.exr")
+
+
+# --------------------------------------------------------------------------
+# file-level helpers (separate so tests can make them fail)
+
+def _stage_format(path: Path) -> str:
+    ext = path.suffix.lower()
+    if ext not in STAGE_EXTENSIONS:
+        found = repr(path.suffix) if path.suffix else "no extension"
+        raise InputError(f"a stage must end in .usda, .usdc or .usd, found {found}",
+                         str(path))
+    return STAGE_EXTENSIONS[ext]
+
+
+def _write_residual(tmp: Path, recon: Reconstruction) -> None:
+    residual = np.asarray(recon.residual, dtype=np.float32)
+    if residual.ndim != 3 or residual.shape[2] != 3:
+        raise InputError(f"the residual must be an (H, W, 3) image, found shape {residual.shape}")
+    write_exr(tmp, residual, colorspace=recon.colorspace or None)
+
+
+def _export_layer(layer: Sdf.Layer, tmp: Path, fmt: str, final: Path) -> None:
+    args = {"format": fmt} if tmp.suffix.lower() == ".usd" else {}
+    try:
+        ok = layer.Export(str(tmp), comment="", args=args)
+    except Tf.ErrorException as e:
+        raise InputError(f"cannot write the stage ({_tf_message(e)})", str(final)) from None
+    if not ok:
+        raise InputError("cannot write the stage (USD reported a failure)", str(final))
+
+
+def _tf_message(e: Exception) -> str:
+    """The first quoted message of a Tf error, without the C++ location."""
+    text = str(e).strip()
+    for line in text.splitlines():
+        if ": '" in line:
+            return line.split(": '", 1)[1].rstrip("'")
+    return text.splitlines()[0] if text else type(e).__name__
+
+
+# --------------------------------------------------------------------------
+# stage construction
+
+def _build_stage(recon: Reconstruction, path: Path, residual: Path,
+                 report: ProgressFn) -> Usd.Stage:
+    stage = Usd.Stage.CreateInMemory(path.name)
+    root_layer = stage.GetRootLayer()
+    root_layer.documentation = (
+        "EnvyDepth output stage, format 1 (shared/spec/output-stage.md): "
+        "local lighting reconstructed from one HDR lat-long probe.")
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+
+    root = UsdGeom.Xform.Define(stage, ROOT_PATH)
+    stage.SetDefaultPrim(root.GetPrim())
+
+    dome = UsdLux.DomeLight.Define(stage, DISTANT_PATH)
+    dome.CreateTextureFileAttr(Sdf.AssetPath(f"./{residual.name}"))
+    dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
+    dome.CreateIntensityAttr(1.0)
+
+    UsdGeom.Scope.Define(stage, LAYERS_PATH)
+    height, width = np.asarray(recon.residual).shape[:2]
+    local = recon.local_layers
+    schema_ok = _schema_ok()
+    for i, lr in enumerate(local):
+        report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
+        _author_layer(stage, lr, (height, width), schema_ok)
+
+    root_layer.customLayerData = {
+        KEY_FORMAT: FORMAT_VERSION,
+        KEY_COLORSPACE: str(recon.colorspace),
+        KEY_ANNOTATIONS: json.dumps(_rebased_document(recon.annotations, path.parent),
+                                    ensure_ascii=False),
+    }
+    return stage
+
+
+def _schema_ok() -> bool:
+    global _warned_unregistered
+    from . import schema_available
+    ok = schema_available()
+    if not ok and not _warned_unregistered:
+        _warned_unregistered = True
+        warnings.warn(
+            "the EnvyDepthLayerAPI schema is not registered in this process (USD looked "
+            "up schemas before envydepth_usd.usd was imported); the stage is "
+            "written correctly, but schema fallbacks are unavailable here",
+            EnvyDepthWarning, stacklevel=3)
+    return ok
+
+
+def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
+    """The annotation document with ``probe`` relative to ``stage_dir``."""
+    doc = ann.to_dict()
+    probe = ann.probe_path().resolve()
+    try:
+        doc["probe"] = Path(os.path.relpath(probe, Path(stage_dir).resolve())).as_posix()
+    except ValueError:  # e.g. another drive on Windows: no relative path
+        doc["probe"] = probe.as_posix()
+    return doc
+
+
+def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
+                  schema_ok: bool) -> None:
+    layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
+    xform = UsdGeom.Xform.Define(stage, layer_path)
+    prim = xform.GetPrim()
+    if schema_ok:
+        prim.ApplyAPI(_layer_api())
+    else:
+        prim.AddAppliedSchema(_layer_api())
+    for name, value in _schema_values(lr).items():
+        type_name, variability = SCHEMA_ATTRIBUTES[name]
+        attr = prim.CreateAttribute(name, type_name, False, variability)
+        attr.Set(value)
+
+    vpls = lr.vpls
+    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape)
+    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals)
+    _author_lights(stage, layer_path.AppendChild("Lights"), vpls)
+
+
+def _layer_api() -> str:
+    from . import LAYER_API
+    return LAYER_API
+
+
+def _schema_values(lr: LayerResult) -> dict:
+    """Schema attribute values for one layer (only those that apply)."""
+    prim = lr.layer.primitive
+    geom = lr.geometry or {}
+    values: dict = {"envydepth:primitive": prim.type,
+                    "envydepth:layerName": lr.name}
+    for key, attr in _PARAM_ATTRS.items():
+        if key in prim.params and prim.params[key] is not None:
+            v = prim.params[key]
+            values[attr] = str(v) if key == "reference" else float(v)
+    normal = geom.get("normal")
+    if normal is None and prim.type == "horizontal_plane" and "height" in prim.params:
+        normal = (0.0, -math.copysign(1.0, prim.params["height"]), 0.0)
+    if normal is not None:
+        n = np.asarray(normal, dtype=np.float64).reshape(3)
+        values["envydepth:normal"] = Gf.Vec3f(*map(float, n))
+    for key, attr in (("foot_azimuths", "envydepth:footAzimuths"),
+                      ("foot_distances", "envydepth:footDistances")):
+        if geom.get(key) is not None:
+            values[attr] = Vt.FloatArray.FromNumpy(
+                np.ascontiguousarray(np.asarray(geom[key], dtype=np.float32).ravel()))
+    n_vpl = len(lr.vpls)
+    missed = int(lr.missed or 0)
+    if lr.selection is not None:
+        pixels = int(np.count_nonzero(lr.selection))
+    else:
+        pixels = n_vpl + missed
+    values["envydepth:pixelCount"] = pixels
+    values["envydepth:vplCount"] = n_vpl
+    values["envydepth:missedCount"] = missed
+    return values
+
+
+# --------------------------------------------------------------------------
+# geometry
+
+def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+
+
+def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+
+
+def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Quads of the proxy mesh over a layer's pixels.
+
+    Parameters
+    ----------
+    pixels : (N, 2) array_like of int
+        (row, column) of each VPL's pixel; no pixel twice.
+    positions : (N, 3) array_like
+        The VPL positions (the mesh vertices), metres.
+    shape : (int, int)
+        ``(H, W)`` of the probe at the extraction resolution.
+
+    Returns
+    -------
+    (F, 4) ndarray of int32
+        Vertex indices (into the VPL arrays) of one quad per 2 x 2 block of
+        neighbouring pixels all in the set: rows ``r, r + 1``, columns
+        ``c, (c + 1) mod W`` (the u seam wraps when ``W > 2``). Each quad is
+        wound so its right-handed normal points toward the origin.
+    """
+    height, width = int(shape[0]), int(shape[1])
+    pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(pixels) == 0 or height < 2:
+        return np.zeros((0, 4), dtype=np.int32)
+    index = np.full((height, width), -1, dtype=np.int64)
+    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels))
+    ncols = width if width > 2 else width - 1  # wrap only when it adds a block
+    if ncols <= 0:
+        return np.zeros((0, 4), dtype=np.int32)
+    right = np.roll(index, -1, axis=1)[:, :ncols]
+    left = index[:, :ncols]
+    a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
+    d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
+    ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
+    quads = np.stack([a[ok], b[ok], c[ok], d[ok]], axis=1)
+    if len(quads) == 0:
+        return quads.astype(np.int32)
+    p = positions[quads]                  # (F, 4, 3)
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    centre = p.mean(axis=1)
+    flip = np.einsum("ij,ij->i", normal, -centre) < 0
+    quads[flip] = quads[flip][:, ::-1]
+    return quads.astype(np.int32)
+
+
+def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    quads = proxy_faces(vpls.pixels, positions, shape)
+    mesh.CreatePointsAttr(_vec3f(positions))
+    mesh.CreateFaceVertexCountsAttr(
+        Vt.IntArray.FromNumpy(np.full(len(quads), 4, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(
+        Vt.IntArray.FromNumpy(np.ascontiguousarray(quads.ravel(), dtype=np.int32)))
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateDoubleSidedAttr(True)
+    color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+    color.Set(_vec3f(np.asarray(vpls.radiance).reshape(-1, 3)))
+    if len(positions):
+        mesh.CreateExtentAttr(_extent(positions.min(axis=0), positions.max(axis=0)))
+
+
+def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
+    """Distance to the origin and cos(theta) between each normal and the
+    direction back to the probe."""
+    d = np.linalg.norm(positions, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = -np.einsum("ij,ij->i", normals, positions) / d
+    return d, np.nan_to_num(cos, nan=0.0)
+
+
+def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
+    points = UsdGeom.Points.Define(stage, path)
+    solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
+    d, cos = _cos_to_probe(positions, normals)
+    area = solid_angle * d * d / np.maximum(cos, 1e-6)
+    widths = np.sqrt(4.0 * area / np.pi)
+
+    points.CreatePointsAttr(_vec3f(positions))
+    points.CreateNormalsAttr(_vec3f(normals))
+    points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    points.CreateWidthsAttr(Vt.FloatArray.FromNumpy(widths.astype(np.float32)))
+    points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+    pv = UsdGeom.PrimvarsAPI(points.GetPrim())
+    pv.CreatePrimvar("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
+                     UsdGeom.Tokens.vertex).Set(_vec3f(np.asarray(vpls.intensity).reshape(-1, 3)))
+    pv.CreatePrimvar("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
+                     UsdGeom.Tokens.vertex).Set(
+        Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32)))
+    pix = np.ascontiguousarray(np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)
+    pv.CreatePrimvar("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
+                     UsdGeom.Tokens.vertex).Set(Vt.Vec2iArray.FromNumpy(pix))
+    if len(positions):
+        half = (widths / 2.0)[:, None]
+        points.CreateExtentAttr(_extent((positions - half).min(axis=0),
+                                        (positions + half).max(axis=0)))
+
+
+# --------------------------------------------------------------------------
+# renderer-facing lights
+
+def cluster_vpls(positions, max_clusters: int = MAX_CLUSTERS, *, iterations: int = 25,
+                 sample: int = 20000) -> np.ndarray:
+    """Split VPLs into at most ``max_clusters`` compact groups.
+
+    A deterministic k-means (Lloyd's algorithm) on positions: farthest-point
+    initialisation from the point nearest the mean, fitted on an evenly
+    strided subset of at most ``sample`` points, then every point assigned
+    to its nearest centre. Empty clusters are dropped.
+
+    Parameters
+    ----------
+    positions : (N, 3) array_like
+        VPL positions, metres.
+    max_clusters : int
+        Upper bound on the number of clusters.
+    iterations : int
+        Most Lloyd iterations (stops early once centres stop moving).
+    sample : int
+        Most points used to fit the centres.
+
+    Returns
+    -------
+    (N,) ndarray of int64
+        Cluster label of each VPL, ``0 .. K-1`` with ``K <= max_clusters``,
+        every label used.
+    """
+    x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    n = len(x)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    k = max(1, min(int(max_clusters), n))
+    step = max(1, math.ceil(n / sample))
+    fit = x[::step]
+    # farthest-point initialisation (deterministic)
+    first = int(np.argmin(np.sum((fit - fit.mean(axis=0)) ** 2, axis=1)))
+    centres = [fit[first]]
+    dmin = np.sum((fit - centres[0]) ** 2, axis=1)
+    for _ in range(1, k):
+        j = int(np.argmax(dmin))
+        if dmin[j] <= 0.0:
+            break
+        centres.append(fit[j])
+        dmin = np.minimum(dmin, np.sum((fit - fit[j]) ** 2, axis=1))
+    c = np.array(centres)
+    for _ in range(iterations):
+        labels = _nearest(fit, c)
+        counts = np.bincount(labels, minlength=len(c)).astype(np.float64)
+        sums = np.stack([np.bincount(labels, weights=fit[:, a], minlength=len(c))
+                         for a in range(3)], axis=1)
+        new = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1.0)[:, None], c)
+        if np.allclose(new, c, rtol=0.0, atol=1e-9):
+            c = new
+            break
+        c = new
+    labels = _nearest(x, c)
+    used = np.unique(labels)
+    remap = np.full(len(c), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return remap[labels]
+
+
+def _nearest(x: np.ndarray, centres: np.ndarray, chunk: int = 65536) -> np.ndarray:
+    out = np.empty(len(x), dtype=np.int64)
+    cc = np.sum(centres ** 2, axis=1)
+    for s in range(0, len(x), chunk):
+        xs = x[s:s + chunk]
+        d2 = cc[None, :] - 2.0 * xs @ centres.T
+        out[s:s + chunk] = np.argmin(d2, axis=1)
+    return out
+
+
+@dataclass(frozen=True)
+class SphereLightParams:
+    """One renderer-facing SphereLight (see the module docstring).
+
+    Attributes
+    ----------
+    position : (3,) ndarray
+        Intensity-weighted centroid of the cluster, metres.
+    radius : float
+        ``inputs:radius``, metres.
+    intensity : float
+        ``inputs:intensity``: the largest channel of the surface radiance.
+    color : (3,) ndarray
+        ``inputs:color``: surface radiance / intensity.
+    irradiance : (3,) ndarray
+        The cluster's VPL irradiance at the probe centre, which the light
+        reproduces there.
+    count : int
+        Number of VPLs in the cluster.
+    """
+
+    position: np.ndarray
+    radius: float
+    intensity: float
+    color: np.ndarray
+    irradiance: np.ndarray
+    count: int
+
+
+def sphere_lights(vpls: VPLSet, max_clusters: int = MAX_CLUSTERS,
+                  radius: float = SPHERE_RADIUS) -> list[SphereLightParams]:
+    """The renderer-facing SphereLights of one layer.
+
+    Each cluster of :func:`cluster_vpls` gives one unnormalized sphere whose
+    irradiance at the probe centre equals the cluster's VPL irradiance there,
+    per channel: ``L = E_cluster d_c^2 / (pi r^2)`` (module docstring).
+
+    Parameters
+    ----------
+    vpls : VPLSet
+        The layer's VPLs.
+    max_clusters : int
+        Most lights.
+    radius : float
+        Sphere radius (m), capped at a quarter of the light's distance to
+        the probe.
+
+    Returns
+    -------
+    list of SphereLightParams
+        In cluster order; empty when the set is.
+    """
+    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    if len(positions) == 0:
+        return []
+    normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    intensity = np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3)
+    labels = cluster_vpls(positions, max_clusters)
+    k = int(labels.max()) + 1
+    d, cos = _cos_to_probe(positions, normals)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        contrib = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
+    contrib = np.nan_to_num(contrib, nan=0.0, posinf=0.0)
+    w = np.maximum(intensity.mean(axis=1), 0.0)
+    counts = np.bincount(labels, minlength=k)
+    wsum = np.bincount(labels, weights=w, minlength=k)
+    lights = []
+    for j in range(k):
+        sel = labels == j
+        if wsum[j] > 0:
+            centre = (positions[sel] * w[sel, None]).sum(axis=0) / wsum[j]
+        else:
+            centre = positions[sel].mean(axis=0)
+        e = contrib[sel].sum(axis=0)
+        dc = float(np.linalg.norm(centre))
+        r = float(min(radius, 0.25 * dc)) if dc > 0 else float(radius)
+        lum = e * dc * dc / (np.pi * r * r)
+        top = float(lum.max())
+        color = lum / top if top > 0 else np.ones(3)
+        lights.append(SphereLightParams(centre, r, top, color, e, int(counts[j])))
+    return lights
+
+
+def _define_sphere(stage, path, p: SphereLightParams, *, translate: bool):
+    light = UsdLux.SphereLight.Define(stage, path)
+    light.CreateIntensityAttr(float(p.intensity))
+    light.CreateColorAttr(Gf.Vec3f(*map(float, p.color)))
+    light.CreateRadiusAttr(float(p.radius))
+    light.CreateNormalizeAttr(False)
+    light.CreateTreatAsPointAttr(True)
+    r = float(p.radius)
+    light.CreateExtentAttr(_extent(np.full(3, -r), np.full(3, r)))
+    if translate:
+        light.AddTranslateOp().Set(Gf.Vec3d(*map(float, p.position)))
+    return light
+
+
+def _author_lights(stage, path, vpls: VPLSet) -> None:
+    xform = UsdGeom.Xform.Define(stage, path)
+    lights = sphere_lights(vpls)
+    vset = xform.GetPrim().GetVariantSets().AddVariantSet(VARIANT_SET)
+    for name in VARIANTS:
+        vset.AddVariant(name)
+    # Author each variant while it is selected, so Define composes.
+    vset.SetVariantSelection("spheres")
+    with vset.GetVariantEditContext():
+        for j, p in enumerate(lights):
+            _define_sphere(stage, path.AppendChild(f"Sphere_{j:03d}"), p, translate=True)
+    vset.SetVariantSelection("instanced")
+    with vset.GetVariantEditContext():
+        inst_path = path.AppendChild("Instancer")
+        inst = UsdGeom.PointInstancer.Define(stage, inst_path)
+        protos = UsdGeom.Scope.Define(stage, inst_path.AppendChild("Prototypes"))
+        targets = []
+        for j, p in enumerate(lights):
+            proto = _define_sphere(stage, protos.GetPath().AppendChild(f"Cluster_{j:03d}"),
+                                   p, translate=False)
+            targets.append(proto.GetPath())
+        inst.CreatePrototypesRel().SetTargets(targets)
+        centres = np.array([p.position for p in lights]).reshape(-1, 3)
+        inst.CreatePositionsAttr(_vec3f(centres))
+        inst.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.arange(len(lights), dtype=np.int32)))
+        if lights:
+            radii = np.array([p.radius for p in lights])[:, None]
+            inst.CreateExtentAttr(_extent((centres - radii).min(axis=0),
+                                          (centres + radii).max(axis=0)))
+    # "none" stays empty: pipelines that read the VPL points themselves.
+    vset.SetVariantSelection(DEFAULT_VARIANT)

@@ -1,0 +1,377 @@
+"""Read an output stage, format 1, back into the project's data.
+
+:func:`read_stage` reopens what :func:`~envydepth_usd.usd.author.write_stage`
+wrote (the layout is in shared/spec/output-stage.md and in
+:mod:`envydepth_usd.usd.author`) and returns a :class:`StageContents`:
+
+- the embedded annotation document, validated, whose ``probe_path()``
+  resolves against the stage's folder (the writer stored it relative to it);
+- one :class:`~envydepth_usd.reconstruction.VPLSet` per local layer, keyed by
+  the layer's original name (``envydepth:layerName``), rebuilt from the
+  ``VPLs`` Points alone: positions, normals, radiant intensity, solid angle
+  and pixel come from the stage; ``distance = |position|`` and
+  ``radiance = I cos(theta) / (dOmega d^2)`` with
+  ``cos(theta) = n . (-y / |y|)`` invert ``I = L dOmega d^2 / cos(theta)``;
+- the layers' ``EnvyDepthLayerAPI`` attributes as authored;
+- the absolute path of the distant residual (the DomeLight texture).
+
+Arrays come back as float64 (int64 for pixels), at the float32 precision of
+the stage. :func:`describe_stage` gives the human summary that
+``envydepth info`` prints.
+
+Errors are :class:`~envydepth_usd.errors.InputError` naming the file: a
+missing file, a file USD cannot open, and a USD stage that is not an EnvyDepth
+stage (no ``/EnvyDepth`` prim or no embedded annotation document).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
+
+from ..annotations import Annotations, parse_annotations
+from ..errors import AnnotationError, InputError
+from ..reconstruction import VPLSet
+from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE,
+                     KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
+                     VARIANTS,
+                     _tf_message)
+
+__all__ = ["StageContents", "read_stage", "describe_stage"]
+
+_LAYER_API = "EnvyDepthLayerAPI"
+
+
+@dataclass
+class StageContents:
+    """What an output stage holds, in the project's own types.
+
+    Attributes
+    ----------
+    stage_path : Path
+        Absolute path of the stage file.
+    annotations : Annotations
+        The embedded annotation document; its ``source`` is the stage, so
+        ``annotations.probe_path()`` resolves against the stage's folder.
+    layers : dict of str to VPLSet
+        VPLs of each local layer, keyed by the original layer name, in stage
+        order.
+    layer_attributes : dict of str to dict
+        Per layer (same keys), the ``EnvyDepthLayerAPI`` attributes that are
+        authored, keyed by the full attribute name (``envydepth:height``),
+        as Python values (float, int, str, tuple of 3 floats, list of floats).
+    residual_path : Path
+        Absolute path of the distant residual EXR (the DomeLight's
+        ``inputs:texture:file``); it may be missing on disk.
+    prim_paths : dict of str to str
+        Prim path of each layer (same keys).
+    format : int
+        ``envydepth:format`` of the stage.
+    working_colorspace : str or None
+        ``envydepth:workingColorspace``: the colour space of all radiance and
+        intensity values.
+    """
+
+    stage_path: Path
+    annotations: Annotations
+    layers: dict[str, VPLSet]
+    layer_attributes: dict[str, dict]
+    residual_path: Path
+    prim_paths: dict[str, str] = field(default_factory=dict)
+    format: int = FORMAT_VERSION
+    working_colorspace: str | None = None
+
+
+def read_stage(path) -> StageContents:
+    """Read an EnvyDepth output stage.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.usda``, ``.usdc`` or ``.usd`` stage written by
+        :func:`~envydepth_usd.usd.write_stage`.
+
+    Returns
+    -------
+    StageContents
+
+    Raises
+    ------
+    InputError
+        Naming the file, if it is missing, is not a USD file, is not an
+        EnvyDepth stage, has another format number, or holds an invalid
+        annotation document or VPL set.
+    """
+    stage, path = _open(path)
+    return _contents(stage, path)
+
+
+def _open(path):
+    path = Path(path)
+    if not path.exists():
+        raise InputError("stage file not found; check the path", str(path))
+    if not path.is_file():
+        raise InputError("not a file; expected a .usda, .usdc or .usd stage", str(path))
+    path = path.resolve()
+    try:
+        # A layer of this file still open in the process (a stage someone
+        # holds) would be reused as is: bring it in step with the file, which
+        # write_stage may have replaced since. Unsaved edits are left alone.
+        open_layer = Sdf.Layer.Find(str(path))
+        if open_layer is not None and not open_layer.dirty:
+            open_layer.Reload()
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as e:
+        raise InputError(f"not a USD file USD can open ({_tf_message(e)})", str(path)) from None
+    if stage is None:
+        raise InputError("not a USD file USD can open", str(path))
+    return stage, path
+
+
+def _not_envydepth(path: Path, why: str) -> InputError:
+    return InputError(f"not an EnvyDepth stage ({why}); "
+                      "expected a stage written by 'envydepth extract'", str(path))
+
+
+def _contents(stage: Usd.Stage, path: Path) -> StageContents:
+    root_layer = stage.GetRootLayer()
+    data = dict(root_layer.customLayerData)
+    root = stage.GetPrimAtPath(ROOT_PATH)
+    if not root or not root.IsValid():
+        raise _not_envydepth(path, f"no {ROOT_PATH} prim")
+    if KEY_ANNOTATIONS not in data:
+        raise _not_envydepth(path, f"no {KEY_ANNOTATIONS!r} in the layer's customLayerData")
+    fmt = data.get(KEY_FORMAT)
+    if fmt != FORMAT_VERSION:
+        raise InputError(f"this tool reads output stages of format {FORMAT_VERSION}, "
+                         f"found {KEY_FORMAT} = {fmt!r}", str(path))
+    try:
+        doc = json.loads(data[KEY_ANNOTATIONS])
+    except (TypeError, json.JSONDecodeError) as e:
+        raise InputError(f"the embedded annotation document is not valid JSON ({e})",
+                         str(path)) from None
+    try:
+        annotations = parse_annotations(doc, source=path)
+    except AnnotationError as e:
+        raise InputError(f"the embedded annotation document is invalid: {e}", str(path)) from None
+
+    layers: dict[str, VPLSet] = {}
+    attributes: dict[str, dict] = {}
+    prim_paths: dict[str, str] = {}
+    layers_prim = stage.GetPrimAtPath(LAYERS_PATH)
+    if layers_prim:
+        for prim in layers_prim.GetChildren():
+            if not _has_layer_api(prim):
+                continue
+            attrs = _layer_attributes(prim)
+            name = attrs.get("envydepth:layerName") or prim.GetName()
+            attributes[name] = attrs
+            layers[name] = _read_vpls(prim, path)
+            prim_paths[name] = str(prim.GetPath())
+
+    return StageContents(stage_path=path, annotations=annotations, layers=layers,
+                         layer_attributes=attributes,
+                         residual_path=_residual_path(stage, path),
+                         prim_paths=prim_paths, format=int(fmt),
+                         working_colorspace=data.get(KEY_COLORSPACE))
+
+
+def _has_layer_api(prim: Usd.Prim) -> bool:
+    # Read the apiSchemas list op rather than HasAPI, so a process whose
+    # schema registry lacks the plugin still reads the stage.
+    op = prim.GetMetadata("apiSchemas")
+    if op is None:
+        return False
+    return _LAYER_API in op.GetAddedOrExplicitItems() or _LAYER_API in prim.GetAppliedSchemas()
+
+
+def _py(value):
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    if hasattr(value, "__len__") and not isinstance(value, str):
+        arr = np.asarray(value)
+        if arr.shape == (3,) and type(value).__name__.startswith("Vec"):
+            return tuple(float(v) for v in arr)
+        return [v.item() if hasattr(v, "item") else v for v in arr.ravel()]
+    return value
+
+
+def _layer_attributes(prim: Usd.Prim) -> dict:
+    out = {}
+    for name in SCHEMA_ATTRIBUTES:
+        attr = prim.GetAttribute(name)
+        if attr and attr.HasAuthoredValue():
+            value = attr.Get()
+            out[name] = str(value) if name == "envydepth:primitive" else _py(value)
+    return out
+
+
+def _array(attr, width: int, dtype, what: str, prim: Usd.Prim, path: Path, n=None):
+    value = attr.Get() if attr else None
+    if value is None:
+        if n == 0:
+            return np.zeros((0, width) if width > 1 else 0, dtype=dtype)
+        raise InputError(f"{prim.GetPath()} has no {what}", str(path))
+    arr = np.asarray(value, dtype=dtype)
+    arr = arr.reshape(-1, width) if width > 1 else arr.reshape(-1)
+    if n is not None and len(arr) != n:
+        raise InputError(f"{prim.GetPath()}: {what} has {len(arr)} values for {n} points",
+                         str(path))
+    return arr
+
+
+def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
+    prim = layer_prim.GetChild("VPLs")
+    if not prim or not prim.IsA(UsdGeom.Points):
+        raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
+    points = UsdGeom.Points(prim)
+    pv = UsdGeom.PrimvarsAPI(prim)
+    pts_value = points.GetPointsAttr().Get()
+    positions = (np.asarray(pts_value, dtype=np.float64).reshape(-1, 3)
+                 if pts_value is not None else np.zeros((0, 3)))
+    n = len(positions)
+    normals = _array(points.GetNormalsAttr(), 3, np.float64, "normals", prim, path, n)
+    intensity = _array(pv.GetPrimvar("envydepth:radiantIntensity").GetAttr(), 3,
+                       np.float64, "primvars:envydepth:radiantIntensity", prim, path, n)
+    solid_angle = _array(pv.GetPrimvar("envydepth:solidAngle").GetAttr(), 1,
+                         np.float64, "primvars:envydepth:solidAngle", prim, path, n)
+    pixels = _array(pv.GetPrimvar("envydepth:pixel").GetAttr(), 2, np.int64,
+                    "primvars:envydepth:pixel", prim, path, n)
+    distance = np.linalg.norm(positions, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = -np.einsum("ij,ij->i", normals, positions) / distance
+        radiance = intensity * (cos / (solid_angle * distance * distance))[:, None]
+    radiance = np.nan_to_num(radiance, nan=0.0, posinf=0.0, neginf=0.0)
+    return VPLSet(positions=positions, normals=normals, intensity=intensity,
+                  radiance=radiance, solid_angle=solid_angle, distance=distance,
+                  pixels=pixels)
+
+
+def _residual_path(stage: Usd.Stage, path: Path) -> Path:
+    dome = stage.GetPrimAtPath(DISTANT_PATH)
+    if not dome or not dome.IsA(UsdLux.DomeLight):
+        raise _not_envydepth(path, f"no {DISTANT_PATH} DomeLight")
+    value = UsdLux.DomeLight(dome).GetTextureFileAttr().Get()
+    if value is None or not value.path:
+        raise InputError(f"{DISTANT_PATH} has no inputs:texture:file", str(path))
+    if value.resolvedPath:
+        return Path(value.resolvedPath).resolve()
+    # Unresolved (the file is missing): anchor to the layer that authored it.
+    anchored = Sdf.ComputeAssetPathRelativeToLayer(stage.GetRootLayer(), value.path)
+    return Path(anchored).resolve()
+
+
+# --------------------------------------------------------------------------
+# summary
+
+def _format_bytes(n: int) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024.0
+    return f"{n} B"
+
+
+def _triple(v) -> str:
+    return "(" + ", ".join(f"{float(x):.4g}" for x in v) + ")"
+
+
+def _primitive_summary(attrs: dict) -> str:
+    kind = attrs.get("envydepth:primitive", "?")
+    parts = [kind]
+    if "envydepth:height" in attrs:
+        parts.append(f"height {attrs['envydepth:height']:.4g} m")
+    if "envydepth:distance" in attrs:
+        parts.append(f"distance {attrs['envydepth:distance']:.4g} m")
+    if "envydepth:reference" in attrs:
+        parts.append(f"on {attrs['envydepth:reference']!r}")
+    if attrs.get("envydepth:maxDistance"):
+        parts.append(f"max distance {attrs['envydepth:maxDistance']:.4g} m")
+    if "envydepth:normal" in attrs:
+        parts.append(f"normal {_triple(attrs['envydepth:normal'])}")
+    if attrs.get("envydepth:footAzimuths"):
+        parts.append(f"{len(attrs['envydepth:footAzimuths'])} foot samples")
+    return ", ".join(parts)
+
+
+def _lights_summary(stage: Usd.Stage, layer_path: str) -> str:
+    prim = stage.GetPrimAtPath(f"{layer_path}/Lights")
+    if not prim:
+        return "no Lights prim"
+    vset = prim.GetVariantSets().GetVariantSet(VARIANT_SET)
+    names = list(vset.GetVariantNames()) if vset else []
+    names.sort(key=lambda v: (VARIANTS.index(v) if v in VARIANTS else len(VARIANTS), v))
+    selected = vset.GetVariantSelection() if vset else ""
+    spheres = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.SphereLight))
+    instanced = 0
+    for p in Usd.PrimRange(prim):
+        if p.IsA(UsdGeom.PointInstancer):
+            idx = UsdGeom.PointInstancer(p).GetProtoIndicesAttr().Get()
+            instanced += len(idx) if idx is not None else 0
+    if selected == "instanced":
+        what = f"{instanced} instanced SphereLights"
+    elif selected == "none":
+        what = "no lights"
+    else:
+        what = f"{spheres} SphereLights"
+    return f"{VARIANT_SET} = {selected or '(none selected)'} ({what}); variants: {', '.join(names)}"
+
+
+def describe_stage(path) -> str:
+    """A multi-line human summary of an output stage (``envydepth info``).
+
+    Lists the stage's format and size, the working colour space, the probe,
+    the residual texture (path, resolution, file size), then per local layer
+    its primitive and parameters, pixel / VPL / missed counts, total power
+    per channel (``pi * sum(I)``, a one-sided Lambertian emitter's power) and
+    the light representation variants, and finally the distant layers.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The stage.
+
+    Returns
+    -------
+    str
+        Lines separated by ``\\n``, no trailing newline.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_stage`.
+    """
+    stage, path = _open(path)
+    c = _contents(stage, path)
+    lines = [f"EnvyDepth stage {path} (format {c.format}, "
+             f"{_format_bytes(path.stat().st_size)})"]
+    lines.append(f"  working colour space: {c.working_colorspace}")
+    probe = c.annotations.probe_path()
+    lines.append(f"  probe: {probe}{'' if probe.is_file() else ' (missing)'}")
+    res = c.residual_path
+    if res.is_file():
+        size = _format_bytes(res.stat().st_size)
+        try:
+            from ..imagefile import read_image
+            img, _ = read_image(res)
+            lines.append(f"  distant residual: {res} ({img.shape[1]}x{img.shape[0]}, {size})")
+        except InputError as e:
+            lines.append(f"  distant residual: {res} ({size}, unreadable: {e.detail})")
+    else:
+        lines.append(f"  distant residual: {res} (missing)")
+    lines.append(f"  local layers: {len(c.layers)}")
+    for name, vpls in c.layers.items():
+        attrs = c.layer_attributes[name]
+        lines.append(f"    {name} [{_primitive_summary(attrs)}]")
+        lines.append(f"      pixels {attrs.get('envydepth:pixelCount', '?')}, "
+                     f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
+        lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
+        lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name])}")
+    distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]
+    if distant:
+        lines.append(f"  distant layers (in the residual): {', '.join(distant)}")
+    return "\n".join(lines)

@@ -1,0 +1,134 @@
+"""Virtual point lights and their radiometry (output-stage.md, "VPL radiometry").
+
+Each VPL is an oriented one-sided Lambertian point emitter: toward a direction
+at angle theta from its normal it emits ``I cos(theta)``. A receiver at
+distance d whose normal makes angle theta_x with the direction to the VPL gets
+irradiance ``I max(0, cos theta) max(0, cos theta_x) / d^2``.
+
+Notes
+-----
+Energy compensation, made exact. A pixel of radiance L and solid angle dOmega
+seen from the probe centre along unit direction w gives a receiver at the
+centre with normal n the irradiance ``L dOmega max(0, w . n)``. Its VPL sits
+at ``y = d w`` with normal n_v; the direction from the VPL back to the probe
+is ``-w`` and makes angle theta with n_v, and the direction from the centre to
+the VPL is w, so the VPL gives ``I cos(theta) max(0, w . n) / d^2``. Equal for
+every n exactly when
+
+    I = L dOmega d^2 / cos(theta),
+
+which is the paper's phi_i = ||x_o - y_i||^2 (eq. 12) with the pixel's exact
+solid angle (the area equalisation of section 4) and the tilt of the surface
+(``cos theta``) that the paper's single-normal derivation leaves out. ``I`` is
+also the patch's radiance times its area (``A = dOmega d^2 / cos theta``): the
+VPL is the pixel's footprint on the surface, shrunk to a point.
+
+======================  ============================  ==================
+quantity                symbol                        unit
+======================  ============================  ==================
+radiance                L                             probe units
+solid angle             dOmega                        sr
+hit distance            d                             m
+radiant intensity       I = L dOmega d^2 / cos theta  probe units x m^2
+irradiance              E                             probe units x sr
+======================  ============================  ==================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .reconstruction import VPLSet
+
+__all__ = ["make_vpls", "vpl_irradiance", "envmap_irradiance"]
+
+
+def make_vpls(directions, t, normals, radiance, solid_angle, pixels) -> VPLSet:
+    """VPLs for rays that hit their primitive.
+
+    Parameters
+    ----------
+    directions : (N, 3) ndarray
+        Unit ray directions from the probe centre.
+    t : (N,) ndarray
+        Hit distances (finite, > 0).
+    normals : (N, 3) ndarray
+        Unit surface normals at the hits, facing the probe.
+    radiance : (N, 3) ndarray
+        Pixel radiance L.
+    solid_angle : (N,) ndarray
+        Exact pixel solid angles.
+    pixels : (N, 2) ndarray of int
+        Source pixel (row, column).
+    """
+    d = np.asarray(directions, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    n = np.asarray(normals, dtype=np.float64)
+    L = np.asarray(radiance, dtype=np.float64)
+    dw = np.asarray(solid_angle, dtype=np.float64)
+    cos = -(d * n).sum(axis=1)
+    intensity = L * (dw * t * t / cos)[:, None]
+    return VPLSet(positions=d * t[:, None], normals=n, intensity=intensity,
+                  radiance=L, solid_angle=dw, distance=t,
+                  pixels=np.asarray(pixels, dtype=np.int64).reshape(-1, 2))
+
+
+def vpl_irradiance(vpls: VPLSet, points, normals, chunk: int = 2048) -> np.ndarray:
+    """Irradiance from a VPL set at receivers (no occlusion).
+
+    Parameters
+    ----------
+    points, normals : (M, 3) array_like
+        Receiver positions and unit normals.
+
+    Returns
+    -------
+    (M, 3) ndarray
+    """
+    x = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    nx = np.atleast_2d(np.asarray(normals, dtype=np.float64))
+    x, nx = np.broadcast_arrays(x, nx)
+    out = np.zeros((x.shape[0], 3))
+    if len(vpls) == 0:
+        return out
+    y = vpls.positions
+    ny = vpls.normals
+    I = vpls.intensity
+    for s in range(0, len(y), chunk):
+        ys, ns, Is = y[s:s + chunk], ny[s:s + chunk], I[s:s + chunk]
+        v = ys[None, :, :] - x[:, None, :]                # receiver -> VPL
+        d2 = (v * v).sum(-1)
+        inv = 1.0 / np.sqrt(d2)
+        cos_x = np.maximum((v * nx[:, None, :]).sum(-1) * inv, 0.0)
+        cos_y = np.maximum(-(v * ns[None, :, :]).sum(-1) * inv, 0.0)
+        g = cos_x * cos_y / d2
+        out += g @ Is
+    return out
+
+
+def envmap_irradiance(radiance, normals, solid_angle=None, directions=None) -> np.ndarray:
+    """Irradiance of a distant lat-long environment for receiver normals:
+    ``sum_pixels L dOmega max(0, w . n)``; independent of position.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+    normals : (M, 3) array_like
+
+    Returns
+    -------
+    (M, 3) ndarray
+    """
+    from .latlong import pixel_directions, pixel_solid_angles
+
+    L = np.asarray(radiance, dtype=np.float64)
+    h, w = L.shape[:2]
+    if directions is None:
+        directions = pixel_directions(h, w)
+    if solid_angle is None:
+        solid_angle = pixel_solid_angles(h, w)
+    dirs = directions.reshape(-1, 3)
+    Lw = (L.reshape(-1, 3) * solid_angle.reshape(-1)[:, None])
+    n = np.atleast_2d(np.asarray(normals, dtype=np.float64))
+    cos = np.maximum(n @ dirs.T, 0.0)
+    return cos @ Lw

@@ -1,0 +1,88 @@
+"""Regenerate the bundled samples (committed; run only to change them).
+
+    .venv/bin/python sample_stages/make_samples.py
+
+* ``room/``: a synthetic box room (envydepth_usd.synthetic.box_room) rendered
+  at 1024x512 with 2x2 supersampling, and its annotation document: window,
+  lamp, floor, ceiling, walls (extruded from the floor).
+* ``courtyard/``: Poly Haven's CC0 "courtyard" HDRI as shipped by Debian's
+  blender-data (licence in courtyard/LICENSE.txt), with a ground plane, the
+  porch roof and a distant sky.
+"""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from envydepth_usd.imagefile import write_exr
+from envydepth_usd.latlong import direction_to_uv
+from envydepth_usd.synthetic import box_room
+
+HERE = Path(__file__).resolve().parent
+
+
+def line(v, u0=0.02, u1=0.98, n=9):
+    return [[round(float(u), 4), v] for u in np.linspace(u0, u1, n)]
+
+
+def room():
+    r = box_room()
+    rad, _, _ = r.render(512, 1024, supersample=2)
+    write_exr(HERE / "room" / "room.exr", rad)
+    lx, lz, _, _ = r.lamp
+    lu, lv = direction_to_uv(np.array([lx, r.ceiling_y, lz]))
+    doc = {
+        "format": "envydepth-annotations", "version": 1,
+        "probe": "room.exr", "probe_colorspace": None,
+        "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},
+        "layers": [
+            {"name": "window", "primitive": {"type": "vertical_plane", "distance": 3.0},
+             "strokes": [{"mode": "include", "radius_deg": 2.0,
+                          "points": [[0.49, 0.47], [0.51, 0.47]]}]},
+            {"name": "lamp", "primitive": {"type": "horizontal_plane", "height": 1.3},
+             "strokes": [{"mode": "include", "radius_deg": 1.0,
+                          "points": [[round(float(lu), 4), round(float(lv), 4)]]}]},
+            {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5},
+             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.85)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.5)}]},
+            {"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 1.3},
+             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.15)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.5)}]},
+            {"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
+             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.5, 0.02, 0.44, 5)},
+                         {"mode": "include", "radius_deg": 3.0, "points": line(0.5, 0.56, 0.98, 5)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.85)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.15)}]},
+        ],
+    }
+    (HERE / "room" / "room.json").write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def courtyard():
+    src = Path("/usr/share/blender/datafiles/studiolights/world")
+    shutil.copyfile(src / "courtyard.exr", HERE / "courtyard" / "courtyard.exr")
+    shutil.copyfile(src / "license.txt", HERE / "courtyard" / "LICENSE.txt")
+    doc = {
+        "format": "envydepth-annotations", "version": 1,
+        "probe": "courtyard.exr", "probe_colorspace": None,
+        "layers": [
+            {"name": "ground", "primitive": {"type": "horizontal_plane", "height": -1.6,
+                                             "max_distance": 60.0},
+             "strokes": [{"mode": "include", "radius_deg": 4.0, "points": line(0.85)},
+                         {"mode": "include", "radius_deg": 2.0, "points": line(0.68)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.42)}]},
+            {"name": "roof", "primitive": {"type": "horizontal_plane", "height": 1.5},
+             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.08)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.33, 0.42, 0.62, 5)}]},
+            {"name": "sky", "primitive": {"type": "distant"},
+             "strokes": [{"mode": "include", "radius_deg": 2.0, "points": line(0.33, 0.42, 0.62, 5)}]},
+        ],
+    }
+    (HERE / "courtyard" / "courtyard.json").write_text(json.dumps(doc, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    room()
+    courtyard()

@@ -1,0 +1,694 @@
+"""The output stage, format 1 (shared/spec/output-stage.md): layout, schema,
+round trip through :func:`read_stage`, proxy mesh, renderer-facing lights,
+atomic writes and USD validation.
+
+Every reconstruction here is built by hand from the lat-long geometry, with
+no pipeline: a 32 x 16 probe with a floor (horizontal_plane, height -1, the
+bottom rows all the way round) and a wall (vertical_plane z = -2, behind the
+probe, a block of pixels that straddles the u seam, with a hole).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import envydepth_usd.usd as eusd  # registers the schema before any stage
+from envydepth_usd.annotations import parse_annotations
+from envydepth_usd.errors import InputError
+from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
+from envydepth_usd.reconstruction import LayerResult, Reconstruction, VPLSet
+from envydepth_usd.usd import author, read_stage, describe_stage, write_stage
+
+from pxr import Sdf, Usd, UsdGeom, UsdLux, UsdValidation  # noqa: E402
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+H, W = 16, 32
+
+
+# --------------------------------------------------------------------------
+# synthetic reconstructions
+
+def _vpls_on_plane(radiance, pixels, normal, plane_point):
+    """VPLs of ``pixels`` on the plane through ``plane_point`` with unit
+    ``normal`` (facing the probe): ray/plane intersection and
+    I = L dOmega d^2 / cos(theta)."""
+    h, w = radiance.shape[:2]
+    dirs = pixel_directions(h, w)[pixels[:, 0], pixels[:, 1]]
+    omega = pixel_solid_angles(h, w)[pixels[:, 0], pixels[:, 1]]
+    n = np.asarray(normal, dtype=np.float64)
+    t = (np.asarray(plane_point) @ n) / (dirs @ n)
+    assert np.all(t > 0)
+    pos = dirs * t[:, None]
+    cos = -(dirs @ n)                      # n . (-y/|y|)
+    assert np.all(cos > 0)
+    L = radiance[pixels[:, 0], pixels[:, 1]].astype(np.float64)
+    intensity = L * (omega * t * t / cos)[:, None]
+    return VPLSet(positions=pos, normals=np.broadcast_to(n, pos.shape).copy(),
+                  intensity=intensity, radiance=L, solid_angle=omega, distance=t,
+                  pixels=pixels.astype(np.int64))
+
+
+def _mask_pixels(mask):
+    r, c = np.nonzero(mask)
+    return np.stack([r, c], axis=1)
+
+
+def make_recon(tmp_path: Path, *, h=H, w=W, wall=True, seed=1234) -> Reconstruction:
+    """A floor (rows >= 5/8 of the height, every column) and, optionally, a
+    wall z = -2 on rows h/4..h/2-1, columns w-3..w-1 and 0..2 (across the
+    seam) minus one hole pixel; plus a distant sky layer."""
+    rng = np.random.default_rng(seed)      # fixed seed: radiance values only
+    radiance = rng.uniform(0.2, 3.0, size=(h, w, 3)).astype(np.float32)
+    (tmp_path / "probes").mkdir(exist_ok=True)
+    doc = {"format": "envydepth-annotations", "version": 1,
+           "probe": "probes/room.exr", "probe_colorspace": None,
+           "selection": {"sigma_r": 0.05},
+           "layers": [
+               {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.0},
+                "strokes": [{"mode": "include", "radius_deg": 2.0,
+                             "points": [[0.1, 0.9], [0.3, 0.92]]}]},
+               {"name": "back wall #1", "primitive": {"type": "vertical_plane", "distance": 2.0,
+                                                      "max_distance": 9.5},
+                "strokes": []},
+               {"name": "sky", "primitive": {"type": "distant"}, "strokes": []}]}
+    ann = parse_annotations(doc, source=tmp_path / "session.json")
+
+    owner = np.full((h, w), -1, dtype=np.int64)
+    floor_mask = np.zeros((h, w), bool)
+    floor_mask[(5 * h) // 8:, :] = True
+    owner[floor_mask] = 0
+    floor = _vpls_on_plane(radiance, _mask_pixels(floor_mask), (0.0, 1.0, 0.0), (0.0, -1.0, 0.0))
+    layers = [LayerResult(layer=ann.layers[0], selection=floor_mask, local=floor_mask,
+                          vpls=floor, missed=0, geometry={})]
+    wall_mask = np.zeros((h, w), bool)
+    if wall:
+        rows = slice(h // 4, h // 2)
+        wall_mask[rows, :3] = True
+        wall_mask[rows, w - 3:] = True
+        wall_mask[h // 4 + 1, 1] = False   # a hole: removes 4 blocks
+        owner[wall_mask] = 1
+        wall_vpls = _vpls_on_plane(radiance, _mask_pixels(wall_mask), (0.0, 0.0, 1.0),
+                                   (0.0, 0.0, -2.0))
+        sel = wall_mask.copy()
+        sel[h // 4, w // 2] = True         # one owned pixel that "missed"
+        layers.append(LayerResult(layer=ann.layers[1], selection=sel, local=wall_mask,
+                                  vpls=wall_vpls, missed=1,
+                                  geometry={"normal": [0.0, 0.0, 1.0], "distance": 2.0}))
+    layers.append(LayerResult(layer=ann.layers[2], selection=np.zeros((h, w), bool),
+                              local=np.zeros((h, w), bool), vpls=VPLSet.empty()))
+    residual = radiance.copy()
+    residual[owner >= 0] = 0.0
+    return Reconstruction(annotations=ann, radiance=radiance, residual=residual,
+                          owner=owner, layers=layers)
+
+
+def brute_force_blocks(mask):
+    """Fully selected 2x2 blocks, columns wrapping, by plain loops."""
+    h, w = mask.shape
+    return sum(1 for r in range(h - 1) for c in range(w)
+               if mask[r, c] and mask[r, (c + 1) % w] and mask[r + 1, c]
+               and mask[r + 1, (c + 1) % w])
+
+
+def vpl_irradiance_at_origin(vpls):
+    """sum_i I_i max(0, cos theta_i) / d_i^2, one VPL at a time."""
+    total = np.zeros(3)
+    for y, n, i in zip(vpls.positions, vpls.normals, vpls.intensity):
+        d = np.linalg.norm(y)
+        cos = max(0.0, float(np.dot(n, -y / d)))
+        total += i * cos / d ** 2
+    return total
+
+
+@pytest.fixture
+def recon(tmp_path):
+    return make_recon(tmp_path)
+
+
+@pytest.fixture(params=[".usda", ".usdc"])
+def written(request, tmp_path, recon):
+    out = tmp_path / "out"
+    out.mkdir()
+    path = write_stage(recon, out / f"room{request.param}")
+    return path, recon
+
+
+# --------------------------------------------------------------------------
+# schema
+
+def test_schema_registered_before_any_stage():
+    # A fresh interpreter: importing envydepth_usd.usd must be enough.
+    code = (
+        "import envydepth_usd.usd\n"
+        "from pxr import Usd\n"
+        "s = Usd.Stage.CreateInMemory()\n"
+        "p = s.DefinePrim('/X', 'Xform')\n"
+        "assert p.ApplyAPI('EnvyDepthLayerAPI')\n"
+        "assert p.HasAPI('EnvyDepthLayerAPI')\n"
+        "print(p.GetAttribute('envydepth:primitive').Get(),"
+        " p.GetAttribute('envydepth:maxDistance').Get())\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.split() == ["horizontal_plane", "0.0"]
+
+
+def test_schema_in_process():
+    assert eusd.register_schema() is True
+    assert eusd.register_schema() is True            # idempotent
+    stage = Usd.Stage.CreateInMemory()
+    prim = stage.DefinePrim("/L", "Xform")
+    assert prim.ApplyAPI("EnvyDepthLayerAPI")
+    assert "EnvyDepthLayerAPI" in prim.GetAppliedSchemas()
+    expected = {
+        "envydepth:primitive": ("token", "horizontal_plane", Sdf.VariabilityUniform),
+        "envydepth:layerName": ("string", "", Sdf.VariabilityVarying),
+        "envydepth:height": ("float", 0.0, Sdf.VariabilityVarying),
+        "envydepth:distance": ("float", 0.0, Sdf.VariabilityVarying),
+        "envydepth:reference": ("string", "", Sdf.VariabilityVarying),
+        "envydepth:maxDistance": ("float", 0.0, Sdf.VariabilityVarying),
+        "envydepth:normal": ("vector3f", (0, 0, 0), Sdf.VariabilityVarying),
+        "envydepth:footAzimuths": ("float[]", [], Sdf.VariabilityVarying),
+        "envydepth:footDistances": ("float[]", [], Sdf.VariabilityVarying),
+        "envydepth:pixelCount": ("int", 0, Sdf.VariabilityVarying),
+        "envydepth:vplCount": ("int", 0, Sdf.VariabilityVarying),
+        "envydepth:missedCount": ("int", 0, Sdf.VariabilityVarying),
+    }
+    assert set(author.SCHEMA_ATTRIBUTES) == set(expected)
+    for name, (type_name, fallback, variability) in expected.items():
+        attr = prim.GetAttribute(name)
+        assert attr, name
+        assert str(attr.GetTypeName()) == type_name, name
+        value = attr.Get()
+        assert (list(value) if type_name in ("float[]", "vector3f") else value) == \
+            (list(fallback) if isinstance(fallback, (tuple, list)) else fallback), name
+        assert attr.GetVariability() == variability, name
+        assert attr.GetDisplayGroup() and attr.GetDisplayName(), name
+        assert attr.GetDocumentation(), name
+        assert author.SCHEMA_ATTRIBUTES[name][0] == attr.GetTypeName(), name
+    assert list(prim.GetAttribute("envydepth:primitive").GetMetadata("allowedTokens")) == \
+        ["horizontal_plane", "vertical_plane", "extrusion"]
+
+
+def _layer_props(layer_path: Path):
+    layer = Sdf.Layer.OpenAsAnonymous(str(layer_path))
+    spec = layer.GetPrimAtPath("/EnvyDepthLayerAPI")
+    out = {}
+    for a in spec.attributes:
+        out[a.name] = (str(a.typeName), a.default if not hasattr(a.default, "__len__")
+                       or isinstance(a.default, str) else list(a.default),
+                       a.variability, a.GetInfo("displayGroup"), a.GetInfo("displayName"),
+                       " ".join(a.documentation.split()),
+                       list(a.allowedTokens) if a.HasInfo("allowedTokens") else None)
+    return out
+
+
+def test_generated_schema_matches_source():
+    # generatedSchema.usda is hand-written; it must say what schema.usda says.
+    src = _layer_props(REPO_ROOT / "schemas" / "schema.usda")
+    gen = _layer_props(REPO_ROOT / "schemas" / "generatedSchema.usda")
+    assert src == gen
+    src_layer = Sdf.Layer.OpenAsAnonymous(str(REPO_ROOT / "schemas" / "schema.usda"))
+    glob = src_layer.GetPrimAtPath("/GLOBAL").customData
+    assert glob["libraryName"] == "envyDepthUsd"
+    assert glob["libraryPrefix"] == "EnvyDepthUsd"
+    assert glob["skipCodeGeneration"] is True
+    info = json.loads("\n".join(line for line in
+                                (REPO_ROOT / "schemas" / "plugInfo.json").read_text().splitlines()
+                                if not line.lstrip().startswith("#")))
+    types = info["Plugins"][0]["Info"]["Types"]
+    assert list(types) == ["EnvyDepthUsdEnvyDepthLayerAPI"]
+    t = types["EnvyDepthUsdEnvyDepthLayerAPI"]
+    assert t["alias"] == {"UsdSchemaBase": "EnvyDepthLayerAPI"}
+    assert t["schemaIdentifier"] == "EnvyDepthLayerAPI"
+    assert t["schemaKind"] == "singleApplyAPI"
+    assert t["bases"] == ["UsdAPISchemaBase"]
+
+
+# --------------------------------------------------------------------------
+# layout
+
+def test_layout(written):
+    path, recon = written
+    stage = Usd.Stage.Open(str(path))
+    layer = stage.GetRootLayer()
+    assert layer.defaultPrim == "EnvyDepth"
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetPrimAtPath("/EnvyDepth").GetTypeName() == "Xform"
+
+    # the file format follows the extension
+    head = path.read_bytes()[:9]
+    assert head == (b"#usda 1.0" if path.suffix == ".usda" else b"PXR-USDC\x00")
+
+    dome = stage.GetPrimAtPath("/EnvyDepth/Distant")
+    assert dome.GetTypeName() == "DomeLight"
+    light = UsdLux.DomeLight(dome)
+    tex = light.GetTextureFileAttr().Get()
+    assert tex.path == "./room_residual.exr"
+    assert light.GetTextureFormatAttr().Get() == "latlong"
+    assert light.GetIntensityAttr().Get() == 1.0
+    residual = path.parent / "room_residual.exr"
+    assert residual.is_file()
+    assert Path(tex.resolvedPath).resolve() == residual.resolve()
+    from envydepth_usd.imagefile import read_image
+    img, _ = read_image(residual)
+    np.testing.assert_array_equal(img, recon.residual)
+
+    layers = stage.GetPrimAtPath("/EnvyDepth/Layers")
+    assert [c.GetName() for c in layers.GetChildren()] == ["floor", "back_wall__1"]
+    for lr, child in zip(recon.local_layers, layers.GetChildren()):
+        assert child.GetTypeName() == "Xform"
+        assert child.HasAPI("EnvyDepthLayerAPI")
+        assert "EnvyDepthLayerAPI" in child.GetAppliedSchemas()
+        assert child.GetChild("Proxy").GetTypeName() == "Mesh"
+        assert child.GetChild("VPLs").GetTypeName() == "Points"
+        assert child.GetChild("Lights").IsValid()
+        pts = UsdGeom.Points(child.GetChild("VPLs"))
+        n = len(lr.vpls)
+        assert len(pts.GetPointsAttr().Get()) == n
+        assert len(pts.GetNormalsAttr().Get()) == n
+        assert len(pts.GetWidthsAttr().Get()) == n
+        assert pts.GetWidthsInterpolation() == "vertex"
+        pv = UsdGeom.PrimvarsAPI(pts).GetPrimvar("envydepth:radiantIntensity")
+        assert pv.GetTypeName() == Sdf.ValueTypeNames.Color3fArray
+        assert pv.GetInterpolation() == "vertex"
+        assert pts.GetExtentAttr().Get() is not None
+        mesh = UsdGeom.Mesh(child.GetChild("Proxy"))
+        color = mesh.GetDisplayColorPrimvar()
+        assert color.GetInterpolation() == "vertex"
+        np.testing.assert_allclose(np.asarray(color.Get()), lr.vpls.radiance, rtol=1e-6)
+        assert mesh.GetExtentAttr().Get() is not None
+
+    data = layer.customLayerData
+    assert data["envydepth:format"] == 1
+    assert data["envydepth:workingColorspace"] == recon.colorspace
+    doc = json.loads(data["envydepth:annotations"])
+    assert doc["probe"] == "../probes/room.exr"
+    expected = recon.annotations.to_dict()
+    expected["probe"] = "../probes/room.exr"
+    assert doc == expected
+
+
+def test_schema_attribute_values(written):
+    path, recon = written
+    stage = Usd.Stage.Open(str(path))
+    floor = stage.GetPrimAtPath("/EnvyDepth/Layers/floor")
+    wall = stage.GetPrimAtPath("/EnvyDepth/Layers/back_wall__1")
+    g = lambda p, n: p.GetAttribute(n).Get()  # noqa: E731
+    assert g(floor, "envydepth:primitive") == "horizontal_plane"
+    assert g(floor, "envydepth:height") == -1.0
+    assert g(floor, "envydepth:layerName") == "floor"
+    assert tuple(g(floor, "envydepth:normal")) == (0.0, 1.0, 0.0)
+    assert g(floor, "envydepth:pixelCount") == 6 * W
+    assert g(floor, "envydepth:vplCount") == 6 * W
+    assert g(floor, "envydepth:missedCount") == 0
+    assert not floor.GetAttribute("envydepth:distance").HasAuthoredValue()
+    assert g(floor, "envydepth:distance") == 0.0       # fallback from the schema
+    assert g(wall, "envydepth:primitive") == "vertical_plane"
+    assert g(wall, "envydepth:layerName") == "back wall #1"
+    assert g(wall, "envydepth:distance") == 2.0
+    assert g(wall, "envydepth:maxDistance") == 9.5
+    assert tuple(g(wall, "envydepth:normal")) == (0.0, 0.0, 1.0)
+    assert g(wall, "envydepth:vplCount") == len(recon.local_layers[1].vpls)
+    assert g(wall, "envydepth:pixelCount") == len(recon.local_layers[1].vpls) + 1
+    assert g(wall, "envydepth:missedCount") == 1
+
+
+def test_extrusion_attributes(tmp_path):
+    recon = make_recon(tmp_path, wall=False)
+    doc = recon.annotations.to_dict()
+    doc["layers"].insert(1, {"name": "walls", "primitive": {"type": "extrusion",
+                                                            "reference": "floor"},
+                             "strokes": []})
+    ann = parse_annotations(doc, source=recon.annotations.source)
+    az = np.pi - 2 * np.pi * (np.arange(W) + 0.5) / W
+    walls = LayerResult(layer=ann.layers[1], selection=np.zeros((H, W), bool),
+                        local=np.zeros((H, W), bool), vpls=VPLSet.empty(), missed=0,
+                        geometry={"foot_azimuths": az.astype(np.float32),
+                                  "foot_distances": np.full(W, 2.5, np.float32)})
+    recon.annotations = ann
+    recon.layers.insert(1, walls)
+    path = write_stage(recon, tmp_path / "ext.usda")
+    stage = Usd.Stage.Open(str(path))
+    prim = stage.GetPrimAtPath("/EnvyDepth/Layers/walls")
+    assert prim.GetAttribute("envydepth:primitive").Get() == "extrusion"
+    assert prim.GetAttribute("envydepth:reference").Get() == "floor"
+    np.testing.assert_allclose(np.asarray(prim.GetAttribute("envydepth:footAzimuths").Get()),
+                               az, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(prim.GetAttribute("envydepth:footDistances").Get()), 2.5)
+    # an empty layer still has the whole layout, and no lights
+    assert prim.GetChild("Proxy").GetTypeName() == "Mesh"
+    assert prim.GetChild("VPLs").GetTypeName() == "Points"
+    assert not prim.GetChild("Lights").GetChildren()
+    contents = read_stage(path)
+    assert len(contents.layers["walls"]) == 0
+    assert contents.layer_attributes["walls"]["envydepth:reference"] == "floor"
+
+
+# --------------------------------------------------------------------------
+# round trip
+
+def test_read_stage_round_trip(written):
+    path, recon = written
+    contents = read_stage(path)
+    assert contents.stage_path == path.resolve()
+    assert contents.residual_path == (path.parent / "room_residual.exr").resolve()
+    assert contents.format == 1
+    assert contents.working_colorspace == recon.colorspace
+    # the document comes back with its probe rebased on the stage's folder ...
+    expected = recon.annotations.to_dict()
+    expected["probe"] = "../probes/room.exr"
+    assert contents.annotations.to_dict() == expected
+    # ... so it still points at the same file
+    assert contents.annotations.probe_path().resolve() == \
+        recon.annotations.probe_path().resolve()
+    assert list(contents.layers) == ["floor", "back wall #1"]
+    for lr in recon.local_layers:
+        got, want = contents.layers[lr.name], lr.vpls
+        for field in ("positions", "normals", "intensity", "radiance", "solid_angle",
+                      "distance"):
+            np.testing.assert_allclose(getattr(got, field), getattr(want, field),
+                                       rtol=1e-5, atol=1e-7, err_msg=field)
+        np.testing.assert_array_equal(got.pixels, want.pixels)
+        assert got.pixels.dtype == np.int64
+        attrs = contents.layer_attributes[lr.name]
+        assert attrs["envydepth:layerName"] == lr.name
+        assert attrs["envydepth:primitive"] == lr.layer.primitive.type
+        assert attrs["envydepth:vplCount"] == len(lr.vpls)
+    assert contents.layer_attributes["back wall #1"]["envydepth:normal"] == (0.0, 0.0, 1.0)
+    assert contents.prim_paths["back wall #1"] == "/EnvyDepth/Layers/back_wall__1"
+
+
+def test_describe_stage(written):
+    path, recon = written
+    text = describe_stage(path)
+    assert str(path.resolve()) in text
+    assert "floor [horizontal_plane, height -1 m" in text
+    assert "back wall #1 [vertical_plane, distance 2 m" in text
+    assert f"pixels {6 * W}, VPLs {6 * W}, missed 0" in text
+    assert f"room_residual.exr ({W}x{H}," in text
+    assert "lightRepresentation = spheres (16 SphereLights); variants: spheres, instanced, none" in text
+    assert "distant layers (in the residual): sky" in text
+    power = recon.local_layers[0].vpls.total_power()
+    assert f"{power[0]:.4g}" in text
+
+
+# --------------------------------------------------------------------------
+# proxy mesh
+
+def test_proxy_mesh(written):
+    path, recon = written
+    stage = Usd.Stage.Open(str(path))
+    for lr, name in zip(recon.local_layers, ("floor", "back_wall__1")):
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(f"/EnvyDepth/Layers/{name}/Proxy"))
+        counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get())
+        idx = np.asarray(mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 4)
+        pts = np.asarray(mesh.GetPointsAttr().Get(), dtype=np.float64)
+        assert np.all(counts == 4)
+        assert len(counts) == brute_force_blocks(lr.local) > 0
+        assert mesh.GetOrientationAttr().Get() == UsdGeom.Tokens.rightHanded
+        p = pts[idx]
+        normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        centre = p.mean(axis=1)
+        assert np.all(np.einsum("ij,ij->i", normal, -centre) > 0)
+        # the quads' pixels are 2x2 neighbours, seam included
+        pix = lr.vpls.pixels[idx]
+        rows, cols = pix[..., 0], pix[..., 1]
+        assert np.all(rows.max(1) - rows.min(1) == 1)
+        dc = (cols.max(1) - cols.min(1))
+        assert np.all((dc == 1) | (dc == W - 1))
+    # the wall straddles the seam: 4 rows x 6 columns, 5 column gaps of
+    # which one is across the seam, minus the 4 blocks of the hole
+    wall = recon.local_layers[1].local
+    assert brute_force_blocks(wall) == 3 * 5 - 4
+
+
+def test_proxy_faces_wraps_seam():
+    mask = np.zeros((4, 8), bool)
+    mask[1:3, 7] = True
+    mask[1:3, 0] = True
+    pixels = _mask_pixels(mask)
+    dirs = pixel_directions(4, 8)[pixels[:, 0], pixels[:, 1]]
+    quads = author.proxy_faces(pixels, dirs * 2.0, (4, 8))
+    assert quads.shape == (1, 4)
+    assert {tuple(pixels[i]) for i in quads[0]} == {(1, 7), (1, 0), (2, 7), (2, 0)}
+
+
+# --------------------------------------------------------------------------
+# renderer-facing lights
+
+def _sphere_irradiance(stage, lights_path, variant):
+    prim = stage.GetPrimAtPath(lights_path)
+    vset = prim.GetVariantSets().GetVariantSet("lightRepresentation")
+    vset.SetVariantSelection(variant)
+    total = np.zeros(3)
+    count = 0
+    if variant == "instanced":
+        inst = UsdGeom.PointInstancer(prim.GetChild("Instancer"))
+        protos = inst.GetPrototypesRel().GetTargets()
+        positions = np.asarray(inst.GetPositionsAttr().Get(), dtype=np.float64)
+        for i, pi in enumerate(inst.GetProtoIndicesAttr().Get()):
+            light = UsdLux.SphereLight(stage.GetPrimAtPath(protos[pi]))
+            total += _one_sphere(light, positions[i])
+            count += 1
+    else:
+        for child in Usd.PrimRange(prim):
+            if child.IsA(UsdLux.SphereLight):
+                light = UsdLux.SphereLight(child)
+                pos = np.asarray(UsdGeom.Xformable(child).ComputeLocalToWorldTransform(
+                    Usd.TimeCode.Default()).ExtractTranslation())
+                total += _one_sphere(light, pos)
+                count += 1
+    return total, count
+
+
+def _one_sphere(light, position):
+    # unnormalized sphere: radiance L = intensity * color, radiant intensity
+    # pi r^2 L, irradiance at the origin pi r^2 L / d^2
+    assert light.GetNormalizeAttr().Get() is False
+    assert light.GetTreatAsPointAttr().Get() is True
+    r = light.GetRadiusAttr().Get()
+    d = np.linalg.norm(position)
+    assert r < d
+    L = light.GetIntensityAttr().Get() * np.asarray(light.GetColorAttr().Get(), dtype=np.float64)
+    assert np.isclose(np.max(light.GetColorAttr().Get()), 1.0)
+    return np.pi * r * r * L / d ** 2
+
+
+def test_lights_variants(written):
+    path, recon = written
+    stage = Usd.Stage.Open(str(path))
+    for lr, name in zip(recon.local_layers, ("floor", "back_wall__1")):
+        lights = f"/EnvyDepth/Layers/{name}/Lights"
+        vset = stage.GetPrimAtPath(lights).GetVariantSets().GetVariantSet("lightRepresentation")
+        assert vset.GetVariantSelection() == "spheres"
+        assert set(vset.GetVariantNames()) == {"spheres", "instanced", "none"}
+        want = vpl_irradiance_at_origin(lr.vpls)
+        got, n = _sphere_irradiance(stage, lights, "spheres")
+        assert 1 <= n <= 16
+        np.testing.assert_allclose(got, want, rtol=1e-4)
+        got, n_inst = _sphere_irradiance(stage, lights, "instanced")
+        assert n_inst == n
+        np.testing.assert_allclose(got, want, rtol=1e-4)
+        _, n_none = _sphere_irradiance(stage, lights, "none")
+        assert n_none == 0
+        assert not stage.GetPrimAtPath(lights).GetChildren()
+    # the floor has 192 VPLs, so it gets the full budget of 16 clusters
+    assert _sphere_irradiance(stage, "/EnvyDepth/Layers/floor/Lights", "spheres")[1] == 16
+
+
+def test_clustering_is_deterministic():
+    rng = np.random.default_rng(7)
+    pts = rng.normal(size=(5000, 3))
+    a = author.cluster_vpls(pts)
+    b = author.cluster_vpls(pts.copy())
+    np.testing.assert_array_equal(a, b)
+    assert a.max() + 1 == 16 and set(np.unique(a)) == set(range(16))
+    assert list(author.cluster_vpls(np.ones((3, 3)))) == [0, 0, 0]
+    assert len(author.cluster_vpls(np.zeros((0, 3)))) == 0
+
+
+# --------------------------------------------------------------------------
+# errors and atomicity
+
+@pytest.mark.parametrize("name", ["room.usdz", "room.exr", "room", "room.USDA.txt"])
+def test_bad_extension(tmp_path, recon, name):
+    with pytest.raises(InputError) as e:
+        write_stage(recon, tmp_path / name)
+    ext = Path(name).suffix
+    assert (repr(ext) if ext else "no extension") in str(e.value)
+    assert not list(tmp_path.glob("room*"))
+
+
+def test_usd_extension_writes_crate(tmp_path, recon):
+    path = write_stage(recon, tmp_path / "room.usd")
+    assert path.read_bytes()[:8] == b"PXR-USDC"
+    assert (tmp_path / "room_residual.exr").is_file()
+
+
+def test_missing_folder(tmp_path, recon):
+    with pytest.raises(InputError) as e:
+        write_stage(recon, tmp_path / "nope" / "room.usda")
+    assert "does not exist" in str(e.value)
+
+
+def test_failed_write_leaves_previous_files(tmp_path, recon, monkeypatch):
+    path = write_stage(recon, tmp_path / "room.usdc")
+    residual = tmp_path / "room_residual.exr"
+    before = path.read_bytes(), residual.read_bytes()
+    seen = []
+
+    def broken_export(layer, tmp, fmt, final):
+        # both temporary files exist by now; write half a stage, then fail
+        seen.extend(sorted(p.name for p in tmp_path.iterdir() if ".tmp" in p.name))
+        tmp.write_bytes(b"PXR-USDC half a stage")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(author, "_export_layer", broken_export)
+    other = make_recon(tmp_path, seed=99)
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_stage(other, path)
+    assert len(seen) == 2                     # the residual's and the stage's temps
+    assert (path.read_bytes(), residual.read_bytes()) == before
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == \
+        ["room.usdc", "room_residual.exr"]
+
+
+@pytest.mark.parametrize("content, why", [
+    (None, "not found"),
+    (b"this is not usd", "not a USD file"),
+    (b"#usda 1.0\ndef Xform \"Other\" {}\n", "not an EnvyDepth stage"),
+    (b"#usda 1.0\n(\n customLayerData = {string \"envydepth:annotations\" = \"{}\"}\n)\n"
+     b"def Xform \"Other\" {}\n", "not an EnvyDepth stage"),
+    (b"#usda 1.0\ndef Xform \"EnvyDepth\" {}\n", "not an EnvyDepth stage"),
+])
+def test_read_errors(tmp_path, content, why):
+    path = tmp_path / "x.usda"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(InputError) as e:
+        read_stage(path)
+    assert why in str(e.value)
+    assert str(path) in str(e.value)
+
+
+def test_read_errors_other_files(tmp_path):
+    p = tmp_path / "notes.json"
+    p.write_text("{}")
+    with pytest.raises(InputError, match="not a USD file"):
+        read_stage(p)
+    with pytest.raises(InputError, match="not a file"):
+        read_stage(tmp_path)
+
+
+# --------------------------------------------------------------------------
+# validation
+
+def test_usd_validation(written):
+    # UsdUtils.ComplianceChecker is gone from usd-core 26.11; its rules moved
+    # to the UsdValidation framework (stage metadata, encapsulation, schema
+    # types, composition errors, missing references, usdz packaging, ...),
+    # which is run here with every registered validator. None is excluded:
+    # the usdz-package validators also pass on a plain .usda/.usdc, as they
+    # only report problems inside packages.
+    path, _ = written
+    stage = Usd.Stage.Open(str(path))
+    registry = UsdValidation.ValidationRegistry()
+    validators = registry.GetOrLoadAllValidators()
+    names = {v.GetMetadata().name for v in validators}
+    assert {"usdValidation:StageMetadataChecker", "usdGeomValidators:StageMetadataChecker",
+            "usdUtilsValidators:MissingReferenceValidator",
+            "usdLuxValidators:EncapsulationRulesValidator",
+            "usdGeomValidators:EncapsulationChecker"} <= names
+    errors = UsdValidation.ValidationContext(validators).Validate(stage)
+    report = [f"{e.GetValidator().GetMetadata().name}: {e.GetMessage()}"
+              for e in errors if not e.HasNoError()]
+    assert report == []
+
+
+def test_reread_after_overwrite_with_stage_open(tmp_path):
+    path = tmp_path / "room.usda"
+    write_stage(make_recon(tmp_path, seed=1), path)
+    held = Usd.Stage.Open(str(path))          # e.g. a viewer still has it open
+    second = make_recon(tmp_path, seed=2)
+    write_stage(second, path)
+    got = read_stage(path).layers["floor"]
+    np.testing.assert_allclose(got.intensity, second.local_layers[0].vpls.intensity, rtol=1e-5)
+    assert held.GetPrimAtPath("/EnvyDepth/Layers/floor")
+
+
+def test_writes_the_same_file_without_schema_registry(tmp_path, recon):
+    # If a stage was made before envydepth_usd.usd was imported, the schema
+    # registry lacks the plugin: writing warns but produces the same file.
+    ref = write_stage(recon, tmp_path / "ref.usda")
+    recon_path = tmp_path / "recon.pkl"
+    recon_path.write_bytes(pickle.dumps(recon))
+    code = (
+        "import pickle, sys, warnings\n"
+        "from pxr import Usd, UsdGeom\n"
+        "UsdGeom.Xform.Define(Usd.Stage.CreateInMemory(), '/A')\n"  # builds the registry
+        "assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('CollectionAPI')\n"
+        "import envydepth_usd.usd as u\n"
+        "assert not u.register_schema()\n"
+        "r = pickle.loads(open(sys.argv[1], 'rb').read())\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    u.write_stage(r, sys.argv[2])\n"
+        "assert any('not registered' in str(x.message) for x in w), w\n"
+        "c = u.read_stage(sys.argv[2])\n"
+        "assert list(c.layers) == ['floor', 'back wall #1']\n")
+    out = tmp_path / "ref2.usda"
+    subprocess.run([sys.executable, "-c", code, str(recon_path), str(out)], cwd=REPO_ROOT,
+                   check=True, capture_output=True, text=True)
+    body = lambda p: p.read_text().replace("ref2_residual", "ref_residual")  # noqa: E731
+    assert body(out) == body(ref)
+
+
+# --------------------------------------------------------------------------
+# progress and speed
+
+def test_progress_is_reported(tmp_path, recon):
+    calls = []
+    write_stage(recon, tmp_path / "p.usda", progress=lambda f, m: calls.append((f, m)))
+    fractions = [f for f, _ in calls]
+    assert fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert fractions == sorted(fractions)
+    assert all(isinstance(m, str) and m for _, m in calls)
+
+
+def test_fully_local_1024x512_is_fast(tmp_path):
+    # ~500k VPLs on one floor-and-ceiling pair: the stage must stay quick to
+    # write (the brief's budget is ~3 s; asserted with headroom for slow CI).
+    h, w = 512, 1024
+    rng = np.random.default_rng(0)
+    radiance = rng.uniform(0.1, 2.0, size=(h, w, 3)).astype(np.float32)
+    doc = {"format": "envydepth-annotations", "version": 1, "probe": "p.exr",
+           "layers": [{"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 2.0}},
+                      {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5}}]}
+    ann = parse_annotations(doc, source=tmp_path / "a.json")
+    top = np.zeros((h, w), bool)
+    top[: h // 2] = True
+    layers = []
+    for lay, mask, n, pt in ((ann.layers[0], top, (0, -1.0, 0), (0, 2.0, 0)),
+                             (ann.layers[1], ~top, (0, 1.0, 0), (0, -1.5, 0))):
+        layers.append(LayerResult(layer=lay, selection=mask, local=mask,
+                                  vpls=_vpls_on_plane(radiance, _mask_pixels(mask), n, pt)))
+    recon = Reconstruction(annotations=ann, radiance=radiance,
+                           residual=np.zeros_like(radiance),
+                           owner=np.where(top, 0, 1), layers=layers)
+    assert recon.vpl_count() == h * w
+    t0 = time.perf_counter()
+    write_stage(recon, tmp_path / "big.usdc")
+    elapsed = time.perf_counter() - t0
+    print(f"1024x512 fully local: {elapsed:.2f} s")
+    assert elapsed < 6.0
+    contents = read_stage(tmp_path / "big.usdc")
+    assert sum(len(v) for v in contents.layers.values()) == h * w
