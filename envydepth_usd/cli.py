@@ -97,7 +97,7 @@ def cmd_demo(args, progress) -> int:
     folder = Path(args.output)
     folder.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    stage = folder / f"{args.sample}.usda"
+    stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
     recon = _run_extract(sample, stage, args.selection, progress)
     pics = write_pictures(recon, folder, args.sample)
     print(summary_line(recon, time.perf_counter() - t0))

@@ -179,3 +179,70 @@ def outdoor_scene(ground_y=-1.7) -> Room:
     """Ground plane under an open sky (no walls, no ceiling)."""
     return Room(floor_y=ground_y, ceiling_y=None, wall_xz=np.zeros((0, 2)),
                 floor_rgb=(0.2, 0.18, 0.15))
+
+
+def _line(v, u0=0.02, u1=0.98, n=9):
+    return [[round(float(u), 4), round(float(v), 4)] for u in np.linspace(u0, u1, n)]
+
+
+def room_annotation(room: Room, probe: str = "room.exr", window_distance: float | None = None) -> dict:
+    """An annotation document (format 1) a user would paint on
+    :func:`box_room`'s or :func:`polygon_room`'s probe: floor and ceiling as
+    horizontal planes at their true heights, the walls extruded from the
+    floor, and (for a box room) the window as a vertical plane and the lamp
+    as a patch of the ceiling plane. Strokes are placed from the known
+    geometry, like an artist's rough strokes: bands through each region's
+    middle, and exclude bands on its neighbours."""
+    from .latlong import direction_to_uv
+
+    def v_of(y, rho):
+        return float(0.5 - np.degrees(np.arctan2(y, rho)) / 180.0)
+
+    layers = []
+    if room.windows and window_distance is not None:
+        win = room.windows[0]
+        a, b, _, _ = room._walls()
+        p = a[win.wall] + win.centre * (b[win.wall] - a[win.wall])
+        u, v = direction_to_uv(np.array([p[0], 0.5 * (win.bottom + win.top), p[1]]))
+        layers.append({"name": "window", "primitive": {"type": "vertical_plane", "distance": window_distance},
+                       "strokes": [{"mode": "include", "radius_deg": 2.0,
+                                    "points": [[round(float(u) - 0.01, 4), round(float(v), 4)],
+                                               [round(float(u) + 0.01, 4), round(float(v), 4)]]}]})
+    if room.lamp is not None:
+        lx, lz, _, _ = room.lamp
+        u, v = direction_to_uv(np.array([lx, room.ceiling_y, lz]))
+        layers.append({"name": "lamp", "primitive": {"type": "horizontal_plane", "height": room.ceiling_y},
+                       "strokes": [{"mode": "include", "radius_deg": 1.0,
+                                    "points": [[round(float(u), 4), round(float(v), 4)]]}]})
+    floor_v, ceil_v, wall_v = 0.85, 0.15, 0.5
+    layers.append({"name": "floor", "primitive": {"type": "horizontal_plane", "height": room.floor_y},
+                   "strokes": [{"mode": "include", "radius_deg": 3.0, "points": _line(floor_v)},
+                               {"mode": "exclude", "radius_deg": 3.0, "points": _line(wall_v)}]})
+    if room.ceiling_y is not None:
+        strokes = [{"mode": "include", "radius_deg": 3.0, "points": _line(ceil_v)},
+                   {"mode": "exclude", "radius_deg": 3.0, "points": _line(wall_v)}]
+        if room.windows:
+            # The strip of wall above the window is walled off from the
+            # exclude band by the window itself: exclude it explicitly.
+            strokes.append({"mode": "exclude", "radius_deg": 1.0, "points": _line(0.39, 0.465, 0.535, 5)})
+        layers.append({"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": room.ceiling_y},
+                       "strokes": strokes})
+    if len(room.wall_xz):
+        wall_strokes = [{"mode": "include", "radius_deg": 3.0, "points": _line(wall_v, 0.02, 0.98, 17)}]
+        if room.windows:
+            # Around the window, not across it: above and below, and the sides.
+            wall_strokes = [{"mode": "include", "radius_deg": 3.0, "points": _line(wall_v, 0.02, 0.43, 7)},
+                            {"mode": "include", "radius_deg": 3.0, "points": _line(wall_v, 0.57, 0.98, 7)},
+                            {"mode": "include", "radius_deg": 1.0, "points": _line(0.39, 0.465, 0.535, 5)},
+                            {"mode": "include", "radius_deg": 1.5, "points": _line(0.60, 0.40, 0.60, 7)}]
+        wall_strokes += [{"mode": "exclude", "radius_deg": 3.0, "points": _line(floor_v)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": _line(ceil_v)}]
+        layers.append({"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
+                       "strokes": wall_strokes})
+    else:
+        layers.append({"name": "sky", "primitive": {"type": "distant"},
+                       "strokes": [{"mode": "include", "radius_deg": 3.0, "points": _line(0.2)}]})
+    return {"format": "envydepth-annotations", "version": 1, "probe": probe,
+            "probe_colorspace": None,
+            "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},
+            "layers": layers}

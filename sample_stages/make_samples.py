@@ -17,8 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from envydepth_usd.imagefile import write_exr
-from envydepth_usd.latlong import direction_to_uv
-from envydepth_usd.synthetic import box_room
+from envydepth_usd.synthetic import box_room, room_annotation
 
 HERE = Path(__file__).resolve().parent
 
@@ -31,32 +30,7 @@ def room():
     r = box_room()
     rad, _, _ = r.render(512, 1024, supersample=2)
     write_exr(HERE / "room" / "room.exr", rad)
-    lx, lz, _, _ = r.lamp
-    lu, lv = direction_to_uv(np.array([lx, r.ceiling_y, lz]))
-    doc = {
-        "format": "envydepth-annotations", "version": 1,
-        "probe": "room.exr", "probe_colorspace": None,
-        "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},
-        "layers": [
-            {"name": "window", "primitive": {"type": "vertical_plane", "distance": 3.0},
-             "strokes": [{"mode": "include", "radius_deg": 2.0,
-                          "points": [[0.49, 0.47], [0.51, 0.47]]}]},
-            {"name": "lamp", "primitive": {"type": "horizontal_plane", "height": 1.3},
-             "strokes": [{"mode": "include", "radius_deg": 1.0,
-                          "points": [[round(float(lu), 4), round(float(lv), 4)]]}]},
-            {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5},
-             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.85)},
-                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.5)}]},
-            {"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 1.3},
-             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.15)},
-                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.5)}]},
-            {"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
-             "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.5, 0.02, 0.44, 5)},
-                         {"mode": "include", "radius_deg": 3.0, "points": line(0.5, 0.56, 0.98, 5)},
-                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.85)},
-                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.15)}]},
-        ],
-    }
+    doc = room_annotation(r, probe="room.exr", window_distance=3.0)
     (HERE / "room" / "room.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
