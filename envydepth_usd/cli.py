@@ -60,6 +60,13 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None):
         raise InputError(f"output must end in .usda, .usdc or .usd, found {output.suffix or 'no extension'!r}",
                          str(output))
     check_output_dir(output)
+    # An existing folder in the way would only fail at the final rename, as an
+    # internal error, after the whole extraction (and, for the residual, after
+    # the stage was already replaced): refuse it up front.
+    for target in (output, usd.author.residual_path_for(output)):
+        if target.exists() and not target.is_file():
+            raise InputError("is a folder (or another non-file) in the way of the output; "
+                             "remove it or choose another output path", str(target))
     ann = load_annotations(annotations_path)
     recon = extract(ann, engine=engine, progress=progress, work_height=work_height)
     t0 = time.perf_counter()

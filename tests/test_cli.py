@@ -1,0 +1,503 @@
+"""The ``envydepth`` command line: exit codes, messages, untouched outputs.
+
+Every bad input must exit 2 with ONE ``error: ...`` line on stderr naming the
+file, field and value, without a traceback, and must leave a stage written
+earlier (and its residual EXR) byte-identical. Runs on a small synthetic probe
+(64x128) so the whole file stays fast.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from envydepth_usd import cli
+from envydepth_usd.cli import main
+from envydepth_usd.imagefile import read_image, write_exr
+from envydepth_usd.synthetic import box_room, room_annotation
+
+H, W = 64, 128
+STAGE = "out.usda"
+RESIDUAL = "out_residual.exr"
+
+#: ``name: N px (M VPLs...)`` in the summary line.
+LAYER_RE = re.compile(r"(?:^|; )([A-Za-z0-9_]+): (\d+) px \((?:(\d+) VPLs|distant)")
+
+
+def _run(argv):
+    """main(argv) with stdout/stderr captured without capsys (for fixtures
+    of module scope)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(argv)
+    return rc, out.getvalue(), err.getvalue()
+
+
+def _write_doc(path: Path, doc) -> Path:
+    path.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def room():
+    return box_room()
+
+
+@pytest.fixture(scope="module")
+def radiance(room):
+    return room.render(H, W)[0]
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory, room, radiance):
+    """A folder with probe.exr, ann.json and a good stage written by the CLI."""
+    d = tmp_path_factory.mktemp("good")
+    write_exr(d / "probe.exr", radiance)
+    doc = room_annotation(room, probe="probe.exr", window_distance=3.0)
+    _write_doc(d / "ann.json", doc)
+    rc, out, err = _run(["-q", "extract", str(d / "ann.json"), "-o", str(d / STAGE)])
+    assert rc == 0, err
+    assert (d / STAGE).is_file() and (d / RESIDUAL).is_file()
+    return {"dir": d, "doc": doc, "stdout": out}
+
+
+class Workspace:
+    """A private copy of the good folder; remembers the stage's bytes."""
+
+    def __init__(self, src: Path, dst: Path, doc: dict):
+        shutil.copytree(src, dst)
+        self.dir = dst
+        self.doc = copy.deepcopy(doc)
+        self.stage = dst / STAGE
+        self.residual = dst / RESIDUAL
+        self.ann = dst / "ann.json"
+        self.probe = dst / "probe.exr"
+        self._before = None
+
+    def snapshot(self):
+        """Call after setting up the bad input, just before the run."""
+        self._before = (self.stage.read_bytes(), self.residual.read_bytes(),
+                        sorted(p.name for p in self.dir.iterdir()))
+
+    def assert_untouched(self):
+        stage, residual, names = self._before
+        assert self.stage.read_bytes() == stage, "the good stage was changed"
+        assert self.residual.read_bytes() == residual, "the good residual EXR was changed"
+        now = sorted(p.name for p in self.dir.iterdir())
+        assert now == names, f"files appeared or vanished: {set(now) ^ set(names)}"
+
+    def write_doc(self, doc=None) -> Path:
+        return _write_doc(self.ann, self.doc if doc is None else doc)
+
+    def extract_argv(self, ann=None, output=None, quiet=False):
+        argv = ["-q"] if quiet else []
+        return argv + ["extract", str(ann or self.ann), "-o", str(output or self.stage)]
+
+
+@pytest.fixture
+def ws(good, tmp_path):
+    return Workspace(good["dir"], tmp_path / "ws", good["doc"])
+
+
+def assert_bad_input(capsys, ws, argv, *needles):
+    """Run main(argv); expect exit 2, one 'error:' line naming every needle,
+    no traceback, nothing on stdout, and the good stage untouched."""
+    ws.snapshot()
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == 2, f"exit {rc}; stderr:\n{err}"
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, f"expected one line on stderr, got:\n{err}"
+    line = lines[0]
+    assert line.startswith("error: "), line
+    for n in needles:
+        assert n in line, f"{n!r} not in {line!r}"
+    assert out == ""
+    ws.assert_untouched()
+    return line
+
+
+# --------------------------------------------------------------------------
+# the probe
+
+def test_missing_probe(capsys, ws):
+    ws.doc["probe"] = "nowhere/missing.exr"
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(), "missing.exr", "not found")
+
+
+def test_corrupt_probe(capsys, ws):
+    ws.probe.write_bytes(np.random.default_rng(1).integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe))
+
+
+def test_truncated_probe(capsys, ws):
+    data = ws.probe.read_bytes()
+    ws.probe.write_bytes(data[: len(data) // 3])
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe))
+
+
+def test_probe_not_2_to_1(capsys, ws):
+    write_exr(ws.probe, np.full((70, 100, 3), 0.5, dtype=np.float32))
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), "100x70", "2:1")
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
+def test_non_finite_pixel(capsys, ws, radiance, value):
+    bad = radiance.copy()
+    bad[3, 5, 1] = value
+    write_exr(ws.probe, bad)
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), "NaN or infinite",
+                     "1 pixel(s)", "row 3", "column 5")
+
+
+def test_negative_pixels_are_clamped_with_a_warning(capsys, ws, radiance):
+    bad = radiance.copy()
+    bad[10:12, 20:24] = -5.0
+    write_exr(ws.probe, bad)
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    assert any("negative" in l and "clamped" in l and str(ws.probe) in l and "8 pixel" in l
+               for l in warn), err
+    assert "error:" not in err
+    assert len(out.splitlines()) == 1 and "VPLs" in out
+    residual, _ = read_image(ws.residual)
+    assert residual.shape[:2] == (H, W)
+    assert residual.min() >= 0.0
+
+
+# --------------------------------------------------------------------------
+# the annotation document
+
+def test_annotation_file_missing(capsys, ws):
+    missing = ws.dir / "missing.json"
+    assert_bad_input(capsys, ws, ws.extract_argv(ann=missing), str(missing), "not found")
+
+
+def test_annotation_invalid_json(capsys, ws):
+    ws.ann.write_text('{"format": "envydepth-annotations",\n  "version": 1,,\n}', encoding="utf-8")
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), "not valid JSON", "line 2")
+
+
+def test_annotation_not_utf8(capsys, ws):
+    ws.ann.write_bytes(b"\xff\xfe\x00garbage")
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann))
+
+
+def test_annotation_top_level_not_object(capsys, ws):
+    ws.write_doc([1, 2, 3])
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), "list")
+
+
+def _set(doc, path, value):
+    obj = doc
+    for k in path[:-1]:
+        obj = obj[k]
+    obj[path[-1]] = value
+
+
+# (id, edit path, new value, needles in the message)
+DOC_CASES = [
+    ("unknown-format", ["format"], "blender-scene", ["format", "'blender-scene'"]),
+    ("version-2", ["version"], 2, ["version", "found 2"]),
+    ("version-string", ["version"], "1", ["version", "'1'"]),
+    ("duplicate-name", ["layers", 1, "name"], "window",
+     ["layers[1].name", "duplicate", "'window'", "layers[0]"]),
+    ("empty-name", ["layers", 1, "name"], "", ["layers[1].name", "''"]),
+    ("blank-name", ["layers", 1, "name"], "   ", ["layers[1].name", "'   '"]),
+    ("unknown-primitive", ["layers", 0, "primitive"], {"type": "sphere", "radius": 2.0},
+     ["layers[0].primitive.type", "'sphere'"]),
+    ("zero-height", ["layers", 1, "primitive", "height"], 0,
+     ["layers[1].primitive.height", "found 0"]),
+    ("height-not-a-number", ["layers", 1, "primitive", "height"], "high",
+     ["layers[1].primitive.height", "'high'"]),
+    ("zero-distance", ["layers", 0, "primitive", "distance"], 0,
+     ["layers[0].primitive.distance", "found 0"]),
+    ("negative-distance", ["layers", 0, "primitive", "distance"], -3.0,
+     ["layers[0].primitive.distance", "-3.0"]),
+    ("missing-distance", ["layers", 0, "primitive"], {"type": "vertical_plane"},
+     ["layers[0].primitive.distance", "missing"]),
+    ("reference-missing", ["layers", 4, "primitive", "reference"], "ground",
+     ["layers[4].primitive.reference", "'ground'"]),
+    ("reference-not-horizontal", ["layers", 4, "primitive", "reference"], "window",
+     ["layers[4].primitive.reference", "'window'", "vertical_plane"]),
+    ("reference-self", ["layers", 4, "primitive", "reference"], "walls",
+     ["layers[4].primitive.reference", "'walls'", "itself"]),
+    ("u-out-of-range", ["layers", 2, "strokes", 0, "points", 1, 0], 1.25,
+     ["layers[2].strokes[0].points[1][0]", "1.25"]),
+    ("u-equals-1", ["layers", 2, "strokes", 0, "points", 1, 0], 1.0,
+     ["layers[2].strokes[0].points[1][0]", "1.0"]),
+    ("v-out-of-range", ["layers", 2, "strokes", 0, "points", 0, 1], -0.1,
+     ["layers[2].strokes[0].points[0][1]", "-0.1"]),
+    ("no-points", ["layers", 2, "strokes", 1, "points"], [],
+     ["layers[2].strokes[1].points", "[]"]),
+    ("bad-mode", ["layers", 2, "strokes", 1, "mode"], "erase",
+     ["layers[2].strokes[1].mode", "'erase'"]),
+    ("zero-radius", ["layers", 2, "strokes", 1, "radius_deg"], 0,
+     ["layers[2].strokes[1].radius_deg", "found 0"]),
+    ("bad-sigma", ["selection", "sigma_r"], -1, ["selection.sigma_r", "-1"]),
+]
+
+
+@pytest.mark.parametrize("path, value, needles", [c[1:] for c in DOC_CASES],
+                         ids=[c[0] for c in DOC_CASES])
+def test_annotation_field_errors(capsys, ws, path, value, needles):
+    # Layer order of room_annotation: window, lamp, floor, ceiling, walls.
+    assert [l["name"] for l in ws.doc["layers"]] == ["window", "lamp", "floor", "ceiling", "walls"]
+    _set(ws.doc, path, value)
+    ws.write_doc()
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), *needles)
+    assert "(please report" not in line
+
+
+def test_extrusion_reference_later_in_the_list(capsys, ws):
+    layers = ws.doc["layers"]
+    walls = layers.pop(4)
+    layers.insert(2, walls)            # walls now before floor
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann),
+                     "layers[2].primitive.reference", "'floor'", "later", "layers[3]")
+
+
+def test_extrusion_never_touches_its_reference(capsys, ws):
+    # The lamp layer is a horizontal_plane holding only the lamp disk, in the
+    # middle of the ceiling: the walls never touch it in the image.
+    ws.doc["layers"][4]["primitive"]["reference"] = "lamp"
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(quiet=True), "'walls'", "never touches")
+    # Without -q the progress lines come first, but still exactly one error
+    # line, and it is the last one.
+    rc = main(ws.extract_argv())
+    _, err = capsys.readouterr()
+    assert rc == 2 and "Traceback" not in err
+    lines = err.splitlines()
+    assert lines[-1].startswith("error: ") and "never touches" in lines[-1]
+    assert sum(l.startswith("error:") for l in lines) == 1
+    ws.assert_untouched()
+
+
+def test_empty_selections_warn_and_succeed(capsys, ws):
+    ws.doc["layers"] += [
+        {"name": "rug", "primitive": {"type": "horizontal_plane", "height": -1.5}, "strokes": []},
+        {"name": "shade", "primitive": {"type": "vertical_plane", "distance": 2.0},
+         "strokes": [{"mode": "exclude", "radius_deg": 3.0, "points": [[0.5, 0.5], [0.6, 0.5]]}]},
+    ]
+    ws.write_doc()
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err and "error:" not in err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    for name in ("rug", "shade"):
+        assert any(f"'{name}'" in l and "empty" in l for l in warn), (name, err)
+    assert "rug: 0 px" in out and "shade: 0 px" in out
+
+
+# --------------------------------------------------------------------------
+# the output path
+
+def test_output_folder_missing(capsys, ws):
+    target = ws.dir / "no_such_folder" / "out.usda"
+    line = assert_bad_input(capsys, ws, ws.extract_argv(output=target),
+                            str(ws.dir / "no_such_folder"), "does not exist")
+    assert not target.parent.exists()
+    assert line
+
+
+@pytest.mark.parametrize("name", ["out.abc", "out", "out.usdz"])
+def test_output_bad_extension(capsys, ws, name):
+    target = ws.dir / name
+    found = repr(target.suffix) if target.suffix else "no extension"
+    assert_bad_input(capsys, ws, ws.extract_argv(output=target), str(target), found, ".usda")
+    assert not target.exists()
+
+
+def test_output_is_a_folder(capsys, ws):
+    target = ws.dir / "folder.usda"
+    target.mkdir()
+    assert_bad_input(capsys, ws, ws.extract_argv(output=target), str(target), "folder")
+    assert target.is_dir()
+
+
+def test_residual_path_is_a_folder(capsys, ws):
+    # out_residual.exr in the way: the good out.usda must not be replaced by a
+    # stage whose residual could not be written.
+    ws.residual.unlink()
+    ws.residual.mkdir()
+    ws.doc["layers"][0]["primitive"]["distance"] = 2.5     # a rewrite would differ
+    ws.write_doc()
+    ws.snapshot_stage = ws.stage.read_bytes()
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 2, err
+    assert "Traceback" not in err and len(err.splitlines()) == 1
+    assert err.startswith("error: ") and str(ws.residual) in err
+    assert ws.stage.read_bytes() == ws.snapshot_stage
+    assert ws.residual.is_dir()
+
+
+# --------------------------------------------------------------------------
+# success
+
+def test_extract_success(capsys, ws):
+    from envydepth_usd.usd import read_stage
+
+    ws.stage.unlink()
+    ws.residual.unlink()
+    rc = main(ws.extract_argv())
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err and "error:" not in err and "warning:" not in err
+    lines = out.splitlines()
+    assert len(lines) == 1, out
+    summary = lines[0]
+    names = [l["name"] for l in ws.doc["layers"]]
+    for name in names:
+        assert f"{name}: " in summary
+    assert "VPLs" in summary and "total power" in summary
+    assert re.search(r"\| \d+\.\d\d s$", summary), summary
+
+    assert ws.stage.is_file() and ws.residual.is_file()
+    contents = read_stage(ws.stage)
+    assert [l.name for l in contents.annotations.layers] == names
+    assert [l.to_dict() for l in contents.annotations.layers] == ws.doc["layers"]
+    assert contents.residual_path == ws.residual.resolve()
+
+    counts = {m.group(1): int(m.group(3)) for m in LAYER_RE.finditer(summary) if m.group(3)}
+    assert set(counts) == set(names)           # every layer here is local
+    assert {k: len(v) for k, v in contents.layers.items()} == counts
+    total = int(re.search(r"\| (\d+) VPLs, total power", summary).group(1))
+    assert total == sum(counts.values())
+
+
+def test_info(capsys, good):
+    rc = main(["info", str(good["dir"] / STAGE)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    for lay in good["doc"]["layers"]:
+        assert lay["name"] in out
+    assert "VPLs" in out and RESIDUAL in out
+
+
+def test_info_missing_stage(capsys, tmp_path):
+    missing = tmp_path / "nothing.usda"
+    rc = main(["info", str(missing)])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == "" and "Traceback" not in err
+    assert err.splitlines() == [err.strip()] and err.startswith("error: ")
+    assert str(missing) in err and "not found" in err
+
+
+def test_info_not_a_stage(capsys, good):
+    rc = main(["info", str(good["dir"] / "ann.json")])
+    _, err = capsys.readouterr()
+    assert rc == 2 and "Traceback" not in err
+    assert len(err.splitlines()) == 1 and err.startswith("error: ")
+    assert "ann.json" in err
+
+
+def test_extract_exact_selection_small_probe(capsys, tmp_path, room):
+    write_exr(tmp_path / "small.exr", room.render(32, 64)[0])
+    _write_doc(tmp_path / "small.json", room_annotation(room, probe="small.exr", window_distance=3.0))
+    out_stage = tmp_path / "small.usdc"
+    rc = main(["-q", "extract", str(tmp_path / "small.json"), "-o", str(out_stage),
+               "--selection", "exact"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err and "error:" not in err
+    assert len(out.splitlines()) == 1 and "VPLs" in out
+    assert out_stage.is_file() and (tmp_path / "small_residual.exr").is_file()
+
+
+def test_unknown_selection_engine_is_a_usage_error(capsys, ws):
+    with pytest.raises(SystemExit) as exc:
+        main(["extract", str(ws.ann), "-o", str(ws.stage), "--selection", "slow"])
+    assert exc.value.code == 2
+    _, err = capsys.readouterr()
+    assert "slow" in err and "Traceback" not in err
+
+
+def test_demo(capsys, tmp_path):
+    import OpenImageIO as oiio
+
+    folder = tmp_path / "demo"
+    rc = main(["-q", "demo", "-o", str(folder)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err and "error:" not in err
+    files = ["room.usdc", "room_residual.exr", "room_selections.png", "room_distance.png"]
+    for name in files:
+        assert (folder / name).is_file(), name
+        assert name in out
+    for name in files[2:]:
+        inp = oiio.ImageInput.open(str(folder / name))
+        assert inp is not None, oiio.geterror()
+        spec = inp.spec()
+        inp.close()
+        assert (spec.width, spec.height) == (1024, 512), name
+        assert spec.nchannels in (3, 4)
+
+
+# --------------------------------------------------------------------------
+# internal errors
+
+def test_internal_error_exits_1(capsys, ws, monkeypatch):
+    import envydepth_usd.pipeline as pipeline
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("kaboom in extract")
+
+    monkeypatch.setattr(pipeline, "extract", boom)
+    ws.snapshot()
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert out == ""
+    last = err.splitlines()[-1]
+    assert "internal error" in last and "RuntimeError" in last and "kaboom in extract" in last
+    assert "error: " not in err.replace("internal error: ", "")   # not dressed up as bad input
+    ws.assert_untouched()
+
+
+# --------------------------------------------------------------------------
+# the installed console script
+
+def test_console_script(ws):
+    exe = Path(sys.executable).with_name("envydepth")
+    if not exe.is_file():
+        exe = Path(cli.REPO_ROOT) / ".venv" / "bin" / "envydepth"
+    if not exe.is_file():
+        pytest.skip("the envydepth console script is not installed")
+    # Bad input: exit status 2, one line.
+    ws.doc["layers"][1]["primitive"]["height"] = 0
+    ws.write_doc()
+    ws.snapshot()
+    p = subprocess.run([str(exe), "extract", str(ws.ann), "-o", str(ws.stage)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stdout == ""
+    assert p.stderr.splitlines() == [p.stderr.strip()]
+    assert p.stderr.startswith("error: ") and "layers[1].primitive.height" in p.stderr
+    ws.assert_untouched()
+    # Good input: exit status 0, the summary on stdout, progress on stderr.
+    ws.doc["layers"][1]["primitive"]["height"] = 1.3
+    ws.write_doc()
+    p = subprocess.run([str(exe), "extract", str(ws.ann), "-o", str(ws.stage)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert len(p.stdout.splitlines()) == 1 and "VPLs" in p.stdout
+    assert "Traceback" not in p.stderr and "error:" not in p.stderr
