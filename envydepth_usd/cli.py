@@ -57,8 +57,8 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None):
 
     output = Path(output)
     if output.suffix.lower() not in (".usda", ".usdc", ".usd"):
-        raise InputError(f"output must end in .usda, .usdc or .usd, found {output.suffix or 'no extension'!r}",
-                         str(output))
+        found = repr(output.suffix) if output.suffix else "no extension"
+        raise InputError(f"output must end in .usda, .usdc or .usd, found {found}", str(output))
     check_output_dir(output)
     # An existing folder in the way would only fail at the final rename, as an
     # internal error, after the whole extraction (and, for the residual, after
@@ -102,7 +102,10 @@ def cmd_demo(args, progress) -> int:
     if not sample.is_file():
         raise InputError("bundled sample is missing; reinstall from a clean clone", str(sample))
     folder = Path(args.output)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:  # a file in the way, no permission: bad input, not a bug
+        raise InputError(f"cannot create the output folder ({e.strerror or e})", str(folder)) from None
     t0 = time.perf_counter()
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
     recon = _run_extract(sample, stage, args.selection, progress)

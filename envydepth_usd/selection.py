@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .latlong import pixel_directions, row_solid_angles
+from .latlong import pixel_directions, row_solid_angles, uv_to_direction
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape"]
@@ -281,7 +281,9 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, spatial_std, rows_per_chunk=64):
         rr = np.arange(r0, r1)
         y = (rr + 0.5) * hc / h - 0.5
         y0 = np.floor(y).astype(np.int64)
-        fdir = pixel_directions(h, w)[r0:r1] if r1 - r0 < h else pixel_directions(h, w)
+        u = (np.arange(w) + 0.5) / w
+        v = (rr + 0.5) / h
+        fdir = uv_to_direction(u[None, :], v[:, None])
         fg = guide[r0:r1].astype(np.float64)
         num = np.zeros((r1 - r0, w, k))
         den = np.zeros((r1 - r0, w))

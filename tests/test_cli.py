@@ -198,6 +198,12 @@ def test_annotation_not_utf8(capsys, ws):
     assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann))
 
 
+def test_annotation_path_is_a_folder(capsys, ws):
+    folder = ws.dir / "a_folder.json"
+    folder.mkdir()
+    assert_bad_input(capsys, ws, ws.extract_argv(ann=folder), str(folder))
+
+
 def test_annotation_top_level_not_object(capsys, ws):
     ws.write_doc([1, 2, 3])
     assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), "list")
@@ -322,7 +328,8 @@ def test_output_folder_missing(capsys, ws):
 def test_output_bad_extension(capsys, ws, name):
     target = ws.dir / name
     found = repr(target.suffix) if target.suffix else "no extension"
-    assert_bad_input(capsys, ws, ws.extract_argv(output=target), str(target), found, ".usda")
+    assert_bad_input(capsys, ws, ws.extract_argv(output=target), str(target), f"found {found}",
+                     ".usda")
     assert not target.exists()
 
 
@@ -450,6 +457,20 @@ def test_demo(capsys, tmp_path):
         inp.close()
         assert (spec.width, spec.height) == (1024, 512), name
         assert spec.nchannels in (3, 4)
+
+
+@pytest.mark.parametrize("sub", ["", "inner"], ids=["is-a-file", "under-a-file"])
+def test_demo_output_folder_blocked_by_a_file(capsys, tmp_path, sub):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("not a folder")
+    folder = blocker / sub if sub else blocker
+    rc = main(["-q", "demo", "-o", str(folder)])
+    out, err = capsys.readouterr()
+    assert rc == 2, err
+    assert out == "" and "Traceback" not in err
+    assert len(err.splitlines()) == 1 and err.startswith("error: ")
+    assert str(folder) in err
+    assert blocker.read_text() == "not a folder"
 
 
 # --------------------------------------------------------------------------
