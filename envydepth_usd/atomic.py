@@ -60,3 +60,49 @@ def atomic_path(path, suffix: str | None = None):
 def atomic_write_text(path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+@contextlib.contextmanager
+def atomic_paths(*paths):
+    """Like :func:`atomic_path` for several files that belong together (a
+    stage and its residual): yield one temporary path per target; on success
+    rename them all, and if a later rename fails, put back the files the
+    earlier ones replaced, so the set on disk is either all old or all new."""
+    targets = [check_output_dir(p) for p in paths]
+    tmps = []
+    try:
+        for t in targets:
+            fd, tmp = tempfile.mkstemp(prefix=f".{t.stem}.", suffix=f".tmp{t.suffix}",
+                                       dir=t.parent)
+            os.close(fd)
+            tmps.append(Path(tmp))
+        yield tmps
+        umask = os.umask(0)
+        os.umask(umask)
+        backups = []
+        try:
+            for t, tmp in zip(targets, tmps):
+                mode = (t.stat().st_mode & 0o777) if t.is_file() else (0o666 & ~umask)
+                os.chmod(tmp, mode)
+                bak = None
+                if t.is_file():
+                    fd, bak = tempfile.mkstemp(prefix=f".{t.stem}.", suffix=".bak", dir=t.parent)
+                    os.close(fd)
+                    bak = Path(bak)
+                    os.replace(t, bak)
+                backups.append((t, bak))
+                os.replace(tmp, t)
+        except BaseException:
+            for t, bak in reversed(backups):
+                if bak is not None and bak.exists():
+                    os.replace(bak, t)
+                elif bak is None and t.exists():
+                    t.unlink()
+            raise
+        for _, bak in backups:
+            if bak is not None and bak.exists():
+                bak.unlink()
+    finally:
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()

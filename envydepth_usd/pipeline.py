@@ -71,8 +71,9 @@ def compute_selections(annotations: Annotations, radiance, *, engine="fast",
     return seeds, selections
 
 
-def _layer_where(k, lay):
-    return f"layers[{k}] ({lay.name!r})"
+def _layer_where(annotations, k, lay):
+    where = f"layers[{k}] ({lay.name!r})"
+    return f"{annotations.source}: {where}" if annotations.source else where
 
 
 def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
@@ -119,7 +120,7 @@ def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
     owned_masks = [owner == k for k in range(len(layers))]
     local_union = np.zeros((h, w), dtype=bool)
     for k, lay in enumerate(layers):
-        where = _layer_where(k, lay)
+        where = _layer_where(annotations, k, lay)
         owned = owned_masks[k]
         n_owned = int(owned.sum())
         if n_owned == 0:
@@ -151,7 +152,8 @@ def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
             ref_k = next(i for i, l in enumerate(layers) if l.name == ref_name)
             ref_height = layers[ref_k].primitive.params["height"]
             hits = prim.intersect_extrusion(d, cols, owned, owned_masks[ref_k], ref_height,
-                                            max_distance=p.max_distance, where=where)
+                                            max_distance=p.max_distance, where=where,
+                                            reference_name=ref_name)
         else:  # pragma: no cover - validated by annotations
             raise InputError(f"unknown primitive type {p.type!r}", where)
         ok = hits.hit

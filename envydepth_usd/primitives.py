@@ -238,7 +238,7 @@ def _outline_normals(rho, width):
 
 
 def intersect_extrusion(directions, columns, selection, reference, height,
-                        max_distance=None, where="extrusion") -> Hits:
+                        max_distance=None, where="extrusion", reference_name=None) -> Hits:
     """Rays of an extrusion's pixels against the surface standing on the
     reference plane ``y = height``.
 
@@ -262,10 +262,11 @@ def intersect_extrusion(directions, columns, selection, reference, height,
     rho, contact = extrusion_foot(selection, reference, height)
     n_contact = int(np.isfinite(rho).sum())
     if n_contact == 0:
-        raise InputError("the extrusion's selection never touches its reference plane's "
-                         "selection in the image, so its foot cannot be found; paint the "
-                         "selection down to the reference (or up to it for a ceiling), or "
-                         "use a vertical_plane", where)
+        ref = f"reference {reference_name!r}" if reference_name else "reference plane"
+        raise InputError(f"the extrusion's selection never touches its {ref}'s selection "
+                         f"({int(reference.sum())} px) in the image, so its foot cannot be "
+                         "found; paint the selection down to the reference (up to it for a "
+                         "ceiling), or use a vertical_plane", where)
     full = _bridge_outline(rho, w)
     normals_c = _outline_normals(full, w)
     d = np.asarray(directions, dtype=np.float64)

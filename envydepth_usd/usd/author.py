@@ -125,7 +125,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, Vt
 
 from ..annotations import Annotations, sanitize_prim_name
-from ..atomic import atomic_path, check_output_dir
+from ..atomic import atomic_path, atomic_paths, check_output_dir
 from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
@@ -232,11 +232,9 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     stage = _build_stage(recon, path, residual, report)
 
     report(0.9, f"writing {residual.name}")
-    with contextlib.ExitStack() as stack:
-        # Both temporary files exist before either is filled; on exit the
-        # stage is renamed first, then the residual (reverse order of entry).
-        tmp_residual = stack.enter_context(atomic_path(residual))
-        tmp_stage = stack.enter_context(atomic_path(path))
+    # Both files are complete before either replaces its old version, and a
+    # failed rename puts the old ones back: the pair on disk always matches.
+    with atomic_paths(residual, path) as (tmp_residual, tmp_stage):
         _write_residual(tmp_residual, recon)
         report(0.95, f"writing {path.name}")
         _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
