@@ -94,10 +94,13 @@ def atomic_paths(*paths):
                 os.replace(tmp, t)
         except BaseException:
             for t, bak in reversed(backups):
-                if bak is not None and bak.exists():
-                    os.replace(bak, t)
-                elif bak is None and t.exists():
-                    t.unlink()
+                try:
+                    if bak is not None and bak.exists():
+                        os.replace(bak, t)
+                    elif bak is None and t.exists():
+                        t.unlink()
+                except OSError:
+                    pass        # best effort; the original error is what matters
             raise
         for _, bak in backups:
             if bak is not None and bak.exists():

@@ -20,7 +20,7 @@ from .annotations import Annotations
 from .errors import EnvyDepthWarning, InputError
 from .latlong import pixel_directions, pixel_solid_angles
 from .reconstruction import LayerResult, Reconstruction, VPLSet
-from .selection import ENGINES, partition, propagate, propagate_exact, range_guide, threshold
+from .selection import ENGINES, EXACT_MAX_PIXELS, partition, propagate, propagate_exact, range_guide, threshold
 from .strokes import rasterize_strokes
 from .vpl import make_vpls
 
@@ -48,6 +48,10 @@ def compute_selections(annotations: Annotations, radiance, *, engine="fast",
         raise InputError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}",
                          "--selection")
     h, w = radiance.shape[:2]
+    if engine == "exact" and h * w > EXACT_MAX_PIXELS:
+        raise InputError(f"the exact engine builds an N x N kernel and is for probes of at most "
+                         f"{EXACT_MAX_PIXELS} pixels; this one is {w}x{h}. Use the fast engine "
+                         "(the default) or a downsampled probe", "--selection exact")
     layers = annotations.layers
     params = annotations.selection.resolved()
     seeds = np.zeros((len(layers), h, w), dtype=np.float32)

@@ -5,6 +5,8 @@
 * ``room/``: a synthetic box room (envydepth_usd.synthetic.box_room) rendered
   at 1024x512 with 2x2 supersampling, and its annotation document: window,
   lamp, floor, ceiling, walls (extruded from the floor).
+* ``room/room_256.*``: the same room at 256x128 and its ready-made stage
+  (``room_256.usdc`` + ``room_256_residual.exr``) to open at once.
 * ``courtyard/``: Poly Haven's CC0 "courtyard" HDRI as shipped by Debian's
   blender-data (licence in courtyard/LICENSE.txt), with a ground plane, the
   porch roof and a distant sky.
@@ -57,6 +59,23 @@ def courtyard():
     (HERE / "courtyard" / "courtyard.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
+def room_preview_stage():
+    """A ready-made stage to open at once (usdview, Blender): the room at
+    256x128, so the file stays small (32k VPLs)."""
+    from envydepth_usd.annotations import load_annotations
+    from envydepth_usd.pipeline import extract
+    from envydepth_usd import usd
+
+    r = box_room()
+    rad, _, _ = r.render(128, 256, supersample=2)
+    write_exr(HERE / "room" / "room_256.exr", rad)
+    doc = room_annotation(r, probe="room_256.exr", window_distance=3.0)
+    (HERE / "room" / "room_256.json").write_text(json.dumps(doc, indent=2) + "\n")
+    rec = extract(load_annotations(HERE / "room" / "room_256.json"))
+    usd.write_stage(rec, HERE / "room" / "room_256.usdc")
+
+
 if __name__ == "__main__":
     room()
     courtyard()
+    room_preview_stage()

@@ -213,3 +213,11 @@ def test_real_probe_ground_plane_and_distant_sky(courtyard_exr):
     n = AXES
     np.testing.assert_allclose(stage_irradiance(rec, np.zeros(3), n),
                                envmap_irradiance(rec.radiance, n), rtol=1e-4)
+
+
+def test_exact_engine_on_a_large_probe_is_a_clear_input_error():
+    rad = np.full((128, 256, 3), 0.5, np.float32)
+    ann = annotated([{"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1},
+                      "strokes": [{"mode": "include", "radius_deg": 3, "points": [[0.5, 0.9]]}]}])
+    with pytest.raises(InputError, match=r"--selection exact.*256x128.*fast engine"):
+        extract(ann, probe=probe_from_array(rad), engine="exact")
