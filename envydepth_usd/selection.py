@@ -46,6 +46,8 @@ Two engines share this interface:
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -55,6 +57,11 @@ __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape"]
 
 ENGINES = ("fast", "exact")
+
+#: Work-grid pitch of the fast engine is the spatial standard deviation
+#: divided by this; its kernel is truncated at TRUNCATION deviations.
+PITCH_RATIO = 1.5
+TRUNCATION = 2.5
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -172,7 +179,7 @@ def work_shape(height: int, width: int, sigma_s: float, work_height: int | None 
     standard deviation, never finer than the probe, at least 16 rows."""
     if work_height is None:
         std = np.sqrt(sigma_s / 2.0)
-        work_height = int(np.ceil(2.0 * np.pi / std))
+        work_height = int(np.ceil(PITCH_RATIO * np.pi / std))
     hc = int(min(height, max(16, work_height)))
     wc = int(min(width, 2 * hc))
     return hc, wc
@@ -182,42 +189,84 @@ def _coarse_directions(hc, wc):
     return pixel_directions(hc, wc)
 
 
-def _neighbour_pairs(hc, wc, radius):
-    """All (i, j) pixel pairs of an hc x wc lat-long grid whose centres are
-    within ``radius`` radians, with their great-circle distance."""
+@functools.lru_cache(maxsize=8)
+def _neighbourhood(hc, wc, radius):
+    """Sparsity pattern of the truncated spatial kernel on an hc x wc
+    lat-long grid, in CSR form: ``indptr``, ``indices`` and the great-circle
+    distance of each pair, for all pixel pairs whose centres are within
+    ``radius`` radians.
+
+    Depends only on the grid (not on the probe), so it is cached. Because
+    the grid is symmetric under rotation in longitude, the neighbours of
+    pixel (a, c) are those of (a, 0) shifted by c columns: the distances are
+    computed once per row, not once per pixel.
+    """
     lat = 0.5 * np.pi - np.pi * (np.arange(hc) + 0.5) / hc
-    dirs = pixel_directions(hc, wc).reshape(-1, 3)
-    cols = np.arange(wc)
     dlon = 2.0 * np.pi / wc
-    rows_i, rows_j, dist = [], [], []
+    sa, ca = np.sin(lat), np.cos(lat)
+    per_row_b, per_row_off, per_row_d = [], [], []
     for a in range(hc):
-        for b in range(hc):
-            if abs(lat[a] - lat[b]) > radius + 1e-12:
-                continue
-            ca, cb = np.cos(lat[a]), np.cos(lat[b])
-            denom = ca * cb
-            if denom < 1e-12:
-                m = wc // 2
-            else:
-                cphi = (np.cos(radius) - np.sin(lat[a]) * np.sin(lat[b])) / denom
-                if cphi <= -1:
-                    m = wc // 2
-                elif cphi >= 1:
-                    m = 0
-                else:
-                    m = min(wc // 2, int(np.floor(np.arccos(cphi) / dlon)) + 1)
-            offs = np.arange(-m, m + 1)
-            if 2 * m + 1 > wc:
-                offs = np.arange(wc) - wc // 2
-            i = (a * wc + cols)[:, None].repeat(len(offs), 1)
-            j = b * wc + (cols[:, None] + offs[None, :]) % wc
-            i, j = i.ravel(), j.ravel()
-            di, dj = dirs[i], dirs[j]
-            chord = np.linalg.norm(di - dj, axis=1)
-            ang = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
-            keep = ang <= radius
-            rows_i.append(i[keep]); rows_j.append(j[keep]); dist.append(ang[keep])
-    return np.concatenate(rows_i), np.concatenate(rows_j), np.concatenate(dist)
+        bs = np.nonzero(np.abs(lat - lat[a]) <= radius + 1e-12)[0]
+        # longitude half-width of the cap at each other row
+        den = ca[a] * ca[bs]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cphi = (np.cos(radius) - sa[a] * sa[bs]) / den
+        half = np.where(den < 1e-12, np.pi, np.arccos(np.clip(cphi, -1.0, 1.0)))
+        m = np.minimum(wc // 2, np.floor(half / dlon).astype(np.int64) + 1)
+        cnt = 2 * m + 1
+        full = cnt > wc
+        cnt = np.where(full, wc, cnt)
+        rep = np.repeat(np.arange(bs.size), cnt)
+        first = np.cumsum(cnt) - cnt
+        off = np.arange(rep.size) - first[rep] - np.where(full, wc // 2, m)[rep]
+        b = bs[rep]
+        cosd = sa[a] * sa[b] + ca[a] * ca[b] * np.cos(off * dlon)
+        # chord-based angle: accurate for the small distances that matter
+        chord = np.sqrt(np.maximum(2.0 - 2.0 * cosd, 0.0))
+        ang = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+        keep = ang <= radius
+        per_row_b.append(b[keep]); per_row_off.append(off[keep]); per_row_d.append(ang[keep])
+    counts = np.array([x.size for x in per_row_b])
+    indptr = np.concatenate([[0], np.cumsum(np.repeat(counts, wc))])
+    cols = np.arange(wc)
+    indices = np.concatenate([
+        (b[None, :] * wc + (cols[:, None] + off[None, :]) % wc).ravel()
+        for b, off in zip(per_row_b, per_row_off)])
+    dist = np.concatenate([np.tile(d, wc) for d in per_row_d])
+    for arr in (indptr, indices, dist):
+        arr.setflags(write=False)
+    return indptr, indices, dist
+
+
+@functools.lru_cache(maxsize=32)
+def _calibrated_sigma_s(hc, wc, radius, sigma_s):
+    """The sigma_s that gives the truncated kernel on the work grid the
+    second moment of the full continuous one (E[Delta^2] = sigma_s).
+
+    Truncation and a coarse grid both shrink the kernel's variance, and 200
+    passes compound it: the selection's reach falls short where no edge stops
+    it. Matching the second moment (on the equator row, where the grid is
+    closest to uniform) restores the reach of the paper's filter.
+    """
+    indptr, _, dist = _neighbourhood(hc, wc, radius)
+    a = (hc // 2) * wc
+    d2 = np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2
+    s = sigma_s
+    for _ in range(50):
+        w = np.exp(-d2 / s)
+        m2 = float((w * d2).sum() / w.sum())
+        if abs(m2 - sigma_s) < 1e-6 * sigma_s:
+            break
+        s *= sigma_s / max(m2, 1e-30)
+    return s
+
+
+def _neighbour_pairs(hc, wc, radius):
+    """All (i, j) pixel pairs within ``radius`` radians with their distance
+    (the rows of :func:`_neighbourhood` expanded)."""
+    indptr, indices, dist = _neighbourhood(hc, wc, radius)
+    i = np.repeat(np.arange(hc * wc), np.diff(indptr))
+    return i, np.asarray(indices), np.asarray(dist)
 
 
 def _subsample_rows_cols(h, w, hc, wc):
@@ -263,51 +312,57 @@ def _coarse_samples(S0, hc, wc):
     return rep, vals, held
 
 
-def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, spatial_std, rows_per_chunk=64):
+def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
-    fine grid of ``guide``, over the 4 x 4 coarse neighbourhood of each fine
-    pixel (columns wrap across the seam, rows clamp at the poles)."""
+    fine grid of ``guide``.
+
+    Each fine pixel blends the ``taps x taps`` coarse samples around it
+    (columns wrap across the seam, rows clamp at the poles) with weights
+    ``exp(-r^2 / 2) * exp(-||g_fine - g_coarse||^2 / sigma_r)``, ``r`` the
+    distance in coarse pixels: the range term keeps a fine pixel with the
+    coarse samples of its own side of an edge. Where no coarse sample
+    resembles the fine pixel (a feature the sub-sampling missed), the
+    spatial weights alone decide.
+    """
     h, w = guide.shape[:2]
     k = S_c.shape[1]
-    Sc = S_c.reshape(hc, wc, k)
-    gc = guide_c.reshape(hc, wc, -1)
-    dirs_c = pixel_directions(hc, wc)
-    out = np.empty((k, h, w), dtype=np.float64)
+    Sc = S_c.reshape(hc, wc, k).astype(np.float32)
+    gc = guide_c.reshape(hc, wc, -1).astype(np.float32)
+    out = np.empty((k, h, w), dtype=np.float32)
     x = (np.arange(w) + 0.5) * wc / w - 0.5
     x0 = np.floor(x).astype(np.int64)
-    inv_s = 1.0 / (2.0 * spatial_std ** 2)
+    lo = -(taps // 2 - 1) if taps > 1 else 0
+    offs = range(lo, lo + taps)
+    inv_r = np.float32(1.0 / sigma_r)
+    # Spatial weights factor into a row part and a column part.
+    wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
+    cx = [(x0 + d) % wc for d in offs]
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
-        rr = np.arange(r0, r1)
-        y = (rr + 0.5) * hc / h - 0.5
+        y = (np.arange(r0, r1) + 0.5) * hc / h - 0.5
         y0 = np.floor(y).astype(np.int64)
-        u = (np.arange(w) + 0.5) / w
-        v = (rr + 0.5) / h
-        fdir = uv_to_direction(u[None, :], v[:, None])
-        fg = guide[r0:r1].astype(np.float64)
-        num = np.zeros((r1 - r0, w, k))
-        den = np.zeros((r1 - r0, w))
-        num_s = np.zeros((r1 - r0, w, k))
-        den_s = np.zeros((r1 - r0, w))
-        for dy in (-1, 0, 1, 2):
+        fg = guide[r0:r1].astype(np.float32, copy=False)
+        num = np.zeros((r1 - r0, w, k), np.float32)
+        den = np.zeros((r1 - r0, w), np.float32)
+        num_s = np.zeros((r1 - r0, w, k), np.float32)
+        den_s = np.zeros((r1 - r0, w), np.float32)
+        for dy in offs:
             cy = np.clip(y0 + dy, 0, hc - 1)
-            for dx in (-1, 0, 1, 2):
-                cx = (x0 + dx) % wc
-                cd = dirs_c[cy][:, cx]                         # (rows, W, 3)
-                chord2 = ((fdir - cd) ** 2).sum(-1)
-                ws = np.exp(-chord2 * inv_s)                   # chord ~ angle here
-                gdiff = ((fg - gc[cy][:, cx]) ** 2).sum(-1)
-                wgt = ws * np.exp(-gdiff / sigma_r)
-                vals = Sc[cy][:, cx]                           # (rows, W, K)
+            wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)[:, None]
+            g_row = gc[cy]                                   # (rows, wc, C)
+            s_row = Sc[cy]                                   # (rows, wc, K)
+            for wxi, cxi in zip(wx, cx):
+                ws = wy * wxi[None, :]
+                diff = fg - g_row[:, cxi]
+                wgt = ws * np.exp(-np.einsum("rwc,rwc->rw", diff, diff) * inv_r)
+                vals = s_row[:, cxi]
                 num += wgt[..., None] * vals
                 den += wgt
                 num_s += ws[..., None] * vals
                 den_s += ws
-        # Where no coarse neighbour resembles the fine pixel (a feature the
-        # sub-sampling missed), fall back to the spatial weights alone.
         weak = den < 1e-8 * den_s
         res = np.where(weak[..., None], num_s / den_s[..., None],
-                       num / np.maximum(den, 1e-300)[..., None])
+                       num / np.maximum(den, 1e-30)[..., None])
         out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
 
@@ -346,13 +401,15 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
         if not hold_seeds:
             held = None
-    i, j, dist = _neighbour_pairs(hc, wc, 3.0 * std)
-    wgt = np.exp(-dist ** 2 / sigma_s - ((gc[i] - gc[j]) ** 2).sum(-1) / sigma_r)
+    indptr, indices, dist = _neighbourhood(hc, wc, float(TRUNCATION * std))
     n = hc * wc
-    W = sp.csr_matrix((wgt, (i, j)), shape=(n, n))
-    rowsum = np.asarray(W.sum(axis=1)).ravel()
-    P = sp.diags(1.0 / rowsum) @ W
-    P = P.tocsr()
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    gdiff = gc[rows] - gc[indices]
+    s_eff = _calibrated_sigma_s(hc, wc, float(TRUNCATION * std), float(sigma_s))
+    wgt = np.exp(-dist ** 2 / s_eff - np.einsum("ij,ij->i", gdiff, gdiff) / sigma_r)
+    rowsum = np.add.reduceat(wgt, indptr[:-1])
+    wgt /= np.repeat(rowsum, np.diff(indptr))
+    P = sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
     vals = Sc[held] if held is not None else None
     step = max(1, iterations // 20)
     done = 0
@@ -366,8 +423,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if (hc, wc) == (h, w):
         out = S.T.reshape(k, h, w)
     else:
-        pitch = np.pi / hc
-        out = _jbu(S, gc, guide, hc, wc, sigma_r, spatial_std=pitch)
+        out = _jbu(S, gc, guide, hc, wc, sigma_r)
         if hold_seeds:
             out = np.where(S0 != 0, S0, out)
     return out[0] if single else out

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .annotations import Stroke
-from .latlong import pixel_directions, uv_to_direction, uv_to_pixel
+from .latlong import uv_to_pixel
 
 __all__ = ["stroke_mask", "rasterize_strokes", "layer_seeds"]
 
@@ -47,30 +47,48 @@ def stroke_mask(stroke: Stroke, height: int, width: int,
     """Pixels whose centre lies within the stroke's angular radius of its
     polyline, as an ``(H, W)`` bool array.
 
-    A brush smaller than a pixel still marks the pixel under each sample, so a
-    stroke never vanishes at low resolution.
+    Each sample of the polyline covers a spherical cap; in every row the
+    cap is one interval of longitude, ``|lon - lon_s| <= acos((cos r -
+    sin lat sin lat_s) / (cos lat cos lat_s))``, so the mask is filled
+    interval by interval (a difference array summed along the rows) rather
+    than by testing every pixel against every sample. A brush smaller than a
+    pixel still marks the pixel under each sample, so a stroke never
+    vanishes at low resolution. ``directions`` is accepted for backward
+    compatibility and ignored.
     """
-    if directions is None:
-        directions = pixel_directions(height, width)
-    radius = np.deg2rad(stroke.radius_deg)
+    radius = float(np.deg2rad(stroke.radius_deg))
     samples = _sample_polyline(stroke.points, radius)
-    sdir = uv_to_direction(samples[:, 0], samples[:, 1])
-    mask = np.zeros((height, width), dtype=bool)
-    cos_r = np.cos(radius)
-    # Only the rows within the radius of a sample can be hit.
-    lat = 0.5 * np.pi - np.pi * samples[:, 1]
+    lat_s = 0.5 * np.pi - np.pi * samples[:, 1]
+    u_s = samples[:, 0]
     row_lat = 0.5 * np.pi - np.pi * (np.arange(height) + 0.5) / height
-    chunk = max(1, 4096 * 64 // max(width, 1))
-    for start in range(0, len(samples), chunk):
-        sl = slice(start, start + chunk)
-        lo = np.min(lat[sl]) - radius
-        hi = np.max(lat[sl]) + radius
-        rows = np.nonzero((row_lat >= lo - np.pi / height) & (row_lat <= hi + np.pi / height))[0]
-        if rows.size == 0:
-            continue
-        band = directions[rows[0]:rows[-1] + 1]                      # (h, W, 3)
-        dots = np.tensordot(band, sdir[sl].T, axes=([2], [0]))       # (h, W, s)
-        mask[rows[0]:rows[-1] + 1] |= (dots >= cos_r).any(axis=2)
+    # (sample, row) pairs whose rows the cap reaches
+    si, ri = np.nonzero(np.abs(row_lat[None, :] - lat_s[:, None]) <= radius)
+    la, lb = lat_s[si], row_lat[ri]
+    den = np.cos(la) * np.cos(lb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cphi = (np.cos(radius) - np.sin(la) * np.sin(lb)) / den
+    half = np.where(den < 1e-15, np.pi, np.arccos(np.clip(cphi, -1.0, 1.0)))
+    whole = (half >= np.pi) | (cphi <= -1.0)
+    # columns whose centre u = (c + 0.5) / W lies in [u_s - du, u_s + du]
+    du = half / (2.0 * np.pi)
+    c_lo = np.ceil((u_s[si] - du) * width - 0.5).astype(np.int64)
+    c_hi = np.floor((u_s[si] + du) * width - 0.5).astype(np.int64)
+    whole |= (c_hi - c_lo + 1) >= width
+    diff = np.zeros((height, width + 1), dtype=np.int32)
+    w_rows = ri[whole]
+    np.add.at(diff, (w_rows, np.zeros_like(w_rows)), 1)
+    np.add.at(diff, (w_rows, np.full_like(w_rows, width)), -1)
+    keep = ~whole & (c_hi >= c_lo)
+    r, lo, hi = ri[keep], c_lo[keep], c_hi[keep]
+    # split intervals that wrap across the seam into two
+    lo_m, hi_m = np.mod(lo, width), np.mod(hi, width)
+    plain = lo_m <= hi_m
+    for rr, a, b in ((r[plain], lo_m[plain], hi_m[plain] + 1),
+                     (r[~plain], lo_m[~plain], np.full((~plain).sum(), width)),
+                     (r[~plain], np.zeros((~plain).sum(), np.int64), hi_m[~plain] + 1)):
+        np.add.at(diff, (rr, a), 1)
+        np.add.at(diff, (rr, b), -1)
+    mask = np.cumsum(diff[:, :width], axis=1) > 0
     r, c = uv_to_pixel(samples[:, 0], samples[:, 1], height, width)
     mask[r, c] = True
     return mask
@@ -79,11 +97,10 @@ def stroke_mask(stroke: Stroke, height: int, width: int,
 def rasterize_strokes(strokes, height: int, width: int) -> np.ndarray:
     """Seeds of one selection (paper, eq. 6): ``(H, W)`` float32 with +1 on
     include pixels, -1 on exclude pixels (exclude wins), 0 elsewhere."""
-    directions = pixel_directions(height, width)
     inc = np.zeros((height, width), dtype=bool)
     exc = np.zeros((height, width), dtype=bool)
     for s in strokes:
-        m = stroke_mask(s, height, width, directions)
+        m = stroke_mask(s, height, width)
         if s.mode == "include":
             inc |= m
         else:
