@@ -54,14 +54,14 @@ import scipy.sparse as sp
 from .latlong import pixel_directions, row_solid_angles, uv_to_direction
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
-           "select", "partition", "ENGINES", "work_shape"]
+           "select", "partition", "ENGINES", "work_shape", "work_operator"]
 
 ENGINES = ("fast", "exact")
 
 #: Work-grid pitch of the fast engine is the spatial standard deviation
 #: divided by this; its kernel is truncated at TRUNCATION deviations.
 PITCH_RATIO = 1.5
-TRUNCATION = 2.5
+TRUNCATION = 3.0
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -89,8 +89,8 @@ def range_guide(radiance: np.ndarray) -> np.ndarray:
     return np.log10(rgb + delta).astype(np.float32)
 
 
-def _as_stack(seeds):
-    s = np.asarray(seeds, dtype=np.float64)
+def _as_stack(seeds, dtype=np.float32):
+    s = np.asarray(seeds, dtype=dtype)
     single = s.ndim == 2
     return (s[None] if single else s), single
 
@@ -138,7 +138,7 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         Soft selection(s), the shape of ``seeds``.
     """
     guide = np.asarray(guide, dtype=np.float64)
-    S0, single = _as_stack(seeds)
+    S0, single = _as_stack(seeds, np.float64)
     _check(guide, S0, sigma_r, sigma_s, iterations)
     k, h, w = S0.shape
     n = h * w
@@ -261,6 +261,32 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
+def work_operator(gc, hc, wc, sigma_r, sigma_s):
+    """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
+
+    Parameters
+    ----------
+    gc : (hc * wc, C) ndarray
+        Range encoding of each work-grid pixel.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (hc * wc, hc * wc)
+    """
+    std = np.sqrt(sigma_s / 2.0)
+    radius = float(TRUNCATION * std)
+    indptr, indices, dist = _neighbourhood(hc, wc, radius)
+    n = hc * wc
+    counts = np.diff(indptr)
+    rows = np.repeat(np.arange(n), counts)
+    gdiff = gc[rows] - gc[indices]
+    s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
+    wgt = np.exp(-dist ** 2 / s_eff - np.einsum("ij,ij->i", gdiff, gdiff) / sigma_r)
+    rowsum = np.add.reduceat(wgt, indptr[:-1])
+    wgt /= np.repeat(rowsum, counts)
+    return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
+
+
 def _neighbour_pairs(hc, wc, radius):
     """All (i, j) pixel pairs within ``radius`` radians with their distance
     (the rows of :func:`_neighbourhood` expanded)."""
@@ -344,7 +370,6 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
         fg = guide[r0:r1].astype(np.float32, copy=False)
         num = np.zeros((r1 - r0, w, k), np.float32)
         den = np.zeros((r1 - r0, w), np.float32)
-        num_s = np.zeros((r1 - r0, w, k), np.float32)
         den_s = np.zeros((r1 - r0, w), np.float32)
         for dy in offs:
             cy = np.clip(y0 + dy, 0, hc - 1)
@@ -355,14 +380,20 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
                 ws = wy * wxi[None, :]
                 diff = fg - g_row[:, cxi]
                 wgt = ws * np.exp(-np.einsum("rwc,rwc->rw", diff, diff) * inv_r)
-                vals = s_row[:, cxi]
-                num += wgt[..., None] * vals
+                num += wgt[..., None] * s_row[:, cxi]
                 den += wgt
-                num_s += ws[..., None] * vals
                 den_s += ws
-        weak = den < 1e-8 * den_s
-        res = np.where(weak[..., None], num_s / den_s[..., None],
-                       num / np.maximum(den, 1e-30)[..., None])
+        res = num / np.maximum(den, 1e-30)[..., None]
+        weak = np.nonzero(den < 1e-8 * den_s)
+        if weak[0].size:
+            # spatial weights alone, for the few pixels that need them
+            num_s = np.zeros((weak[0].size, k), np.float32)
+            for dy in offs:
+                cy = np.clip(y0[weak[0]] + dy, 0, hc - 1)
+                wy = np.exp(-0.5 * (y[weak[0]] - (y0[weak[0]] + dy)) ** 2)
+                for wxi, cxi in zip(wx, cx):
+                    num_s += (wy * wxi[weak[1]]).astype(np.float32)[:, None] * Sc[cy, cxi[weak[1]]]
+            res[weak] = num_s / den_s[weak][:, None]
         out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
 
@@ -394,22 +425,14 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     std = np.sqrt(sigma_s / 2.0)
     if (hc, wc) == (h, w):
         gc = guide.reshape(h * w, -1).astype(np.float64)
-        Sc = S0.reshape(k, -1).T.copy()
+        Sc = S0.reshape(k, -1).T.astype(np.float64)
         held = Sc != 0 if hold_seeds else None
     else:
         rep, Sc, held = _coarse_samples(S0, hc, wc)
         gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
         if not hold_seeds:
             held = None
-    indptr, indices, dist = _neighbourhood(hc, wc, float(TRUNCATION * std))
-    n = hc * wc
-    rows = np.repeat(np.arange(n), np.diff(indptr))
-    gdiff = gc[rows] - gc[indices]
-    s_eff = _calibrated_sigma_s(hc, wc, float(TRUNCATION * std), float(sigma_s))
-    wgt = np.exp(-dist ** 2 / s_eff - np.einsum("ij,ij->i", gdiff, gdiff) / sigma_r)
-    rowsum = np.add.reduceat(wgt, indptr[:-1])
-    wgt /= np.repeat(rowsum, np.diff(indptr))
-    P = sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
+    P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     vals = Sc[held] if held is not None else None
     step = max(1, iterations // 20)
     done = 0
@@ -425,7 +448,8 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     else:
         out = _jbu(S, gc, guide, hc, wc, sigma_r)
         if hold_seeds:
-            out = np.where(S0 != 0, S0, out)
+            seeded = S0 != 0
+            out[seeded] = S0[seeded]
     return out[0] if single else out
 
 

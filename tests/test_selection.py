@@ -204,3 +204,47 @@ def test_bad_arguments():
         sel.propagate_exact(np.zeros((128, 256, 3)), np.zeros((128, 256)))
     with pytest.raises(ValueError, match="engine"):
         sel.select(g, np.zeros((4, 8)), engine="gpu")
+
+
+def _boundary(m):
+    from scipy import ndimage as ndi
+    return m & ~ndi.binary_erosion(m, border_value=1)
+
+
+def test_full_resolution_boundaries_follow_image_edges():
+    """At 1024x512, >= 95% of each selection's boundary pixels lie within
+    2 px of the true region boundary (known from the synthetic geometry)."""
+    from scipy import ndimage as ndi
+    from envydepth_usd.annotations import parse_annotations
+    from envydepth_usd.strokes import rasterize_strokes
+    h, w = 512, 1024
+    room = box_room()
+    rad, _, sid = room.render(h, w)
+    ann = parse_annotations(synthetic_room_doc(room))
+    seeds = np.stack([rasterize_strokes(l.strokes, h, w) for l in ann.layers])
+    got = sel.threshold(sel.propagate(sel.range_guide(rad), seeds))
+    window = (sid >= 2) & (rad[..., 0] > 20)
+    lamp = (sid == 1) & (rad[..., 0] > 40)
+    truths = {"window": window, "lamp": lamp, "floor": sid == 0}
+    for k, lay in enumerate(ann.layers):
+        if lay.name not in truths:
+            continue
+        # the distance to the true boundary, across the seam too (wrap by tiling)
+        tb = np.tile(_boundary(truths[lay.name]), (1, 3))
+        dist = ndi.distance_transform_edt(~tb)[:, w:2 * w]
+        sb = _boundary(got[k])
+        assert sb.sum() > 50
+        assert (dist[sb] <= 2).mean() >= 0.95, (lay.name, (dist[sb] <= 2).mean())
+
+
+def synthetic_room_doc(room):
+    from envydepth_usd.synthetic import room_annotation
+    return room_annotation(room, window_distance=3.0)
+
+
+def test_fast_engine_seam_and_pole_at_full_resolution():
+    _, g, s, patch, cap = cases(256, 512)[1]
+    got = sel.select(g, s, engine="fast")
+    assert iou(got[0], patch) > 0.97
+    assert got[0][:, 0].any() and got[0][:, -1].any()
+    assert iou(got[1], cap) > 0.97

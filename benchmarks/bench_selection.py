@@ -1,0 +1,166 @@
+"""Selection speed and agreement (the interactive-selection targets).
+
+    .venv/bin/python benchmarks/bench_selection.py [--runs 5]
+
+Cases (each printed as median and spread of ``--runs`` runs):
+
+1. 1600x800, one layer, from scratch (range encoding, stroke rasterisation,
+   propagation, threshold; the engine's caches are cleared before each run);
+2. 1600x800, six layers at once, from scratch;
+3. one new stroke on an existing SelectionSession (the preview a panel shows);
+4. 4096x2048, one layer, full resolution, from scratch;
+5. peak extra memory of case 4 (tracemalloc: numpy allocations included).
+
+Probes: the synthetic box room (envydepth_usd.synthetic) and Debian
+blender-data's CC0 courtyard and interior, resampled to each size. The
+baseline is the paper's straightforward filter (propagate_exact: the same
+kernel, 200 passes, vectorised numpy). Its N x N kernel makes it infeasible
+beyond a few thousand pixels, so it is run in this process at 96x48, next
+to the fast engine at the same size (a measured ratio), and extrapolated to
+the benchmark sizes by its O(N^2) cost (labelled as an estimate). The
+agreement column is the binary IoU of the fast engine against it at 96x48.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd import synthetic  # noqa: E402
+from envydepth_usd.annotations import Stroke, load_annotations, parse_annotations  # noqa: E402
+from envydepth_usd.session import SelectionSession  # noqa: E402
+from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
+
+WORLDS = Path("/usr/share/blender/datafiles/studiolights/world")
+
+
+def resample(rad, h):
+    from skimage.transform import resize
+    if rad.shape[0] == h:
+        return rad
+    return resize(rad, (h, 2 * h), order=1, anti_aliasing=h < rad.shape[0]).astype(np.float32)
+
+
+def probes():
+    """(name, full-res radiance, layers) for each benchmark probe."""
+    room = synthetic.box_room()
+    rad, _, _ = room.render(1024, 2048, supersample=1)
+    doc = synthetic.room_annotation(room, window_distance=3.0)
+    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
+                          "strokes": [{"mode": "include", "radius_deg": 2.0, "points": [[0.5, 0.47]]}]})
+    out = [("room (synthetic)", rad, parse_annotations(doc).layers)]
+    from envydepth_usd.probe import read_probe
+    cy = ROOT / "sample_stages" / "courtyard" / "courtyard.json"
+    for name in ("courtyard", "interior"):
+        p = WORLDS / f"{name}.exr"
+        if not p.is_file():
+            print(f"({name}: skipped, apt-get install blender-data)")
+            continue
+        layers = list(load_annotations(cy).layers)
+        # six layers: the courtyard's three plus three more bands
+        extra = parse_annotations({"format": "envydepth-annotations", "version": 1, "probe": "x",
+                                   "layers": [{"name": f"band{i}", "primitive": {"type": "distant"},
+                                               "strokes": [{"mode": "include", "radius_deg": 2.0,
+                                                            "points": [[0.1 + 0.3 * i, 0.55], [0.2 + 0.3 * i, 0.55]]},
+                                                           {"mode": "exclude", "radius_deg": 2.0,
+                                                            "points": [[0.05, 0.3], [0.95, 0.3]]}]}
+                                              for i in range(3)]}).layers
+        out.append((f"{name} (real, CC0)", np.asarray(read_probe(p).radiance), tuple(layers) + tuple(extra)))
+    return out
+
+
+def clear_caches():
+    sel._neighbourhood.cache_clear()
+    sel._calibrated_sigma_s.cache_clear()
+
+
+def from_scratch(rad, layers):
+    clear_caches()
+    t0 = time.perf_counter()
+    h, w = rad.shape[:2]
+    g = sel.range_guide(rad)
+    seeds = np.stack([rasterize_strokes(l.strokes, h, w) for l in layers])
+    out = sel.threshold(sel.propagate(g, seeds))
+    return time.perf_counter() - t0, out
+
+
+def stats(xs):
+    return f"{statistics.median(xs):7.3f} s (spread {max(xs) - min(xs):.3f})"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    args = ap.parse_args(argv)
+    runs = args.runs
+    print(f"runs per case: {runs}; median (spread = max - min)\n")
+    for name, full, layers in probes():
+        print(f"== {name}")
+        # baseline and agreement at 96x48
+        small = resample(full, 48)
+        g = sel.range_guide(small)
+        seeds = np.stack([rasterize_strokes(l.strokes, 48, 96) for l in layers[:6]])
+        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        t0 = time.perf_counter()
+        ex = sel.threshold(sel.propagate_exact(g, seeds[active]))
+        t_base = time.perf_counter() - t0
+        fast_t = []
+        for _ in range(runs):
+            clear_caches()
+            t0 = time.perf_counter()
+            fa = sel.threshold(sel.propagate(g, seeds[active]))
+            fast_t.append(time.perf_counter() - t0)
+        ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
+        print(f"  baseline (paper's filter) at 96x48, {len(active)} layers: {t_base:.2f} s; fast engine "
+              f"{statistics.median(fast_t) * 1e3:.1f} ms -> {t_base / statistics.median(fast_t):,.0f}x; "
+              f"IoU vs baseline: min {min(ious):.3f} ({', '.join(f'{x:.3f}' for x in ious)})")
+        per_pair = t_base / (len(active) * (48 * 96) ** 2)
+
+        r1600 = resample(full, 800)
+        one = [layers[2] if len(layers) > 2 and layers[2].strokes else layers[0]]
+        t1 = [from_scratch(r1600, one)[0] for _ in range(runs)]
+        n = 800 * 1600
+        print(f"  1600x800 one layer, from scratch:   {stats(t1)}; baseline estimate "
+              f"{per_pair * n * n:,.0f} s -> {per_pair * n * n / statistics.median(t1):,.0f}x (estimated)")
+        six = list(layers[:6])
+        t6 = [from_scratch(r1600, six)[0] for _ in range(runs)]
+        print(f"  1600x800 six layers, from scratch:  {stats(t6)}")
+
+        ses = SelectionSession(r1600, len(six))
+        for k, lay in enumerate(six):
+            ses.set_strokes(k, lay.strokes)
+        ses.update()
+        ti = []
+        for i in range(max(runs, 5)):
+            st = Stroke("include", 2.0, ((0.05 + 0.09 * i, 0.88), (0.09 + 0.09 * i, 0.9)))
+            t0 = time.perf_counter()
+            ses.add_stroke(2 % len(six), st)
+            ses.update()
+            ti.append(time.perf_counter() - t0)
+        print(f"  one new stroke on a session (preview {ses.preview_shape[1]}x{ses.preview_shape[0]}): "
+              f"{stats(ti)}")
+
+        r4k = resample(full, 2048)
+        t4 = [from_scratch(r4k, one)[0] for _ in range(max(1, runs // 2))]
+        print(f"  4096x2048 one layer, from scratch:  {stats(t4)}")
+        tracemalloc.start()
+        base = tracemalloc.get_traced_memory()[0]
+        from_scratch(r4k, one)
+        peak = tracemalloc.get_traced_memory()[1] - base
+        tracemalloc.stop()
+        print(f"  4096x2048 peak extra memory:        {peak / 2 ** 30:.2f} GiB\n")
+        del r4k
+
+
+if __name__ == "__main__":
+    main()

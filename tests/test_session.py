@@ -1,0 +1,76 @@
+"""Incremental propagation (the interactive engine) against the extraction's."""
+
+import numpy as np
+import pytest
+
+from envydepth_usd import selection as sel
+from envydepth_usd import synthetic
+from envydepth_usd.annotations import Stroke, parse_annotations
+from envydepth_usd.session import SelectionSession
+from envydepth_usd.strokes import rasterize_strokes
+
+
+def iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+@pytest.fixture(scope="module")
+def room_session():
+    room = synthetic.box_room()
+    rad, _, sid = room.render(200, 400, supersample=2)
+    ann = parse_annotations(synthetic.room_annotation(room, window_distance=3.0))
+    ses = SelectionSession(rad, len(ann.layers), preview_width=200)
+    for k, lay in enumerate(ann.layers):
+        ses.set_strokes(k, lay.strokes)
+    return rad, ann, ses
+
+
+def test_full_equals_the_extraction_engine(room_session):
+    rad, ann, ses = room_session
+    seeds = np.stack([rasterize_strokes(l.strokes, *rad.shape[:2]) for l in ann.layers])
+    ref = sel.threshold(sel.propagate(sel.range_guide(rad), seeds))
+    np.testing.assert_array_equal(ses.full(), ref)
+
+
+def test_preview_agrees_with_the_full_result(room_session):
+    rad, ann, ses = room_session
+    prev = ses.update()
+    full = ses.full()
+    h, w = ses.preview_shape
+    rows = ((np.arange(h) + 0.5) * rad.shape[0] / h).astype(int)
+    cols = ((np.arange(w) + 0.5) * rad.shape[1] / w).astype(int)
+    for k, lay in enumerate(ann.layers):
+        # The lamp is a small feature (about 3 preview-grid cells across).
+        bound = 0.9 if lay.name == "lamp" else 0.95
+        assert iou(prev[k], full[k][rows][:, cols]) >= bound, lay.name
+
+
+def test_a_stroke_updates_only_its_layer_and_undo_restores():
+    room = synthetic.box_room()
+    rad, _, sid = room.render(64, 128)
+    ses = SelectionSession(rad, 2)
+    floor = Stroke("include", 3.0, ((0.2, 0.85), (0.6, 0.85)))
+    wall = Stroke("exclude", 3.0, ((0.2, 0.5), (0.6, 0.5)))
+    ses.set_strokes(0, [floor, wall])
+    ses.set_strokes(1, [Stroke("include", 3.0, ((0.3, 0.5),))])
+    before = ses.update()
+    assert before[0].sum() > 0 and before[1].sum() > 0
+    ses.add_stroke(0, Stroke("include", 3.0, ((0.8, 0.5),)))      # floor brush on a wall
+    after = ses.update()
+    assert after[0].sum() > before[0].sum()
+    np.testing.assert_array_equal(after[1], before[1])           # layer 1 untouched
+    ses.set_strokes(0, [floor, wall])                            # undo
+    np.testing.assert_array_equal(ses.update()[0], before[0])
+
+
+def test_exclude_wins_and_deterministic():
+    rad = np.full((32, 64, 3), 0.5, np.float32)
+    a = SelectionSession(rad, 1)
+    a.add_stroke(0, Stroke("include", 5.0, ((0.5, 0.5),)))
+    a.add_stroke(0, Stroke("exclude", 2.0, ((0.5, 0.5),)))
+    s = a.seeds(0)
+    assert s[16, 32] == -1 and (s == 1).any()
+    b = SelectionSession(rad, 1)
+    b.add_stroke(0, Stroke("include", 5.0, ((0.5, 0.5),)))
+    b.add_stroke(0, Stroke("exclude", 2.0, ((0.5, 0.5),)))
+    np.testing.assert_array_equal(a.update(), b.update())
