@@ -81,12 +81,16 @@ def range_guide(radiance: np.ndarray) -> np.ndarray:
         ``log10(rgb + delta)``, ``delta`` = 1e-3 of the solid-angle weighted
         mean luminance (so the result only shifts when the exposure changes).
     """
-    rgb = np.maximum(np.asarray(radiance, dtype=np.float64), 0.0)
+    rgb = np.asarray(radiance, dtype=np.float32)
     h, w = rgb.shape[:2]
     wts = row_solid_angles(h, w)
-    mean_y = float(np.einsum("hwc,h->", rgb, wts) / (3.0 * wts.sum() * w))
-    delta = max(1e-3 * mean_y, 1e-12)
-    return np.log10(rgb + delta).astype(np.float32)
+    # float32 pixels, float64 sums: fast on 8 Mpx probes, exact enough for delta
+    row_sums = rgb.sum(axis=(1, 2), dtype=np.float64)
+    mean_y = float(np.dot(row_sums, wts) / (3.0 * wts.sum() * w))
+    delta = np.float32(max(1e-3 * max(mean_y, 0.0), 1e-12))
+    out = np.maximum(rgb, 0.0)
+    out += delta
+    return np.log10(out, out=out)
 
 
 def _as_stack(seeds, dtype=np.float32):

@@ -73,6 +73,7 @@ class SelectionSession:
         self._preview_guide = self.guide[self._pr][:, self._pc]
         self.include = np.zeros((n_layers, self.h, self.w), dtype=bool)
         self.exclude = np.zeros((n_layers, self.h, self.w), dtype=bool)
+        self._seeds = np.zeros((n_layers, self.h, self.w), dtype=np.float32)
         self._coarse = np.zeros((self.hc * self.wc, n_layers))
         self._rep = None
         self._gc = None
@@ -87,16 +88,18 @@ class SelectionSession:
 
     def seeds(self, k=None) -> np.ndarray:
         """Seeds (eq. 6) of layer ``k`` (or all layers): exclude wins."""
-        inc = self.include if k is None else self.include[k]
-        exc = self.exclude if k is None else self.exclude[k]
-        s = inc.astype(np.float32)
-        s[exc] = -1.0
-        return s
+        return (self._seeds if k is None else self._seeds[k]).copy()
+
+    def _refresh_seeds(self, k):
+        s = self.include[k].astype(np.float32)
+        s[self.exclude[k]] = -1.0
+        self._seeds[k] = s
 
     def add_stroke(self, k: int, stroke: Stroke) -> None:
         """Paint one stroke on layer ``k`` (rasterised once, here)."""
         m = stroke_mask(stroke, self.h, self.w)
         (self.include if stroke.mode == "include" else self.exclude)[k] |= m
+        self._refresh_seeds(k)
         self._dirty.add(k)
 
     def set_strokes(self, k: int, strokes) -> None:
@@ -106,11 +109,12 @@ class SelectionSession:
         for s in strokes:
             m = stroke_mask(s, self.h, self.w)
             (self.include if s.mode == "include" else self.exclude)[k] |= m
+        self._refresh_seeds(k)
         self._dirty.add(k)
 
     # ------------------------------------------------------------ propagation
     def _refresh_operator(self):
-        seeds = self.seeds()
+        seeds = self._seeds
         if (self.hc, self.wc) == (self.h, self.w):
             rep = np.arange(self.h * self.w)
             vals = seeds.reshape(self.n_layers, -1).T.astype(np.float64)
@@ -152,7 +156,7 @@ class SelectionSession:
             else:
                 soft = sel._jbu(self._coarse[:, layers], self._gc, self._preview_guide,
                                 self.hc, self.wc, self.params["sigma_r"])
-            seeds = self.seeds()[layers][:, self._pr][:, :, self._pc]
+            seeds = self._seeds[layers][:, self._pr][:, :, self._pc]
             soft = np.where(seeds != 0, seeds, soft)
             self._preview[layers] = soft > eps
         return self._preview.copy()
@@ -161,7 +165,7 @@ class SelectionSession:
         """Binary selections of all layers at the probe's resolution, with
         the extraction's engine (:func:`~envydepth_usd.selection.propagate`
         on the current seeds): what ``envydepth extract`` would select."""
-        soft = sel.propagate(self.guide, self.seeds(), sigma_r=self.params["sigma_r"],
+        soft = sel.propagate(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
                              sigma_s=self.params["sigma_s"],
                              iterations=int(self.params["iterations"]))
         return soft > self.params["epsilon"]

@@ -248,3 +248,21 @@ def test_fast_engine_seam_and_pole_at_full_resolution():
     assert iou(got[0], patch) > 0.97
     assert got[0][:, 0].any() and got[0][:, -1].any()
     assert iou(got[1], cap) > 0.97
+
+
+def test_spatial_kernel_is_great_circle_near_the_pole():
+    # One pass from one seed near the north pole reaches exactly the pixels
+    # within the kernel's great-circle radius: across the pole, and not along
+    # the whole top rows as a pixel-distance kernel would.
+    h, w = 48, 96
+    guide = np.zeros((h, w, 3), np.float32)
+    seeds = np.zeros((h, w))
+    seeds[1, 10] = 1
+    one = sel.propagate(guide, seeds, iterations=1, hold_seeds=False)
+    d = pixel_directions(h, w)
+    ang = great_circle_distance(d, d[1, 10])
+    radius = sel.TRUNCATION * np.sqrt(0.02 / 2)
+    reached = one > 0
+    np.testing.assert_array_equal(reached, ang <= radius + 1e-9)
+    assert reached[0, 10 + w // 2]                 # across the pole
+    assert not reached[h // 2].any()               # but not down to the equator
