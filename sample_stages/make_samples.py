@@ -8,8 +8,8 @@
 * ``room/room_256.*``: the same room at 256x128 and its ready-made stage
   (``room_256.usdc`` + ``room_256_residual.exr``) to open at once.
 * ``courtyard/``: Poly Haven's CC0 "courtyard" HDRI as shipped by Debian's
-  blender-data (licence in courtyard/LICENSE.txt), with a ground plane, the
-  porch roof and a distant sky.
+  blender-data (licence in courtyard/LICENSE.txt), with a ground plane, a distant sky,
+  the porch roof and the walls extruded from the ground.
 """
 
 import json
@@ -48,12 +48,22 @@ def courtyard():
                                              "max_distance": 60.0},
              "strokes": [{"mode": "include", "radius_deg": 4.0, "points": line(0.85)},
                          {"mode": "include", "radius_deg": 2.0, "points": line(0.68)},
-                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.42)}]},
+                         {"mode": "include", "radius_deg": 1.5, "points": line(0.6, 0.3, 0.46, 4)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.45)}]},
+            {"name": "sky", "primitive": {"type": "distant"},
+             "strokes": [{"mode": "include", "radius_deg": 2.0, "points": line(0.3, 0.42, 0.62, 5)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.08)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.6, 0.3, 0.46, 4)}]},
             {"name": "roof", "primitive": {"type": "horizontal_plane", "height": 1.5},
              "strokes": [{"mode": "include", "radius_deg": 3.0, "points": line(0.08)},
-                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.33, 0.42, 0.62, 5)}]},
-            {"name": "sky", "primitive": {"type": "distant"},
-             "strokes": [{"mode": "include", "radius_deg": 2.0, "points": line(0.33, 0.42, 0.62, 5)}]},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.45)},
+                         {"mode": "exclude", "radius_deg": 2.0, "points": line(0.3, 0.42, 0.62, 5)}]},
+            {"name": "walls", "primitive": {"type": "extrusion", "reference": "ground"},
+             "strokes": [{"mode": "include", "radius_deg": 2.0, "points": line(0.45, 0.02, 0.38, 5)},
+                         {"mode": "include", "radius_deg": 2.0, "points": line(0.45, 0.62, 0.98, 5)},
+                         {"mode": "include", "radius_deg": 1.5, "points": line(0.48, 0.42, 0.58, 4)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.08)},
+                         {"mode": "exclude", "radius_deg": 3.0, "points": line(0.85)}]},
         ],
     }
     (HERE / "courtyard" / "courtyard.json").write_text(json.dumps(doc, indent=2) + "\n")
