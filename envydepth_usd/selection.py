@@ -15,7 +15,7 @@ default 0.02).
 Decisions the paper leaves open (documented in ARCHITECTURE.md):
 
 * **Range encoding.** ``L`` is the per-channel log10 of the linear radiance,
-  ``log10(rgb + delta)`` with ``delta`` = 1e-3 of the probe's mean luminance:
+  ``log10(rgb + delta)`` with ``delta`` = 1e-3 of the probe's mean radiance:
   equal ratios are equal steps (Weber's law), so a dim floor/wall edge
   separates as well as a bright one, and the selection does not change with
   exposure. A tone-mapped encoding squeezes dark interiors to a few code
@@ -79,7 +79,8 @@ def range_guide(radiance: np.ndarray) -> np.ndarray:
     -------
     (H, W, 3) ndarray of float32
         ``log10(rgb + delta)``, ``delta`` = 1e-3 of the solid-angle weighted
-        mean luminance (so the result only shifts when the exposure changes).
+        mean radiance (channel average), so a change of exposure only shifts
+        the encoding and leaves its differences alone.
     """
     rgb = np.asarray(radiance, dtype=np.float32)
     h, w = rgb.shape[:2]
@@ -189,10 +190,6 @@ def work_shape(height: int, width: int, sigma_s: float, work_height: int | None 
     return hc, wc
 
 
-def _coarse_directions(hc, wc):
-    return pixel_directions(hc, wc)
-
-
 @functools.lru_cache(maxsize=8)
 def _neighbourhood(hc, wc, radius):
     """Sparsity pattern of the truncated spatial kernel on an hc x wc
@@ -289,14 +286,6 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s):
     rowsum = np.add.reduceat(wgt, indptr[:-1])
     wgt /= np.repeat(rowsum, counts)
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
-
-
-def _neighbour_pairs(hc, wc, radius):
-    """All (i, j) pixel pairs within ``radius`` radians with their distance
-    (the rows of :func:`_neighbourhood` expanded)."""
-    indptr, indices, dist = _neighbourhood(hc, wc, radius)
-    i = np.repeat(np.arange(hc * wc), np.diff(indptr))
-    return i, np.asarray(indices), np.asarray(dist)
 
 
 def _subsample_rows_cols(h, w, hc, wc):
