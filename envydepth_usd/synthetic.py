@@ -46,7 +46,7 @@ class Room:
     ceiling_y: float | None
     wall_xz: np.ndarray                    # (M, 2) convex polygon, counter-clockwise seen from +Y
     floor_rgb: tuple = (0.25, 0.16, 0.09)
-    ceiling_rgb: tuple = (0.55, 0.55, 0.52)
+    ceiling_rgb: tuple = (0.78, 0.78, 0.84)      # brighter than the walls, as painted ceilings are
     wall_rgb: tuple = (0.45, 0.42, 0.36)
     windows: list = field(default_factory=list)
     lamp: tuple | None = None              # (x, z, radius, (r, g, b)) on the ceiling

@@ -221,3 +221,21 @@ def test_exact_engine_on_a_large_probe_is_a_clear_input_error():
                       "strokes": [{"mode": "include", "radius_deg": 3, "points": [[0.5, 0.9]]}]}])
     with pytest.raises(InputError, match=r"--selection exact.*256x128.*fast engine"):
         extract(ann, probe=probe_from_array(rad), engine="exact")
+
+
+def test_extrusion_can_hang_from_a_ceiling(polygon):
+    room, _, _, _ = polygon
+    doc = synthetic.room_annotation(room)
+    for lay in doc["layers"]:
+        if lay["name"] == "walls":
+            lay["primitive"]["reference"] = "ceiling"
+    rec, t, sid = run(room, doc)
+    walls = next(l for l in rec.layers if l.name == "walls")
+    az = walls.geometry["foot_azimuths"].astype(float)
+    rho = walls.geometry["foot_distances"].astype(float)
+    truth = true_wall_distance(room, az)
+    assert len(az) > 0.9 * W
+    assert (np.abs(rho - truth) / truth).max() < 0.03
+    e, r, c = rel_dist_err(walls, t)
+    on = sid[r, c] >= 2
+    assert np.percentile(e[on], 99) < 0.03

@@ -225,7 +225,8 @@ def test_full_resolution_boundaries_follow_image_edges():
     got = sel.threshold(sel.propagate(sel.range_guide(rad), seeds))
     window = (sid >= 2) & (rad[..., 0] > 20)
     lamp = (sid == 1) & (rad[..., 0] > 40)
-    truths = {"window": window, "lamp": lamp, "floor": sid == 0}
+    truths = {"window": window, "lamp": lamp, "floor": sid == 0,
+              "ceiling": (sid == 1) & ~lamp, "walls": (sid >= 2) & ~window}
     for k, lay in enumerate(ann.layers):
         if lay.name not in truths:
             continue
