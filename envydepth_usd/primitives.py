@@ -142,7 +142,9 @@ def extrusion_foot(selection, reference, height, max_gap=None):
     apart. The contact boundary ``v_c`` is the edge between the two pixels'
     rows (for a gap, its middle); the foot is the reference plane's point in
     that direction: ``rho = height / tan(latitude)``. Of several contacts in a
-    column, the one nearest the probe's nadir (zenith) is used.
+    column, the one nearest the probe's nadir (zenith) is used. Contacts more
+    than 10% off the running median of their neighbours (objects standing on
+    the floor) are dropped and bridged.
     """
     sel = np.asarray(selection, dtype=bool)
     ref = np.asarray(reference, dtype=bool)
@@ -177,7 +179,29 @@ def extrusion_foot(selection, reference, height, max_gap=None):
         rho = height / np.tan(lat)
     valid = (best >= 0) & (rho > 0) & np.isfinite(rho)
     rho = np.where(valid, rho, np.nan)
+    rho = _despeckle(rho, max(2, w // 256))
+    valid = np.isfinite(rho)
     return rho, np.where(valid, contact, -1).astype(np.int64)
+
+
+def _despeckle(rho, half):
+    """Drop contacts that disagree with their neighbours' median by more
+    than 10% (a chair leg or a plant touching the floor in one column);
+    the outline then bridges them. A running median keeps real corners."""
+    w = rho.size
+    idx = (np.arange(w)[:, None] + np.arange(-half, half + 1)[None, :]) % w
+    win = rho[idx]
+    with np.errstate(all="ignore"):
+        import warnings as _w
+        with _w.catch_warnings():
+            _w.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(win, axis=1)
+    # a column needs at least half of its window to have contacts to judge it
+    enough = np.isfinite(win).sum(axis=1) > half
+    bad = enough & np.isfinite(rho) & (np.abs(rho - med) > 0.1 * med)
+    out = rho.copy()
+    out[bad] = np.nan
+    return out
 
 
 def _bridge_outline(rho, width):
