@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_extract.py [--runs 3] [--sizes 1024 2048]
 
 Probes: the synthetic box room (6 layers: window, lamp, floor, ceiling, walls,
-and a distant catch-all) and Debian blender-data's CC0 courtyard (3 layers),
+and a distant catch-all) and Debian blender-data's CC0 courtyard (4 layers),
 resampled to each size. Stages: strokes + selection (fast engine), primitives
 and VPLs, residual, USD write (.usdc). The baseline printed beside the fast
 selection is the paper's straightforward filter (same kernel and iteration
@@ -54,7 +54,7 @@ def courtyard_case(width):
     if rad.shape[1] != width:
         rad = resize(rad, (width // 2, width), order=1, anti_aliasing=width < rad.shape[1]).astype(np.float32)
     ann = load_annotations(ROOT / "sample_stages" / "courtyard" / "courtyard.json")
-    return "courtyard (3 layers, real)", probe_from_array(rad), ann
+    return f"courtyard ({len(ann.layers)} layers, real)", probe_from_array(rad), ann
 
 
 def time_case(name, probe, ann, runs):
