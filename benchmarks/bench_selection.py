@@ -15,10 +15,11 @@ Probes: the synthetic box room (envydepth_usd.synthetic) and Debian
 blender-data's CC0 courtyard and interior, resampled to each size. The
 baseline is the paper's straightforward filter (propagate_exact: the same
 kernel, 200 passes, vectorised numpy). Its N x N kernel makes it infeasible
-beyond a few thousand pixels, so it is run in this process at 96x48, next
+beyond a few thousand pixels, so it is run in this process at 128x64 (the largest
+size it takes; the fast engine sub-samples that to its 48x96 work grid), next
 to the fast engine at the same size (a measured ratio), and extrapolated to
 the benchmark sizes by its O(N^2) cost (labelled as an estimate). The
-agreement column is the binary IoU of the fast engine against it at 96x48.
+agreement column is the binary IoU of the fast engine against it at 128x64.
 """
 
 from __future__ import annotations
@@ -106,10 +107,11 @@ def main(argv=None):
     print(f"runs per case: {runs}; median (spread = max - min)\n")
     for name, full, layers in probes():
         print(f"== {name}")
-        # baseline and agreement at 96x48
-        small = resample(full, 48)
+        # baseline and agreement at 128x64 (the largest the exact filter takes; the fast
+        # engine sub-samples it to its 48x96 work grid)
+        small = resample(full, 64)
         g = sel.range_guide(small)
-        seeds = np.stack([rasterize_strokes(l.strokes, 48, 96) for l in layers[:6]])
+        seeds = np.stack([rasterize_strokes(l.strokes, 64, 128) for l in layers[:6]])
         active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
         t0 = time.perf_counter()
         ex = sel.threshold(sel.propagate_exact(g, seeds[active]))
@@ -121,10 +123,10 @@ def main(argv=None):
             fa = sel.threshold(sel.propagate(g, seeds[active]))
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
-        print(f"  baseline (paper's filter) at 96x48, {len(active)} layers: {t_base:.2f} s; fast engine "
+        print(f"  baseline (paper's filter) at 128x64, {len(active)} layers: {t_base:.2f} s; fast engine "
               f"{statistics.median(fast_t) * 1e3:.1f} ms -> {t_base / statistics.median(fast_t):,.0f}x; "
               f"IoU vs baseline: min {min(ious):.3f} ({', '.join(f'{x:.3f}' for x in ious)})")
-        per_pair = t_base / (len(active) * (48 * 96) ** 2)
+        per_pair = t_base / (len(active) * (64 * 128) ** 2)
 
         r1600 = resample(full, 800)
         one = [layers[2] if len(layers) > 2 and layers[2].strokes else layers[0]]
