@@ -1,0 +1,49 @@
+"""Agreement of the fast engine with the paper's filter at a realistic
+sub-sampling factor.
+
+    .venv/bin/python benchmarks/agreement_fullres.py [--height 192]
+
+The exact filter (full N x N kernel) stops at 128x64. Here the reference is
+the same filter with its kernel truncated at 3 sigma but iterated at the
+probe's full resolution (``propagate(..., work_height=H)``: no sub-sampling,
+no upsampling), at 384x192 by default: the fast engine then sub-samples by 4x
+as it does (more so) on production probes. Slow (2-3 minutes a probe, about
+4 GB of memory): a measurement, not a test.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_selection import probes, resample  # noqa: E402
+from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--height", type=int, default=192)
+    h = ap.parse_args(argv).height
+    for name, full, layers in probes():
+        small = resample(full, h)
+        g = sel.range_guide(small)
+        seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
+        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        t0 = time.perf_counter()
+        ref = sel.threshold(sel.propagate(g, seeds[active], work_height=h))
+        t_ref = time.perf_counter() - t0
+        fast = sel.threshold(sel.propagate(g, seeds[active]))
+        ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
+        names = [layers[k].name for k in active]
+        print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s): " +
+              ", ".join(f"{n} {x:.3f}" for n, x in zip(names, ious)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
