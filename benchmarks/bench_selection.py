@@ -67,8 +67,10 @@ def probes():
         if not p.is_file():
             print(f"({name}: skipped, apt-get install blender-data)")
             continue
+        # The courtyard sample's four layers plus three bands (a short include
+        # stroke and a far exclude line each). The interior reuses the same
+        # strokes: for it they are arbitrary strokes, not a meaningful annotation.
         layers = list(load_annotations(cy).layers)
-        # six layers: the courtyard's three plus three more bands
         extra = parse_annotations({"format": "envydepth-annotations", "version": 1, "probe": "x",
                                    "layers": [{"name": f"band{i}", "primitive": {"type": "distant"},
                                                "strokes": [{"mode": "include", "radius_deg": 2.0,
