@@ -148,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="what a stage holds")
     i.add_argument("stage")
     i.set_defaults(func=cmd_info)
+    for sp in (e, d, i):        # -q also after the subcommand
+        sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress on stderr")
     return p
 
 

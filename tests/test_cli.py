@@ -522,3 +522,11 @@ def test_console_script(ws):
     assert p.returncode == 0, p.stderr
     assert len(p.stdout.splitlines()) == 1 and "VPLs" in p.stdout
     assert "Traceback" not in p.stderr and "error:" not in p.stderr
+
+
+def test_quiet_flag_works_after_the_subcommand(tmp_path, capsys):
+    from envydepth_usd.cli import build_parser
+    args = build_parser().parse_args(["extract", "a.json", "-o", "s.usda", "-q"])
+    assert args.quiet is True
+    args = build_parser().parse_args(["extract", "a.json", "-o", "s.usda"])
+    assert args.quiet is False
