@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["check_output_dir", "atomic_path", "atomic_write_text"]
+__all__ = ["check_output_dir", "atomic_path", "atomic_paths", "atomic_write_text"]
 
 
 def check_output_dir(path) -> Path:
@@ -27,34 +27,17 @@ def check_output_dir(path) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path, suffix: str | None = None):
+def atomic_path(path):
     """Yield a temporary path beside ``path``; on success rename it over
-    ``path``, on failure delete it.
+    ``path``, on failure delete it (the one-file case of :func:`atomic_paths`).
 
     The temporary name keeps the target's extension (writers such as USD and
-    OpenImageIO choose the format from it).
+    OpenImageIO choose the format from it), and the result gets the
+    permissions a plain ``open()`` would give (or those of the file it
+    replaces), not mkstemp's 0600.
     """
-    path = check_output_dir(path)
-    suffix = suffix if suffix is not None else "".join(path.suffixes[-1:])
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{suffix}",
-                               dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
+    with atomic_paths(path) as (tmp,):
         yield tmp
-        # mkstemp makes the file 0600; give the result the permissions a
-        # plain open() would (or those of the file it replaces).
-        if path.exists():
-            mode = path.stat().st_mode & 0o777
-        else:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o666 & ~umask
-        os.chmod(tmp, mode)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def atomic_write_text(path, text: str) -> None:

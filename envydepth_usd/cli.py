@@ -56,9 +56,7 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None):
     from . import usd
 
     output = Path(output)
-    if output.suffix.lower() not in (".usda", ".usdc", ".usd"):
-        found = repr(output.suffix) if output.suffix else "no extension"
-        raise InputError(f"output must end in .usda, .usdc or .usd, found {found}", str(output))
+    usd.author.stage_format(output)        # fail before the extraction, not after
     check_output_dir(output)
     # An existing folder in the way would only fail at the final rename, as an
     # internal error, after the whole extraction (and, for the residual, after

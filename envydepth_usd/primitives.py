@@ -26,6 +26,7 @@ Misses go back to the distant illumination; the pipeline reports them.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -191,11 +192,9 @@ def _despeckle(rho, half):
     w = rho.size
     idx = (np.arange(w)[:, None] + np.arange(-half, half + 1)[None, :]) % w
     win = rho[idx]
-    with np.errstate(all="ignore"):
-        import warnings as _w
-        with _w.catch_warnings():
-            _w.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(win, axis=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # all-NaN windows
+        med = np.nanmedian(win, axis=1)
     # a column needs at least half of its window to have contacts to judge it
     enough = np.isfinite(win).sum(axis=1) > half
     bad = enough & np.isfinite(rho) & (np.abs(rho - med) > 0.1 * med)

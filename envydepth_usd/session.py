@@ -136,11 +136,8 @@ class SelectionSession:
             return []
         S = vals[:, layers].copy()
         held = S != 0
-        hv = S[held]
-        for _ in range(int(self.params["iterations"])):
-            S = self._P @ S
-            S[held] = hv
-        self._coarse[:, layers] = S
+        self._coarse[:, layers] = sel._iterate(self._P, S, held, S[held],
+                                               int(self.params["iterations"]))
         return layers
 
     def update(self) -> np.ndarray:

@@ -42,8 +42,7 @@ def _sample_polyline(points, radius: float) -> np.ndarray:
     return s
 
 
-def stroke_mask(stroke: Stroke, height: int, width: int,
-                directions: np.ndarray | None = None) -> np.ndarray:
+def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
     """Pixels whose centre lies within the stroke's angular radius of its
     polyline, as an ``(H, W)`` bool array.
 
@@ -53,8 +52,7 @@ def stroke_mask(stroke: Stroke, height: int, width: int,
     interval by interval (a difference array summed along the rows) rather
     than by testing every pixel against every sample. A brush smaller than a
     pixel still marks the pixel under each sample, so a stroke never
-    vanishes at low resolution. ``directions`` is accepted for backward
-    compatibility and ignored.
+    vanishes at low resolution.
     """
     radius = float(np.deg2rad(stroke.radius_deg))
     samples = _sample_polyline(stroke.points, radius)

@@ -104,7 +104,7 @@ Atomicity
 ---------
 The stage is first built in memory. Then the residual EXR and the stage are
 written to temporary files beside their targets
-(:func:`~envydepth_usd.atomic.atomic_path`) and only when both are complete
+(:func:`~envydepth_usd.atomic.atomic_paths`) and only when both are complete
 renamed over the targets, the stage first. Any failure before the renames
 leaves the previous stage and residual untouched and removes the temporary
 files. The stage refers to the residual by its final name.
@@ -112,7 +112,6 @@ files. The stage refers to the residual by its final name.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
@@ -125,7 +124,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, Vt
 
 from ..annotations import Annotations, sanitize_prim_name
-from ..atomic import atomic_path, atomic_paths, check_output_dir
+from ..atomic import atomic_paths, check_output_dir
 from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
@@ -222,7 +221,7 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     irradiance-at-the-probe rule; see the module docstring.
     """
     path = Path(path)
-    fmt = _stage_format(path)
+    fmt = stage_format(path)
     check_output_dir(path)
     path = path.absolute()
     residual = residual_path_for(path)
@@ -251,7 +250,8 @@ def residual_path_for(stage_path) -> Path:
 # --------------------------------------------------------------------------
 # file-level helpers (separate so tests can make them fail)
 
-def _stage_format(path: Path) -> str:
+def stage_format(path: Path) -> str:
+    """The USD file format for a stage path; an InputError names a bad extension."""
     ext = path.suffix.lower()
     if ext not in STAGE_EXTENSIONS:
         found = repr(path.suffix) if path.suffix else "no extension"
