@@ -54,7 +54,8 @@ import scipy.sparse as sp
 from .latlong import pixel_directions, row_solid_angles, uv_to_direction
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
-           "select", "partition", "ENGINES", "work_shape", "work_operator"]
+           "select", "partition", "ENGINES", "work_shape", "work_operator",
+           "cell_modes"]
 
 ENGINES = ("fast", "exact")
 
@@ -62,6 +63,9 @@ ENGINES = ("fast", "exact")
 #: divided by this; its kernel is truncated at TRUNCATION deviations.
 PITCH_RATIO = 1.5
 TRUNCATION = 3.0
+#: Squared range distance, in units of sigma_r, within which a fine pixel
+#: counts as the same mode as its cell's sample (cell_modes).
+MODE_WINDOW = 3.0
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -180,11 +184,21 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
 # fast engine
 
 def work_shape(height: int, width: int, sigma_s: float, work_height: int | None = None):
-    """Grid the fast engine iterates on: pitch about half the spatial
-    standard deviation, never finer than the probe, at least 16 rows."""
+    """Grid the fast engine iterates on: pitch the spatial standard
+    deviation over :data:`PITCH_RATIO`, never finer than the probe, at least
+    16 rows.
+
+    By default a probe less than twice the grid's height is iterated at its
+    own resolution: sub-sampling by less than 2 saves less than 4x of a
+    cheap computation and irregular 3-of-4 point sampling costs agreement
+    (at 128x64 the courtyard's sky: IoU 0.86 sub-sampled, 0.998 not). An
+    explicit ``work_height`` is always honoured.
+    """
     if work_height is None:
         std = np.sqrt(sigma_s / 2.0)
         work_height = int(np.ceil(PITCH_RATIO * np.pi / std))
+        if height < 2 * work_height:
+            work_height = height
     hc = int(min(height, max(16, work_height)))
     wc = int(min(width, 2 * hc))
     return hc, wc
@@ -262,13 +276,19 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
-def work_operator(gc, hc, wc, sigma_r, sigma_s):
+def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
     ----------
     gc : (hc * wc, C) ndarray
         Range encoding of each work-grid pixel.
+    variance : (hc * wc,) ndarray, optional
+        Texture variance of each cell (see :func:`cell_modes`). With
+        it, the range weight between two cells is the *expected* weight
+        between a pixel of one and a pixel of the other, each spread
+        normally about its sample: ``(sigma_r / D)^(C/2) exp(-||g_a -
+        g_b||^2 / D)`` with ``D = sigma_r + 2 (v_a + v_b)``.
 
     Returns
     -------
@@ -282,10 +302,84 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s):
     rows = np.repeat(np.arange(n), counts)
     gdiff = gc[rows] - gc[indices]
     s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
-    wgt = np.exp(-dist ** 2 / s_eff - np.einsum("ij,ij->i", gdiff, gdiff) / sigma_r)
+    gd2 = np.einsum("ij,ij->i", gdiff, gdiff)
+    if variance is None:
+        log_range = -gd2 / sigma_r
+    else:
+        v = np.asarray(variance, dtype=np.float64)
+        log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, gc.shape[1])
+    wgt = np.exp(log_range - dist ** 2 / s_eff)
     rowsum = np.add.reduceat(wgt, indptr[:-1])
     wgt /= np.repeat(rowsum, counts)
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
+
+
+def log_expected_range_weight(d2, var_sum, sigma_r, channels):
+    """Log of ``E[exp(-||x - y||^2 / sigma_r)]`` for ``x ~ N(a, v_a I)``,
+    ``y ~ N(b, v_b I)`` in ``channels`` dimensions, ``d2 = ||a - b||^2``,
+    ``var_sum = v_a + v_b``: ``(C/2) log(sigma_r / D) - d2 / D`` with
+    ``D = sigma_r + 2 var_sum`` (a Gaussian convolved with a Gaussian)."""
+    den = sigma_r + 2.0 * np.asarray(var_sum, dtype=np.float64)
+    return 0.5 * channels * np.log(sigma_r / den) - np.asarray(d2, dtype=np.float64) / den
+
+
+def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
+    """Colour and texture of each work-grid cell's mode.
+
+    A cell's *mode* is the fine pixels of the cell that resemble the cell's
+    sample: within ``MODE_WINDOW * sigma_r`` of it in squared range
+    distance. Pixels across an edge are another mode and are left out, so
+    an edge cell is not mistaken for a textured one.
+
+    Why: one sample per cell stands for many pixels. On real texture the
+    paper's filter links two cells through the *average* range weight of
+    all their pixel pairs; a single pair of samples over- or under-states it
+    at random (a sample is off its mode's mean by the texture itself). The
+    mode's mean and variance let :func:`work_operator` use the expected
+    weight instead (``tests/test_selection.py`` checks it against the
+    brute-force pixel-pair average). The fine pixels are strided to at most
+    ``samples_per_cell`` a side per cell: enough for a mean and a variance,
+    and the cost stays flat with the probe's size.
+
+    Parameters
+    ----------
+    guide : (H, W, C) ndarray
+        Full-resolution range encoding.
+    gc : (hc * wc, C) ndarray
+        Each cell's sample (see :func:`_coarse_samples`).
+
+    Returns
+    -------
+    modes : (hc * wc, C) ndarray of float64
+        Mean range encoding of each cell's mode.
+    variance : (hc * wc,) ndarray of float64
+        Its variance per channel, averaged over the channels.
+    """
+    h, w, nch = guide.shape
+    sr = max(1, (h // hc) // samples_per_cell)
+    sc = max(1, (w // wc) // samples_per_cell)
+    rows = np.arange(0, h, sr)
+    cols = np.arange(0, w, sc)
+    g = np.asarray(guide, dtype=np.float32)[rows][:, cols]
+    rcell = rows * hc // h
+    ccell = cols * wc // w
+    rstart = np.searchsorted(rcell, np.arange(hc))
+    cstart = np.searchsorted(ccell, np.arange(wc))
+    centre = np.asarray(gc, dtype=np.float32).reshape(hc, wc, nch)[rcell][:, ccell]
+    d = g - centre
+    m = (np.einsum("rwc,rwc->rw", d, d) <= MODE_WINDOW * sigma_r).astype(np.float32)
+
+    def cell_sums(x):
+        return np.add.reduceat(np.add.reduceat(x, rstart, axis=0), cstart, axis=1)
+
+    # A cell whose strided pixels all missed its sample's mode counts as
+    # untextured (n = 0 there).
+    n = np.maximum(cell_sums(m).astype(np.float64), 1.0)
+    dm = d * m[..., None]
+    mean = cell_sums(dm).astype(np.float64) / n[..., None]
+    sq = cell_sums(np.einsum("rwc,rwc->rw", dm, d)).astype(np.float64) / n
+    var = (np.maximum(sq - (mean ** 2).sum(-1), 0.0) / nch).ravel()
+    return np.asarray(gc, dtype=np.float64) + mean.reshape(-1, nch), var
 
 
 def _subsample_rows_cols(h, w, hc, wc):
@@ -331,7 +425,8 @@ def _coarse_samples(S0, hc, wc):
     return rep, vals, held
 
 
-def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
+def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128,
+         wide_taps=6, resemble=float(np.exp(-4.0))):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide``.
 
@@ -339,9 +434,15 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
     (columns wrap across the seam, rows clamp at the poles) with weights
     ``exp(-r^2 / 2) * exp(-||g_fine - g_coarse||^2 / sigma_r)``, ``r`` the
     distance in coarse pixels: the range term keeps a fine pixel with the
-    coarse samples of its own side of an edge. Where no coarse sample
-    resembles the fine pixel (a feature the sub-sampling missed), the
-    spatial weights alone decide.
+    coarse samples of its own side of an edge.
+
+    A fine pixel that none of those samples resembles (best range weight
+    below ``resemble``, i.e. more than two range deviations away) lies on a
+    feature smaller than a cell whose samples fell on its other side: the
+    edge pixels of a small lamp, a thin window frame. Those pixels look
+    again in a ``wide_taps x wide_taps`` window, where the feature's own
+    samples are; only if none resembles them there either do the spatial
+    weights alone decide.
     """
     h, w = guide.shape[:2]
     k = S_c.shape[1]
@@ -350,9 +451,13 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
     out = np.empty((k, h, w), dtype=np.float32)
     x = (np.arange(w) + 0.5) * wc / w - 0.5
     x0 = np.floor(x).astype(np.int64)
-    lo = -(taps // 2 - 1) if taps > 1 else 0
-    offs = range(lo, lo + taps)
     inv_r = np.float32(1.0 / sigma_r)
+
+    def offsets(n):
+        lo = -(n // 2 - 1) if n > 1 else 0
+        return range(lo, lo + n)
+
+    offs = offsets(taps)
     # Spatial weights factor into a row part and a column part.
     wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
     cx = [(x0 + d) % wc for d in offs]
@@ -363,32 +468,56 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128):
         fg = guide[r0:r1].astype(np.float32, copy=False)
         num = np.zeros((r1 - r0, w, k), np.float32)
         den = np.zeros((r1 - r0, w), np.float32)
-        den_s = np.zeros((r1 - r0, w), np.float32)
+        best = np.zeros((r1 - r0, w), np.float32)
         for dy in offs:
             cy = np.clip(y0 + dy, 0, hc - 1)
             wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)[:, None]
             g_row = gc[cy]                                   # (rows, wc, C)
             s_row = Sc[cy]                                   # (rows, wc, K)
             for wxi, cxi in zip(wx, cx):
-                ws = wy * wxi[None, :]
                 diff = fg - g_row[:, cxi]
-                wgt = ws * np.exp(-np.einsum("rwc,rwc->rw", diff, diff) * inv_r)
+                wr = np.exp(-np.einsum("rwc,rwc->rw", diff, diff) * inv_r)
+                np.maximum(best, wr, out=best)
+                wgt = (wy * wxi[None, :]) * wr
                 num += wgt[..., None] * s_row[:, cxi]
                 den += wgt
-                den_s += ws
         res = num / np.maximum(den, 1e-30)[..., None]
-        weak = np.nonzero(den < 1e-8 * den_s)
-        if weak[0].size:
-            # spatial weights alone, for the few pixels that need them
-            num_s = np.zeros((weak[0].size, k), np.float32)
-            for dy in offs:
-                cy = np.clip(y0[weak[0]] + dy, 0, hc - 1)
-                wy = np.exp(-0.5 * (y[weak[0]] - (y0[weak[0]] + dy)) ** 2)
-                for wxi, cxi in zip(wx, cx):
-                    num_s += (wy * wxi[weak[1]]).astype(np.float32)[:, None] * Sc[cy, cxi[weak[1]]]
-            res[weak] = num_s / den_s[weak][:, None]
+        lost = np.nonzero(best < resemble)
+        if lost[0].size:
+            res[lost] = _jbu_wide(Sc, gc, fg[lost], y[lost[0]], y0[lost[0]], x[lost[1]],
+                                  x0[lost[1]], hc, wc, inv_r, offsets(wide_taps), resemble)
         out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
+
+
+def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
+    """Joint bilateral upsampling of a few fine pixels (guide ``fg``, coarse
+    coordinates ``y``, ``x``) over a wide window; the pixels no sample in it
+    resembles get the spatial weights alone."""
+    n, k = fg.shape[0], Sc.shape[2]
+    num = np.zeros((n, k), np.float32)
+    den = np.zeros(n, np.float32)
+    num_s = np.zeros((n, k), np.float32)
+    den_s = np.zeros(n, np.float32)
+    best = np.zeros(n, np.float32)
+    for dy in offs:
+        cy = np.clip(y0 + dy, 0, hc - 1)
+        wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2)
+        for dx in offs:
+            cxi = (x0 + dx) % wc
+            ws = (wy * np.exp(-0.5 * (x - (x0 + dx)) ** 2)).astype(np.float32)
+            diff = fg - gc[cy, cxi]
+            wr = np.exp(-np.einsum("nc,nc->n", diff, diff) * inv_r)
+            np.maximum(best, wr, out=best)
+            s = Sc[cy, cxi]
+            num += (ws * wr)[:, None] * s
+            den += ws * wr
+            num_s += ws[:, None] * s
+            den_s += ws
+    res = num / np.maximum(den, 1e-30)[:, None]
+    alone = best < resemble
+    res[alone] = num_s[alone] / den_s[alone][:, None]
+    return res
 
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
@@ -420,12 +549,17 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         gc = guide.reshape(h * w, -1).astype(np.float64)
         Sc = S0.reshape(k, -1).T.astype(np.float64)
         held = Sc != 0 if hold_seeds else None
+        variance = None
     else:
         rep, Sc, held = _coarse_samples(S0, hc, wc)
         gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
+        modes, variance = cell_modes(guide, gc, hc, wc, sigma_r)
         if not hold_seeds:
             held = None
-    P = work_operator(gc, hc, wc, sigma_r, sigma_s)
+    if variance is None:
+        P = work_operator(gc, hc, wc, sigma_r, sigma_s)
+    else:
+        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance)
     vals = Sc[held] if held is not None else None
     step = max(1, iterations // 20)
     done = 0

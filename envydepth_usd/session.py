@@ -123,8 +123,13 @@ class SelectionSession:
         if self._rep is None or not np.array_equal(rep, self._rep):
             self._rep = rep
             self._gc = self.guide.reshape(self.h * self.w, -1)[rep].astype(np.float64)
-            self._P = sel.work_operator(self._gc, self.hc, self.wc,
-                                        self.params["sigma_r"], self.params["sigma_s"])
+            modes, variance = self._gc, None
+            if (self.hc, self.wc) != (self.h, self.w):
+                modes, variance = sel.cell_modes(self.guide, self._gc, self.hc, self.wc,
+                                                 self.params["sigma_r"])
+            self._P = sel.work_operator(modes, self.hc, self.wc,
+                                        self.params["sigma_r"], self.params["sigma_s"],
+                                        variance)
             # The other layers' previews were made with the previous matrix,
             # which differs in a few cells; they are kept (full() is exact).
         return vals

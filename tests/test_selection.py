@@ -267,3 +267,84 @@ def test_spatial_kernel_is_great_circle_near_the_pole():
     np.testing.assert_array_equal(reached, ang <= radius + 1e-9)
     assert reached[0, 10 + w // 2]                 # across the pole
     assert not reached[h // 2].any()               # but not down to the equator
+
+
+def test_expected_range_weight_is_the_monte_carlo_mean():
+    # Independent truth: sample the two cells' pixels and average the weight.
+    rng = np.random.default_rng(3)
+    a, b = np.array([0.1, 0.2, -0.1]), np.array([0.3, 0.1, 0.0])
+    for va, vb in ((0.0, 0.0), (0.01, 0.0), (0.02, 0.03)):
+        x = a + np.sqrt(va) * rng.standard_normal((400_000, 3))
+        y = b + np.sqrt(vb) * rng.standard_normal((400_000, 3))
+        mc = np.exp(-((x - y) ** 2).sum(1) / 0.05).mean()
+        got = np.exp(sel.log_expected_range_weight(((a - b) ** 2).sum(), va + vb, 0.05, 3))
+        assert got == pytest.approx(mc, rel=0.01), (va, vb)
+
+
+def test_cell_modes_are_the_brute_force_ones():
+    # Per cell, written out: the fine pixels within MODE_WINDOW * sigma_r of
+    # the cell's sample, their mean and their per-channel variance averaged
+    # over channels.
+    rng = np.random.default_rng(4)
+    h, w, hc, wc, sr = 40, 80, 8, 16, 0.05
+    g = rng.normal(0.0, 0.15, (h, w, 3)).astype(np.float32)
+    g[:, :30] += 2.0                                # an edge: a second mode
+    rep = rng.integers(0, h * w, hc * wc)
+    # each cell's sample must lie in the cell: draw it inside
+    r, c = np.divmod(np.arange(hc * wc), wc)
+    rep = (r * (h // hc) + rng.integers(0, h // hc, hc * wc)) * w + c * (w // wc) + rng.integers(0, w // wc, hc * wc)
+    gc = g.reshape(-1, 3)[rep]
+    modes, got = sel.cell_modes(g, gc, hc, wc, sr)
+    for cell in range(hc * wc):
+        a, b = divmod(cell, wc)
+        px = g[a * h // hc:(a + 1) * h // hc, b * w // wc:(b + 1) * w // wc].reshape(-1, 3)
+        same = px[((px - gc[cell]) ** 2).sum(1) <= sel.MODE_WINDOW * sr]
+        assert got[cell] == pytest.approx(same.var(axis=0).mean(), rel=1e-4, abs=1e-7), cell
+        np.testing.assert_allclose(modes[cell], same.mean(axis=0), atol=1e-5)
+    # cells straddling the edge are not counted as textured by it
+    edge = [a * wc + 30 * wc // w for a in range(hc)]
+    assert got[edge].max() < 0.1
+
+
+def test_texture_aware_cell_weights_are_the_pixel_pair_average():
+    # Independent truth, brute force: the paper's filter links two cells of
+    # a textured region through the average range weight of all their pixel
+    # pairs. One sample per cell gets that wrong at random; the texture-aware
+    # weight (the cells' mode means and variances) is close.
+    rng = np.random.default_rng(7)
+    h, w, hc, wc, sr = 32, 64, 8, 16, 0.05
+    g = rng.normal(0.0, 0.1, (h, w, 3)).astype(np.float32)
+    r, c = np.divmod(np.arange(hc * wc), wc)
+    rep = (r * 4 + 2) * w + c * 4 + 2
+    gc = g.reshape(-1, 3)[rep].astype(np.float64)
+    modes, v = sel.cell_modes(g, gc, hc, wc, sr)
+    err_plain, err_tex = [], []
+    for a in range(hc):
+        for b in range(wc - 1):
+            i, j = a * wc + b, a * wc + b + 1          # horizontal neighbours
+            pi = g[4 * a:4 * a + 4, 4 * b:4 * b + 4].reshape(-1, 3)
+            pj = g[4 * a:4 * a + 4, 4 * b + 4:4 * b + 8].reshape(-1, 3)
+            truth = np.log(np.exp(-((pi[:, None] - pj[None]) ** 2).sum(-1) / sr).mean())
+            d2 = ((gc[i] - gc[j]) ** 2).sum()
+            err_plain.append(abs(-d2 / sr - truth))
+            dm = ((modes[i] - modes[j]) ** 2).sum()
+            err_tex.append(abs(sel.log_expected_range_weight(dm, v[i] + v[j], sr, 3) - truth))
+    # measured: median |log error| 0.047 against 0.49 for the samples alone
+    assert np.median(err_tex) < 0.15 * np.median(err_plain), (np.median(err_tex), np.median(err_plain))
+
+
+def test_upsampling_finds_a_feature_smaller_than_a_cell():
+    # A 3x3-pixel bright patch whose only coarse sample lies outside the
+    # 2x2 taps of its edge pixels: those pixels look further and take the
+    # patch's value, not the background's.
+    hc, wc, h, w = 8, 16, 64, 128
+    guide = np.zeros((h, w, 3), np.float32)
+    gc = np.zeros((hc * wc, 3), np.float32)
+    S = np.zeros((hc * wc, 1))
+    cell = 3 * wc + 5
+    gc[cell] = 2.0
+    S[cell] = 1.0
+    guide[28:31, 44:47] = 2.0                       # cell (3, 5) spans rows 24-31, cols 40-47
+    out = sel._jbu(S, gc, guide, hc, wc, 0.05)[0]
+    np.testing.assert_allclose(out[28:31, 44:47], 1.0, atol=1e-3)
+    assert out[guide[..., 0] == 0].max() < 1e-3
