@@ -426,7 +426,7 @@ def _coarse_samples(S0, hc, wc):
 
 
 def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128,
-         wide_taps=6, resemble=float(np.exp(-4.0))):
+         wide_taps=4, resemble=float(np.exp(-4.0))):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide``.
 
