@@ -5,6 +5,8 @@
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fast|exact]
     envydepth demo [-o FOLDER] [--sample room|courtyard]
     envydepth info STAGE
+    envydepth gui [PROBE|ANNOTATIONS|STAGE]
+    envydepth usdview [STAGE]
 
 Exit status: 0 success, 2 bad input (the message names the file, field or
 value), 1 internal error. Progress goes to stderr; the one-line summary to
@@ -120,6 +122,40 @@ def cmd_info(args, progress) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- GUI, usdview
+
+def cmd_gui(args, progress) -> int:
+    """``envydepth gui [PATH]``: the annotation panel as a window."""
+    path = Path(args.path) if args.path else None
+    if path is not None and not path.exists():
+        raise InputError("file not found; give a probe image, an annotation document (.json) "
+                         "or an output stage (.usda/.usdc)", str(path))
+    try:
+        from .ui.app import run
+    except ImportError as e:
+        raise InputError(f"the GUI needs PySide6 ({e}); install it with "
+                         "`pip install PySide6` (or run `make setup`)", "envydepth gui") from None
+    return run(path)
+
+
+def cmd_usdview(args, progress) -> int:
+    """``envydepth usdview [STAGE]``: usdview with the EnvyDepth plugin."""
+    from usdview_plugin.launch import launch_usdview
+    return launch_usdview(args.stage, extra=args.usdview_args)
+
+
+def _add_ui_commands(sub) -> None:
+    g = sub.add_parser("gui", help="paint strokes on a probe in the annotation panel")
+    g.add_argument("path", nargs="?", help="probe image, annotation document (.json) or output "
+                                           "stage (.usda/.usdc) to continue from")
+    g.set_defaults(func=cmd_gui)
+    u = sub.add_parser("usdview", help="start usdview with the EnvyDepth plugin")
+    u.add_argument("stage", nargs="?", help="stage to open")
+    u.add_argument("usdview_args", nargs=argparse.REMAINDER,
+                   help="further arguments for usdview (after --)")
+    u.set_defaults(func=cmd_usdview)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .selection import ENGINES
 
@@ -146,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="what a stage holds")
     i.add_argument("stage")
     i.set_defaults(func=cmd_info)
+    _add_ui_commands(sub)
     for sp in (e, d, i):        # -q also after the subcommand
         sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                         help="no progress on stderr")

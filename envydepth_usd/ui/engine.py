@@ -1,0 +1,220 @@
+"""What the panel recomputes after each edit; pure numpy, no Qt.
+
+:class:`PropagationEngine` is the one interface the panel propagates
+through. It keeps a :class:`~envydepth_usd.session.SelectionSession` in step
+with the layers' strokes (an appended stroke is added, anything else - undo,
+erase, reorder - resets that layer's strokes; a change in the number of
+layers starts a new session) and returns the preview partition. For the 3D
+preview it runs the real extraction (:func:`~envydepth_usd.pipeline.extract`)
+on the probe box-averaged to :data:`PREVIEW3D_WIDTH`, so the point cloud is
+what ``envydepth extract`` builds, at a coarser pixel pitch.
+
+Not thread-safe: one worker thread owns an engine.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import EnvyDepthWarning, InputError
+from ..selection import partition
+from ..session import SelectionSession
+
+__all__ = ["PropagationEngine", "PreviewResult", "Outline", "layer_outlines",
+           "PREVIEW3D_WIDTH", "WARNINGS_LOCK"]
+
+#: ``warnings.catch_warnings`` swaps process-wide state: the threads that
+#: record the extraction's warnings take turns under this lock.
+WARNINGS_LOCK = threading.Lock()
+
+#: Width of the probe the 3D preview's extraction runs on.
+PREVIEW3D_WIDTH = 256
+
+
+@dataclass
+class Outline:
+    """A primitive's outline in 3D: ``(M, 3)`` points of one polyline."""
+
+    layer: int
+    points: np.ndarray
+
+
+@dataclass
+class PreviewResult:
+    """One recomputation.
+
+    Attributes
+    ----------
+    owner : (h, w) ndarray of int16
+        Preview partition: index of the owning layer, -1 for none.
+    points, point_layer, point_colour : ndarray
+        The 3D preview's VPLs: ``(N, 3)`` positions, ``(N,)`` layer index and
+        ``(N, 3)`` uint8 colour (the probe pixel tone mapped); None when the
+        3D preview was not computed.
+    outlines : list of Outline
+    messages : list of str
+        Warnings and errors of the 3D extraction (empty selections, missed
+        rays, an extrusion without contact), for the status bar.
+    seconds : dict
+    """
+
+    owner: np.ndarray
+    points: np.ndarray | None = None
+    point_layer: np.ndarray | None = None
+    point_colour: np.ndarray | None = None
+    outlines: list = field(default_factory=list)
+    messages: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+
+def _box(radiance, width):
+    from .display import decimate
+    return decimate(radiance, width)
+
+
+def layer_outlines(recon) -> list[Outline]:
+    """Outlines of each local layer's primitive over its VPLs: the bounding
+    rectangle of a plane, the foot and top of an extrusion (per azimuth)."""
+    out = []
+    for k, lr in enumerate(recon.layers):
+        p = lr.vpls.positions
+        if not lr.is_local or len(p) < 3:
+            continue
+        t = lr.layer.primitive.type
+        if t == "horizontal_plane":
+            y = float(lr.layer.primitive.params["height"])
+            x0, z0 = p[:, [0, 2]].min(0)
+            x1, z1 = p[:, [0, 2]].max(0)
+            out.append(Outline(k, np.array([[x0, y, z0], [x1, y, z0], [x1, y, z1],
+                                            [x0, y, z1], [x0, y, z0]])))
+        elif t == "vertical_plane":
+            n = lr.vpls.normals.mean(0)
+            n[1] = 0.0
+            n /= max(np.linalg.norm(n), 1e-12)
+            tan = np.cross([0.0, 1.0, 0.0], n)
+            off = float((p @ n).mean())
+            a, y = p @ tan, p[:, 1]
+            corners = [(a.min(), y.min()), (a.max(), y.min()), (a.max(), y.max()),
+                       (a.min(), y.max()), (a.min(), y.min())]
+            out.append(Outline(k, np.array([off * n + s * tan + [0, yy, 0]
+                                            for s, yy in corners])))
+        else:   # extrusion: foot and top per azimuth bin
+            az = np.arctan2(p[:, 0], p[:, 2])
+            bins = np.floor((az + np.pi) / (2 * np.pi) * 48).astype(int)
+            foot, top = [], []
+            for b in np.unique(bins):
+                q = p[bins == b]
+                r = np.median(np.hypot(q[:, 0], q[:, 2]))
+                a = np.arctan2(q[:, 0], q[:, 2]).mean()
+                foot.append([r * np.sin(a), q[:, 1].min(), r * np.cos(a)])
+                top.append([r * np.sin(a), q[:, 1].max(), r * np.cos(a)])
+            out.append(Outline(k, np.array(foot)))
+            out.append(Outline(k, np.array(top)))
+    return out
+
+
+class PropagationEngine:
+    """Preview selections of one probe, kept in step with the strokes.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+        The probe (working space).
+    params : dict
+        Resolved selection parameters.
+    preview_width : int
+        Width of the preview partition (at most the probe's).
+    """
+
+    def __init__(self, radiance, params: dict, preview_width: int = 800):
+        self.radiance = radiance
+        self.params = dict(params)
+        self.preview_width = preview_width
+        self._session: SelectionSession | None = None
+        self._strokes: list[tuple] = []
+        self._small = None
+        self._small_display = None
+
+    def _sync(self, strokes_per_layer) -> SelectionSession:
+        strokes_per_layer = [tuple(s) for s in strokes_per_layer]
+        if self._session is None or self._session.n_layers != len(strokes_per_layer):
+            self._session = SelectionSession(self.radiance, max(len(strokes_per_layer), 1),
+                                             self.params, preview_width=self.preview_width)
+            self._strokes = [()] * self._session.n_layers
+        ses = self._session
+        for k, new in enumerate(strokes_per_layer):
+            old = self._strokes[k]
+            if new == old:
+                continue
+            if len(new) == len(old) + 1 and new[:len(old)] == old:
+                ses.add_stroke(k, new[-1])
+            else:
+                ses.set_strokes(k, new)
+            self._strokes[k] = new
+        return ses
+
+    def owner(self, strokes_per_layer) -> np.ndarray:
+        """Preview partition ``(h, w)`` int16 of the given strokes."""
+        if not strokes_per_layer:
+            h = self.preview_width // 2
+            return np.full((h, self.preview_width), -1, dtype=np.int16)
+        ses = self._sync(strokes_per_layer)
+        return partition(ses.update()).astype(np.int16)
+
+    def small_probe(self):
+        if self._small is None:
+            from ..probe import probe_from_array
+            from .display import display_image
+            small = _box(self.radiance, PREVIEW3D_WIDTH)
+            self._small = probe_from_array(small)
+            self._small_display = display_image(small)
+        return self._small
+
+    def preview(self, strokes_per_layer, annotations=None, progress=None) -> PreviewResult:
+        """The partition, and with ``annotations`` the 3D preview too."""
+        t0 = time.perf_counter()
+        res = PreviewResult(owner=self.owner(strokes_per_layer))
+        res.seconds["selection"] = time.perf_counter() - t0
+        if progress:
+            progress("selection", 1.0)
+        if annotations is not None and annotations.layers:
+            t0 = time.perf_counter()
+            self._preview3d(annotations, res)
+            res.seconds["preview3d"] = time.perf_counter() - t0
+        if progress:
+            progress("3D preview", 1.0)
+        return res
+
+    def _preview3d(self, annotations, res: PreviewResult) -> None:
+        from ..pipeline import extract
+        probe = self.small_probe()
+        with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", EnvyDepthWarning)
+            try:
+                recon = extract(annotations, probe=probe)
+            except InputError as e:
+                res.messages.append(str(e))
+                return
+        res.messages += [str(w.message) for w in caught if issubclass(w.category, EnvyDepthWarning)]
+        pts, lay, col = [], [], []
+        disp = self._small_display
+        for k, lr in enumerate(recon.layers):
+            if len(lr.vpls):
+                pts.append(lr.vpls.positions)
+                lay.append(np.full(len(lr.vpls), k, dtype=np.int16))
+                r, c = lr.vpls.pixels[:, 0], lr.vpls.pixels[:, 1]
+                col.append(disp[r, c])
+        if pts:
+            res.points = np.concatenate(pts).astype(np.float32)
+            res.point_layer = np.concatenate(lay)
+            res.point_colour = np.concatenate(col)
+        else:
+            res.points = np.zeros((0, 3), np.float32)
+            res.point_layer = np.zeros(0, np.int16)
+            res.point_colour = np.zeros((0, 3), np.uint8)
+        res.outlines = layer_outlines(recon)

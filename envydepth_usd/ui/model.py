@@ -1,0 +1,315 @@
+"""The panel's document model: annotations being edited, without Qt.
+
+A :class:`Document` holds what the artist is editing (the probe path, its
+colour space, the propagation parameters and an ordered tuple of
+:class:`LayerState`) and tells observers when it changes. Views never
+change it directly: they build an :class:`Edit` with the pure functions of
+this module (:func:`add_stroke`, :func:`rename_layer`, ...), which validate
+and return the new layer tuple, and the panel applies it through an undo
+stack. An edit is a before/after pair of immutable snapshots, so undo is
+exact and cheap (strokes are a few points each).
+
+Validation is the annotation document's own (:func:`~envydepth_usd.annotations.parse_annotations`),
+run on the would-be document, so the panel can never hold a document that
+``envydepth extract`` would refuse.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..annotations import (PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
+                           Stroke, parse_annotations)
+from ..errors import AnnotationError
+from ..latlong import great_circle_distance, uv_to_direction
+
+__all__ = ["LayerState", "Edit", "Document", "PALETTE", "Event",
+           "add_stroke", "remove_stroke", "add_layer", "remove_layer", "rename_layer",
+           "move_layer", "set_primitive", "set_colour", "parse_primitive_fields",
+           "stroke_at"]
+
+#: Layer colours (RGB 0-255), reused in order; distinct on a grey probe.
+PALETTE = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (240, 200, 40),
+           (190, 100, 220), (40, 210, 200), (250, 140, 30), (220, 90, 160))
+
+
+class Event:
+    """A list of callbacks: ``connect(cb)``, ``disconnect(cb)``, ``emit(*args)``."""
+
+    def __init__(self):
+        self._callbacks: list[Callable] = []
+
+    def connect(self, cb: Callable) -> None:
+        self._callbacks.append(cb)
+
+    def disconnect(self, cb: Callable) -> None:
+        self._callbacks.remove(cb)
+
+    def emit(self, *args) -> None:
+        for cb in list(self._callbacks):
+            cb(*args)
+
+
+@dataclass(frozen=True)
+class LayerState:
+    """One layer as the panel holds it: an annotation layer plus its colour."""
+
+    name: str
+    primitive: Primitive
+    strokes: tuple[Stroke, ...] = ()
+    colour: tuple[int, int, int] = PALETTE[0]
+
+    def to_layer(self) -> Layer:
+        return Layer(name=self.name, primitive=self.primitive, strokes=self.strokes)
+
+
+@dataclass(frozen=True)
+class Edit:
+    """An undoable change: the layers before and after, and its label."""
+
+    label: str
+    before: tuple[LayerState, ...]
+    after: tuple[LayerState, ...]
+
+
+def _validate(layers: tuple[LayerState, ...]) -> None:
+    """Raise :class:`AnnotationError` (``where`` = field path) if the layers
+    do not make a valid document."""
+    doc = {"format": "envydepth-annotations", "version": 1, "probe": "probe",
+           "layers": [lay.to_layer().to_dict() for lay in layers]}
+    parse_annotations(doc)
+
+
+def _edit(label, before, after) -> Edit:
+    _validate(after)
+    return Edit(label, before, tuple(after))
+
+
+# ------------------------------------------------------------------- edits
+# Each takes the current layer tuple and returns an Edit, or raises
+# AnnotationError naming the field and value.
+
+def add_stroke(layers, k: int, stroke: Stroke) -> Edit:
+    """Append ``stroke`` to layer ``k``."""
+    new = list(layers)
+    new[k] = replace(new[k], strokes=new[k].strokes + (stroke,))
+    return _edit(f"{stroke.mode.capitalize()} stroke on {new[k].name}", layers, new)
+
+
+def remove_stroke(layers, k: int, i: int) -> Edit:
+    """Erase stroke ``i`` of layer ``k``."""
+    new = list(layers)
+    s = new[k].strokes
+    new[k] = replace(new[k], strokes=s[:i] + s[i + 1:])
+    return _edit(f"Erase stroke on {new[k].name}", layers, new)
+
+
+def _unique_name(layers, base: str) -> str:
+    names = {lay.name for lay in layers}
+    if base not in names:
+        return base
+    i = 2
+    while f"{base}_{i}" in names:
+        i += 1
+    return f"{base}_{i}"
+
+
+def add_layer(layers, name: str = "layer", primitive: Primitive | None = None,
+              index: int | None = None) -> Edit:
+    """Insert a new empty layer (default: a floor 1.5 m below the probe)."""
+    primitive = primitive or Primitive("horizontal_plane", {"height": -1.5})
+    used = {lay.colour for lay in layers}
+    colour = next((c for c in PALETTE if c not in used), PALETTE[len(layers) % len(PALETTE)])
+    lay = LayerState(_unique_name(layers, name), primitive, (), colour)
+    new = list(layers)
+    new.insert(len(new) if index is None else index, lay)
+    return _edit(f"Add layer {lay.name}", layers, new)
+
+
+def remove_layer(layers, k: int) -> Edit:
+    """Remove layer ``k`` (refused while an extrusion stands on it)."""
+    new = list(layers)
+    gone = new.pop(k)
+    return _edit(f"Remove layer {gone.name}", layers, new)
+
+
+def rename_layer(layers, k: int, name: str) -> Edit:
+    """Rename layer ``k``; extrusions that reference it follow the new name."""
+    old = layers[k].name
+    new = []
+    for i, lay in enumerate(layers):
+        if i == k:
+            lay = replace(lay, name=name)
+        elif lay.primitive.type == "extrusion" and lay.primitive.params.get("reference") == old:
+            lay = replace(lay, primitive=Primitive("extrusion", {**lay.primitive.params,
+                                                                 "reference": name}))
+        new.append(lay)
+    return _edit(f"Rename {old} to {name}", layers, new)
+
+
+def move_layer(layers, k: int, delta: int) -> Edit:
+    """Move layer ``k`` by ``delta`` places (earlier layers win pixels)."""
+    j = k + delta
+    if not 0 <= j < len(layers):
+        raise AnnotationError(f"cannot move layer {layers[k].name!r} past the end of the list",
+                              f"layers[{k}]")
+    new = list(layers)
+    new.insert(j, new.pop(k))
+    return _edit(f"Move layer {layers[k].name}", layers, new)
+
+
+def set_primitive(layers, k: int, primitive: Primitive) -> Edit:
+    new = list(layers)
+    new[k] = replace(new[k], primitive=primitive)
+    return _edit(f"Set primitive of {new[k].name}", layers, new)
+
+
+def set_colour(layers, k: int, colour) -> Edit:
+    new = list(layers)
+    new[k] = replace(new[k], colour=tuple(int(c) for c in colour))
+    return Edit(f"Colour of {new[k].name}", tuple(layers), tuple(new))
+
+
+def parse_primitive_fields(ptype: str, fields: dict[str, str]) -> Primitive:
+    """A :class:`Primitive` from the text of the editor's fields.
+
+    Parameters
+    ----------
+    ptype : str
+        One of :data:`~envydepth_usd.annotations.PRIMITIVE_TYPES`.
+    fields : dict of str to str
+        Parameter name -> text typed; empty text leaves an optional
+        parameter out.
+
+    Raises
+    ------
+    AnnotationError
+        ``where`` is the parameter name; the message names the text typed.
+    """
+    if ptype not in PRIMITIVE_TYPES:
+        raise AnnotationError(f"unknown primitive type {ptype!r}", "type")
+    required, optional = PRIMITIVE_TYPES[ptype]
+    obj: dict = {"type": ptype}
+    for key in required + optional:
+        text = (fields.get(key) or "").strip()
+        if not text:
+            if key in required:
+                raise AnnotationError(f"required by {ptype}; type a value", key)
+            continue
+        if key == "reference":
+            obj[key] = text
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            raise AnnotationError(f"expected a number in metres, found {text!r}", key) from None
+        if not math.isfinite(value):
+            raise AnnotationError(f"expected a finite number, found {text!r}", key)
+        obj[key] = value
+    from ..annotations import _parse_primitive   # the document's own rules
+    try:
+        return _parse_primitive(obj, "primitive")
+    except AnnotationError as e:
+        raise AnnotationError(e.detail, (e.where or "").rsplit(".", 1)[-1]) from None
+
+
+def stroke_at(strokes, u: float, v: float, tolerance_deg: float) -> int | None:
+    """Index of the stroke whose polyline passes nearest (u, v), if within
+    its brush radius plus ``tolerance_deg`` (great-circle angle); else None."""
+    from ..strokes import _sample_polyline
+    p = uv_to_direction(np.asarray([u]), np.asarray([v]))[0]
+    best, best_d = None, np.inf
+    for i, s in enumerate(strokes):
+        samples = _sample_polyline(s.points, np.deg2rad(max(s.radius_deg, 0.5)))
+        d = great_circle_distance(uv_to_direction(samples[:, 0], samples[:, 1]), p).min()
+        d = np.rad2deg(d) - s.radius_deg
+        if d <= tolerance_deg and d < best_d:
+            best, best_d = i, d
+    return best
+
+
+# ---------------------------------------------------------------- document
+
+@dataclass
+class Document:
+    """The annotation document being edited.
+
+    Attributes
+    ----------
+    probe : Path or None
+        Absolute path of the probe (None before one is opened).
+    layers : tuple of LayerState
+    probe_colorspace : str or None
+    selection : SelectionParams
+    path : Path or None
+        Where the annotation document was opened from / last saved.
+    stage_path : Path or None
+        The output stage it came from or was last exported to.
+    changed : Event
+        ``changed(label)`` after every change of :attr:`layers`.
+    """
+
+    probe: Path | None = None
+    layers: tuple[LayerState, ...] = ()
+    probe_colorspace: str | None = None
+    selection: SelectionParams = SelectionParams()
+    has_selection: bool = True
+    path: Path | None = None
+    stage_path: Path | None = None
+    revision: int = 0
+    saved_revision: int = 0
+    changed: Event = field(default_factory=Event, repr=False, compare=False)
+
+    @classmethod
+    def from_annotations(cls, ann: Annotations, *, path=None, stage_path=None) -> "Document":
+        """A document holding ``ann`` (its probe path made absolute)."""
+        layers = tuple(LayerState(l.name, l.primitive, l.strokes, PALETTE[i % len(PALETTE)])
+                       for i, l in enumerate(ann.layers))
+        return cls(probe=ann.probe_path().resolve(), layers=layers,
+                   probe_colorspace=ann.probe_colorspace, selection=ann.selection,
+                   has_selection=ann.has_selection,
+                   path=Path(path) if path else None,
+                   stage_path=Path(stage_path) if stage_path else None)
+
+    @property
+    def dirty(self) -> bool:
+        """Whether there are changes since the last save (or open)."""
+        return self.revision != self.saved_revision
+
+    def mark_saved(self) -> None:
+        self.saved_revision = self.revision
+
+    def set_layers(self, layers, label: str = "", revision: int | None = None) -> None:
+        """Replace the layers (what undo commands call) and notify."""
+        self.layers = tuple(layers)
+        self.revision = self.revision + 1 if revision is None else revision
+        self.changed.emit(label)
+
+    def apply(self, edit: Edit) -> None:
+        self.set_layers(edit.after, edit.label)
+
+    def to_annotations(self, source=None) -> Annotations:
+        """The document as validated :class:`Annotations`.
+
+        The probe path is written relative to ``source``'s folder when
+        ``source`` (the file it will be saved as) is given and a relative
+        path exists, else absolute.
+        """
+        probe = str(self.probe) if self.probe else ""
+        if source is not None and self.probe is not None:
+            import os
+            try:
+                probe = os.path.relpath(self.probe, Path(source).resolve().parent)
+            except ValueError:       # another drive
+                probe = str(self.probe)
+        doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
+               "probe_colorspace": self.probe_colorspace,
+               "layers": [lay.to_layer().to_dict() for lay in self.layers]}
+        if self.has_selection:
+            doc["selection"] = self.selection.to_dict()
+        return parse_annotations(doc, source=source)

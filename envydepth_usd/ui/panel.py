@@ -1,0 +1,565 @@
+"""``EnvyDepthPanel``: the probe view, layers, 3D preview, files and undo.
+
+One ``QWidget`` that works as the central widget of ``envydepth gui`` and as
+a dock inside usdview. It owns the :class:`~.model.Document`, a
+``QUndoStack`` (every edit of the layers is one command holding the
+before/after snapshots), the propagation worker and the autosave timer.
+
+Questions (save changes? recover?) go through :meth:`EnvyDepthPanel.ask`
+and errors through :meth:`EnvyDepthPanel.show_error`; both are methods so a
+host (or a test) can answer them, and an error never ends the session: the
+document in the panel is left as it was.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .. import annotations as _ann
+from ..errors import AnnotationError, InputError
+from . import files
+from . import model as m
+from .display import default_display, default_view, display_image, displays, views
+from .layers_panel import LayersPanel
+from .preview3d import Preview3D
+from .probe_view import ProbeView, overlay_image
+from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
+from .worker import ExportWorker, LatestWins, PreviewRequest, PropagationWorker
+
+__all__ = ["EnvyDepthPanel", "LayersCommand", "AUTOSAVE_MS"]
+
+#: How often unsaved changes go to the recovery file.
+AUTOSAVE_MS = 5000
+
+
+class LayersCommand(QUndoCommand):
+    """One undoable edit of the document's layers (a :class:`~.model.Edit`)."""
+
+    def __init__(self, doc: m.Document, edit: m.Edit):
+        super().__init__(edit.label)
+        self.doc, self.edit = doc, edit
+
+    def redo(self):
+        self.doc.set_layers(self.edit.after, self.edit.label)
+
+    def undo(self):
+        self.doc.set_layers(self.edit.before, f"Undo {self.edit.label}")
+
+
+class EnvyDepthPanel(QtWidgets.QWidget):
+    """The annotation panel (see the module docstring).
+
+    Signals
+    -------
+    previewApplied(int)
+        A propagation result of this generation is on screen.
+    exported(str)
+        A stage was written (its path).
+    documentReplaced()
+        Another document was opened.
+    """
+
+    previewApplied = Signal(int)
+    exported = Signal(str)
+    exportFailed = Signal(str)
+    documentReplaced = Signal()
+
+    def __init__(self, parent=None, preview_width: int = 800, autosave_ms: int = AUTOSAVE_MS):
+        super().__init__(parent)
+        self.doc: m.Document | None = None
+        self.probe = None
+        self.current_layer = 0
+        self.last_error = ""
+        self.last_result = None
+        self._applied_gen = 0
+        self.undo = QUndoStack(self)
+        self.generations = LatestWins()
+        self.worker = PropagationWorker(self, preview_width=preview_width)
+        self.worker.resultReady.connect(self._on_result)
+        self.worker.failed.connect(self._on_worker_failed)
+        self.worker.progress.connect(self._on_progress)
+        self._export: ExportWorker | None = None
+        self._recovered = False
+        self._autosaved_revision = -1
+        self._dialogs = []
+        self._build()
+        self._shortcuts()
+        self.autosave_timer = QtCore.QTimer(self)
+        self.autosave_timer.setInterval(autosave_ms)
+        self.autosave_timer.timeout.connect(self.autosave)
+        self.autosave_timer.start()
+        self.undo.cleanChanged.connect(self._on_clean_changed)
+
+    # ------------------------------------------------------------------ UI
+    def _build(self):
+        outer = QtWidgets.QVBoxLayout(self)
+        outer.setContentsMargins(4, 4, 4, 4)
+        bar = QtWidgets.QHBoxLayout()
+        self.tool_buttons = {}
+        group = QtWidgets.QButtonGroup(self)
+        for tool, text, key in (("include", "Include", "I"), ("exclude", "Exclude", "X"),
+                                ("erase", "Eraser", "E")):
+            b = QtWidgets.QToolButton()
+            b.setText(text)
+            b.setCheckable(True)
+            b.setToolTip(f"{text} ({key})")
+            b.setObjectName(f"tool_{tool}")
+            b.clicked.connect(lambda _c=False, t=tool: self.set_tool(t))
+            group.addButton(b)
+            bar.addWidget(b)
+            self.tool_buttons[tool] = b
+        self.tool_buttons["include"].setChecked(True)
+        bar.addWidget(QtWidgets.QLabel("brush °"))
+        self.brush = QtWidgets.QDoubleSpinBox()
+        self.brush.setObjectName("brushSize")
+        self.brush.setRange(0.2, 45.0)
+        self.brush.setSingleStep(0.5)
+        self.brush.setValue(3.0)
+        self.brush.setToolTip("Brush radius as an angle on the sphere ([ and ])")
+        self.brush.valueChanged.connect(self._brush_changed)
+        bar.addWidget(self.brush)
+        bar.addWidget(QtWidgets.QLabel("exposure"))
+        self.exposure = QtWidgets.QDoubleSpinBox()
+        self.exposure.setRange(-12.0, 12.0)
+        self.exposure.setSingleStep(0.5)
+        self.exposure.setSuffix(" EV")
+        self.exposure.valueChanged.connect(lambda _v: self._refresh_image())
+        bar.addWidget(self.exposure)
+        self.reinhard = QtWidgets.QCheckBox("Reinhard")
+        self.reinhard.setChecked(True)
+        self.reinhard.toggled.connect(self._reinhard_toggled)
+        bar.addWidget(self.reinhard)
+        self.display_box = QtWidgets.QComboBox()
+        self.display_box.addItems(displays())
+        self.display_box.setCurrentText(default_display())
+        self.view_box = QtWidgets.QComboBox()
+        self._fill_views()
+        self.display_box.currentTextChanged.connect(lambda _t: (self._fill_views(), self._refresh_image()))
+        self.view_box.currentTextChanged.connect(lambda _t: self._refresh_image())
+        bar.addWidget(self.display_box)
+        bar.addWidget(self.view_box)
+        self.overlay_box = QtWidgets.QCheckBox("Partition")
+        self.overlay_box.setChecked(True)
+        self.overlay_box.setToolTip("Show each pixel in its layer's colour (O)")
+        self.overlay_box.toggled.connect(self._overlay_toggled)
+        bar.addWidget(self.overlay_box)
+        bar.addStretch(1)
+        self.progress = QtWidgets.QProgressBar()
+        self.progress.setMaximumWidth(160)
+        self.progress.setRange(0, 100)
+        self.progress.setFormat("%p%")
+        bar.addWidget(self.progress)
+        outer.addLayout(bar)
+
+        split = QtWidgets.QSplitter(Qt.Horizontal)
+        self.view = ProbeView()
+        self.view.strokePainted.connect(self._on_stroke)
+        self.view.eraseRequested.connect(self._on_erase)
+        self.view.hovered.connect(self._on_hover)
+        split.addWidget(self.view)
+        side = QtWidgets.QSplitter(Qt.Vertical)
+        self.layers_panel = LayersPanel()
+        self.layers_panel.currentChanged.connect(self._on_current_changed)
+        self.layers_panel.addRequested.connect(lambda: self.edit(m.add_layer, select="new"))
+        self.layers_panel.removeRequested.connect(lambda k: self.edit(m.remove_layer, k))
+        self.layers_panel.moveRequested.connect(
+            lambda k, d: self.edit(m.move_layer, k, d, select=k + d))
+        self.layers_panel.renameRequested.connect(lambda k, n: self.edit(m.rename_layer, k, n))
+        self.layers_panel.colourRequested.connect(lambda k, c: self.edit(m.set_colour, k, c))
+        self.layers_panel.primitiveEdited.connect(self._on_primitive)
+        side.addWidget(self.layers_panel)
+        self.preview3d = Preview3D()
+        side.addWidget(self.preview3d)
+        split.addWidget(side)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 1)
+        outer.addWidget(split, 1)
+        self.status = QtWidgets.QLabel("Open a probe, an annotation document or a stage")
+        self.status.setObjectName("status")
+        self.status.setWordWrap(True)
+        outer.addWidget(self.status)
+
+    def _shortcuts(self):
+        def sc(key, fn):
+            s = QShortcut(QtGui.QKeySequence(key), self)
+            s.setContext(Qt.WidgetWithChildrenShortcut)
+            s.activated.connect(fn)
+            return s
+        self.shortcuts = {
+            "include": sc("I", lambda: self.set_tool("include")),
+            "exclude": sc("X", lambda: self.set_tool("exclude")),
+            "erase": sc("E", lambda: self.set_tool("erase")),
+            "smaller": sc("[", lambda: self.brush.setValue(self.brush.value() / 1.25)),
+            "larger": sc("]", lambda: self.brush.setValue(self.brush.value() * 1.25)),
+            "overlay": sc("O", lambda: self.overlay_box.toggle()),
+            "fit": sc("F", self.view.reset_view),
+            # every platform binding (Ctrl+Y and Ctrl+Shift+Z for redo on Linux)
+            "undo": [sc(k, self.undo.undo)
+                     for k in QtGui.QKeySequence.keyBindings(QtGui.QKeySequence.Undo)],
+            "redo": [sc(k, self.undo.redo)
+                     for k in QtGui.QKeySequence.keyBindings(QtGui.QKeySequence.Redo)],
+            "add_layer": sc("Ctrl+L", lambda: self.edit(m.add_layer, select="new")),
+            "next_layer": sc("Alt+Down", lambda: self.select_layer(self.current_layer + 1)),
+            "prev_layer": sc("Alt+Up", lambda: self.select_layer(self.current_layer - 1)),
+        }
+
+    def _fill_views(self):
+        with QtCore.QSignalBlocker(self.view_box):
+            self.view_box.clear()
+            d = self.display_box.currentText()
+            self.view_box.addItems(views(d))
+            self.view_box.setCurrentText(default_view(d, self.reinhard.isChecked()))
+
+    # ----------------------------------------------------------- questions
+    def ask(self, kind: str, text: str) -> str:
+        """Ask the user; ``kind`` is ``"save"`` (answers ``"save"``,
+        ``"discard"``, ``"cancel"``) or ``"recover"`` (``"yes"``, ``"no"``)."""
+        box = QtWidgets.QMessageBox(self)
+        box.setWindowTitle("EnvyDepth")
+        box.setText(text)
+        if kind == "save":
+            box.setStandardButtons(QtWidgets.QMessageBox.Save | QtWidgets.QMessageBox.Discard
+                                   | QtWidgets.QMessageBox.Cancel)
+            r = box.exec()
+            return {QtWidgets.QMessageBox.Save: "save",
+                    QtWidgets.QMessageBox.Discard: "discard"}.get(QtWidgets.QMessageBox.StandardButton(r), "cancel")
+        box.setStandardButtons(QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No)
+        return "yes" if box.exec() == QtWidgets.QMessageBox.Yes else "no"
+
+    def ask_path(self, kind: str) -> str | None:
+        """A file name from a dialog: ``kind`` is ``"open"``, ``"save"`` or ``"export"``."""
+        if kind == "open":
+            p, _ = QtWidgets.QFileDialog.getOpenFileName(
+                self, "Open", "", "Probes, documents, stages (*.exr *.hdr *.tif *.tiff *.pfm "
+                "*.json *.usd *.usda *.usdc);;All files (*)")
+        elif kind == "save":
+            p, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save annotations", "",
+                                                         "Annotation document (*.json)")
+        else:
+            p, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export stage", "",
+                                                         "USD stage (*.usdc *.usda)")
+        return p or None
+
+    def show_error(self, message: str) -> None:
+        """A non-blocking warning dialog; the session goes on."""
+        self.last_error = message
+        self.status.setText(f"error: {message}")
+        box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, "EnvyDepth", message,
+                                    QtWidgets.QMessageBox.Ok, self)
+        box.setAttribute(Qt.WA_DeleteOnClose)
+        box.open()
+        self._dialogs = [d for d in self._dialogs if d.isVisible()] + [box]
+
+    # ---------------------------------------------------------------- files
+    def is_dirty(self) -> bool:
+        return self.doc is not None and (not self.undo.isClean() or self._recovered)
+
+    def maybe_save(self) -> bool:
+        """Before the document goes away: True when it may (saved, discarded
+        or unchanged), False when the user cancelled or saving failed."""
+        if not self.is_dirty():
+            return True
+        answer = self.ask("save", "The annotations have unsaved changes. Save them?")
+        if answer == "save":
+            return self.save()
+        if answer == "discard":
+            files.discard_recovery(self.doc)
+            return True
+        return False
+
+    def open_path(self, path=None, offer_recovery: bool = True) -> bool:
+        """Open a probe, an annotation document or a stage; False (and a
+        dialog) if it cannot be, leaving the current document as it was."""
+        path = path or self.ask_path("open")
+        if not path:
+            return False
+        if not self.maybe_save():
+            return False
+        try:
+            opened = files.open_input(path)
+        except InputError as e:
+            self.show_error(str(e))
+            return False
+        doc, probe = opened.document, opened.probe
+        recovered = False
+        rec = files.find_recovery(path) if offer_recovery else None
+        if rec is not None:
+            if self.ask("recover", f"Unsaved changes to {path} were kept in {rec}. "
+                        "Recover them?") == "yes":
+                try:
+                    doc = files.load_recovery(rec)
+                    probe, more = files.read_document_probe(doc)
+                    opened.warnings += more
+                    recovered = True
+                except InputError as e:
+                    self.show_error(f"the recovery file cannot be used: {e}")
+                    doc, probe = opened.document, opened.probe
+            else:
+                files.discard_recovery(path)
+        self.set_document(doc, probe, recovered=recovered)
+        msg = f"opened {path}"
+        if opened.warnings:
+            msg += " — " + "; ".join(opened.warnings)
+        self.status.setText(msg)
+        return True
+
+    def set_document(self, doc: m.Document, probe, recovered: bool = False) -> None:
+        if self.doc is not None:
+            self.doc.changed.disconnect(self._on_doc_changed)
+        self.doc, self.probe = doc, probe
+        self.undo.clear()
+        self._recovered = recovered
+        self.current_layer = 0
+        doc.changed.connect(self._on_doc_changed)
+        self._refresh_image()
+        self.view.reset_view()
+        self.view.set_overlay(None)
+        self._refresh_layers()
+        self._request_preview()
+        self._update_title()
+        self.documentReplaced.emit()
+
+    def save(self, path=None) -> bool:
+        """Save the annotation document (to ``path``, its own path, or one
+        asked for); the probe path is written relative to it."""
+        if self.doc is None:
+            return False
+        path = path or self.doc.path or self.ask_path("save")
+        if not path:
+            return False
+        path = Path(path)
+        if path.suffix.lower() != ".json":
+            self.show_error(f"{path}: annotation documents are saved as .json")
+            return False
+        try:
+            ann = self.doc.to_annotations(source=path)
+            _ann.save_annotations(ann, path)
+        except (InputError, OSError) as e:
+            self.show_error(f"cannot save the annotations: {e}")
+            return False
+        old_key = files.recovery_path(self.doc)
+        self.doc.path = path.resolve()
+        self.doc.mark_saved()
+        self.undo.setClean()
+        self._recovered = False
+        old_key.unlink(missing_ok=True)
+        files.discard_recovery(self.doc)
+        self.status.setText(f"saved {path}")
+        self._update_title()
+        return True
+
+    def export_stage(self, path=None):
+        """Extract and write the stage in a worker thread (the writer of
+        ``envydepth extract``); returns the :class:`~.worker.ExportWorker`,
+        or None when nothing was started."""
+        if self.doc is None or self.probe is None:
+            self.show_error("open a probe first")
+            return None
+        if self._export is not None and self._export.isRunning():
+            self.show_error("an export is already running")
+            return None
+        path = path or self.ask_path("export")
+        if not path:
+            return None
+        try:
+            ann = self.doc.to_annotations()
+        except InputError as e:
+            self.show_error(str(e))
+            return None
+        self._export = ExportWorker(ann, self.probe, Path(path), self)
+        self._export.progress.connect(lambda s, f: self._on_progress(-1, f"export {s}", f))
+        self._export.done.connect(self._on_exported)
+        self._export.failed.connect(self._on_export_failed)
+        self.status.setText(f"exporting {path} …")
+        self._export.start()
+        return self._export
+
+    def _on_exported(self, path, summary):
+        self.doc.stage_path = Path(path)
+        extra = ("; " + "; ".join(self._export.warnings)) if self._export.warnings else ""
+        self.status.setText(f"wrote {path}: {summary}{extra}")
+        self.progress.setValue(100)
+        self.exported.emit(path)
+
+    def _on_export_failed(self, message):
+        self.progress.setValue(0)
+        self.show_error(f"export failed: {message}")
+        self.exportFailed.emit(message)
+
+    def autosave(self) -> Path | None:
+        """Write the recovery file if there are changes since the last one."""
+        if not self.is_dirty() or self.doc.revision == self._autosaved_revision:
+            return None
+        try:
+            p = files.write_recovery(self.doc)
+        except (OSError, InputError) as e:
+            self.status.setText(f"autosave failed: {e}")
+            return None
+        self._autosaved_revision = self.doc.revision
+        return p
+
+    def shutdown(self) -> None:
+        """Stop the threads (call before the panel goes away)."""
+        self.autosave_timer.stop()
+        self.worker.stop()
+        if self._export is not None:
+            self._export.wait()
+
+    # ---------------------------------------------------------------- edits
+    def edit(self, fn, *args, select=None, refresh_on_error=True) -> bool:
+        """Apply ``fn(layers, *args)`` (a function of :mod:`.model`) as one
+        undoable command; an invalid edit is refused with its message."""
+        if self.doc is None:
+            return False
+        try:
+            e = fn(self.doc.layers, *args)
+        except AnnotationError as err:
+            self.layers_panel.show_error(f"{err.where}: {err.detail}")
+            self.show_error(f"{err.where}: {err.detail}")
+            if refresh_on_error:         # e.g. put a refused name back in the list
+                self._refresh_layers()
+            return False
+        if select == "new":
+            names = {l.name for l in e.before}
+            select = next(i for i, l in enumerate(e.after) if l.name not in names)
+        if select is not None:
+            self.current_layer = select
+        self.undo.push(LayersCommand(self.doc, e))
+        return True
+
+    def set_tool(self, tool: str) -> None:
+        self.view.set_tool(tool)
+        self.tool_buttons[tool].setChecked(True)
+
+    def select_layer(self, k: int) -> None:
+        if self.doc and 0 <= k < len(self.doc.layers):
+            self.current_layer = k
+            self._refresh_layers()
+
+    def _on_stroke(self, mode, radius, points):
+        if self.doc is None:
+            return
+        if not self.doc.layers:
+            self.edit(m.add_layer, select="new")
+        stroke = _ann.Stroke(mode=mode, radius_deg=round(float(radius), 4), points=tuple(points))
+        self.edit(m.add_stroke, min(self.current_layer, len(self.doc.layers) - 1), stroke)
+
+    def _on_erase(self, u, v):
+        if not self.doc or not self.doc.layers:
+            return
+        k = self.current_layer
+        i = m.stroke_at(self.doc.layers[k].strokes, u, v, tolerance_deg=self.brush.value())
+        if i is None:
+            self.status.setText("no stroke of this layer under the eraser")
+            return
+        self.edit(m.remove_stroke, k, i)
+
+    def _on_primitive(self, k, prim):
+        # a refused primitive keeps the typed fields, so they can be fixed
+        self.edit(m.set_primitive, k, prim, refresh_on_error=False)
+
+    def _on_current_changed(self, k):
+        if k >= 0:
+            self.current_layer = k
+            self.view.set_layers(self.doc.layers if self.doc else (), k)
+
+    def _on_hover(self, u, v):
+        pass
+
+    def _brush_changed(self, value):
+        self.view.radius_deg = float(value)
+        self.view.update()
+
+    def _reinhard_toggled(self, _on):
+        self._fill_views()
+        self._refresh_image()
+
+    def _overlay_toggled(self, on):
+        self.view.show_overlay = on
+        self.view.update()
+
+    # -------------------------------------------------------------- refresh
+    def _on_doc_changed(self, label):
+        self.current_layer = min(self.current_layer, max(len(self.doc.layers) - 1, 0))
+        self._refresh_layers()
+        self._request_preview()
+        self._update_title()
+
+    def _refresh_layers(self):
+        layers = self.doc.layers if self.doc else ()
+        self.layers_panel.set_layers(layers, self.current_layer)
+        self.view.set_layers(layers, self.current_layer)
+
+    def _refresh_image(self):
+        if self.probe is None:
+            self.view.set_image(None)
+            return
+        try:
+            rgb = display_image(self.probe.radiance, self.exposure.value(),
+                                self.display_box.currentText() or None,
+                                self.view_box.currentText() or None, self.reinhard.isChecked())
+        except Exception as e:   # an OCIO view that cannot be built: say so, keep the old image
+            self.show_error(f"cannot show the probe with this display/view: {e}")
+            return
+        self.view.set_image(rgb)
+
+    def _applied_generation(self) -> int:
+        """Generation of the result on screen (0 before the first)."""
+        return self._applied_gen
+
+    def _on_clean_changed(self, _clean):
+        self._update_title()
+
+    def _update_title(self):
+        if self.doc is None:
+            title = "EnvyDepth"
+        else:
+            name = (self.doc.path or self.doc.stage_path or self.doc.probe or Path("untitled")).name
+            title = f"EnvyDepth — {name}{' *' if self.is_dirty() else ''}"
+        self.setWindowTitle(title)
+        w = self.window()
+        if w is not self and isinstance(w, QtWidgets.QMainWindow):
+            w.setWindowTitle(title)
+
+    def _request_preview(self):
+        if self.doc is None or self.probe is None:
+            return
+        try:
+            ann = self.doc.to_annotations() if self.doc.layers else None
+        except InputError:
+            ann = None
+        params = tuple(sorted(self.doc.selection.resolved().items()))
+        req = PreviewRequest(self.probe.radiance, params,
+                             tuple(l.strokes for l in self.doc.layers), ann)
+        gen = self.generations.next()
+        self.progress.setValue(5)
+        self.worker.submit(gen, req)
+
+    def _on_progress(self, gen, step, fraction):
+        if gen == -1 or gen == self.generations.latest:
+            self.progress.setValue(int(100 * fraction) if step.startswith("export") else
+                                   (60 if step == "selection" else 100) if fraction >= 1 else 10)
+
+    def _on_worker_failed(self, gen, message):
+        if gen == self.generations.latest:
+            self.show_error(f"propagation failed: {message}")
+
+    def _on_result(self, gen, result):
+        if not self.generations.accept(gen) or self.doc is None:
+            return
+        self.last_result = result
+        self._applied_gen = gen
+        colours = [l.colour for l in self.doc.layers]
+        if len(colours) >= int(result.owner.max()) + 1:
+            self.view.set_overlay(overlay_image(result.owner, colours))
+        if result.points is not None:
+            msg = "; ".join(result.messages[:2])
+            self.preview3d.set_data(result.points, result.point_colour, result.point_layer,
+                                    result.outlines, colours,
+                                    msg or f"{len(result.points)} VPLs (preview resolution)")
+        elif not self.doc.layers or not any(l.strokes for l in self.doc.layers):
+            self.preview3d.set_data([], [], [], [], colours, "No reconstruction yet: paint include strokes")
+        self.progress.setValue(100)
+        if result.messages:
+            self.status.setText("; ".join(result.messages[:3]))
+        self.previewApplied.emit(gen)

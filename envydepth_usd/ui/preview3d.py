@@ -1,0 +1,148 @@
+"""The 3D preview: the reconstructed VPLs as a point cloud, with QPainter.
+
+No OpenGL (``QOpenGLWidget`` does not work offscreen or in tests): points
+are projected with numpy and drawn in colour groups. Left drag orbits about
+the probe centre, the wheel zooms. Shown: the VPLs in their probe colour
+(or their layer's colour), the probe centre (a white cross with the axes,
+x red, y green, z blue) and each primitive's outline in its layer colour.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .qt import QtCore, QtGui, QtWidgets, Qt
+
+__all__ = ["Preview3D", "project"]
+
+#: Most points drawn (a stride picks them); enough to read the geometry.
+MAX_POINTS = 40000
+
+
+def project(points, yaw: float, pitch: float, distance: float, width: int, height: int,
+            fov_deg: float = 50.0):
+    """Perspective projection of ``(N, 3)`` points, camera orbiting the origin.
+
+    Returns
+    -------
+    xy : (N, 2) ndarray
+        Widget coordinates.
+    depth : (N,) ndarray
+        Distance along the view axis (points with ``depth <= 0.05`` are behind).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    # camera basis: orbit by yaw about +Y, then pitch about the camera's x
+    x = p[:, 0] * cy - p[:, 2] * sy
+    z = p[:, 0] * sy + p[:, 2] * cy
+    y = p[:, 1]
+    y2 = y * cp - z * sp
+    z2 = y * sp + z * cp
+    depth = z2 + distance
+    f = 0.5 * min(width, height) / np.tan(np.deg2rad(fov_deg) / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx = width / 2 + f * x / depth
+        sy_ = height / 2 - f * y2 / depth
+    return np.column_stack([sx, sy_]), depth
+
+
+class Preview3D(QtWidgets.QWidget):
+    """See the module docstring."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setMinimumSize(240, 200)
+        self.yaw, self.pitch, self.distance = 0.6, 0.45, 9.0
+        self.colour_by_layer = False
+        self.points = np.zeros((0, 3))
+        self.point_colour = np.zeros((0, 3), np.uint8)
+        self.point_layer = np.zeros(0, np.int16)
+        self.layer_colours = []
+        self.outlines = []
+        self.message = "No reconstruction yet: paint include strokes"
+        self._drag = None
+
+    def set_data(self, points, point_colour, point_layer, outlines, layer_colours,
+                 message: str = "") -> None:
+        self.points = np.asarray(points, dtype=np.float64)
+        self.point_colour = np.asarray(point_colour, dtype=np.uint8)
+        self.point_layer = np.asarray(point_layer)
+        self.outlines = list(outlines)
+        self.layer_colours = list(layer_colours)
+        self.message = message
+        if len(self.points):
+            r = float(np.percentile(np.linalg.norm(self.points, axis=1), 95))
+            self.distance = max(2.5 * r, 1.0)
+        self.update()
+
+    def paintEvent(self, event):
+        p = QtGui.QPainter(self)
+        p.fillRect(self.rect(), QtGui.QColor(22, 22, 26))
+        w, h = self.width(), self.height()
+        n = len(self.points)
+        if n:
+            step = max(1, n // MAX_POINTS)
+            pts = self.points[::step]
+            if self.colour_by_layer and self.layer_colours:
+                lut = np.array(self.layer_colours, dtype=np.uint8).reshape(-1, 3)
+                cols = lut[np.clip(self.point_layer[::step], 0, len(lut) - 1)]
+            else:
+                cols = self.point_colour[::step]
+            xy, depth = project(pts, self.yaw, self.pitch, self.distance, w, h)
+            ok = depth > 0.05
+            xy, cols, depth = xy[ok], cols[ok], depth[ok]
+            order = np.argsort(-depth)                  # far first
+            xy, cols = xy[order], cols[order]
+            key = (cols[:, 0] // 32) * 64 + (cols[:, 1] // 32) * 8 + cols[:, 2] // 32
+            for k in np.unique(key):
+                sel = key == k
+                c = cols[sel].mean(axis=0)
+                p.setPen(QtGui.QPen(QtGui.QColor(int(c[0]), int(c[1]), int(c[2])), 2.0))
+                p.drawPoints(QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in xy[sel]]))
+        p.setRenderHint(QtGui.QPainter.Antialiasing, True)
+        for o in self.outlines:
+            colour = self.layer_colours[o.layer] if o.layer < len(self.layer_colours) else (255, 255, 255)
+            xy, depth = project(o.points, self.yaw, self.pitch, self.distance, w, h)
+            if (depth <= 0.05).any():
+                continue
+            p.setPen(QtGui.QPen(QtGui.QColor(*colour), 1.5))
+            p.drawPolyline(QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in xy]))
+        self._paint_centre(p, w, h)
+        if self.message:
+            p.setPen(QtGui.QColor(200, 200, 200))
+            p.drawText(QtCore.QRectF(6, 4, w - 12, 40), Qt.TextWordWrap, self.message)
+        p.end()
+
+    def _paint_centre(self, p, w, h):
+        axes = np.array([[0, 0, 0], [0.4, 0, 0], [0, 0.4, 0], [0, 0, 0.4]])
+        xy, depth = project(axes, self.yaw, self.pitch, self.distance, w, h)
+        if (depth <= 0.05).any():
+            return
+        o = QtCore.QPointF(*xy[0])
+        for i, c in ((1, (230, 60, 60)), (2, (60, 220, 60)), (3, (80, 120, 255))):
+            p.setPen(QtGui.QPen(QtGui.QColor(*c), 2))
+            p.drawLine(o, QtCore.QPointF(*xy[i]))
+        p.setPen(QtGui.QPen(QtGui.QColor(255, 255, 255), 2))
+        p.drawLine(o + QtCore.QPointF(-5, 0), o + QtCore.QPointF(5, 0))
+        p.drawLine(o + QtCore.QPointF(0, -5), o + QtCore.QPointF(0, 5))
+
+    def mousePressEvent(self, e):
+        pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
+        self._drag = pos
+
+    def mouseMoveEvent(self, e):
+        if self._drag is None:
+            return
+        pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
+        d = pos - self._drag
+        self._drag = pos
+        self.yaw += 0.01 * d.x()
+        self.pitch = float(np.clip(self.pitch + 0.01 * d.y(), -1.5, 1.5))
+        self.update()
+
+    def mouseReleaseEvent(self, e):
+        self._drag = None
+
+    def wheelEvent(self, e):
+        self.distance = float(np.clip(self.distance * 0.85 ** (e.angleDelta().y() / 120.0), 0.3, 500))
+        self.update()

@@ -1,0 +1,240 @@
+"""The probe view: the tone-mapped lat-long probe, painted on with a brush.
+
+A plain ``QWidget`` drawn with ``QPainter`` (works offscreen and in tests).
+The image repeats left and right, so panning wraps around the u seam and a
+stroke can be painted straight across it; stroke points are stored with
+``u`` modulo 1 and the rasteriser takes the short way across the seam.
+
+Mouse: left drag paints (or, with the eraser, a click removes the stroke
+under the cursor); right or middle drag pans; the wheel zooms about the
+cursor. The cursor is the brush's true footprint on the sphere
+(:func:`~.geometry.footprint_outline`). The view emits requests
+(``strokePainted``, ``eraseRequested``); the panel turns them into undoable
+edits of the document, which the view then shows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .geometry import footprint_outline, unwrap_u
+from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
+
+__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image"]
+
+TOOLS = ("include", "exclude", "erase")
+
+
+def qimage_from_rgb(rgb: np.ndarray) -> QtGui.QImage:
+    """A QImage owning a copy of ``(H, W, 3)`` uint8 pixels."""
+    rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
+    h, w = rgb.shape[:2]
+    return QtGui.QImage(rgb.tobytes(), w, h, 3 * w, QtGui.QImage.Format_RGB888).copy()
+
+
+def overlay_image(owner: np.ndarray, colours, alpha: int = 110) -> QtGui.QImage:
+    """The partition as an RGBA image: each pixel in its owner's colour."""
+    h, w = owner.shape
+    lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # last row: no owner
+    for k, c in enumerate(colours):
+        lut[k] = (*c, alpha)
+    rgba = np.ascontiguousarray(lut[np.where(owner < 0, len(colours), owner)])
+    return QtGui.QImage(rgba.tobytes(), w, h, 4 * w, QtGui.QImage.Format_RGBA8888).copy()
+
+
+class ProbeView(QtWidgets.QWidget):
+    """See the module docstring.
+
+    Signals
+    -------
+    strokePainted(str, float, object)
+        Mode, radius in degrees, tuple of (u, v) points (u in [0, 1)).
+    eraseRequested(float, float)
+        (u, v) of an eraser click.
+    hovered(float, float)
+        (u, v) under the cursor.
+    """
+
+    strokePainted = Signal(str, float, object)
+    eraseRequested = Signal(float, float)
+    hovered = Signal(float, float)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setMouseTracking(True)
+        self.setFocusPolicy(Qt.StrongFocus)
+        self.setMinimumSize(320, 160)
+        self._image: QtGui.QImage | None = None
+        self._overlay: QtGui.QImage | None = None
+        self.show_overlay = True
+        self.layers = ()
+        self.current_layer = 0
+        self.tool = "include"
+        self.radius_deg = 3.0
+        self.zoom = 1.0
+        self._pan = QtCore.QPointF(0.0, 0.0)     # offset of u = 0, v = 0 from the fitted place
+        self._cursor: QtCore.QPointF | None = None
+        self._drawing: list | None = None
+        self._panning: QtCore.QPointF | None = None
+
+    # ----------------------------------------------------------- content
+    def set_image(self, rgb: np.ndarray | None) -> None:
+        self._image = qimage_from_rgb(rgb) if rgb is not None else None
+        self.update()
+
+    def set_overlay(self, image: QtGui.QImage | None) -> None:
+        self._overlay = image
+        self.update()
+
+    def set_layers(self, layers, current: int) -> None:
+        self.layers = layers
+        self.current_layer = current
+        self.update()
+
+    def set_tool(self, tool: str) -> None:
+        if tool not in TOOLS:
+            raise ValueError(f"unknown tool {tool!r}; expected one of {', '.join(TOOLS)}")
+        self.tool = tool
+        self.update()
+
+    def reset_view(self) -> None:
+        self.zoom = 1.0
+        self._pan = QtCore.QPointF(0.0, 0.0)
+        self.update()
+
+    # --------------------------------------------------------- transform
+    def _frame(self):
+        """Screen pixels per unit of u (su) and v (sv), and where (0, 0) is."""
+        su = min(self.width(), 2.0 * self.height()) * self.zoom
+        sv = su / 2.0
+        ox = (self.width() - min(self.width(), 2.0 * self.height())) / 2.0 + self._pan.x()
+        oy = (self.height() - min(self.width(), 2.0 * self.height()) / 2.0) / 2.0 + self._pan.y()
+        return su, sv, ox, oy
+
+    def uv_at(self, pos) -> tuple[float, float]:
+        """(u, v) under a widget position; u unwrapped (not modulo 1), v clamped."""
+        su, sv, ox, oy = self._frame()
+        return (pos.x() - ox) / su, min(max((pos.y() - oy) / sv, 0.0), 1.0)
+
+    def pos_at(self, u: float, v: float) -> QtCore.QPointF:
+        """Widget position of (u, v) on the copy of the image that holds u."""
+        su, sv, ox, oy = self._frame()
+        return QtCore.QPointF(ox + u * su, oy + v * sv)
+
+    def _copies(self):
+        """Integer offsets of the image copies that are (partly) visible."""
+        su, _, ox, _ = self._frame()
+        return range(int(math.floor(-ox / su)) - 1, int(math.ceil((self.width() - ox) / su)) + 1)
+
+    # -------------------------------------------------------------- paint
+    def paintEvent(self, event):
+        p = QtGui.QPainter(self)
+        p.fillRect(self.rect(), QtGui.QColor(40, 40, 44))
+        su, sv, ox, oy = self._frame()
+        p.setRenderHint(QtGui.QPainter.SmoothPixmapTransform, self.zoom < 2)
+        for k in self._copies():
+            target = QtCore.QRectF(ox + k * su, oy, su, sv)
+            if self._image is not None:
+                p.drawImage(target, self._image)
+            if self._overlay is not None and self.show_overlay:
+                p.drawImage(target, self._overlay)
+        p.setRenderHint(QtGui.QPainter.Antialiasing, True)
+        self._paint_strokes(p, su, sv, ox, oy)
+        self._paint_cursor(p, su, sv, ox, oy)
+        p.end()
+
+    def _polyline(self, p, uv, su, sv, ox, oy, closed=False):
+        for k in self._copies():
+            poly = QtGui.QPolygonF([QtCore.QPointF(ox + (u + k) * su, oy + v * sv) for u, v in uv])
+            if closed:
+                p.drawPolygon(poly)
+            elif len(uv) == 1:
+                p.drawPoint(poly[0])
+            else:
+                p.drawPolyline(poly)
+
+    def _paint_strokes(self, p, su, sv, ox, oy):
+        for k, lay in enumerate(self.layers):
+            alpha = 255 if k == self.current_layer else 90
+            for s in lay.strokes:
+                pen = QtGui.QPen(QtGui.QColor(*lay.colour, alpha), 2.5 if k == self.current_layer else 1.5)
+                pen.setCapStyle(Qt.RoundCap)
+                if s.mode == "exclude":
+                    pen.setStyle(Qt.DashLine)
+                p.setPen(pen)
+                self._polyline(p, unwrap_u(s.points), su, sv, ox, oy)
+        if self._drawing:
+            colour = self.layers[self.current_layer].colour if self.layers else (255, 255, 255)
+            pen = QtGui.QPen(QtGui.QColor(*colour), 2.5)
+            if self.tool == "exclude":
+                pen.setStyle(Qt.DashLine)
+            p.setPen(pen)
+            self._polyline(p, self._drawing, su, sv, ox, oy)
+
+    def _paint_cursor(self, p, su, sv, ox, oy):
+        if self._cursor is None:
+            return
+        u, v = self.uv_at(self._cursor)
+        outline = footprint_outline(u, v, self.radius_deg)
+        colour = {"include": QtGui.QColor(255, 255, 255), "exclude": QtGui.QColor(20, 20, 20),
+                  "erase": QtGui.QColor(255, 60, 60)}[self.tool]
+        pen = QtGui.QPen(colour, 1.5)
+        if self.tool == "exclude":
+            pen.setStyle(Qt.DashLine)
+        p.setPen(pen)
+        p.setBrush(Qt.NoBrush)
+        self._polyline(p, outline, su, sv, ox, oy, closed=True)
+
+    # -------------------------------------------------------------- mouse
+    def mousePressEvent(self, e):
+        pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
+        if e.button() == Qt.LeftButton:
+            u, v = self.uv_at(pos)
+            if self.tool == "erase":
+                self.eraseRequested.emit(u % 1.0, v)
+            else:
+                self._drawing = [(u, v)]
+        elif e.button() in (Qt.RightButton, Qt.MiddleButton):
+            self._panning = pos
+        self.update()
+
+    def mouseMoveEvent(self, e):
+        pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
+        self._cursor = pos
+        u, v = self.uv_at(pos)
+        self.hovered.emit(u % 1.0, v)
+        if self._drawing is not None and e.buttons() & Qt.LeftButton:
+            last = self.pos_at(*self._drawing[-1])
+            if (pos - last).manhattanLength() >= 3.0:       # skip sub-pixel jitter
+                self._drawing.append((u, v))
+        elif self._panning is not None:
+            self._pan += pos - self._panning
+            self._panning = pos
+        self.update()
+
+    def mouseReleaseEvent(self, e):
+        if e.button() == Qt.LeftButton and self._drawing is not None:
+            pts = tuple((round(u % 1.0, 6) % 1.0, round(v, 6)) for u, v in self._drawing)
+            self._drawing = None
+            self.strokePainted.emit(self.tool, float(self.radius_deg), pts)
+        elif e.button() in (Qt.RightButton, Qt.MiddleButton):
+            self._panning = None
+        self.update()
+
+    def leaveEvent(self, e):
+        self._cursor = None
+        self.update()
+
+    def wheelEvent(self, e):
+        pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
+        self.zoom_at(pos, 1.25 ** (e.angleDelta().y() / 120.0))
+
+    def zoom_at(self, pos, factor: float) -> None:
+        """Zoom by ``factor`` keeping the point under ``pos`` in place."""
+        u, v = self.uv_at(pos)
+        self.zoom = min(max(self.zoom * factor, 0.25), 32.0)
+        new = self.pos_at(u, v)
+        self._pan += pos - new
+        self.update()

@@ -1,0 +1,172 @@
+"""Propagation off the UI thread: the latest edit wins.
+
+:class:`PropagationWorker` is one ``QThread`` that owns a
+:class:`~.engine.PropagationEngine`. The panel :meth:`~PropagationWorker.submit`\\ s
+a request tagged with a generation number after every edit; the worker holds
+at most one pending request (a newer one replaces it, so a burst of edits
+costs one recomputation) and emits ``resultReady(generation, result)``. The
+panel's :class:`LatestWins` drops any result older than the last request,
+so a slow stale result can never overwrite a newer one.
+
+Why a thread and not a process: the engine's heavy steps are numpy/scipy
+calls that release the GIL (sparse products, JBU, ``np.where``), and the
+measured longest stall of the UI thread while it runs is in
+``benchmarks/README.md``.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from dataclasses import dataclass
+
+from .engine import WARNINGS_LOCK, PropagationEngine
+from .qt import QtCore, Signal
+
+__all__ = ["PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
+           "WARNINGS_LOCK"]
+
+
+@dataclass(frozen=True)
+class PreviewRequest:
+    """What to recompute: immutable snapshots only (safe across threads)."""
+
+    radiance: object                 # (H, W, 3) read-only ndarray; identity keys the engine
+    params: tuple                    # resolved selection parameters, sorted items
+    strokes: tuple                   # per layer, a tuple of Stroke
+    annotations: object = None       # Annotations for the 3D preview, or None
+
+
+class LatestWins:
+    """Generation bookkeeping: :meth:`next` for each request, :meth:`accept`
+    for each result (False for a stale one, which is counted)."""
+
+    def __init__(self):
+        self.latest = 0
+        self.discarded = 0
+        self.applied = 0
+
+    def next(self) -> int:
+        self.latest += 1
+        return self.latest
+
+    def accept(self, generation: int) -> bool:
+        if generation != self.latest:
+            self.discarded += 1
+            return False
+        self.applied += 1
+        return True
+
+
+class PropagationWorker(QtCore.QThread):
+    """The propagation thread (see the module docstring).
+
+    Signals
+    -------
+    resultReady(int, object)
+        Generation and :class:`~.engine.PreviewResult`.
+    failed(int, str)
+        Generation and a message (an unexpected error; the thread goes on).
+    progress(int, str, float)
+        Generation, step name, fraction.
+    """
+
+    resultReady = Signal(int, object)
+    failed = Signal(int, str)
+    progress = Signal(int, str, float)
+
+    def __init__(self, parent=None, preview_width: int = 800):
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+        self._engine = None
+        self._engine_key = None
+        self.preview_width = preview_width
+        #: Called (in the worker thread) with the generation just before it
+        #: is computed; tests use it to hold a request back.
+        self.before_compute = None
+
+    def submit(self, generation: int, request: PreviewRequest) -> None:
+        with self._cond:
+            self._pending = (generation, request)
+            self._cond.notify()
+        if not self.isRunning():
+            self.start()
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self.wait()
+
+    def run(self) -> None:          # noqa: D401 - QThread entry point
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                gen, req = self._pending
+                self._pending = None
+            try:
+                if self.before_compute is not None:
+                    self.before_compute(gen)
+                key = (id(req.radiance), req.params)
+                if self._engine is None or self._engine_key != key:
+                    self._engine = PropagationEngine(req.radiance, dict(req.params),
+                                                     self.preview_width)
+                    self._engine_key = key
+                result = self._engine.preview(
+                    req.strokes, req.annotations,
+                    progress=lambda step, f: self.progress.emit(gen, step, f))
+            except Exception as e:  # a bug must not kill the thread or the session
+                traceback.print_exc()
+                self.failed.emit(gen, f"{type(e).__name__}: {e}")
+                continue
+            self.resultReady.emit(gen, result)
+
+
+class ExportWorker(QtCore.QThread):
+    """Extraction and stage writing for *Export stage*, off the UI thread.
+
+    Runs :func:`~envydepth_usd.pipeline.extract` and
+    :func:`envydepth_usd.usd.write_stage`, the same calls as ``envydepth
+    extract``. Emits ``progress(str, float)``, then ``done(str)`` (the stage
+    path and a summary) or ``failed(str)`` (the message of an
+    :class:`~envydepth_usd.errors.InputError`, or of a bug).
+    """
+
+    progress = Signal(str, float)
+    done = Signal(str, str)
+    failed = Signal(str)
+
+    def __init__(self, annotations, probe, path, parent=None):
+        super().__init__(parent)
+        self.annotations, self.probe, self.path = annotations, probe, path
+        self.warnings: list[str] = []
+
+    def run(self) -> None:
+        import time
+        import warnings
+
+        from ..errors import EnvyDepthWarning, InputError
+        from ..pipeline import extract
+        try:
+            from .. import usd
+            from ..cli import summary_line
+            t0 = time.perf_counter()
+            with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", EnvyDepthWarning)
+                usd.author.stage_format(self.path)
+                recon = extract(self.annotations, probe=self.probe,
+                                progress=lambda s, f, m="": self.progress.emit(s, f))
+                usd.write_stage(recon, self.path,
+                                progress=lambda f, m="": self.progress.emit("usd", f))
+            self.warnings = [str(w.message) for w in caught]
+            self.done.emit(str(self.path), summary_line(recon, time.perf_counter() - t0))
+        except InputError as e:
+            self.failed.emit(str(e))
+        except Exception as e:
+            traceback.print_exc()
+            self.failed.emit(f"internal error: {type(e).__name__}: {e} (please report it)")

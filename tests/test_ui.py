@@ -1,0 +1,434 @@
+"""The panel driven through its real widgets: mouse drags, keys, buttons.
+
+Probes are the synthetic box room (known surfaces: ``Room.render`` gives
+each pixel's surface id), 256x128, so every check against "the floor" is
+against the geometry the probe was rendered from.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+pytest.importorskip("PySide6")
+pytest.importorskip("pytestqt")
+
+from envydepth_usd import synthetic                                   # noqa: E402
+from envydepth_usd.annotations import Primitive, Stroke, load_annotations  # noqa: E402
+from envydepth_usd.probe import write_probe_exr                       # noqa: E402
+from envydepth_usd.strokes import rasterize_strokes                   # noqa: E402
+from envydepth_usd.ui import files                                    # noqa: E402
+from envydepth_usd.ui import model as m                               # noqa: E402
+from envydepth_usd.ui.app import MainWindow                           # noqa: E402
+from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E402
+from envydepth_usd.ui.qt import QtCore, Qt                            # noqa: E402
+
+H, W = 128, 256
+
+
+def iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+@pytest.fixture(scope="module")
+def room_probe(tmp_path_factory):
+    room = synthetic.box_room()
+    rad, _, sid = room.render(H, W, supersample=2)
+    path = tmp_path_factory.mktemp("probe") / "room.exr"
+    write_probe_exr(path, rad)
+    return path, sid
+
+
+@pytest.fixture(autouse=True)
+def recovery_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "recovery"))
+    return tmp_path / "recovery"
+
+
+@pytest.fixture
+def make_panel(qtbot):
+    panels = []
+
+    def make(path=None, answers=None):
+        p = EnvyDepthPanel(preview_width=W, autosave_ms=100000)
+        p.answers = dict(answers or {})
+        p.asked = []
+        p.ask = lambda kind, text: (p.asked.append((kind, text)), p.answers.get(kind, "cancel"))[1]
+        qtbot.addWidget(p)
+        p.resize(1100, 560)
+        p.show()
+        panels.append(p)
+        if path is not None:
+            assert p.open_path(str(path)), p.last_error
+            wait_preview(qtbot, p)
+        return p
+
+    yield make
+    for p in panels:
+        p.shutdown()
+
+
+def wait_preview(qtbot, panel, timeout=15000):
+    """Until the result of the latest request is on screen."""
+    qtbot.waitUntil(lambda: panel.last_result is not None
+                    and panel.generations.applied > 0
+                    and panel.generations.latest == panel._applied_generation(), timeout=timeout)
+
+
+def drag(qtbot, view, uvs):
+    """A real left-button drag through the (u, v) points (u may pass 1)."""
+    pts = [view.pos_at(u, v).toPoint() for u, v in uvs]
+    qtbot.mousePress(view, Qt.LeftButton, pos=pts[0])
+    for p in pts[1:]:
+        qtbot.mouseMove(view, pos=p)
+    qtbot.mouseRelease(view, Qt.LeftButton, pos=pts[-1])
+
+
+def line(u0, u1, v, n=12):
+    return [(u, v) for u in np.linspace(u0, u1, n)]
+
+
+def owner_full(panel):
+    return panel.last_result.owner
+
+
+# --------------------------------------------------------------- painting
+
+def test_painting_include_and_exclude_selects_the_floor(qtbot, make_panel, room_probe):
+    path, sid = room_probe
+    p = make_panel(path)
+    assert [l.name for l in p.doc.layers] == ["floor"]
+    qtbot.keyClick(p.view, Qt.Key_I)
+    assert p.view.tool == "include"
+    drag(qtbot, p.view, line(0.05, 0.45, 0.82))
+    drag(qtbot, p.view, line(0.55, 0.95, 0.82))
+    qtbot.keyClick(p.view, Qt.Key_X)
+    assert p.view.tool == "exclude"
+    for v in (0.5, 0.62):             # the walls just above the floor
+        drag(qtbot, p.view, line(0.02, 0.98, v, 20))
+    wait_preview(qtbot, p)
+    strokes = p.doc.layers[0].strokes
+    assert [s.mode for s in strokes] == ["include", "include", "exclude", "exclude"]
+    assert all(abs(s.radius_deg - 3.0) < 1e-9 for s in strokes)
+    floor = p.last_result.owner == 0
+    truth = sid == synthetic.FLOOR
+    assert floor.shape == truth.shape
+    assert iou(floor, truth) >= 0.9, iou(floor, truth)
+
+
+def test_a_second_layer_selects_the_ceiling_and_the_partition_keeps_the_floor(
+        qtbot, make_panel, room_probe):
+    path, sid = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
+    qtbot.keyClick(p.view, Qt.Key_X)
+    drag(qtbot, p.view, line(0.02, 0.98, 0.55, 20))
+    qtbot.keyClick(p.view, Qt.Key_I)
+    qtbot.mouseClick(p.layers_panel.buttons["add"], Qt.LeftButton)
+    assert len(p.doc.layers) == 2 and p.current_layer == 1
+    p.layers_panel.fields["height"].setText("1.3")
+    p.layers_panel.fields["height"].editingFinished.emit()
+    drag(qtbot, p.view, line(0.05, 0.95, 0.12, 16))
+    drag(qtbot, p.view, line(0.05, 0.95, 0.28, 16))       # toward its edge with the walls
+    qtbot.keyClick(p.view, Qt.Key_X)
+    drag(qtbot, p.view, line(0.02, 0.98, 0.45, 20))
+    wait_preview(qtbot, p)
+    owner = p.last_result.owner
+    assert iou(owner == 1, sid == synthetic.CEILING) >= 0.8
+    assert iou(owner == 0, sid == synthetic.FLOOR) >= 0.85
+    assert p.doc.layers[1].primitive == Primitive("horizontal_plane", {"height": 1.3})
+
+
+def test_undo_and_redo_with_the_keyboard(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    wait_preview(qtbot, p)
+    painted = int((p.last_result.owner == 0).sum())
+    assert painted > 500
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier)
+    wait_preview(qtbot, p)
+    assert p.doc.layers[0].strokes == ()
+    assert (p.last_result.owner == 0).sum() == 0
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier | Qt.ShiftModifier)
+    wait_preview(qtbot, p)
+    assert len(p.doc.layers[0].strokes) == 1
+    assert int((p.last_result.owner == 0).sum()) == painted
+
+
+def test_eraser_removes_the_stroke_under_the_cursor(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.3, 0.85))
+    drag(qtbot, p.view, line(0.6, 0.8, 0.85))
+    qtbot.keyClick(p.view, Qt.Key_E)
+    qtbot.mouseClick(p.view, Qt.LeftButton, pos=p.view.pos_at(0.7, 0.85).toPoint())
+    strokes = p.doc.layers[0].strokes
+    assert len(strokes) == 1 and strokes[0].points[0][0] < 0.2
+    qtbot.mouseClick(p.view, Qt.LeftButton, pos=p.view.pos_at(0.5, 0.2).toPoint())
+    assert len(p.doc.layers[0].strokes) == 1          # nothing there: nothing erased
+    p.undo.undo()
+    assert len(p.doc.layers[0].strokes) == 2
+
+
+def test_a_stroke_across_the_seam_is_one_stroke_on_both_edges(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    # The view repeats the image: drag from u = 0.93 on through u = 1.07.
+    drag(qtbot, p.view, line(0.93, 1.07, 0.8, 8))
+    (s,) = p.doc.layers[0].strokes
+    us = np.array([pt[0] for pt in s.points])
+    assert ((us >= 0) & (us < 1)).all()
+    assert us[0] > 0.9 and us[-1] < 0.1
+    seeds = rasterize_strokes([s], H, W)
+    cols = np.nonzero((seeds > 0).any(axis=0))[0]
+    assert cols.min() == 0 and cols.max() == W - 1
+    assert not (seeds[:, W // 4: 3 * W // 4] > 0).any()     # not the long way round
+    wait_preview(qtbot, p)
+    sel = p.last_result.owner == 0
+    assert sel[:, :8].any() and sel[:, -8:].any()
+
+
+def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel, room_probe):
+    from envydepth_usd.ui.geometry import footprint_outline
+    path, _ = room_probe
+    p = make_panel(path)
+    qtbot.keyClick(p.view, Qt.Key_BracketRight)
+    assert p.brush.value() == pytest.approx(3.75)
+    qtbot.keyClick(p.view, Qt.Key_BracketLeft)
+    assert p.view.radius_deg == pytest.approx(3.0)
+    width = lambda v: np.ptp(footprint_outline(0.5, v, 10.0)[:, 0])
+    assert width(0.5) == pytest.approx(20 / 360, rel=0.02)      # 2 r at the equator
+    assert width(0.15) > 1.5 * width(0.5)                         # 1/cos(lat) wider
+    assert width(0.02) == pytest.approx(1.0)                      # holds the pole
+
+
+# ----------------------------------------------------------------- layers
+
+def test_layer_add_rename_reorder_remove(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    lp = p.layers_panel
+    qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    assert [l.name for l in p.doc.layers] == ["floor", "layer", "layer_2"]
+    assert len({l.colour for l in p.doc.layers}) == 3
+    lp.list.item(1).setText("ceiling")                   # what an in-place edit commits
+    assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
+    lp.list.item(2).setText("ceiling")                   # duplicate: refused, says why
+    assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
+    assert "duplicate layer name 'ceiling'" in p.last_error
+    lp.list.setCurrentRow(1)
+    qtbot.mouseClick(lp.buttons["down"], Qt.LeftButton)
+    assert [l.name for l in p.doc.layers] == ["floor", "layer_2", "ceiling"]
+    assert p.current_layer == 2
+    qtbot.mouseClick(lp.buttons["remove"], Qt.LeftButton)
+    assert [l.name for l in p.doc.layers] == ["floor", "layer_2"]
+    for _ in range(3):                                   # remove, move, rename
+        p.undo.undo()
+    assert [l.name for l in p.doc.layers] == ["floor", "layer", "layer_2"]
+
+
+def test_parameters_are_validated_as_you_type(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    lp = p.layers_panel
+    height = lp.fields["height"]
+    height.selectAll()
+    qtbot.keyClicks(height, "0")
+    assert "must not be zero" in lp.error.text() and "height" in lp.error.text()
+    assert "background" in height.styleSheet()
+    qtbot.keyClick(height, Qt.Key_Return)
+    assert p.doc.layers[0].primitive.params["height"] == -1.5      # not applied
+    height.selectAll()
+    qtbot.keyClicks(height, "abc")
+    assert "expected a number" in lp.error.text() and "'abc'" in lp.error.text()
+    height.selectAll()
+    qtbot.keyClicks(height, "-2.25")
+    assert lp.error.text() == "" and height.styleSheet() == ""
+    qtbot.keyClick(height, Qt.Key_Return)
+    assert p.doc.layers[0].primitive.params["height"] == -2.25
+    # extrusion: the reference must be an earlier horizontal plane
+    qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    lp.type_box.setCurrentText("extrusion")
+    lp.type_box.activated.emit(lp.type_box.currentIndex())
+    assert "reference: required by extrusion" in lp.error.text()
+    ref = lp.fields["reference"]
+    qtbot.keyClicks(ref, "nowhere")
+    qtbot.keyClick(ref, Qt.Key_Return)
+    assert "no layer named 'nowhere'" in p.last_error
+    assert p.doc.layers[1].primitive.type == "horizontal_plane"
+    ref.selectAll()
+    qtbot.keyClicks(ref, "floor")
+    qtbot.keyClick(ref, Qt.Key_Return)
+    assert p.doc.layers[1].primitive == Primitive("extrusion", {"reference": "floor"})
+    lp.list.setCurrentRow(0)
+    lp.list.item(0).setText("ground")                     # the extrusion follows the rename
+    assert p.doc.layers[1].primitive.params["reference"] == "ground"
+
+
+# ------------------------------------------------------------------ files
+
+def test_save_and_reopen_the_annotation_document(qtbot, make_panel, room_probe, tmp_path):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    qtbot.keyClick(p.view, Qt.Key_X)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.5))
+    assert p.is_dirty()
+    doc_path = tmp_path / "sub" / "room.json"
+    doc_path.parent.mkdir()
+    assert p.save(doc_path)
+    assert not p.is_dirty()
+    saved = json.loads(doc_path.read_text())
+    assert not saved["probe"].startswith("/")              # relative to the document
+    assert (doc_path.parent / saved["probe"]).resolve() == path.resolve()
+    ann = load_annotations(doc_path)
+    assert ann.layers[0].strokes == p.doc.layers[0].strokes
+    wait_preview(qtbot, p)
+    q = make_panel(doc_path)
+    assert q.doc.layers[0].to_layer() == p.doc.layers[0].to_layer()
+    assert not q.is_dirty()
+    np.testing.assert_array_equal(q.last_result.owner, p.last_result.owner)
+
+
+def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_path):
+    path, sid = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
+    stage = tmp_path / "out" / "room.usda"
+    stage.parent.mkdir()
+    with qtbot.waitSignal(p.exported, timeout=30000) as sig:
+        assert p.export_stage(stage) is not None
+    assert sig.args == [str(stage)]
+    assert stage.is_file() and (stage.parent / "room_residual.exr").is_file()
+    assert "VPLs" in p.status.text()
+    from envydepth_usd import usd
+    contents = usd.read_stage(stage)
+    assert len(contents.layers["floor"]) > 1000
+    ys = contents.layers["floor"].positions[:, 1]
+    np.testing.assert_allclose(ys, -1.5, atol=1e-5)
+    q = make_panel(stage)
+    assert q.doc.stage_path == stage.resolve()
+    assert q.doc.layers[0].strokes == p.doc.layers[0].strokes
+    drag(qtbot, q.view, line(0.2, 0.3, 0.9))              # continue editing
+    assert len(q.doc.layers[0].strokes) == len(p.doc.layers[0].strokes) + 1
+
+
+def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, room_probe, tmp_path):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    assert p.export_stage(tmp_path / "room.obj") is not None
+    qtbot.waitUntil(lambda: "export failed" in p.last_error, timeout=10000)
+    assert "room.obj" in p.last_error
+    blocker = tmp_path / "folder.usda"
+    blocker.mkdir()
+    with qtbot.waitSignal(p.exportFailed, timeout=20000):
+        p.export_stage(blocker)
+    assert len(p.doc.layers[0].strokes) == 1 and p.is_dirty()
+
+
+def test_bad_files_give_a_dialog_and_keep_the_session(qtbot, make_panel, room_probe, tmp_path):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    before = p.doc
+    p.answers["save"] = "discard"
+    assert not p.open_path(str(tmp_path / "missing.exr"))
+    assert "missing.exr" in p.last_error and "not found" in p.last_error
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "envydepth-annotations", "version": 1, "probe": "x.exr", '
+                   '"layers": [{"name": "a", "primitive": {"type": "horizontal_plane", "height": 0}}]}')
+    assert not p.open_path(str(bad))
+    assert "layers[0].primitive.height" in p.last_error and "must not be zero" in p.last_error
+    assert p.doc is before and len(p.doc.layers[0].strokes) == 1
+
+
+def test_recovery_file_after_a_crash(qtbot, make_panel, room_probe, recovery_dir):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    drag(qtbot, p.view, line(0.5, 0.7, 0.88))
+    rec = p.autosave()
+    assert rec is not None and rec.parent == recovery_dir and rec.is_file()
+    strokes = p.doc.layers[0].strokes
+    # "crash": the panel goes away without saving or asking
+    p.shutdown()
+    q = make_panel(answers={"recover": "yes"})
+    assert q.open_path(str(path))
+    assert q.asked and q.asked[0][0] == "recover"
+    assert q.doc.layers[0].strokes == strokes
+    assert q.is_dirty()
+    # declining removes it
+    r = make_panel(answers={"recover": "no", "save": "discard"})
+    assert r.open_path(str(path))
+    assert r.doc.layers[0].strokes == ()
+    assert files.find_recovery(path) is None
+
+
+def test_closing_with_unsaved_changes_asks(qtbot, room_probe):
+    path, _ = room_probe
+    win = MainWindow(EnvyDepthPanel(preview_width=W))
+    qtbot.addWidget(win)
+    p = win.panel
+    asked = []
+    p.ask = lambda kind, text: (asked.append(kind), "cancel")[1]
+    assert p.open_path(str(path))
+    p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.2, 0.85),)))
+    win.show()
+    assert not win.close()                   # cancelled: still open, nothing lost
+    assert asked == ["save"] and win.isVisible()
+    p.ask = lambda kind, text: "discard"
+    assert win.close()
+
+
+# ---------------------------------------------------------- the 3D preview
+
+def test_3d_preview_shows_the_floor_vpls_and_orbits(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
+    qtbot.keyClick(p.view, Qt.Key_X)
+    drag(qtbot, p.view, line(0.02, 0.98, 0.55, 20))
+    wait_preview(qtbot, p)
+    pts = p.preview3d.points
+    assert len(pts) > 500
+    np.testing.assert_allclose(pts[:, 1], -1.5, atol=1e-4)
+    assert p.preview3d.outlines and p.preview3d.outlines[0].layer == 0
+    yaw = p.preview3d.yaw
+    qtbot.mousePress(p.preview3d, Qt.LeftButton, pos=QtCore.QPoint(50, 50))
+    qtbot.mouseMove(p.preview3d, pos=QtCore.QPoint(90, 60))
+    qtbot.mouseRelease(p.preview3d, Qt.LeftButton, pos=QtCore.QPoint(90, 60))
+    assert p.preview3d.yaw == pytest.approx(yaw + 0.4)
+    img = p.preview3d.grab().toImage()
+    assert img.width() > 100
+
+
+# ------------------------------------------------------------------ worker
+
+def test_the_worker_discards_stale_results(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    gate, started = threading.Event(), threading.Event()
+    held = []
+
+    def hold(gen):
+        if not held:
+            held.append(gen)
+            started.set()
+            gate.wait(10)
+
+    p.worker.before_compute = hold
+    discarded = p.generations.discarded
+    p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.1, 0.85), (0.3, 0.85))))
+    assert started.wait(10)                          # the worker holds the first request
+    p.edit(m.add_stroke, 0, Stroke("exclude", 3.0, ((0.1, 0.85), (0.3, 0.85))))
+    gate.set()
+    wait_preview(qtbot, p)
+    assert p.generations.discarded == discarded + 1
+    # what is shown is the latest edit: the exclude stroke over the include one
+    assert p.last_result is not None and (p.last_result.owner == 0).sum() == 0
