@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test`.
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench clean screenshots
 
 setup:
 	@bash scripts/setup.sh
@@ -12,6 +12,9 @@ test: setup
 
 bench: setup
 	.venv/bin/python benchmarks/bench_extract.py
+
+screenshots: setup
+	QT_QPA_PLATFORM=offscreen .venv/bin/python -m envydepth_usd.ui.screenshots docs
 
 clean:
 	rm -rf envydepth-demo .pytest_cache

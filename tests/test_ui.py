@@ -394,7 +394,7 @@ def test_3d_preview_shows_the_floor_vpls_and_orbits(qtbot, make_panel, room_prob
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     qtbot.keyClick(p.view, Qt.Key_X)
     drag(qtbot, p.view, line(0.02, 0.98, 0.55, 20))
-    wait_preview(qtbot, p)
+    qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=15000)
     pts = p.preview3d.points
     assert len(pts) > 500
     np.testing.assert_allclose(pts[:, 1], -1.5, atol=1e-4)
@@ -432,3 +432,22 @@ def test_the_worker_discards_stale_results(qtbot, make_panel, room_probe):
     assert p.generations.discarded == discarded + 1
     # what is shown is the latest edit: the exclude stroke over the include one
     assert p.last_result is not None and (p.last_result.owner == 0).sum() == 0
+
+
+# ------------------------------------------------------------ screenshots
+
+def test_screenshots_show_the_partition_and_the_point_cloud(qtbot, tmp_path):
+    from envydepth_usd.ui.qt import QtGui
+    from envydepth_usd.ui.screenshots import write_screenshots
+
+    paths = write_screenshots(tmp_path)
+    assert [p.name for p in paths] == ["gui_panel.png", "gui_probe.png", "gui_preview3d.png"]
+    probe = QtGui.QImage(str(paths[1]))
+    cloud = QtGui.QImage(str(paths[2]))
+    assert probe.width() > 400 and cloud.width() > 200
+
+    def colours(img, step=7):
+        return {img.pixelColor(x, y).rgb() for x in range(0, img.width(), step)
+                for y in range(0, img.height(), step)}
+
+    assert len(colours(probe)) > 20 and len(colours(cloud)) > 20

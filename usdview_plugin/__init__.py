@@ -1,7 +1,33 @@
-"""usdview plugin hosting the EnvyDepth panel (planned; see the GUI issue).
+"""usdview plugin hosting the EnvyDepth panel.
 
-It will hold only a ``PluginContainer`` subclass and its ``Tf.Type.Define``
-call, with ``pxr.Usdviewq`` imported lazily, so that importing this package
-never requires usdview (usd-core ships no ``pxr.Usdviewq``;
-shared/reference/usd-notes.md, section 1).
+usdview finds it through ``plugInfo.json`` (this folder on
+``PXR_PLUGINPATH_NAME``, the repository root on ``PYTHONPATH``;
+``envydepth usdview`` sets both). It adds an **EnvyDepth** menu with
+*Annotate Dome Light…* (the panel as a dock, on the selected DomeLight's
+texture, or the stage's first DomeLight) and *About Storm's light limit…*.
+
+``pxr.Usdviewq`` exists only in full USD builds (usd-core from PyPI has no
+usdview): importing this package never needs it. The container class, whose
+base usdview requires, is defined only when ``pxr.Usdviewq`` imports; the
+menus and commands live in :class:`~.container.EnvyDepthPluginLogic`, which
+the tests drive with a stand-in API. The panel and Qt are imported only when
+the command runs.
 """
+
+from .container import COMMAND_ANNOTATE, COMMAND_LIGHT_LIMIT, MENU, EnvyDepthPluginLogic
+
+__all__ = ["EnvyDepthPluginLogic", "MENU", "COMMAND_ANNOTATE", "COMMAND_LIGHT_LIMIT"]
+
+try:
+    from pxr.Usdviewq.plugin import PluginContainer
+except ImportError:          # usd-core: no usdview, nothing to register
+    PluginContainer = None
+
+if PluginContainer is not None:
+    from pxr import Tf
+
+    class EnvyDepthContainer(EnvyDepthPluginLogic, PluginContainer):
+        """The container usdview instantiates (TfType ``usdview_plugin.EnvyDepthContainer``)."""
+
+    Tf.Type.Define(EnvyDepthContainer)
+    __all__.append("EnvyDepthContainer")

@@ -70,6 +70,7 @@ class PreviewResult:
     outlines: list = field(default_factory=list)
     messages: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    overlay: object = None           # the owner as a QImage, made by the worker
 
 
 def _box(radiance, width):
@@ -175,19 +176,19 @@ class PropagationEngine:
             self._small_display = display_image(small)
         return self._small
 
-    def preview(self, strokes_per_layer, annotations=None, progress=None) -> PreviewResult:
-        """The partition, and with ``annotations`` the 3D preview too."""
+    def preview(self, strokes_per_layer) -> PreviewResult:
+        """The preview partition (fast: what the overlay shows)."""
         t0 = time.perf_counter()
         res = PreviewResult(owner=self.owner(strokes_per_layer))
         res.seconds["selection"] = time.perf_counter() - t0
-        if progress:
-            progress("selection", 1.0)
+        return res
+
+    def preview3d(self, annotations, res: PreviewResult) -> PreviewResult:
+        """Add the 3D preview (the extraction on the small probe) to ``res``."""
+        t0 = time.perf_counter()
         if annotations is not None and annotations.layers:
-            t0 = time.perf_counter()
             self._preview3d(annotations, res)
-            res.seconds["preview3d"] = time.perf_counter() - t0
-        if progress:
-            progress("3D preview", 1.0)
+        res.seconds["preview3d"] = time.perf_counter() - t0
         return res
 
     def _preview3d(self, annotations, res: PreviewResult) -> None:

@@ -52,7 +52,9 @@ class EnvyDepthPanel(QtWidgets.QWidget):
     Signals
     -------
     previewApplied(int)
-        A propagation result of this generation is on screen.
+        The partition of this generation is on screen.
+    preview3dApplied(int)
+        Its 3D preview too.
     exported(str)
         A stage was written (its path).
     documentReplaced()
@@ -60,6 +62,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
     """
 
     previewApplied = Signal(int)
+    preview3dApplied = Signal(int)
     exported = Signal(str)
     exportFailed = Signal(str)
     documentReplaced = Signal()
@@ -72,10 +75,12 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.last_error = ""
         self.last_result = None
         self._applied_gen = 0
+        self.preview3d_gen = 0
         self.undo = QUndoStack(self)
         self.generations = LatestWins()
         self.worker = PropagationWorker(self, preview_width=preview_width)
         self.worker.resultReady.connect(self._on_result)
+        self.worker.preview3dReady.connect(self._on_preview3d)
         self.worker.failed.connect(self._on_worker_failed)
         self.worker.progress.connect(self._on_progress)
         self._export: ExportWorker | None = None
@@ -530,15 +535,15 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             ann = None
         params = tuple(sorted(self.doc.selection.resolved().items()))
         req = PreviewRequest(self.probe.radiance, params,
-                             tuple(l.strokes for l in self.doc.layers), ann)
+                             tuple(l.strokes for l in self.doc.layers), ann,
+                             tuple(l.colour for l in self.doc.layers))
         gen = self.generations.next()
         self.progress.setValue(5)
         self.worker.submit(gen, req)
 
     def _on_progress(self, gen, step, fraction):
         if gen == -1 or gen == self.generations.latest:
-            self.progress.setValue(int(100 * fraction) if step.startswith("export") else
-                                   (60 if step == "selection" else 100) if fraction >= 1 else 10)
+            self.progress.setValue(int(100 * fraction))
 
     def _on_worker_failed(self, gen, message):
         if gen == self.generations.latest:
@@ -550,16 +555,30 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.last_result = result
         self._applied_gen = gen
         colours = [l.colour for l in self.doc.layers]
-        if len(colours) >= int(result.owner.max()) + 1:
+        if result.overlay is not None:
+            self.view.set_overlay(result.overlay)
+        elif len(colours) >= int(result.owner.max()) + 1:
             self.view.set_overlay(overlay_image(result.owner, colours))
+        if not any(l.strokes for l in self.doc.layers):
+            self.preview3d.set_data([], [], [], [], colours,
+                                    "No reconstruction yet: paint include strokes")
+            self.progress.setValue(100)
+        else:
+            self.progress.setValue(50)
+        self.previewApplied.emit(gen)
+
+    def _on_preview3d(self, gen, result):
+        if gen != self.generations.latest or self.doc is None:
+            return                      # stale: a newer edit is on its way
+        colours = [l.colour for l in self.doc.layers]
         if result.points is not None:
             msg = "; ".join(result.messages[:2])
             self.preview3d.set_data(result.points, result.point_colour, result.point_layer,
                                     result.outlines, colours,
                                     msg or f"{len(result.points)} VPLs (preview resolution)")
-        elif not self.doc.layers or not any(l.strokes for l in self.doc.layers):
-            self.preview3d.set_data([], [], [], [], colours, "No reconstruction yet: paint include strokes")
+        self.status.setText("; ".join(result.messages[:3]) if result.messages else
+                            f"{sum(len(l.strokes) for l in self.doc.layers)} strokes, "
+                            f"{len(self.doc.layers)} layers")
         self.progress.setValue(100)
-        if result.messages:
-            self.status.setText("; ".join(result.messages[:3]))
-        self.previewApplied.emit(gen)
+        self.preview3d_gen = gen
+        self.preview3dApplied.emit(gen)

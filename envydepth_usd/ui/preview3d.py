@@ -79,26 +79,8 @@ class Preview3D(QtWidgets.QWidget):
         p = QtGui.QPainter(self)
         p.fillRect(self.rect(), QtGui.QColor(22, 22, 26))
         w, h = self.width(), self.height()
-        n = len(self.points)
-        if n:
-            step = max(1, n // MAX_POINTS)
-            pts = self.points[::step]
-            if self.colour_by_layer and self.layer_colours:
-                lut = np.array(self.layer_colours, dtype=np.uint8).reshape(-1, 3)
-                cols = lut[np.clip(self.point_layer[::step], 0, len(lut) - 1)]
-            else:
-                cols = self.point_colour[::step]
-            xy, depth = project(pts, self.yaw, self.pitch, self.distance, w, h)
-            ok = depth > 0.05
-            xy, cols, depth = xy[ok], cols[ok], depth[ok]
-            order = np.argsort(-depth)                  # far first
-            xy, cols = xy[order], cols[order]
-            key = (cols[:, 0] // 32) * 64 + (cols[:, 1] // 32) * 8 + cols[:, 2] // 32
-            for k in np.unique(key):
-                sel = key == k
-                c = cols[sel].mean(axis=0)
-                p.setPen(QtGui.QPen(QtGui.QColor(int(c[0]), int(c[1]), int(c[2])), 2.0))
-                p.drawPoints(QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in xy[sel]]))
+        if len(self.points):
+            p.drawImage(0, 0, self._splat(w, h))
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
         for o in self.outlines:
             colour = self.layer_colours[o.layer] if o.layer < len(self.layer_colours) else (255, 255, 255)
@@ -112,6 +94,29 @@ class Preview3D(QtWidgets.QWidget):
             p.setPen(QtGui.QColor(200, 200, 200))
             p.drawText(QtCore.QRectF(6, 4, w - 12, 40), Qt.TextWordWrap, self.message)
         p.end()
+
+    def _splat(self, w: int, h: int):
+        """The points as one image (2x2 pixels each, nearest in front),
+        drawn with numpy: per-point QPainter calls would stall the UI."""
+        n = len(self.points)
+        step = max(1, n // MAX_POINTS)
+        pts = self.points[::step]
+        if self.colour_by_layer and self.layer_colours:
+            lut = np.array(self.layer_colours, dtype=np.uint8).reshape(-1, 3)
+            cols = lut[np.clip(self.point_layer[::step], 0, len(lut) - 1)]
+        else:
+            cols = self.point_colour[::step]
+        xy, depth = project(pts, self.yaw, self.pitch, self.distance, w, h)
+        x = np.floor(xy[:, 0]).astype(np.int64)
+        y = np.floor(xy[:, 1]).astype(np.int64)
+        ok = (depth > 0.05) & (x >= 0) & (x < w - 1) & (y >= 0) & (y < h - 1)
+        order = np.argsort(-depth[ok])              # far first, so near ones overwrite
+        x, y, cols = x[ok][order], y[ok][order], cols[ok][order]
+        rgba = np.zeros((h, w, 4), dtype=np.uint8)
+        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            rgba[y + dy, x + dx, :3] = cols
+            rgba[y + dy, x + dx, 3] = 255
+        return QtGui.QImage(rgba.tobytes(), w, h, 4 * w, QtGui.QImage.Format_RGBA8888).copy()
 
     def _paint_centre(self, p, w, h):
         axes = np.array([[0, 0, 0], [0.4, 0, 0], [0, 0.4, 0], [0, 0, 0.4]])

@@ -78,6 +78,8 @@ class ProbeView(QtWidgets.QWidget):
         self._cursor: QtCore.QPointF | None = None
         self._drawing: list | None = None
         self._panning: QtCore.QPointF | None = None
+        self._base = None               # (key, QPixmap): the probe at the screen scale
+        self._composite = None          # (key, QPixmap): the same with the overlay
 
     # ----------------------------------------------------------- content
     def set_image(self, rgb: np.ndarray | None) -> None:
@@ -133,17 +135,42 @@ class ProbeView(QtWidgets.QWidget):
         p = QtGui.QPainter(self)
         p.fillRect(self.rect(), QtGui.QColor(40, 40, 44))
         su, sv, ox, oy = self._frame()
-        p.setRenderHint(QtGui.QPainter.SmoothPixmapTransform, self.zoom < 2)
-        for k in self._copies():
-            target = QtCore.QRectF(ox + k * su, oy, su, sv)
-            if self._image is not None:
-                p.drawImage(target, self._image)
-            if self._overlay is not None and self.show_overlay:
-                p.drawImage(target, self._overlay)
+        tile = self._tile(su, sv)
+        if tile is not None:
+            for k in self._copies():
+                p.drawPixmap(QtCore.QRectF(ox + k * su, oy, su, sv), tile,
+                             QtCore.QRectF(tile.rect()))
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
         self._paint_strokes(p, su, sv, ox, oy)
         self._paint_cursor(p, su, sv, ox, oy)
         p.end()
+
+    def _tile(self, su, sv):
+        """The image with the overlay at the screen scale, rebuilt only when
+        one of them or the scale changes: the probe is scaled (smoothly) once
+        per zoom level, the overlay (cheap, nearest) once per result, so a
+        repaint is a few blits."""
+        if self._image is None:
+            return None
+        cap = 4096                       # beyond that, let drawPixmap scale
+        w, h = max(int(min(round(su), cap)), 1), max(int(min(round(sv), cap // 2)), 1)
+        base_key = (w, h, id(self._image))
+        if self._base is None or self._base[0] != base_key:
+            img = self._image.scaled(w, h, Qt.IgnoreAspectRatio,
+                                     Qt.SmoothTransformation if w <= self._image.width()
+                                     else Qt.FastTransformation)
+            self._base = (base_key, QtGui.QPixmap.fromImage(img))
+            self._composite = None
+        overlay = self._overlay if self.show_overlay else None
+        key = base_key + (id(overlay),)
+        if self._composite is None or self._composite[0] != key:
+            pm = QtGui.QPixmap(self._base[1])
+            if overlay is not None:
+                q = QtGui.QPainter(pm)
+                q.drawImage(QtCore.QRectF(0, 0, w, h), overlay)
+                q.end()
+            self._composite = (key, pm)
+        return self._composite[1]
 
     def _polyline(self, p, uv, su, sv, ox, oy, closed=False):
         for k in self._copies():
@@ -155,16 +182,41 @@ class ProbeView(QtWidgets.QWidget):
             else:
                 p.drawPolyline(poly)
 
+    def _stroke_paths(self):
+        """Per stroke, its pen and polyline as a path in (u, v), built once
+        per change of the layers (drawing is then one transform per copy)."""
+        key = (id(self.layers), self.current_layer)
+        if getattr(self, "_paths_key", None) != key:
+            out = []
+            for k, lay in enumerate(self.layers):
+                current = k == self.current_layer
+                for s in lay.strokes:
+                    pen = QtGui.QPen(QtGui.QColor(*lay.colour, 255 if current else 90),
+                                     2.5 if current else 1.5)
+                    pen.setCosmetic(True)           # width in screen pixels at any zoom
+                    pen.setCapStyle(Qt.RoundCap)
+                    if s.mode == "exclude":
+                        pen.setStyle(Qt.DashLine)
+                    uv = unwrap_u(s.points)
+                    path = QtGui.QPainterPath(QtCore.QPointF(*uv[0]))
+                    for u, v in uv[1:]:
+                        path.lineTo(u, v)
+                    if len(uv) == 1:
+                        path.lineTo(uv[0][0] + 1e-4, uv[0][1])
+                    out.append((pen, path))
+            self._paths, self._paths_key = out, key
+        return self._paths
+
     def _paint_strokes(self, p, su, sv, ox, oy):
-        for k, lay in enumerate(self.layers):
-            alpha = 255 if k == self.current_layer else 90
-            for s in lay.strokes:
-                pen = QtGui.QPen(QtGui.QColor(*lay.colour, alpha), 2.5 if k == self.current_layer else 1.5)
-                pen.setCapStyle(Qt.RoundCap)
-                if s.mode == "exclude":
-                    pen.setStyle(Qt.DashLine)
-                p.setPen(pen)
-                self._polyline(p, unwrap_u(s.points), su, sv, ox, oy)
+        paths = self._stroke_paths()
+        if paths:
+            p.save()
+            for k in self._copies():
+                p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
+                for pen, path in paths:
+                    p.setPen(pen)
+                    p.drawPath(path)
+            p.restore()
         if self._drawing:
             colour = self.layers[self.current_layer].colour if self.layers else (255, 255, 255)
             pen = QtGui.QPen(QtGui.QColor(*colour), 2.5)

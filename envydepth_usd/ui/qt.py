@@ -1,6 +1,8 @@
 """The one place the package imports a Qt binding.
 
-PySide6 first, PySide2 (what older usdview builds use) otherwise. Classes
+A binding already loaded in the process wins (inside usdview, the one
+usdview itself uses: ``pxr.Usdviewq.qt`` picks PySide6 or PySide2); else
+PySide6, else PySide2. Classes
 that moved between modules from Qt 5 to Qt 6 (``QUndoStack``,
 ``QUndoCommand``, ``QAction``, ``QShortcut``) are re-exported under one name
 so the rest of :mod:`envydepth_usd.ui` never checks the version.
@@ -8,7 +10,13 @@ so the rest of :mod:`envydepth_usd.ui` never checks the version.
 
 from __future__ import annotations
 
+import sys
+
+_prefer_pyside2 = "PySide2" in sys.modules and "PySide6" not in sys.modules
+
 try:
+    if _prefer_pyside2:
+        raise ImportError("PySide2 is already loaded")
     from PySide6 import QtCore, QtGui, QtWidgets
     from PySide6.QtGui import QAction, QShortcut, QUndoCommand, QUndoStack
     BINDING = "PySide6"

@@ -9,9 +9,15 @@ panel's :class:`LatestWins` drops any result older than the last request,
 so a slow stale result can never overwrite a newer one.
 
 Why a thread and not a process: the engine's heavy steps are numpy/scipy
-calls that release the GIL (sparse products, JBU, ``np.where``), and the
-measured longest stall of the UI thread while it runs is in
-``benchmarks/README.md``.
+calls that release the GIL (sparse products, JBU, ``np.where``); alone, the
+worker keeps the GIL from the UI thread for at most about 17 ms at
+1600x800. What did stall the UI was the UI thread's own Python work waiting
+for the GIL at every hand-over: Python hands the GIL over every 5 ms by
+default, so each of the many short waits of a repaint cost up to 5 ms. The
+worker therefore lowers the switch interval to :data:`SWITCH_INTERVAL`
+(process-wide; the cost is a little more switching overhead in the worker).
+Measured stalls are in ``benchmarks/README.md``; the partition overlay is
+also drawn into a ``QImage`` in the worker, leaving the UI thread a blit.
 """
 
 from __future__ import annotations
@@ -21,9 +27,15 @@ import traceback
 from dataclasses import dataclass
 
 from .engine import WARNINGS_LOCK, PropagationEngine
+from .probe_view import overlay_image
 from .qt import QtCore, Signal
 
-__all__ = ["PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
+import sys
+
+#: GIL switch interval while the panel runs (seconds; Python's default 0.005).
+SWITCH_INTERVAL = 0.001
+
+__all__ = ["SWITCH_INTERVAL", "PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
            "WARNINGS_LOCK"]
 
 
@@ -35,6 +47,7 @@ class PreviewRequest:
     params: tuple                    # resolved selection parameters, sorted items
     strokes: tuple                   # per layer, a tuple of Stroke
     annotations: object = None       # Annotations for the 3D preview, or None
+    colours: tuple = ()              # layer colours: the overlay is drawn here, not on the UI thread
 
 
 class LatestWins:
@@ -64,7 +77,10 @@ class PropagationWorker(QtCore.QThread):
     Signals
     -------
     resultReady(int, object)
-        Generation and :class:`~.engine.PreviewResult`.
+        Generation and :class:`~.engine.PreviewResult` with the partition.
+    preview3dReady(int, object)
+        The same result with the 3D preview added; skipped when a newer
+        request is already waiting (the latest edit wins).
     failed(int, str)
         Generation and a message (an unexpected error; the thread goes on).
     progress(int, str, float)
@@ -72,6 +88,7 @@ class PropagationWorker(QtCore.QThread):
     """
 
     resultReady = Signal(int, object)
+    preview3dReady = Signal(int, object)
     failed = Signal(int, str)
     progress = Signal(int, str, float)
 
@@ -92,6 +109,8 @@ class PropagationWorker(QtCore.QThread):
             self._pending = (generation, request)
             self._cond.notify()
         if not self.isRunning():
+            if sys.getswitchinterval() > SWITCH_INTERVAL:
+                sys.setswitchinterval(SWITCH_INTERVAL)
             self.start()
 
     def stop(self) -> None:
@@ -117,14 +136,22 @@ class PropagationWorker(QtCore.QThread):
                     self._engine = PropagationEngine(req.radiance, dict(req.params),
                                                      self.preview_width)
                     self._engine_key = key
-                result = self._engine.preview(
-                    req.strokes, req.annotations,
-                    progress=lambda step, f: self.progress.emit(gen, step, f))
+                self.progress.emit(gen, "selection", 0.1)
+                result = self._engine.preview(req.strokes)
+                if req.colours and len(req.colours) >= int(result.owner.max()) + 1:
+                    # QImage (unlike QPixmap) may be made off the GUI thread
+                    result.overlay = overlay_image(result.owner, req.colours)
+                self.resultReady.emit(gen, result)
+                with self._cond:
+                    superseded = self._pending is not None
+                if req.annotations is None or superseded:
+                    continue
+                self.progress.emit(gen, "3D preview", 0.6)
+                result = self._engine.preview3d(req.annotations, result)
+                self.preview3dReady.emit(gen, result)
             except Exception as e:  # a bug must not kill the thread or the session
                 traceback.print_exc()
                 self.failed.emit(gen, f"{type(e).__name__}: {e}")
-                continue
-            self.resultReady.emit(gen, result)
 
 
 class ExportWorker(QtCore.QThread):

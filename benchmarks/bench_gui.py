@@ -1,0 +1,145 @@
+"""The panel's responsiveness while propagation runs, on a 1600x800 probe.
+
+Measured on the real panel (offscreen Qt), with the synthetic room:
+
+* **UI-thread stall**: a 5 ms ``QTimer`` heartbeat on the UI thread records
+  the longest gap between its ticks while the worker propagates (from the
+  stroke until the 3D preview is on screen); the stall is that gap minus the
+  5 ms period. Target: at most 50 ms.
+* **stroke-to-overlay latency**: from the stroke's edit (what the mouse
+  release triggers) until the updated partition overlay is on screen
+  (``previewApplied``), and until the 3D preview is (``preview3dApplied``).
+
+Each run paints one more stroke on a document that already has the room's
+layers; the figures are the median (and max) over the runs.
+
+Usage::
+
+    QT_QPA_PLATFORM=offscreen .venv/bin/python benchmarks/bench_gui.py [--runs 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from envydepth_usd import synthetic  # noqa: E402
+from envydepth_usd.annotations import Stroke, parse_annotations  # noqa: E402
+from envydepth_usd.probe import probe_from_array  # noqa: E402
+from envydepth_usd.ui import model as m  # noqa: E402
+from envydepth_usd.ui.panel import EnvyDepthPanel  # noqa: E402
+from envydepth_usd.ui.qt import QtCore, QtWidgets  # noqa: E402
+
+
+class Heartbeat:
+    """Longest gap between ticks of a 5 ms timer on the UI thread."""
+
+    def __init__(self, period_ms=5):
+        self.period = period_ms / 1000.0
+        self.timer = QtCore.QTimer()
+        self.timer.setTimerType(QtCore.Qt.PreciseTimer)
+        self.timer.setInterval(period_ms)
+        self.timer.timeout.connect(self._tick)
+        self.reset()
+
+    def reset(self):
+        self.last = time.perf_counter()
+        self.max_gap = 0.0
+
+    def _tick(self):
+        now = time.perf_counter()
+        self.max_gap = max(self.max_gap, now - self.last)
+        self.last = now
+
+
+def wait(app, cond, timeout=60.0):
+    t0 = time.perf_counter()
+    while not cond():
+        app.processEvents(QtCore.QEventLoop.AllEvents, 5)
+        if time.perf_counter() - t0 > timeout:
+            raise TimeoutError("the panel did not update")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--width", type=int, default=1600)
+    ap.add_argument("--switch-interval", type=float, default=None,
+                    help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
+    args = ap.parse_args(argv)
+    if args.switch_interval:
+        sys.setswitchinterval(args.switch_interval)
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    room = synthetic.box_room()
+    w = args.width
+    rad, _, _ = room.render(w // 2, w)
+    probe = probe_from_array(rad, path="room.exr")
+    ann = parse_annotations(synthetic.room_annotation(room, window_distance=3.0))
+    doc = m.Document.from_annotations(ann)
+    panel = EnvyDepthPanel()
+    panel.resize(1400, 800)
+    panel.show()
+    beat = Heartbeat()
+    beat.timer.start()
+
+    # The machine's own noise floor: the same heartbeat with nothing running.
+    idle = []
+    for _ in range(3):
+        beat.reset()
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 1.0:
+            app.processEvents(QtCore.QEventLoop.AllEvents, 5)
+        idle.append(beat.max_gap - beat.period)
+    print(f"idle heartbeat (nothing running), longest gap beyond 5 ms: "
+          f"median {1000 * np.median(idle):.0f} ms, max {1000 * max(idle):.0f} ms; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+
+    t0 = time.perf_counter()
+    beat.reset()
+    panel.set_document(doc, probe)
+    wait(app, lambda: panel.preview3d_gen == panel.generations.latest)
+    first = time.perf_counter() - t0
+    first_stall = beat.max_gap - beat.period
+    print(f"{w}x{w // 2}, {len(doc.layers)} layers: open + first propagation {first:.2f} s "
+          f"(includes the display tone mapping on the UI thread), longest stall {1000 * first_stall:.0f} ms")
+
+    stalls, overlay, full = [], [], []
+    rng = np.random.default_rng(1)
+    for run in range(args.runs):
+        k = run % len(doc.layers)
+        u = float(rng.uniform(0.05, 0.9))
+        v = 0.86 if doc.layers[k].primitive.type == "horizontal_plane" and \
+            doc.layers[k].primitive.params["height"] < 0 else 0.5
+        stroke = Stroke("include", 2.0, ((u, v), (min(u + 0.05, 0.99), v)))
+        app.processEvents()
+        beat.reset()
+        t0 = time.perf_counter()
+        panel.edit(m.add_stroke, k, stroke)
+        gen = panel.generations.latest
+        wait(app, lambda: panel._applied_generation() == gen)
+        overlay.append(time.perf_counter() - t0)
+        wait(app, lambda: panel.preview3d_gen == gen)
+        full.append(time.perf_counter() - t0)
+        stalls.append(beat.max_gap - beat.period)
+    panel.shutdown()
+
+    def fmt(xs):
+        xs = 1000 * np.asarray(xs)
+        return f"median {np.median(xs):.0f} ms, max {xs.max():.0f} ms"
+
+    print(f"one stroke ({args.runs} runs): longest UI-thread stall {fmt(stalls)} (target <= 50 ms)")
+    print(f"  stroke -> partition overlay on screen: {fmt(overlay)}")
+    print(f"  stroke -> 3D preview on screen:        {fmt(full)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
