@@ -76,6 +76,8 @@ def main(argv=None):
                     help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     args = ap.parse_args(argv)
     if args.switch_interval:
+        from envydepth_usd.ui import worker
+        worker.SWITCH_INTERVAL = args.switch_interval       # what the worker would set
         sys.setswitchinterval(args.switch_interval)
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
     room = synthetic.box_room()
@@ -105,11 +107,11 @@ def main(argv=None):
     t0 = time.perf_counter()
     beat.reset()
     panel.set_document(doc, probe)
-    wait(app, lambda: panel.preview3d_gen == panel.generations.latest)
+    wait(app, lambda: panel.preview3d_gen == panel.generations.latest and panel.image_ready())
     first = time.perf_counter() - t0
     first_stall = beat.max_gap - beat.period
     print(f"{w}x{w // 2}, {len(doc.layers)} layers: open + first propagation {first:.2f} s "
-          f"(includes the display tone mapping on the UI thread), longest stall {1000 * first_stall:.0f} ms")
+          f"(tone mapping, session set-up, 3D preview), longest stall {1000 * first_stall:.0f} ms")
 
     stalls, overlay, full = [], [], []
     rng = np.random.default_rng(1)
@@ -135,6 +137,7 @@ def main(argv=None):
         xs = 1000 * np.asarray(xs)
         return f"median {np.median(xs):.0f} ms, max {xs.max():.0f} ms"
 
+    print(f"GIL switch interval {sys.getswitchinterval() * 1000:.0f} ms")
     print(f"one stroke ({args.runs} runs): longest UI-thread stall {fmt(stalls)} (target <= 50 ms)")
     print(f"  stroke -> partition overlay on screen: {fmt(overlay)}")
     print(f"  stroke -> 3D preview on screen:        {fmt(full)}")

@@ -154,6 +154,9 @@ def _add_ui_commands(sub) -> None:
     u.add_argument("usdview_args", nargs=argparse.REMAINDER,
                    help="further arguments for usdview (after --)")
     u.set_defaults(func=cmd_usdview)
+    for sp in (g, u):           # -q also after the subcommand, as for the others
+        sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                        help="no progress on stderr")
 
 
 def build_parser() -> argparse.ArgumentParser:

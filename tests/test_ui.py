@@ -24,7 +24,7 @@ from envydepth_usd.ui import files                                    # noqa: E4
 from envydepth_usd.ui import model as m                               # noqa: E402
 from envydepth_usd.ui.app import MainWindow                           # noqa: E402
 from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E402
-from envydepth_usd.ui.qt import QtCore, Qt                            # noqa: E402
+from envydepth_usd.ui.qt import QtCore, QtWidgets, Qt                 # noqa: E402
 
 H, W = 128, 256
 
@@ -73,7 +73,7 @@ def make_panel(qtbot):
 
 def wait_preview(qtbot, panel, timeout=15000):
     """Until the result of the latest request is on screen."""
-    qtbot.waitUntil(lambda: panel.last_result is not None
+    qtbot.waitUntil(lambda: panel.last_result is not None and panel.image_ready()
                     and panel.generations.applied > 0
                     and panel.generations.latest == panel._applied_generation(), timeout=timeout)
 
@@ -196,6 +196,12 @@ def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel
     from envydepth_usd.ui.geometry import footprint_outline
     path, _ = room_probe
     p = make_panel(path)
+    before = p.view._image
+    p.exposure.setValue(2.0)                       # tone mapped off the UI thread
+    qtbot.waitUntil(p.image_ready, timeout=10000)
+    assert p.view._image is not before
+    mean = lambda img: np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
+    assert mean(p.view._image) > mean(before) + 10
     qtbot.keyClick(p.view, Qt.Key_BracketRight)
     assert p.brush.value() == pytest.approx(3.75)
     qtbot.keyClick(p.view, Qt.Key_BracketLeft)
@@ -451,3 +457,56 @@ def test_screenshots_show_the_partition_and_the_point_cloud(qtbot, tmp_path):
                 for y in range(0, img.height(), step)}
 
     assert len(colours(probe)) > 20 and len(colours(cloud)) > 20
+
+
+def test_envydepth_gui_opens_the_file_in_a_window(qtbot, room_probe, monkeypatch):
+    from envydepth_usd.cli import main
+    from envydepth_usd.ui import app as app_mod
+
+    path, _ = room_probe
+    seen = {}
+
+    def on_start(win):
+        seen["win"] = win
+
+    def event_loop(app):
+        # Stand-in for app.exec(): a nested exec() in a test process would end
+        # the test session's own event handling; look at the window, close it.
+        win = seen["win"]
+        seen["title"] = win.windowTitle()
+        seen["layers"] = [l.name for l in win.panel.doc.layers]
+        assert win.close()
+        return 0
+
+    real_run = app_mod.run
+    monkeypatch.setattr(app_mod, "exec_", event_loop)
+    monkeypatch.setattr(app_mod, "run", lambda p: real_run(p, on_start=on_start))
+    assert main(["gui", str(path)]) == 0
+    assert seen["title"] == "EnvyDepth — room.exr" and seen["layers"] == ["floor"]
+    assert not seen["win"].panel.worker.isRunning()          # run() stopped the threads
+    assert main(["gui", str(path.parent / "nope.json")]) == 2
+
+
+def test_zoom_keeps_the_point_under_the_cursor_and_pan_wraps(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    view = p.view
+    anchor = QtCore.QPointF(300.0, 200.0)
+    u, v = view.uv_at(anchor)
+    view.zoom_at(anchor, 4.0)
+    assert view.zoom == pytest.approx(4.0)
+    u2, v2 = view.uv_at(anchor)
+    assert (u2, v2) == pytest.approx((u, v), abs=1e-9)
+    # a right-button drag pans by the drag
+    a, b = QtCore.QPoint(400, 200), QtCore.QPoint(250, 200)
+    before = view.uv_at(QtCore.QPointF(a))
+    qtbot.mousePress(view, Qt.RightButton, pos=a)
+    qtbot.mouseMove(view, pos=b)
+    qtbot.mouseRelease(view, Qt.RightButton, pos=b)
+    assert view.uv_at(QtCore.QPointF(b)) == pytest.approx(before, abs=1e-9)
+    # painting at the zoomed view lands where the cursor is, modulo the seam
+    drag(qtbot, view, [(u2 + 0.01, 0.8), (u2 + 0.02, 0.8)])
+    (s,) = p.doc.layers[0].strokes
+    assert s.points[0][0] == pytest.approx((u2 + 0.01) % 1.0, abs=2e-3)
+    qtbot.keyClick(view, Qt.Key_F)
+    assert view.zoom == 1.0

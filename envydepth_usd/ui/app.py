@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from .panel import EnvyDepthPanel
-from .qt import QtGui, QtWidgets, QAction
+from .qt import QtGui, QtWidgets, QAction, exec_
 
 __all__ = ["MainWindow", "run"]
 
@@ -58,11 +58,20 @@ class MainWindow(QtWidgets.QMainWindow):
             event.ignore()
 
 
-def run(path=None, argv=None) -> int:
-    """Start the application, opening ``path`` if given; returns the exit code."""
+def run(path=None, argv=None, on_start=None) -> int:
+    """Start the application, opening ``path`` if given; returns the exit code.
+
+    ``on_start(window)``, if given, is called once the window is shown (tests
+    use it to close the window again).
+    """
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(argv or sys.argv[:1])
     win = MainWindow()
     win.show()
     if path:
         win.panel.open_path(str(path))
-    return app.exec()
+    if on_start is not None:
+        on_start(win)
+    try:
+        return exec_(app)
+    finally:
+        win.panel.shutdown()           # threads must not outlive the window

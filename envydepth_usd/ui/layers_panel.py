@@ -15,7 +15,7 @@ from __future__ import annotations
 from ..annotations import PRIMITIVE_TYPES
 from ..errors import AnnotationError
 from .model import parse_primitive_fields
-from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
+from .qt import QtCore, QtGui, QtWidgets, Qt, Signal, blocked
 
 __all__ = ["LayersPanel"]
 
@@ -97,7 +97,7 @@ class LayersPanel(QtWidgets.QWidget):
     def set_layers(self, layers, current: int) -> None:
         """Show ``layers`` with row ``current`` selected (no signals)."""
         self._layers = layers
-        blocker = QtCore.QSignalBlocker(self.list)
+        old = self.list.blockSignals(True)
         self.list.clear()
         for lay in layers:
             item = QtWidgets.QListWidgetItem(_swatch(lay.colour), lay.name)
@@ -105,7 +105,7 @@ class LayersPanel(QtWidgets.QWidget):
             self.list.addItem(item)
         if layers:
             self.list.setCurrentRow(min(max(current, 0), len(layers) - 1))
-        del blocker
+        self.list.blockSignals(old)
         self._load_primitive()
 
     def current(self) -> int:
@@ -157,7 +157,7 @@ class LayersPanel(QtWidgets.QWidget):
         if not enabled:
             return
         prim = self._layers[k].primitive
-        with QtCore.QSignalBlocker(self.type_box):
+        with blocked(self.type_box):
             self.type_box.setCurrentText(prim.type)
         for key, edit in self.fields.items():
             value = prim.params.get(key)

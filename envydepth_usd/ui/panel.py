@@ -23,8 +23,8 @@ from .display import default_display, default_view, display_image, displays, vie
 from .layers_panel import LayersPanel
 from .preview3d import Preview3D
 from .probe_view import ProbeView, overlay_image
-from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
-from .worker import ExportWorker, LatestWins, PreviewRequest, PropagationWorker
+from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal, blocked, exec_
+from .worker import ExportWorker, LatestJobThread, LatestWins, PreviewRequest, PropagationWorker
 
 __all__ = ["EnvyDepthPanel", "LayersCommand", "AUTOSAVE_MS"]
 
@@ -84,6 +84,10 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.worker.failed.connect(self._on_worker_failed)
         self.worker.progress.connect(self._on_progress)
         self._export: ExportWorker | None = None
+        self.display_worker = LatestJobThread(self)
+        self.image_generations = LatestWins()
+        self.display_worker.done.connect(self._on_image)
+        self.display_worker.failed.connect(self._on_image_failed)
         self._recovered = False
         self._autosaved_revision = -1
         self._dialogs = []
@@ -209,7 +213,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         }
 
     def _fill_views(self):
-        with QtCore.QSignalBlocker(self.view_box):
+        with blocked(self.view_box):
             self.view_box.clear()
             d = self.display_box.currentText()
             self.view_box.addItems(views(d))
@@ -225,11 +229,11 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         if kind == "save":
             box.setStandardButtons(QtWidgets.QMessageBox.Save | QtWidgets.QMessageBox.Discard
                                    | QtWidgets.QMessageBox.Cancel)
-            r = box.exec()
+            r = exec_(box)
             return {QtWidgets.QMessageBox.Save: "save",
                     QtWidgets.QMessageBox.Discard: "discard"}.get(QtWidgets.QMessageBox.StandardButton(r), "cancel")
         box.setStandardButtons(QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No)
-        return "yes" if box.exec() == QtWidgets.QMessageBox.Yes else "no"
+        return "yes" if exec_(box) == QtWidgets.QMessageBox.Yes else "no"
 
     def ask_path(self, kind: str) -> str | None:
         """A file name from a dialog: ``kind`` is ``"open"``, ``"save"`` or ``"export"``."""
@@ -407,6 +411,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         """Stop the threads (call before the panel goes away)."""
         self.autosave_timer.stop()
         self.worker.stop()
+        self.display_worker.stop()
         if self._export is not None:
             self._export.wait()
 
@@ -496,17 +501,28 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.view.set_layers(layers, self.current_layer)
 
     def _refresh_image(self):
+        """Tone map the probe for the screen, in a thread (latest settings win)."""
         if self.probe is None:
             self.view.set_image(None)
             return
-        try:
-            rgb = display_image(self.probe.radiance, self.exposure.value(),
-                                self.display_box.currentText() or None,
-                                self.view_box.currentText() or None, self.reinhard.isChecked())
-        except Exception as e:   # an OCIO view that cannot be built: say so, keep the old image
-            self.show_error(f"cannot show the probe with this display/view: {e}")
-            return
-        self.view.set_image(rgb)
+        args = (self.probe.radiance, self.exposure.value(), self.display_box.currentText() or None,
+                self.view_box.currentText() or None, self.reinhard.isChecked())
+        self.display_worker.submit(self.image_generations.next(), lambda: display_image(*args))
+
+    def _on_image(self, gen, rgb):
+        if self.image_generations.accept(gen):
+            self.view.set_image(rgb)
+            self._image_applied = gen
+
+    def _on_image_failed(self, gen, message):
+        # an OCIO view that cannot be built: say so, keep the old image
+        if gen == self.image_generations.latest:
+            self.show_error(f"cannot show the probe with this display/view: {message}")
+
+    def image_ready(self) -> bool:
+        """Whether the probe on screen reflects the latest display settings."""
+        return self.probe is not None and \
+            getattr(self, "_image_applied", 0) == self.image_generations.latest
 
     def _applied_generation(self) -> int:
         """Generation of the result on screen (0 before the first)."""

@@ -34,7 +34,7 @@ def qimage_from_rgb(rgb: np.ndarray) -> QtGui.QImage:
     return QtGui.QImage(rgb.tobytes(), w, h, 3 * w, QtGui.QImage.Format_RGB888).copy()
 
 
-def overlay_image(owner: np.ndarray, colours, alpha: int = 110) -> QtGui.QImage:
+def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
     """The partition as an RGBA image: each pixel in its owner's colour."""
     h, w = owner.shape
     lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # last row: no owner
@@ -214,6 +214,11 @@ class ProbeView(QtWidgets.QWidget):
             for k in self._copies():
                 p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
                 for pen, path in paths:
+                    under = QtGui.QPen(pen)          # dark edge: a stroke shows on its own colour
+                    under.setColor(QtGui.QColor(0, 0, 0, pen.color().alpha() * 2 // 3))
+                    under.setWidthF(pen.widthF() + 2.0)
+                    p.setPen(under)
+                    p.drawPath(path)
                     p.setPen(pen)
                     p.drawPath(path)
             p.restore()

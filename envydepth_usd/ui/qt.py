@@ -10,6 +10,7 @@ so the rest of :mod:`envydepth_usd.ui` never checks the version.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 _prefer_pyside2 = "PySide2" in sys.modules and "PySide6" not in sys.modules
@@ -25,9 +26,25 @@ except ImportError:  # pragma: no cover - exercised only where usdview ships PyS
     from PySide2.QtWidgets import QAction, QShortcut, QUndoCommand, QUndoStack
     BINDING = "PySide2"
 
+@contextlib.contextmanager
+def blocked(obj):
+    """No signals from ``obj`` inside the block (model -> view updates must
+    not echo back as edits)."""
+    old = obj.blockSignals(True)
+    try:
+        yield obj
+    finally:
+        obj.blockSignals(old)
+
+
+def exec_(obj):
+    """``obj.exec()``; PySide2 spells it ``exec_``."""
+    return (getattr(obj, "exec", None) or obj.exec_)()
+
+
 Signal = QtCore.Signal
 Slot = QtCore.Slot
 Qt = QtCore.Qt
 
 __all__ = ["QtCore", "QtGui", "QtWidgets", "QAction", "QShortcut", "QUndoCommand",
-           "QUndoStack", "Signal", "Slot", "Qt", "BINDING"]
+           "QUndoStack", "Signal", "Slot", "Qt", "BINDING", "exec_", "blocked"]

@@ -32,7 +32,7 @@ def write_screenshots(folder, sample=SAMPLE, timeout: float = 120.0) -> list[Pat
         if not panel.open_path(str(sample), offer_recovery=False):
             raise RuntimeError(panel.last_error)
         t0 = time.perf_counter()
-        while panel.preview3d_gen != panel.generations.latest:
+        while panel.preview3d_gen != panel.generations.latest or not panel.image_ready():
             app.processEvents(QtCore.QEventLoop.AllEvents, 20)
             if time.perf_counter() - t0 > timeout:
                 raise TimeoutError("the panel did not finish its preview")

@@ -197,3 +197,49 @@ class ExportWorker(QtCore.QThread):
         except Exception as e:
             traceback.print_exc()
             self.failed.emit(f"internal error: {type(e).__name__}: {e} (please report it)")
+
+
+class LatestJobThread(QtCore.QThread):
+    """A thread that runs the latest submitted callable (older pending ones
+    are dropped) and emits ``done(generation, result)`` or
+    ``failed(generation, message)``. The panel tone maps the probe for the
+    screen here (about 0.1-0.3 s at 1600x800), so an exposure change never
+    blocks the UI."""
+
+    done = Signal(int, object)
+    failed = Signal(int, str)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+
+    def submit(self, generation: int, fn) -> None:
+        with self._cond:
+            self._pending = (generation, fn)
+            self._cond.notify()
+        if not self.isRunning():
+            self.start()
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self.wait()
+
+    def run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                gen, fn = self._pending
+                self._pending = None
+            try:
+                result = fn()
+            except Exception as e:      # reported by the panel; the thread goes on
+                self.failed.emit(gen, f"{type(e).__name__}: {e}")
+                continue
+            self.done.emit(gen, result)

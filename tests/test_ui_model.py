@@ -1,0 +1,146 @@
+"""The panel's Qt-free parts: document edits, validation, recovery files,
+display transform, the propagation engine. No QApplication here."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from envydepth_usd import colour, synthetic
+from envydepth_usd.annotations import Primitive, Stroke, parse_annotations
+from envydepth_usd.errors import AnnotationError, InputError
+from envydepth_usd.latlong import pixel_solid_angles
+from envydepth_usd.probe import write_probe_exr
+from envydepth_usd.selection import partition
+from envydepth_usd.session import SelectionSession
+from envydepth_usd.ui import display, files
+from envydepth_usd.ui import model as m
+from envydepth_usd.ui.engine import PropagationEngine
+
+FLOOR = Primitive("horizontal_plane", {"height": -1.5})
+
+
+def layers(*names):
+    return tuple(m.LayerState(n, FLOOR, (), m.PALETTE[i]) for i, n in enumerate(names))
+
+
+def test_edits_are_before_after_snapshots_and_validated():
+    ls = layers("floor")
+    e = m.add_stroke(ls, 0, Stroke("include", 2.0, ((0.1, 0.8),)))
+    assert e.before == ls and len(e.after[0].strokes) == 1
+    e2 = m.add_layer(e.after)
+    assert [l.name for l in e2.after] == ["floor", "layer"]
+    assert e2.after[1].colour != e2.after[0].colour
+    with pytest.raises(AnnotationError, match="duplicate layer name 'floor'") as err:
+        m.rename_layer(e2.after, 1, "floor")
+    assert err.value.where == "layers[1].name"
+    with pytest.raises(AnnotationError, match="becomes USD prim name"):
+        m.rename_layer(layers("a b", "c"), 1, "a_b")
+    with pytest.raises(AnnotationError, match="past the end"):
+        m.move_layer(ls, 0, -1)
+    ext = m.set_primitive(e2.after, 1, Primitive("extrusion", {"reference": "floor"})).after
+    with pytest.raises(AnnotationError, match="comes later"):
+        m.move_layer(ext, 1, -1)
+    with pytest.raises(AnnotationError, match="no layer named 'floor'"):
+        m.remove_layer(ext, 0)
+    renamed = m.rename_layer(ext, 0, "ground").after
+    assert renamed[1].primitive.params == {"reference": "ground"}
+
+
+def test_primitive_fields_are_parsed_with_the_documents_rules():
+    assert m.parse_primitive_fields("horizontal_plane", {"height": " -2 ", "max_distance": ""}) == \
+        Primitive("horizontal_plane", {"height": -2.0})
+    assert m.parse_primitive_fields("vertical_plane", {"distance": "3", "max_distance": "9"}) == \
+        Primitive("vertical_plane", {"distance": 3.0, "max_distance": 9.0})
+    assert m.parse_primitive_fields("distant", {"height": "junk"}) == Primitive("distant", {})
+    for ptype, fields, where, text in (
+            ("horizontal_plane", {"height": "0"}, "height", "must not be zero"),
+            ("horizontal_plane", {"height": ""}, "height", "required by horizontal_plane"),
+            ("vertical_plane", {"distance": "-1"}, "distance", "greater than 0"),
+            ("vertical_plane", {"distance": "inf"}, "distance", "finite"),
+            ("vertical_plane", {"distance": "1", "max_distance": "x"}, "max_distance", "'x'")):
+        with pytest.raises(AnnotationError, match=text) as err:
+            m.parse_primitive_fields(ptype, fields)
+        assert err.value.where == where
+
+
+def test_stroke_at_measures_on_the_sphere():
+    near_pole = Stroke("include", 2.0, ((0.1, 0.01), (0.12, 0.01)))
+    equator = Stroke("include", 2.0, ((0.5, 0.5), (0.52, 0.5)))
+    # at v = 0.01 (1.8 degrees from the pole) u = 0.6, half the world away in u, is 3.6 degrees off
+    assert m.stroke_at([equator, near_pole], 0.6, 0.01, tolerance_deg=2.0) == 1
+    assert m.stroke_at([equator, near_pole], 0.51, 0.5, tolerance_deg=0.5) == 0
+    assert m.stroke_at([equator], 0.6, 0.5, tolerance_deg=1.0) is None
+
+
+def test_document_probe_path_is_relative_to_where_it_is_saved(tmp_path):
+    doc = m.Document(probe=tmp_path / "probes" / "a.exr", layers=layers("floor"))
+    ann = doc.to_annotations(source=tmp_path / "docs" / "a.json")
+    assert ann.probe == "../probes/a.exr"
+    assert ann.probe_path().resolve() == (tmp_path / "probes" / "a.exr").resolve()
+    assert doc.to_annotations().probe == str(tmp_path / "probes" / "a.exr")
+    seen = []
+    doc.changed.connect(seen.append)
+    doc.apply(m.add_layer(doc.layers))
+    assert seen == ["Add layer layer"] and doc.dirty
+
+
+def test_recovery_round_trip_keeps_strokes_and_colours(tmp_path, monkeypatch):
+    monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "rec"))
+    probe = tmp_path / "p.exr"
+    write_probe_exr(probe, np.ones((8, 16, 3), np.float32))
+    doc = m.Document(probe=probe, layers=layers("floor", "sky"))
+    doc.apply(m.add_stroke(doc.layers, 1, Stroke("exclude", 1.5, ((0.3, 0.2),))))
+    doc.apply(m.set_colour(doc.layers, 0, (1, 2, 3)))
+    path = files.write_recovery(doc)
+    assert files.find_recovery(probe) == path
+    back = files.load_recovery(path)
+    assert back.layers == doc.layers and back.probe == probe.resolve()
+    (tmp_path / "bad.json").write_text(json.dumps({"format": "other"}))
+    with pytest.raises(InputError, match="not an EnvyDepth recovery file"):
+        files.load_recovery(tmp_path / "bad.json")
+    files.discard_recovery(doc)
+    assert files.find_recovery(probe) is None
+
+
+def test_display_is_reinhard_then_the_ocio_view():
+    rad, _, _ = synthetic.box_room().render(32, 64)
+    disp = display.default_display()
+    img = display.display_image(rad, 0.0, disp, "Un-tone-mapped", reinhard=True)
+    ref = colour.tonemapped_preview(rad, 0.0, solid_angle=pixel_solid_angles(32, 64))
+    assert np.abs(img.astype(int) - ref.astype(int)).max() <= 1      # same operator, same curve
+    brighter = display.display_image(rad, 1.0, disp, "Un-tone-mapped")
+    assert brighter.mean() > img.mean() + 5
+    aces = display.display_image(rad, 0.0, disp, display.default_view(disp, reinhard=False),
+                                 reinhard=False)
+    assert aces.shape == img.shape and not np.array_equal(aces, img)
+    assert display.default_view(disp, True) == "Un-tone-mapped"
+    assert display.decimate(np.ones((800, 1600, 3), np.float32), 512).shape == (200, 400, 3)
+
+
+def test_engine_follows_edits_like_a_fresh_session():
+    rad, _, _ = synthetic.box_room().render(48, 96)
+    params = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4}
+    eng = PropagationEngine(rad, params, preview_width=96)
+    a = Stroke("include", 4.0, ((0.2, 0.85), (0.4, 0.85)))
+    b = Stroke("exclude", 4.0, ((0.2, 0.5), (0.4, 0.5)))
+    c = Stroke("include", 4.0, ((0.5, 0.15),))
+
+    def fresh(strokes):
+        ses = SelectionSession(rad, len(strokes), params, preview_width=96)
+        for k, s in enumerate(strokes):
+            ses.set_strokes(k, s)
+        return partition(ses.update())
+
+    for state in ([(a,)], [(a, b)], [(a,)], [(a,), (c,)], [(c,), (a,)], [(c,)]):
+        np.testing.assert_array_equal(eng.owner(state), fresh(state), err_msg=str(state))
+    assert (eng.owner([]) == -1).all()
+    ann = parse_annotations({"format": "envydepth-annotations", "version": 1, "probe": "x",
+                             "layers": [{"name": "floor", "primitive": FLOOR.to_dict(),
+                                         "strokes": [a.to_dict(), b.to_dict()]}]})
+    res = eng.preview3d(ann, eng.preview([(a, b)]))
+    assert len(res.points) > 50 and res.point_colour.dtype == np.uint8
+    np.testing.assert_allclose(res.points[:, 1], -1.5, atol=1e-4)
+    assert res.outlines and np.allclose(res.outlines[0].points[:, 1], -1.5)
