@@ -6,6 +6,9 @@ Measured on the real panel (offscreen Qt), with the synthetic room:
   the longest gap between its ticks while the worker propagates (from the
   stroke until the 3D preview is on screen); the stall is that gap minus the
   5 ms period. Target: at most 50 ms.
+  Also recorded: the most CPU time the UI thread itself used between two
+  ticks (``time.thread_time``), which separates our work from the time the
+  OS scheduler or the GIL withheld the CPU.
 * **stroke-to-overlay latency**: from the stroke's edit (what the mouse
   release triggers) until the updated partition overlay is on screen
   (``previewApplied``), and until the 3D preview is (``preview3dApplied``).
@@ -52,12 +55,17 @@ class Heartbeat:
 
     def reset(self):
         self.last = time.perf_counter()
+        self.last_cpu = time.thread_time()
         self.max_gap = 0.0
+        self.max_cpu = 0.0
 
     def _tick(self):
-        now = time.perf_counter()
+        # wall gap: what the user sees; CPU the UI thread itself used in the
+        # gap: the part that is ours rather than the OS scheduler's
+        now, cpu = time.perf_counter(), time.thread_time()
         self.max_gap = max(self.max_gap, now - self.last)
-        self.last = now
+        self.max_cpu = max(self.max_cpu, cpu - self.last_cpu)
+        self.last, self.last_cpu = now, cpu
 
 
 def wait(app, cond, timeout=60.0):
@@ -113,7 +121,7 @@ def main(argv=None):
     print(f"{w}x{w // 2}, {len(doc.layers)} layers: open + first propagation {first:.2f} s "
           f"(tone mapping, session set-up, 3D preview), longest stall {1000 * first_stall:.0f} ms")
 
-    stalls, overlay, full = [], [], []
+    stalls, busy, overlay, full = [], [], [], []
     rng = np.random.default_rng(1)
     for run in range(args.runs):
         k = run % len(doc.layers)
@@ -131,6 +139,7 @@ def main(argv=None):
         wait(app, lambda: panel.preview3d_gen == gen)
         full.append(time.perf_counter() - t0)
         stalls.append(beat.max_gap - beat.period)
+        busy.append(beat.max_cpu)
     panel.shutdown()
 
     def fmt(xs):
@@ -139,6 +148,7 @@ def main(argv=None):
 
     print(f"GIL switch interval {sys.getswitchinterval() * 1000:.0f} ms")
     print(f"one stroke ({args.runs} runs): longest UI-thread stall {fmt(stalls)} (target <= 50 ms)")
+    print(f"  most UI-thread CPU between two ticks: {fmt(busy)}")
     print(f"  stroke -> partition overlay on screen: {fmt(overlay)}")
     print(f"  stroke -> 3D preview on screen:        {fmt(full)}")
     return 0

@@ -11,10 +11,10 @@ so a slow stale result can never overwrite a newer one.
 Why a thread and not a process: the engine's heavy steps are numpy/scipy
 calls that release the GIL (sparse products, JBU, ``np.where``); alone, the
 worker keeps the GIL from the UI thread for at most about 17 ms at
-1600x800. What did stall the UI was the UI thread's own Python work waiting
-for the GIL at every hand-over: Python hands the GIL over every 5 ms by
-default, so each of the many short waits of a repaint cost up to 5 ms. The
-worker therefore lowers the switch interval to :data:`SWITCH_INTERVAL`
+1600x800. The stalls measured were the UI thread's own work (now moved off it or
+cached) and its waits for the GIL: Python hands the GIL over every 5 ms by
+default, so each short wait of a repaint could cost up to 5 ms. The worker
+therefore lowers the switch interval to :data:`SWITCH_INTERVAL`
 (process-wide; the cost is a little more switching overhead in the worker).
 Measured stalls are in ``benchmarks/README.md``; the partition overlay is
 also drawn into a ``QImage`` in the worker, leaving the UI thread a blit.
@@ -22,6 +22,7 @@ also drawn into a ``QImage`` in the worker, leaving the UI thread a blit.
 
 from __future__ import annotations
 
+import sys
 import threading
 import traceback
 from dataclasses import dataclass
@@ -30,13 +31,11 @@ from .engine import WARNINGS_LOCK, PropagationEngine
 from .probe_view import overlay_image
 from .qt import QtCore, Signal
 
-import sys
-
 #: GIL switch interval while the panel runs (seconds; Python's default 0.005).
 SWITCH_INTERVAL = 0.001
 
 __all__ = ["SWITCH_INTERVAL", "PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
-           "WARNINGS_LOCK"]
+           "LatestJobThread", "WARNINGS_LOCK"]
 
 
 @dataclass(frozen=True)
