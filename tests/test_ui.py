@@ -510,3 +510,41 @@ def test_zoom_keeps_the_point_under_the_cursor_and_pan_wraps(qtbot, make_panel, 
     assert s.points[0][0] == pytest.approx((u2 + 0.01) % 1.0, abs=2e-3)
     qtbot.keyClick(view, Qt.Key_F)
     assert view.zoom == 1.0
+
+
+def test_recovery_after_a_real_crash_of_another_process(qtbot, make_panel, room_probe, recovery_dir):
+    """The autosave timer writes the recovery file; the process dies with
+    os._exit (no save, no close); the next panel offers the strokes back."""
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    path, _ = room_probe
+    script = textwrap.dedent(f"""
+        import os, time
+        from envydepth_usd.annotations import Stroke
+        from envydepth_usd.ui import files, model as m
+        from envydepth_usd.ui.panel import EnvyDepthPanel
+        from envydepth_usd.ui.qt import QtWidgets
+        app = QtWidgets.QApplication([])
+        p = EnvyDepthPanel(preview_width=256, autosave_ms=50)
+        assert p.open_path({str(path)!r})
+        p.edit(m.add_stroke, 0, Stroke("include", 2.5, ((0.2, 0.8), (0.3, 0.8))))
+        t0 = time.time()
+        while files.find_recovery({str(path)!r}) is None and time.time() - t0 < 20:
+            app.processEvents()
+        os._exit(3)                       # the crash: nothing saved, nothing closed
+    """)
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen", ENVYDEPTH_RECOVERY_DIR=str(recovery_dir))
+    r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 3, r.stderr
+    q = make_panel(answers={"recover": "yes"})
+    assert q.open_path(str(path))
+    assert [k for k, _ in q.asked] == ["recover"]
+    (s,) = q.doc.layers[0].strokes
+    assert s == Stroke("include", 2.5, ((0.2, 0.8), (0.3, 0.8)))
+    assert q.is_dirty()
+    assert q.save(path.parent / "recovered.json")
+    assert files.find_recovery(path) is None                # a save clears it
