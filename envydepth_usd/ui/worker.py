@@ -1,0 +1,244 @@
+"""Propagation off the UI thread: the latest edit wins.
+
+:class:`PropagationWorker` is one ``QThread`` that owns a
+:class:`~.engine.PropagationEngine`. The panel :meth:`~PropagationWorker.submit`\\ s
+a request tagged with a generation number after every edit; the worker holds
+at most one pending request (a newer one replaces it, so a burst of edits
+costs one recomputation) and emits ``resultReady(generation, result)``. The
+panel's :class:`LatestWins` drops any result older than the last request,
+so a slow stale result can never overwrite a newer one.
+
+Why a thread and not a process: the engine's heavy steps are numpy/scipy
+calls that release the GIL (sparse products, JBU, ``np.where``); alone, the
+worker keeps the GIL from the UI thread for at most about 17 ms at
+1600x800. The stalls measured were the UI thread's own work (now moved off it or
+cached) and its waits for the GIL: Python hands the GIL over every 5 ms by
+default, so each short wait of a repaint could cost up to 5 ms. The worker
+therefore lowers the switch interval to :data:`SWITCH_INTERVAL`
+(process-wide; the cost is a little more switching overhead in the worker).
+Measured stalls are in ``benchmarks/README.md``; the partition overlay is
+also drawn into a ``QImage`` in the worker, leaving the UI thread a blit.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import traceback
+from dataclasses import dataclass
+
+from .engine import WARNINGS_LOCK, PropagationEngine
+from .probe_view import overlay_image
+from .qt import QtCore, Signal
+
+#: GIL switch interval while the panel runs (seconds; Python's default 0.005).
+SWITCH_INTERVAL = 0.001
+
+__all__ = ["SWITCH_INTERVAL", "PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
+           "LatestJobThread", "WARNINGS_LOCK"]
+
+
+@dataclass(frozen=True)
+class PreviewRequest:
+    """What to recompute: immutable snapshots only (safe across threads)."""
+
+    radiance: object                 # (H, W, 3) read-only ndarray; identity keys the engine
+    params: tuple                    # resolved selection parameters, sorted items
+    strokes: tuple                   # per layer, a tuple of Stroke
+    annotations: object = None       # Annotations for the 3D preview, or None
+    colours: tuple = ()              # layer colours: the overlay is drawn here, not on the UI thread
+
+
+class LatestWins:
+    """Generation bookkeeping: :meth:`next` for each request, :meth:`accept`
+    for each result (False for a stale one, which is counted)."""
+
+    def __init__(self):
+        self.latest = 0
+        self.discarded = 0
+        self.applied = 0
+
+    def next(self) -> int:
+        self.latest += 1
+        return self.latest
+
+    def accept(self, generation: int) -> bool:
+        if generation != self.latest:
+            self.discarded += 1
+            return False
+        self.applied += 1
+        return True
+
+
+class PropagationWorker(QtCore.QThread):
+    """The propagation thread (see the module docstring).
+
+    Signals
+    -------
+    resultReady(int, object)
+        Generation and :class:`~.engine.PreviewResult` with the partition.
+    preview3dReady(int, object)
+        The same result with the 3D preview added; skipped when a newer
+        request is already waiting (the latest edit wins).
+    failed(int, str)
+        Generation and a message (an unexpected error; the thread goes on).
+    progress(int, str, float)
+        Generation, step name, fraction.
+    """
+
+    resultReady = Signal(int, object)
+    preview3dReady = Signal(int, object)
+    failed = Signal(int, str)
+    progress = Signal(int, str, float)
+
+    def __init__(self, parent=None, preview_width: int = 800):
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+        self._engine = None
+        self._engine_key = None
+        self.preview_width = preview_width
+        #: Called (in the worker thread) with the generation just before it
+        #: is computed; tests use it to hold a request back.
+        self.before_compute = None
+
+    def submit(self, generation: int, request: PreviewRequest) -> None:
+        with self._cond:
+            self._pending = (generation, request)
+            self._cond.notify()
+        if not self.isRunning():
+            if sys.getswitchinterval() > SWITCH_INTERVAL:
+                sys.setswitchinterval(SWITCH_INTERVAL)
+            self.start()
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self.wait()
+
+    def run(self) -> None:          # noqa: D401 - QThread entry point
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                gen, req = self._pending
+                self._pending = None
+            try:
+                if self.before_compute is not None:
+                    self.before_compute(gen)
+                key = (id(req.radiance), req.params)
+                if self._engine is None or self._engine_key != key:
+                    self._engine = PropagationEngine(req.radiance, dict(req.params),
+                                                     self.preview_width)
+                    self._engine_key = key
+                self.progress.emit(gen, "selection", 0.1)
+                result = self._engine.preview(req.strokes)
+                if req.colours and len(req.colours) >= int(result.owner.max()) + 1:
+                    # QImage (unlike QPixmap) may be made off the GUI thread
+                    result.overlay = overlay_image(result.owner, req.colours)
+                self.resultReady.emit(gen, result)
+                with self._cond:
+                    superseded = self._pending is not None
+                if req.annotations is None or superseded:
+                    continue
+                self.progress.emit(gen, "3D preview", 0.6)
+                result = self._engine.preview3d(req.annotations, result)
+                self.preview3dReady.emit(gen, result)
+            except Exception as e:  # a bug must not kill the thread or the session
+                traceback.print_exc()
+                self.failed.emit(gen, f"{type(e).__name__}: {e}")
+
+
+class ExportWorker(QtCore.QThread):
+    """Extraction and stage writing for *Export stage*, off the UI thread.
+
+    Runs :func:`~envydepth_usd.pipeline.extract` and
+    :func:`envydepth_usd.usd.write_stage`, the same calls as ``envydepth
+    extract``. Emits ``progress(str, float)``, then ``done(str)`` (the stage
+    path and a summary) or ``failed(str)`` (the message of an
+    :class:`~envydepth_usd.errors.InputError`, or of a bug).
+    """
+
+    progress = Signal(str, float)
+    done = Signal(str, str)
+    failed = Signal(str)
+
+    def __init__(self, annotations, probe, path, parent=None):
+        super().__init__(parent)
+        self.annotations, self.probe, self.path = annotations, probe, path
+        self.warnings: list[str] = []
+
+    def run(self) -> None:
+        import time
+        import warnings
+
+        from ..errors import EnvyDepthWarning, InputError
+        from ..pipeline import extract
+        try:
+            from .. import usd
+            from ..cli import summary_line
+            t0 = time.perf_counter()
+            with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", EnvyDepthWarning)
+                usd.author.stage_format(self.path)
+                recon = extract(self.annotations, probe=self.probe,
+                                progress=lambda s, f, m="": self.progress.emit(s, f))
+                usd.write_stage(recon, self.path,
+                                progress=lambda f, m="": self.progress.emit("usd", f))
+            self.warnings = [str(w.message) for w in caught]
+            self.done.emit(str(self.path), summary_line(recon, time.perf_counter() - t0))
+        except InputError as e:
+            self.failed.emit(str(e))
+        except Exception as e:
+            traceback.print_exc()
+            self.failed.emit(f"internal error: {type(e).__name__}: {e} (please report it)")
+
+
+class LatestJobThread(QtCore.QThread):
+    """A thread that runs the latest submitted callable (older pending ones
+    are dropped) and emits ``done(generation, result)`` or
+    ``failed(generation, message)``. The panel tone maps the probe for the
+    screen here (about 0.1-0.3 s at 1600x800), so an exposure change never
+    blocks the UI."""
+
+    done = Signal(int, object)
+    failed = Signal(int, str)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+
+    def submit(self, generation: int, fn) -> None:
+        with self._cond:
+            self._pending = (generation, fn)
+            self._cond.notify()
+        if not self.isRunning():
+            self.start()
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self.wait()
+
+    def run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._stop:
+                    self._cond.wait()
+                if self._stop:
+                    return
+                gen, fn = self._pending
+                self._pending = None
+            try:
+                result = fn()
+            except Exception as e:      # reported by the panel; the thread goes on
+                self.failed.emit(gen, f"{type(e).__name__}: {e}")
+                continue
+            self.done.emit(gen, result)
