@@ -5,6 +5,8 @@
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fast|exact]
     envydepth demo [-o FOLDER] [--sample room|courtyard]
     envydepth info STAGE
+    envydepth export-vpls STAGE -o VPLS.txt [--layer NAME] [--lights N]
+    envydepth preview STAGE -o COMPARE.png [--variant V]
 
 Exit status: 0 success, 2 bad input (the message names the file, field or
 value), 1 internal error. Progress goes to stderr; the one-line summary to
@@ -49,7 +51,7 @@ def summary_line(recon, seconds: float) -> str:
             f"total power {_fmt_power(power)} | {seconds:.2f} s")
 
 
-def _run_extract(annotations_path, output, engine, progress, work_height=None):
+def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None):
     from .annotations import load_annotations
     from .atomic import check_output_dir
     from .pipeline import extract
@@ -57,6 +59,8 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None):
 
     output = Path(output)
     usd.author.stage_format(output)        # fail before the extraction, not after
+    budget = usd.author.DEFAULT_BUDGET if lights is None else lights
+    usd.author.check_light_budget(budget)
     check_output_dir(output)
     # An existing folder in the way would only fail at the final rename, as an
     # internal error, after the whole extraction (and, for the residual, after
@@ -68,14 +72,16 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None):
     ann = load_annotations(annotations_path)
     recon = extract(ann, engine=engine, progress=progress, work_height=work_height)
     t0 = time.perf_counter()
-    usd.write_stage(recon, output, progress=lambda f, m="": progress("usd", f, m))
+    usd.write_stage(recon, output, progress=lambda f, m="": progress("usd", f, m),
+                    lights=budget)
     recon.timings["usd"] = time.perf_counter() - t0
     return recon
 
 
 def cmd_extract(args, progress) -> int:
     t0 = time.perf_counter()
-    recon = _run_extract(args.annotations, args.output, args.selection, progress)
+    recon = _run_extract(args.annotations, args.output, args.selection, progress,
+                         lights=args.lights)
     print(summary_line(recon, time.perf_counter() - t0))
     return 0
 
@@ -95,6 +101,15 @@ def write_pictures(recon, folder: Path, stem: str) -> list[Path]:
     return paths
 
 
+def write_preview(stage: Path, folder: Path, stem: str, progress) -> Path:
+    """The demo's contact sheet: IBL vs local lighting (preview.py)."""
+    from .preview import preview_stage
+    progress("preview", 0.0, "rendering the IBL / local comparison")
+    out = preview_stage(stage, folder / f"{stem}_preview.png")
+    progress("preview", 1.0, "")
+    return out
+
+
 def cmd_demo(args, progress) -> int:
     sample = SAMPLES[args.sample]
     if not sample.is_file():
@@ -108,6 +123,7 @@ def cmd_demo(args, progress) -> int:
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
     recon = _run_extract(sample, stage, args.selection, progress)
     pics = write_pictures(recon, folder, args.sample)
+    pics.append(write_preview(stage, folder, args.sample, progress))
     print(summary_line(recon, time.perf_counter() - t0))
     print(f"wrote {stage}, {stage.with_name(stage.stem + '_residual.exr').name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
@@ -118,6 +134,96 @@ def cmd_info(args, progress) -> int:
     from . import usd
     print(usd.describe_stage(args.stage))
     return 0
+
+
+def _light_budget(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, found {text!r}")
+    return n
+
+
+def _add_lights_option(parser) -> None:
+    from .lights import DEFAULT_BUDGET
+    parser.add_argument("--lights", type=_light_budget, default=None, metavar="N",
+                        help=("renderer-facing light budget of the whole stage "
+                              f"(default: {DEFAULT_BUDGET})"))
+
+
+def cmd_export_vpls(args, progress) -> int:
+    """``envydepth export-vpls STAGE -o vpls.txt``: the original EnvyDepth VPL
+    text format (``vplfile.py``), all VPLs or a light budget's clusters."""
+    from . import usd
+    from .atomic import check_output_dir
+    from .lights import LightSet, allocate_budget, reduce_vpls
+    from .vplfile import write_vpls
+    import numpy as np
+
+    out = Path(args.output)
+    check_output_dir(out)
+    contents = usd.read_stage(args.stage)
+    layers = contents.layers
+    if args.layer:
+        missing = [n for n in args.layer if n not in layers]
+        if missing:
+            raise InputError(f"no local layer named {missing[0]!r}; the stage has "
+                             f"{', '.join(map(repr, layers)) or 'none'}", str(args.stage))
+        layers = {n: layers[n] for n in args.layer}
+    sets = [v for v in layers.values() if len(v)]
+    if not sets:
+        raise InputError("the stage has no VPLs to export (no local layer with VPLs)",
+                         str(args.stage))
+    if args.lights is None:
+        pos = np.concatenate([v.positions for v in sets])
+        nrm = np.concatenate([v.normals for v in sets])
+        inten = np.concatenate([v.intensity for v in sets])
+    else:
+        shares = allocate_budget(sets, args.lights)
+        red = LightSet.concatenate([reduce_vpls(v, b) for v, b in zip(sets, shares)])
+        pos, nrm, inten = red.positions, red.axes, red.intensity
+    write_vpls(out, pos, nrm, inten)
+    print(f"wrote {len(pos)} VPLs from {len(sets)} layers to {out}")
+    return 0
+
+
+def cmd_preview(args, progress) -> int:
+    """``envydepth preview STAGE -o compare.png``: test objects under plain
+    IBL and under the stage's local lighting, side by side (preview.py)."""
+    from .preview import preview_stage
+    t0 = time.perf_counter()
+    out = preview_stage(args.stage, args.output, variant=args.variant, lights=args.lights,
+                        width=args.width, height=args.height)
+    print(f"wrote {out} ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _pixels(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 16 <= n <= 4096:
+        raise argparse.ArgumentTypeError(f"must be an integer from 16 to 4096, found {text!r}")
+    return n
+
+
+def _add_preview_parser(sub):
+    from .preview import PREVIEW_LIGHTS
+    v = sub.add_parser("preview", help="test objects under plain IBL vs the stage's local lights")
+    v.add_argument("stage")
+    v.add_argument("-o", "--output", required=True, help="PNG to write")
+    v.add_argument("--variant", choices=("disks", "spheres", "instanced"), default=None,
+                   help="render this authored light variant (default: the VPLs reduced "
+                        "to --lights cluster lights)")
+    v.add_argument("--lights", type=_light_budget, default=PREVIEW_LIGHTS, metavar="N",
+                   help=f"cluster lights when no --variant is given (default {PREVIEW_LIGHTS})")
+    v.add_argument("--width", type=_pixels, default=320, help="panel width (default 320)")
+    v.add_argument("--height", type=_pixels, default=200, help="panel height (default 200)")
+    v.set_defaults(func=cmd_preview)
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -135,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", required=True, help="stage to write (.usda or .usdc)")
     e.add_argument("--selection", choices=ENGINES, default="fast",
                    help="selection engine (default: fast; exact is for small probes)")
+    _add_lights_option(e)
     e.set_defaults(func=cmd_extract)
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
@@ -146,7 +253,16 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="what a stage holds")
     i.add_argument("stage")
     i.set_defaults(func=cmd_info)
-    for sp in (e, d, i):        # -q also after the subcommand
+    x = sub.add_parser("export-vpls", help="stage -> original EnvyDepth VPL text file")
+    x.add_argument("stage")
+    x.add_argument("-o", "--output", required=True, help="VPL text file to write")
+    x.add_argument("--layer", action="append", metavar="NAME",
+                   help="only this layer (repeatable; default: every local layer)")
+    x.add_argument("--lights", type=_light_budget, default=None, metavar="N",
+                   help="export N cluster lights instead of every VPL")
+    x.set_defaults(func=cmd_export_vpls)
+    v = _add_preview_parser(sub)
+    for sp in (e, d, i, x, v):  # -q also after the subcommand
         sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                         help="no progress on stderr")
     return p

@@ -13,7 +13,7 @@ import numpy as np
 from .atomic import atomic_path
 from .errors import InputError
 
-__all__ = ["read_image", "write_exr", "write_png"]
+__all__ = ["read_image", "write_exr", "write_png", "draw_text"]
 
 
 def read_image(path):
@@ -90,3 +90,21 @@ def write_png(path, rgb8: np.ndarray):
     """Write an 8-bit display-referred image (uint8 ``(H, W, 3|4)``) as PNG."""
     import OpenImageIO as oiio
     _write(path, np.asarray(rgb8, dtype=np.uint8), oiio.UINT8)
+
+
+def draw_text(rgb8: np.ndarray, text: str, x: int, y: int, size: int = 14,
+              colour=(255, 255, 255)) -> np.ndarray:
+    """A copy of an 8-bit image with ``text`` drawn at (x, y) (the baseline's
+    left end) in OpenImageIO's built-in font (``ImageBufAlgo.render_text``).
+    Returns the image unchanged if OIIO has no font to draw with."""
+    import OpenImageIO as oiio
+    img = np.ascontiguousarray(np.asarray(rgb8, dtype=np.uint8))
+    h, w, c = img.shape
+    buf = oiio.ImageBuf(oiio.ImageSpec(w, h, c, oiio.UINT8))
+    buf.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, c), img)
+    ok = oiio.ImageBufAlgo.render_text(buf, int(x), int(y), text, int(size),
+                                       textcolor=tuple(v / 255.0 for v in colour[:c]))
+    if not ok:
+        oiio.geterror()          # clear it: a missing font only loses the label
+        return img
+    return np.asarray(buf.get_pixels(oiio.UINT8)).reshape(h, w, c)

@@ -12,7 +12,8 @@ PKG = Path(__file__).resolve().parents[1] / "envydepth_usd"
 def test_algorithms_import_no_qt_and_no_usd():
     code = ("import sys, envydepth_usd.pipeline, envydepth_usd.selection, envydepth_usd.primitives, "
             "envydepth_usd.vpl, envydepth_usd.strokes, envydepth_usd.annotations, envydepth_usd.probe, "
-            "envydepth_usd.pictures, envydepth_usd.synthetic; "
+            "envydepth_usd.pictures, envydepth_usd.synthetic, envydepth_usd.lights, "
+            "envydepth_usd.render, envydepth_usd.preview, envydepth_usd.vplfile; "
             "bad=[m for m in sys.modules if m.split('.')[0] in ('pxr','PySide6','PySide2')]; "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

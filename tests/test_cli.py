@@ -457,6 +457,8 @@ def test_demo(capsys, tmp_path):
         inp.close()
         assert (spec.width, spec.height) == (1024, 512), name
         assert spec.nchannels in (3, 4)
+    # the contact sheet: plain IBL vs local lighting (tests/test_preview.py)
+    assert (folder / "room_preview.png").is_file() and "room_preview.png" in out
 
 
 @pytest.mark.parametrize("sub", ["", "inner"], ids=["is-a-file", "under-a-file"])

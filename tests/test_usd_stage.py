@@ -27,7 +27,7 @@ from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
 from envydepth_usd.reconstruction import LayerResult, Reconstruction, VPLSet
 from envydepth_usd.usd import author, read_stage, describe_stage, write_stage
 
-from pxr import Sdf, Usd, UsdGeom, UsdLux, UsdValidation  # noqa: E402
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdValidation  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 H, W = 16, 32
@@ -395,7 +395,8 @@ def test_describe_stage(written):
     assert "back wall #1 [vertical_plane, distance 2 m" in text
     assert f"pixels {6 * W}, VPLs {6 * W}, missed 0" in text
     assert f"room_residual.exr ({W}x{H}," in text
-    assert "lightRepresentation = spheres (16 SphereLights); variants: spheres, instanced, none" in text
+    assert (f"lightRepresentation = disks ({6 * W} DiskLights); "
+            "variants: disks, spheres, instanced, none") in text
     assert "distant layers (in the residual): sky" in text
     power = recon.local_layers[0].vpls.total_power()
     assert f"{power[0]:.4g}" in text
@@ -445,75 +446,90 @@ def test_proxy_faces_wraps_seam():
 # --------------------------------------------------------------------------
 # renderer-facing lights
 
-def _sphere_irradiance(stage, lights_path, variant):
-    prim = stage.GetPrimAtPath(lights_path)
-    vset = prim.GetVariantSets().GetVariantSet("lightRepresentation")
-    vset.SetVariantSelection(variant)
-    total = np.zeros(3)
-    count = 0
-    if variant == "instanced":
-        inst = UsdGeom.PointInstancer(prim.GetChild("Instancer"))
-        protos = inst.GetPrototypesRel().GetTargets()
-        positions = np.asarray(inst.GetPositionsAttr().Get(), dtype=np.float64)
-        for i, pi in enumerate(inst.GetProtoIndicesAttr().Get()):
-            light = UsdLux.SphereLight(stage.GetPrimAtPath(protos[pi]))
-            total += _one_sphere(light, positions[i])
-            count += 1
-    else:
-        for child in Usd.PrimRange(prim):
-            if child.IsA(UsdLux.SphereLight):
-                light = UsdLux.SphereLight(child)
-                pos = np.asarray(UsdGeom.Xformable(child).ComputeLocalToWorldTransform(
-                    Usd.TimeCode.Default()).ExtractTranslation())
-                total += _one_sphere(light, pos)
-                count += 1
-    return total, count
+def _facing_irradiance(lights):
+    """sum_k I_k max(0, cos theta_k) / d_k^2 of cosine-lobe lights: what a
+    receiver at the origin facing each light gets from it."""
+    d = np.linalg.norm(lights.positions, axis=1)
+    cos = np.maximum(-np.einsum("ij,ij->i", lights.axes, lights.positions) / d, 0.0)
+    return (lights.intensity * (cos / d ** 2)[:, None]).sum(axis=0)
 
 
-def _one_sphere(light, position):
-    # unnormalized sphere: radiance L = intensity * color, radiant intensity
-    # pi r^2 L, irradiance at the origin pi r^2 L / d^2
-    assert light.GetNormalizeAttr().Get() is False
-    assert light.GetTreatAsPointAttr().Get() is True
-    r = light.GetRadiusAttr().Get()
-    d = np.linalg.norm(position)
-    assert r < d
-    L = light.GetIntensityAttr().Get() * np.asarray(light.GetColorAttr().Get(), dtype=np.float64)
-    assert np.isclose(np.max(light.GetColorAttr().Get()), 1.0)
-    return np.pi * r * r * L / d ** 2
-
-
-def test_lights_variants(written):
-    path, recon = written
+@pytest.mark.parametrize("budget", [3, 4096])
+def test_lights_variants(tmp_path, recon, budget):
+    from envydepth_usd.usd.lights import read_lights
+    from envydepth_usd.vpl import vpl_irradiance
+    path = write_stage(recon, tmp_path / "room.usdc", lights=budget)
     stage = Usd.Stage.Open(str(path))
+    total = 0
     for lr, name in zip(recon.local_layers, ("floor", "back_wall__1")):
         lights = f"/EnvyDepth/Layers/{name}/Lights"
         vset = stage.GetPrimAtPath(lights).GetVariantSets().GetVariantSet("lightRepresentation")
-        assert vset.GetVariantSelection() == "spheres"
-        assert set(vset.GetVariantNames()) == {"spheres", "instanced", "none"}
+        assert vset.GetVariantSelection() == "disks"
+        assert list(vset.GetVariantNames()) == sorted(["disks", "spheres", "instanced", "none"])
         want = vpl_irradiance_at_origin(lr.vpls)
-        got, n = _sphere_irradiance(stage, lights, "spheres")
-        assert 1 <= n <= 16
-        np.testing.assert_allclose(got, want, rtol=1e-4)
-        got, n_inst = _sphere_irradiance(stage, lights, "instanced")
-        assert n_inst == n
-        np.testing.assert_allclose(got, want, rtol=1e-4)
-        _, n_none = _sphere_irradiance(stage, lights, "none")
-        assert n_none == 0
-        assert not stage.GetPrimAtPath(lights).GetChildren()
-    # the floor has 192 VPLs, so it gets the full budget of 16 clusters
-    assert _sphere_irradiance(stage, "/EnvyDepth/Layers/floor/Lights", "spheres")[1] == 16
+        counts = {}
+        for variant in ("disks", "spheres", "instanced"):
+            got = read_lights(stage, lights, variant)
+            counts[variant] = len(got)
+            luminance = np.array([0.2126, 0.7152, 0.0722])
+            # each cluster light gives its cluster's irradiance to a receiver at
+            # the origin facing it (exact but for float32 storage; the
+            # PointInstancer's orientations are half floats, ~1e-3 rad)
+            np.testing.assert_allclose(_facing_irradiance(got) @ luminance, want @ luminance,
+                                       rtol=2e-3 if variant == "instanced" else 1e-4)
+            if variant != "instanced":           # the palette approximates colour
+                np.testing.assert_allclose(_facing_irradiance(got), want, rtol=1e-4)
+            if budget >= len(lr.vpls):           # one light per VPL: the VPLs themselves
+                normals = np.array([[0, 1, 0], [0, 0, 1], [0.6, 0.8, 0], [0, -0.6, 0.8]])
+                from envydepth_usd.lights import light_irradiance
+                x = np.array([[0.3, 0.2, -0.4]])
+                E = light_irradiance(got, x, normals)
+                np.testing.assert_allclose(E @ luminance,
+                                           vpl_irradiance(lr.vpls, x, normals) @ luminance,
+                                           rtol=2e-3 if variant == "instanced" else 1e-4)
+        assert counts["disks"] == counts["spheres"] == counts["instanced"]
+        total += counts["disks"]
+        assert len(read_lights(stage, lights, "none")) == 0
+        assert vset.GetVariantSelection() == "disks"      # reading left the file's choice
+    assert total == min(budget, sum(len(lr.vpls) for lr in recon.local_layers))
 
 
-def test_clustering_is_deterministic():
-    rng = np.random.default_rng(7)
-    pts = rng.normal(size=(5000, 3))
-    a = author.cluster_vpls(pts)
-    b = author.cluster_vpls(pts.copy())
-    np.testing.assert_array_equal(a, b)
-    assert a.max() + 1 == 16 and set(np.unique(a)) == set(range(16))
-    assert list(author.cluster_vpls(np.ones((3, 3)))) == [0, 0, 0]
-    assert len(author.cluster_vpls(np.zeros((0, 3)))) == 0
+def test_light_prims(tmp_path, recon):
+    path = write_stage(recon, tmp_path / "room.usda", lights=5)
+    stage = Usd.Stage.Open(str(path))
+    lights = stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Lights")
+    vset = lights.GetVariantSets().GetVariantSet("lightRepresentation")
+    vset.SetVariantSelection("spheres")
+    spheres = [p for p in lights.GetChildren()]
+    assert spheres and all(p.GetTypeName() == "SphereLight" for p in spheres)
+    for p in spheres:
+        assert "ShapingAPI" in p.GetAppliedSchemas()
+        shaping = UsdLux.ShapingAPI(p)
+        assert shaping.GetShapingConeAngleAttr().Get() == 90.0
+        assert shaping.GetShapingFocusAttr().Get() == 1.0
+        light = UsdLux.SphereLight(p)
+        assert light.GetNormalizeAttr().Get() is False
+        assert light.GetTreatAsPointAttr().Get() is True
+        assert np.isclose(max(light.GetColorAttr().Get()), 1.0)
+        # local -Z (the emission axis) points up, away from the floor
+        m = UsdGeom.Xformable(p).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
+        axis = m.TransformDir(Gf.Vec3d(0, 0, -1))
+        np.testing.assert_allclose(np.asarray(axis), [0, 1, 0], atol=1e-6)
+    vset.SetVariantSelection("instanced")
+    inst = UsdGeom.PointInstancer(lights.GetChild("Instancer"))
+    protos = inst.GetPrototypesRel().GetTargets()
+    assert 1 <= len(protos) <= 16
+    assert all(stage.GetPrimAtPath(t).GetTypeName() == "SphereLight" for t in protos)
+    assert len(inst.GetProtoIndicesAttr().Get()) == len(spheres)
+    vset.SetVariantSelection("disks")
+    assert all(p.GetTypeName() == "DiskLight" for p in lights.GetChildren())
+
+
+def test_bad_light_budget(tmp_path, recon):
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(InputError, match="light budget"):
+            write_stage(recon, tmp_path / "room.usda", lights=bad)
+    assert not (tmp_path / "room.usda").exists()
 
 
 # --------------------------------------------------------------------------
@@ -601,6 +617,18 @@ def test_usd_validation(written):
     # only report problems inside packages.
     path, _ = written
     stage = Usd.Stage.Open(str(path))
+    _validate(stage)
+    # every light variant, selected in the session layer
+    for variant in ("spheres", "instanced", "none"):
+        with Usd.EditContext(stage, stage.GetSessionLayer()):
+            for prim in stage.Traverse():
+                if prim.GetName() == "Lights":
+                    prim.GetVariantSets().GetVariantSet("lightRepresentation") \
+                        .SetVariantSelection(variant)
+        _validate(stage)
+
+
+def _validate(stage):
     registry = UsdValidation.ValidationRegistry()
     validators = registry.GetOrLoadAllValidators()
     names = {v.GetMetadata().name for v in validators}

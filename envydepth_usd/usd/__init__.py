@@ -36,7 +36,8 @@ from pathlib import Path
 from pxr import Plug
 
 __all__ = ["SCHEMA_DIR", "LAYER_API", "register_schema", "schema_available",
-           "write_stage", "read_stage", "describe_stage", "StageContents"]
+           "write_stage", "read_stage", "describe_stage", "StageContents",
+           "read_stage_lights"]
 
 #: Folder holding the codeless schema plugin (plugInfo.json,
 #: generatedSchema.usda, schema.usda) in a source checkout.
@@ -104,4 +105,4 @@ def schema_available() -> bool:
 _register_plugin()
 
 from .author import write_stage  # noqa: E402
-from .read import StageContents, describe_stage, read_stage  # noqa: E402
+from .read import StageContents, describe_stage, read_stage, read_stage_lights  # noqa: E402

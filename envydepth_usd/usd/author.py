@@ -26,8 +26,8 @@ prim                                type         content
                                                  (float, sr), ``envydepth:pixel`` (int2,
                                                  row and column)
 ``.../<name>/Lights``               Xform        variant set ``lightRepresentation``:
-                                                 ``spheres`` (selected), ``instanced``,
-                                                 ``none``
+                                                 ``disks`` (selected), ``spheres``,
+                                                 ``instanced``, ``none``
 ==================================  ===========  ==========================================
 
 ``<name>`` is :func:`~envydepth_usd.annotations.sanitize_prim_name` of the
@@ -60,45 +60,12 @@ VPLs emit to. ``subdivisionScheme`` is ``none``: it is a faceted proxy.
 
 Renderer-facing lights
 ----------------------
-The ``spheres`` variant carries at most :data:`MAX_CLUSTERS` SphereLights per
-layer. The layer's VPLs are split into clusters by a deterministic k-means on
-their positions (:func:`cluster_vpls`), and each cluster becomes one
-SphereLight at its intensity-weighted centroid ``c`` (weights: the mean over
-channels of ``I``), radius ``r = min(SPHERE_RADIUS, d_c / 4)`` with
-``d_c = |c|``, ``normalize = false``, ``treatAsPoint = true``, no shaping.
-
-The yardstick is irradiance toward the probe, not total power
-(output-stage.md, "Renderer-facing lights"): a VPL is a one-sided Lambertian
-emitter and a bare sphere emits all around, so a power-matched sphere would
-be about four times too dark toward the room. So the sphere is set to give,
-at the probe centre, the cluster's irradiance there, per channel::
-
-    E_cluster = sum_i I_i max(0, cos theta_i) / d_i^2,
-    cos theta_i = n_i . (-y_i / |y_i|)
-
-(``y_i`` the VPL position, ``n_i`` its normal, ``d_i = |y_i|``). Under the
-UsdLux semantics (shared/reference/usd-notes.md, section 3) an unnormalized
-SphereLight emits radiance ``L = intensity * 2^exposure * color`` from its
-surface. A sphere of uniform radiance ``L`` and radius ``r`` seen from
-distance ``d_c > r`` gives, on a receiver facing it, exactly
-``E = pi L r^2 / d_c^2`` (its radiant intensity is ``pi r^2 L`` in every
-direction; no point-light approximation is involved, and Storm's point-light
-shading with intensity x pi r^2 gives the same number). Hence::
-
-    L = E_cluster * d_c^2 / (pi r^2),
-    inputs:intensity = max over channels of L,
-    inputs:color     = L / inputs:intensity      (white when L = 0).
-
-For a receiver at the probe centre whose normal faces the light the match is
-exact; for other normals and for receivers away from the centre it is an
-approximation whose error shrinks as the clusters shrink (a later issue adds
-budgeted variants and measures it).
-
-The ``instanced`` variant holds the same lights as one PointInstancer
-(``Lights/Instancer``): USD lights cannot vary colour or intensity per
-instance (usd-notes.md, section 4), so there is one SphereLight prototype per
-cluster under ``Instancer/Prototypes``, each instanced once at its centroid.
-The ``none`` variant is empty, for pipelines that read the VPL points.
+``Lights`` carries the variant set ``lightRepresentation`` (``disks``
+selected, ``spheres``, ``instanced``, ``none``): the layer's VPLs reduced to
+its share of the stage's light budget (``lights``, default
+:data:`~envydepth_usd.lights.DEFAULT_BUDGET`) by
+:func:`~envydepth_usd.lights.reduce_vpls`, authored by
+:mod:`envydepth_usd.usd.lights` (emission model and UsdLux semantics there).
 
 Atomicity
 ---------
@@ -116,7 +83,6 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -127,13 +93,13 @@ from ..annotations import Annotations, sanitize_prim_name
 from ..atomic import atomic_paths, check_output_dir
 from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
+from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
+from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
 
 __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
-           "MAX_CLUSTERS", "SPHERE_RADIUS", "SCHEMA_ATTRIBUTES",
-           "write_stage", "residual_path_for", "proxy_faces", "cluster_vpls",
-           "sphere_lights", "SphereLightParams"]
+           "SCHEMA_ATTRIBUTES", "write_stage", "residual_path_for", "proxy_faces"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 1
@@ -150,15 +116,6 @@ KEY_FORMAT = "envydepth:format"
 KEY_ANNOTATIONS = "envydepth:annotations"
 KEY_COLORSPACE = "envydepth:workingColorspace"
 
-VARIANT_SET = "lightRepresentation"
-VARIANTS = ("spheres", "instanced", "none")
-DEFAULT_VARIANT = "spheres"
-
-#: Most SphereLights per layer in the ``spheres`` and ``instanced`` variants.
-MAX_CLUSTERS = 16
-#: Radius of the renderer-facing SphereLights (m), capped at a quarter of
-#: their distance to the probe.
-SPHERE_RADIUS = 0.05
 
 #: The EnvyDepthLayerAPI attributes: name -> (value type, variability).
 SCHEMA_ATTRIBUTES: dict[str, tuple] = {
@@ -189,7 +146,8 @@ _warned_unregistered = False
 # --------------------------------------------------------------------------
 # public entry point
 
-def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None) -> Path:
+def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
+                lights: int = DEFAULT_BUDGET) -> Path:
     """Write ``recon`` as an output stage (format 1) and its residual EXR.
 
     Parameters
@@ -202,6 +160,9 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
         The residual goes beside it as ``<stem>_residual.exr``.
     progress : callable, optional
         ``progress(fraction, message)``, called with fractions from 0 to 1.
+    lights : int
+        The stage's light budget (>= 1): the renderer-facing lights of all
+        layers together (:func:`~envydepth_usd.lights.allocate_budget`).
 
     Returns
     -------
@@ -211,8 +172,8 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     Raises
     ------
     InputError
-        If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if the
-        output folder does not exist, or if the files cannot be written.
+        If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if
+        ``lights`` is not a positive integer, if the output folder does not exist, or if the files cannot be written.
         Nothing is changed on disk then.
 
     Notes
@@ -222,13 +183,14 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     """
     path = Path(path)
     fmt = stage_format(path)
+    check_light_budget(lights)
     check_output_dir(path)
     path = path.absolute()
     residual = residual_path_for(path)
     report = progress if progress is not None else (lambda f, m: None)
 
     report(0.0, "building the stage")
-    stage = _build_stage(recon, path, residual, report)
+    stage = _build_stage(recon, path, residual, report, int(lights))
 
     report(0.9, f"writing {residual.name}")
     # Both files are complete before either replaces its old version, and a
@@ -239,6 +201,13 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
         _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
     report(1.0, f"wrote {path.name} and {residual.name}")
     return path
+
+
+def check_light_budget(lights) -> None:
+    """An InputError unless ``lights`` is a positive integer."""
+    if isinstance(lights, bool) or not isinstance(lights, (int, np.integer)) or lights < 1:
+        raise InputError(f"the light budget must be a positive integer, found {lights!r}",
+                         "--lights")
 
 
 def residual_path_for(stage_path) -> Path:
@@ -290,7 +259,7 @@ def _tf_message(e: Exception) -> str:
 # stage construction
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
-                 report: ProgressFn) -> Usd.Stage:
+                 report: ProgressFn, budget: int = DEFAULT_BUDGET) -> Usd.Stage:
     stage = Usd.Stage.CreateInMemory(path.name)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
@@ -311,9 +280,10 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     height, width = np.asarray(recon.residual).shape[:2]
     local = recon.local_layers
     schema_ok = _schema_ok()
+    shares = allocate_budget([lr.vpls for lr in local], budget)
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
-        _author_layer(stage, lr, (height, width), schema_ok)
+        _author_layer(stage, lr, (height, width), schema_ok, shares[i])
 
     root_layer.customLayerData = {
         KEY_FORMAT: FORMAT_VERSION,
@@ -350,7 +320,7 @@ def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
 
 
 def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
-                  schema_ok: bool) -> None:
+                  schema_ok: bool, budget: int = 1) -> None:
     layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
     xform = UsdGeom.Xform.Define(stage, layer_path)
     prim = xform.GetPrim()
@@ -368,7 +338,7 @@ def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
     normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
     _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape)
     _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals)
-    _author_lights(stage, layer_path.AppendChild("Lights"), vpls)
+    author_lights(stage, layer_path.AppendChild("Lights"), reduce_vpls(vpls, max(budget, 1)))
 
 
 def _layer_api() -> str:
@@ -517,207 +487,3 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
         half = (widths / 2.0)[:, None]
         points.CreateExtentAttr(_extent((positions - half).min(axis=0),
                                         (positions + half).max(axis=0)))
-
-
-# --------------------------------------------------------------------------
-# renderer-facing lights
-
-def cluster_vpls(positions, max_clusters: int = MAX_CLUSTERS, *, iterations: int = 25,
-                 sample: int = 20000) -> np.ndarray:
-    """Split VPLs into at most ``max_clusters`` compact groups.
-
-    A deterministic k-means (Lloyd's algorithm) on positions: farthest-point
-    initialisation from the point nearest the mean, fitted on an evenly
-    strided subset of at most ``sample`` points, then every point assigned
-    to its nearest centre. Empty clusters are dropped.
-
-    Parameters
-    ----------
-    positions : (N, 3) array_like
-        VPL positions, metres.
-    max_clusters : int
-        Upper bound on the number of clusters.
-    iterations : int
-        Most Lloyd iterations (stops early once centres stop moving).
-    sample : int
-        Most points used to fit the centres.
-
-    Returns
-    -------
-    (N,) ndarray of int64
-        Cluster label of each VPL, ``0 .. K-1`` with ``K <= max_clusters``,
-        every label used.
-    """
-    x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    n = len(x)
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    k = max(1, min(int(max_clusters), n))
-    step = max(1, math.ceil(n / sample))
-    fit = x[::step]
-    # farthest-point initialisation (deterministic)
-    first = int(np.argmin(np.sum((fit - fit.mean(axis=0)) ** 2, axis=1)))
-    centres = [fit[first]]
-    dmin = np.sum((fit - centres[0]) ** 2, axis=1)
-    for _ in range(1, k):
-        j = int(np.argmax(dmin))
-        if dmin[j] <= 0.0:
-            break
-        centres.append(fit[j])
-        dmin = np.minimum(dmin, np.sum((fit - fit[j]) ** 2, axis=1))
-    c = np.array(centres)
-    for _ in range(iterations):
-        labels = _nearest(fit, c)
-        counts = np.bincount(labels, minlength=len(c)).astype(np.float64)
-        sums = np.stack([np.bincount(labels, weights=fit[:, a], minlength=len(c))
-                         for a in range(3)], axis=1)
-        new = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1.0)[:, None], c)
-        if np.allclose(new, c, rtol=0.0, atol=1e-9):
-            c = new
-            break
-        c = new
-    labels = _nearest(x, c)
-    used = np.unique(labels)
-    remap = np.full(len(c), -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    return remap[labels]
-
-
-def _nearest(x: np.ndarray, centres: np.ndarray, chunk: int = 65536) -> np.ndarray:
-    out = np.empty(len(x), dtype=np.int64)
-    cc = np.sum(centres ** 2, axis=1)
-    for s in range(0, len(x), chunk):
-        xs = x[s:s + chunk]
-        d2 = cc[None, :] - 2.0 * xs @ centres.T
-        out[s:s + chunk] = np.argmin(d2, axis=1)
-    return out
-
-
-@dataclass(frozen=True)
-class SphereLightParams:
-    """One renderer-facing SphereLight (see the module docstring).
-
-    Attributes
-    ----------
-    position : (3,) ndarray
-        Intensity-weighted centroid of the cluster, metres.
-    radius : float
-        ``inputs:radius``, metres.
-    intensity : float
-        ``inputs:intensity``: the largest channel of the surface radiance.
-    color : (3,) ndarray
-        ``inputs:color``: surface radiance / intensity.
-    irradiance : (3,) ndarray
-        The cluster's VPL irradiance at the probe centre, which the light
-        reproduces there.
-    count : int
-        Number of VPLs in the cluster.
-    """
-
-    position: np.ndarray
-    radius: float
-    intensity: float
-    color: np.ndarray
-    irradiance: np.ndarray
-    count: int
-
-
-def sphere_lights(vpls: VPLSet, max_clusters: int = MAX_CLUSTERS,
-                  radius: float = SPHERE_RADIUS) -> list[SphereLightParams]:
-    """The renderer-facing SphereLights of one layer.
-
-    Each cluster of :func:`cluster_vpls` gives one unnormalized sphere whose
-    irradiance at the probe centre equals the cluster's VPL irradiance there,
-    per channel: ``L = E_cluster d_c^2 / (pi r^2)`` (module docstring).
-
-    Parameters
-    ----------
-    vpls : VPLSet
-        The layer's VPLs.
-    max_clusters : int
-        Most lights.
-    radius : float
-        Sphere radius (m), capped at a quarter of the light's distance to
-        the probe.
-
-    Returns
-    -------
-    list of SphereLightParams
-        In cluster order; empty when the set is.
-    """
-    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
-    if len(positions) == 0:
-        return []
-    normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
-    intensity = np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3)
-    labels = cluster_vpls(positions, max_clusters)
-    k = int(labels.max()) + 1
-    d, cos = _cos_to_probe(positions, normals)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        contrib = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
-    contrib = np.nan_to_num(contrib, nan=0.0, posinf=0.0)
-    w = np.maximum(intensity.mean(axis=1), 0.0)
-    counts = np.bincount(labels, minlength=k)
-    wsum = np.bincount(labels, weights=w, minlength=k)
-    lights = []
-    for j in range(k):
-        sel = labels == j
-        if wsum[j] > 0:
-            centre = (positions[sel] * w[sel, None]).sum(axis=0) / wsum[j]
-        else:
-            centre = positions[sel].mean(axis=0)
-        e = contrib[sel].sum(axis=0)
-        dc = float(np.linalg.norm(centre))
-        r = float(min(radius, 0.25 * dc)) if dc > 0 else float(radius)
-        lum = e * dc * dc / (np.pi * r * r)
-        top = float(lum.max())
-        color = lum / top if top > 0 else np.ones(3)
-        lights.append(SphereLightParams(centre, r, top, color, e, int(counts[j])))
-    return lights
-
-
-def _define_sphere(stage, path, p: SphereLightParams, *, translate: bool):
-    light = UsdLux.SphereLight.Define(stage, path)
-    light.CreateIntensityAttr(float(p.intensity))
-    light.CreateColorAttr(Gf.Vec3f(*map(float, p.color)))
-    light.CreateRadiusAttr(float(p.radius))
-    light.CreateNormalizeAttr(False)
-    light.CreateTreatAsPointAttr(True)
-    r = float(p.radius)
-    light.CreateExtentAttr(_extent(np.full(3, -r), np.full(3, r)))
-    if translate:
-        light.AddTranslateOp().Set(Gf.Vec3d(*map(float, p.position)))
-    return light
-
-
-def _author_lights(stage, path, vpls: VPLSet) -> None:
-    xform = UsdGeom.Xform.Define(stage, path)
-    lights = sphere_lights(vpls)
-    vset = xform.GetPrim().GetVariantSets().AddVariantSet(VARIANT_SET)
-    for name in VARIANTS:
-        vset.AddVariant(name)
-    # Author each variant while it is selected, so Define composes.
-    vset.SetVariantSelection("spheres")
-    with vset.GetVariantEditContext():
-        for j, p in enumerate(lights):
-            _define_sphere(stage, path.AppendChild(f"Sphere_{j:03d}"), p, translate=True)
-    vset.SetVariantSelection("instanced")
-    with vset.GetVariantEditContext():
-        inst_path = path.AppendChild("Instancer")
-        inst = UsdGeom.PointInstancer.Define(stage, inst_path)
-        protos = UsdGeom.Scope.Define(stage, inst_path.AppendChild("Prototypes"))
-        targets = []
-        for j, p in enumerate(lights):
-            proto = _define_sphere(stage, protos.GetPath().AppendChild(f"Cluster_{j:03d}"),
-                                   p, translate=False)
-            targets.append(proto.GetPath())
-        inst.CreatePrototypesRel().SetTargets(targets)
-        centres = np.array([p.position for p in lights]).reshape(-1, 3)
-        inst.CreatePositionsAttr(_vec3f(centres))
-        inst.CreateProtoIndicesAttr(Vt.IntArray.FromNumpy(np.arange(len(lights), dtype=np.int32)))
-        if lights:
-            radii = np.array([p.radius for p in lights])[:, None]
-            inst.CreateExtentAttr(_extent((centres - radii).min(axis=0),
-                                          (centres + radii).max(axis=0)))
-    # "none" stays empty: pipelines that read the VPL points themselves.
-    vset.SetVariantSelection(DEFAULT_VARIANT)

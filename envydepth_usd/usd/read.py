@@ -41,7 +41,7 @@ from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPA
                      VARIANTS,
                      _tf_message)
 
-__all__ = ["StageContents", "read_stage", "describe_stage"]
+__all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
 
 _LAYER_API = "EnvyDepthLayerAPI"
 
@@ -108,6 +108,30 @@ def read_stage(path) -> StageContents:
     """
     stage, path = _open(path)
     return _contents(stage, path)
+
+
+def read_stage_lights(path, variant: str) -> dict:
+    """The renderer-facing lights of every local layer for one
+    ``lightRepresentation`` variant, as authored (:func:`.lights.read_lights`).
+
+    Returns
+    -------
+    dict of str to LightSet
+        Keyed by the original layer name, in stage order.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_stage`, or naming the variant if a layer lacks it.
+    """
+    from .lights import read_lights
+    stage, path = _open(path)
+    c = _contents(stage, path)
+    try:
+        return {name: read_lights(stage, f"{c.prim_paths[name]}/Lights", variant)
+                for name in c.layers}
+    except InputError as e:
+        raise InputError(e.detail, str(path)) from None
 
 
 def _open(path):
@@ -306,16 +330,21 @@ def _lights_summary(stage: Usd.Stage, layer_path: str) -> str:
     names = list(vset.GetVariantNames()) if vset else []
     names.sort(key=lambda v: (VARIANTS.index(v) if v in VARIANTS else len(VARIANTS), v))
     selected = vset.GetVariantSelection() if vset else ""
+    disks = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.DiskLight))
     spheres = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.SphereLight))
-    instanced = 0
+    instanced = protos = 0
     for p in Usd.PrimRange(prim):
         if p.IsA(UsdGeom.PointInstancer):
-            idx = UsdGeom.PointInstancer(p).GetProtoIndicesAttr().Get()
+            pi = UsdGeom.PointInstancer(p)
+            idx = pi.GetProtoIndicesAttr().Get()
             instanced += len(idx) if idx is not None else 0
+            protos += len(pi.GetPrototypesRel().GetTargets())
     if selected == "instanced":
-        what = f"{instanced} instanced SphereLights"
+        what = f"{instanced} instanced SphereLights of {protos} prototypes"
     elif selected == "none":
         what = "no lights"
+    elif selected == "disks":
+        what = f"{disks} DiskLights"
     else:
         what = f"{spheres} SphereLights"
     return f"{VARIANT_SET} = {selected or '(none selected)'} ({what}); variants: {', '.join(names)}"

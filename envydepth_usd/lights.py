@@ -1,0 +1,494 @@
+"""Light-budget reduction: a layer's VPLs become a few thousand cluster lights.
+
+Renderers cannot take a million lights (output-stage.md, "Renderer-facing
+lights"), so each layer's VPL set is reduced to a budget of *cluster lights*.
+Pure numpy; :mod:`envydepth_usd.usd.author` turns a :class:`LightSet` into
+the ``lightRepresentation`` variants.
+
+Emission model
+--------------
+A cluster light is, like a VPL, a one-sided Lambertian point emitter: toward a
+direction at angle theta from its axis ``a`` it emits ``I cos(theta)`` (zero
+behind). What it must reproduce is the light reaching the space *in front* of
+the surfaces, not the total power.
+
+Clustering (lightcuts-style, top-down)
+--------------------------------------
+Every VPL has a weight ``e_i = Y(I_i) max(0, cos theta_i) / d_i^2``, its
+luminance irradiance toward the probe centre. Starting from one cluster per
+layer, the cluster with the largest cost ::
+
+    cost = sum(e) * (var(position) / d_mean^2 + W_NORMAL var(normal)
+                     + W_COLOUR var(chromaticity))
+
+(weighted variances; positions in units of the cluster's mean distance to the
+probe, i.e. the angular size seen from the centre) is split in two at the
+weighted mean of its most spread feature, until the budget is spent or no
+cluster can be split (statistics of clusters above :data:`STATS_SAMPLE`
+members come from an even stride of them). The result depends only on the
+input (no random seeds). Lightcuts (Walter et al. 2005) bounds the error of a cluster by its
+intensity times its geometric spread; this cost is that bound's shape for
+receivers near the probe.
+
+Cluster light
+-------------
+Position: the luminance-weighted centroid ``c``. Axis: the normalised
+luminance-weighted mean normal. Intensity, per channel, chosen so that a
+receiver at the probe centre facing the light gets exactly the cluster's
+irradiance::
+
+    I_c = (sum_i I_i cos theta_i / d_i^2) |c|^2 / cos theta_c
+
+with ``cos theta_c`` the angle between ``a`` and the direction back to the
+probe (clamped at 0.05 against grazing clusters). Away from the centre and
+for other normals the match is approximate; the error shrinks with the
+cluster size and is measured (``benchmarks/bench_lights.py``).
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+
+from .reconstruction import VPLSet
+
+__all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
+           "allocate_budget", "light_irradiance", "fibonacci_directions",
+           "receivers_in_front", "relative_errors", "LUMINANCE", "PALETTE_SIZE",
+           "Palette", "palette"]
+
+#: Default light budget of a whole stage (``envydepth extract --lights``).
+DEFAULT_BUDGET = 4096
+#: Weight of the normal spread (unit vectors) against the angular spread.
+W_NORMAL = 0.25
+#: Weight of the chromaticity spread (r, g, b / sum) against the angular spread.
+W_COLOUR = 1.0
+#: Rec.709 luminance weights (the working space's Y).
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+#: Most members a cluster's split statistics are computed from.
+STATS_SAMPLE = 2048
+#: Smallest cos(theta_c) used to calibrate a cluster's intensity.
+MIN_COS = 0.05
+
+
+@dataclass
+class LightSet:
+    """Cluster lights of one layer, struct of arrays.
+
+    Attributes
+    ----------
+    positions : (K, 3) ndarray
+        Metres, probe frame.
+    axes : (K, 3) ndarray
+        Unit emission axes (the light emits into ``axes . w > 0``).
+    intensity : (K, 3) ndarray
+        On-axis radiant intensity (probe radiance units x m^2), RGB.
+    counts : (K,) ndarray of int
+        VPLs per cluster.
+    labels : (N,) ndarray of int
+        Cluster of each input VPL (empty when not kept).
+    """
+
+    positions: np.ndarray
+    axes: np.ndarray
+    intensity: np.ndarray
+    counts: np.ndarray
+    labels: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    @classmethod
+    def empty(cls) -> "LightSet":
+        z = np.zeros((0, 3))
+        return cls(z, z.copy(), z.copy(), np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+    @classmethod
+    def concatenate(cls, sets) -> "LightSet":
+        sets = [s for s in sets if len(s)]
+        if not sets:
+            return cls.empty()
+        return cls(np.concatenate([s.positions for s in sets]),
+                   np.concatenate([s.axes for s in sets]),
+                   np.concatenate([s.intensity for s in sets]),
+                   np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64))
+
+
+def _centre_weights(positions, normals, intensity):
+    d = np.linalg.norm(positions, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = -np.einsum("ij,ij->i", normals, positions) / d
+        e_rgb = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
+    return d, np.nan_to_num(e_rgb, nan=0.0, posinf=0.0)
+
+
+def _features(positions, normals, intensity):
+    """Per-VPL features scaled so that a unit of variance costs the same."""
+    s = np.maximum(intensity.sum(axis=1, keepdims=True), 1e-30)
+    chroma = intensity / s
+    return np.concatenate([positions, normals * np.sqrt(W_NORMAL),
+                           chroma * np.sqrt(W_COLOUR)], axis=1)
+
+
+def _stats(f, w, d):
+    """(cost, axis, threshold) of a cluster; cost -1 when it cannot split."""
+    n = len(w)
+    if n < 2:
+        return -1.0, 0, 0.0
+    wt = w.sum()
+    if wt <= 0:
+        w = np.ones(n)
+        wt = float(n)
+    mean = (w @ f) / wt
+    var = (w @ (f * f)) / wt - mean * mean
+    var = np.maximum(var, 0.0)
+    dm = max(float((w @ d) / wt), 1e-3)
+    var[:3] /= dm * dm
+    axis = int(np.argmax(var))
+    col = f[:, axis]
+    if col.max() - col.min() <= 1e-12 * max(1.0, abs(col).max()):
+        return -1.0, 0, 0.0
+    return float(wt * var.sum()), axis, float(mean[axis])
+
+
+def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
+    """Reduce one layer's VPLs to at most ``budget`` cluster lights.
+
+    Parameters
+    ----------
+    vpls : VPLSet
+        The layer's VPLs.
+    budget : int
+        Most lights (>= 1). A set with fewer VPLs keeps one light per VPL.
+
+    Returns
+    -------
+    LightSet
+        Deterministic for a given input (module docstring).
+    """
+    p = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    n_vpl = len(p)
+    if n_vpl == 0:
+        return LightSet.empty()
+    nrm = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
+    d, e_rgb = _centre_weights(p, nrm, I)
+    w = e_rgb @ LUMINANCE
+    f = _features(p, nrm, I)
+    budget = max(1, int(budget))
+
+    clusters: list[np.ndarray] = [np.arange(n_vpl)]
+    heap: list[tuple] = []
+
+    def push(j):
+        idx = clusters[j]
+        # Large clusters: statistics from an even stride of STATS_SAMPLE
+        # members (the split itself still sees every member): O(N log K).
+        step = max(1, len(idx) // STATS_SAMPLE)
+        sub = idx[::step]
+        cost, axis, thr = _stats(f[sub], w[sub], d[sub])
+        cost *= step
+        if cost > 0:
+            heapq.heappush(heap, (-cost, j, axis, thr))
+
+    push(0)
+    while len(clusters) < budget and heap:
+        _, j, axis, thr = heapq.heappop(heap)
+        idx = clusters[j]
+        left = f[idx, axis] <= thr
+        if left.all() or not left.any():
+            continue
+        clusters[j] = idx[left]
+        clusters.append(idx[~left])
+        push(j)
+        push(len(clusters) - 1)
+
+    labels = np.empty(n_vpl, dtype=np.int64)
+    for j, idx in enumerate(clusters):
+        labels[idx] = j
+    return _cluster_lights(p, nrm, I, e_rgb, labels, len(clusters))
+
+
+def _cluster_lights(p, nrm, I, e_rgb, labels, k) -> LightSet:
+    lum = I @ LUMINANCE
+    wsum = np.bincount(labels, weights=lum, minlength=k)
+    counts = np.bincount(labels, minlength=k)
+
+    def wmean(x, weights, norm):
+        return np.stack([np.bincount(labels, weights=x[:, a] * weights, minlength=k)
+                         for a in range(x.shape[1])], axis=1) / norm[:, None]
+
+    flat = wsum <= 0
+    wt = np.where(flat[labels], 1.0, lum)
+    norm = np.where(flat, counts, wsum).astype(np.float64)
+    centre = wmean(p, wt, norm)
+    axis = wmean(nrm, wt, norm)
+    axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+    e_c = np.stack([np.bincount(labels, weights=e_rgb[:, a], minlength=k) for a in range(3)],
+                   axis=1)
+    dc = np.linalg.norm(centre, axis=1)
+    cos_c = -np.einsum("ij,ij->i", axis, centre) / np.maximum(dc, 1e-12)
+    intensity = e_c * (dc * dc / np.maximum(cos_c, MIN_COS))[:, None]
+    # a cluster facing away from the probe sends nothing there: keep its power
+    power = np.stack([np.bincount(labels, weights=I[:, a], minlength=k) for a in range(3)],
+                     axis=1)
+    away = e_c.sum(axis=1) <= 0
+    intensity[away] = power[away]
+    return LightSet(centre, axis, intensity, counts.astype(np.int64), labels)
+
+
+def allocate_budget(layer_vpls, total: int) -> list[int]:
+    """Split a stage's light budget over its layers.
+
+    Each non-empty layer gets at least one light and at most one per VPL; the
+    rest goes in proportion to the layer's luminance irradiance at the probe
+    centre (largest remainders first, then to layers still below their VPL
+    count).
+
+    Parameters
+    ----------
+    layer_vpls : sequence of VPLSet
+    total : int
+        The stage's budget (>= 1).
+
+    Returns
+    -------
+    list of int
+    """
+    sizes = np.array([len(v) for v in layer_vpls], dtype=np.int64)
+    out = np.zeros(len(sizes), dtype=np.int64)
+    live = sizes > 0
+    if not live.any():
+        return out.tolist()
+    weight = np.zeros(len(sizes))
+    for i, v in enumerate(layer_vpls):
+        if sizes[i]:
+            p = np.asarray(v.positions, dtype=np.float64).reshape(-1, 3)
+            _, e = _centre_weights(p, np.asarray(v.normals, dtype=np.float64).reshape(-1, 3),
+                                   np.maximum(np.asarray(v.intensity, dtype=np.float64), 0))
+            weight[i] = max(float((e @ LUMINANCE).sum()), 1e-30)
+    out[live] = 1
+    left = int(total) - int(live.sum())
+    while left > 0:
+        room = sizes - out
+        open_ = room > 0
+        if not open_.any():
+            break
+        share = np.where(open_, weight, 0.0)
+        share = share / share.sum() * left
+        add = np.minimum(np.floor(share).astype(np.int64), room)
+        if add.sum() == 0:
+            order = np.argsort(-(share - np.floor(share)), kind="stable")
+            for i in order:
+                if left == 0:
+                    break
+                if room[i] > 0:
+                    out[i] += 1
+                    left -= 1
+            continue
+        out += add
+        left -= int(add.sum())
+    return out.tolist()
+
+
+def light_irradiance(lights: LightSet, points, normals, *, lobe: str = "cosine",
+                     chunk: int = 4096) -> np.ndarray:
+    """Irradiance from cluster lights at receivers (no occlusion).
+
+    Parameters
+    ----------
+    lights : LightSet
+    points, normals : (M, 3) array_like
+        Receiver positions and unit normals.
+    lobe : {"cosine", "hemisphere"}
+        ``cosine``: the light emits ``I cos(theta)`` in front of its axis (the
+        model the stage's lights are authored for). ``hemisphere``: it emits
+        ``I`` uniformly in front and nothing behind (a SphereLight whose
+        ShapingAPI focus a renderer ignores; for measuring that case).
+
+    Returns
+    -------
+    (M, 3) ndarray
+    """
+    x = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    nx = np.atleast_2d(np.asarray(normals, dtype=np.float64))
+    x, nx = np.broadcast_arrays(x, nx)
+    out = np.zeros((x.shape[0], 3))
+    for s in range(0, len(lights), chunk):
+        y = lights.positions[s:s + chunk]
+        a = lights.axes[s:s + chunk]
+        v = y[None, :, :] - x[:, None, :]
+        d2 = (v * v).sum(-1)
+        inv = 1.0 / np.sqrt(d2)
+        cos_x = np.maximum((v * nx[:, None, :]).sum(-1) * inv, 0.0)
+        cos_y = -(v * a[None, :, :]).sum(-1) * inv
+        if lobe == "cosine":
+            emit = np.maximum(cos_y, 0.0)
+        elif lobe == "hemisphere":
+            emit = (cos_y > 0).astype(np.float64)
+        else:
+            raise ValueError(f"unknown lobe {lobe!r}")
+        out += (cos_x * emit / d2) @ lights.intensity[s:s + chunk]
+    return out
+
+
+# --------------------------------------------------------------------------
+# measurement helpers (benchmark and tests)
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """``n`` nearly uniform unit vectors (spherical Fibonacci lattice)."""
+    i = np.arange(n) + 0.5
+    y = 1.0 - 2.0 * i / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - y * y))
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=1)
+
+
+def receivers_in_front(vpl_sets, n: int = 256, r_min: float = 0.3, r_max: float = 1.5,
+                       clearance: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic receivers ``r_min``..``r_max`` from the probe centre,
+    in the space in front of the surfaces.
+
+    A candidate is kept when it lies at least ``clearance`` in front of the
+    nearest VPL's surface (``n . (x - y) > clearance``): inside the room,
+    not in or behind a wall. Normals are a second Fibonacci lattice.
+
+    Returns
+    -------
+    points, normals : (M, 3) ndarray, M <= n
+    """
+    y = np.concatenate([np.asarray(v.positions).reshape(-1, 3) for v in vpl_sets])
+    ny = np.concatenate([np.asarray(v.normals).reshape(-1, 3) for v in vpl_sets])
+    k = 4 * n
+    dirs = fibonacci_directions(k)
+    radii = r_min + (r_max - r_min) * ((np.arange(k) * 0.6180339887498949) % 1.0)
+    cand = dirs * radii[:, None]
+    keep = np.ones(k, dtype=bool)
+    if len(y):
+        step = max(1, len(y) // 20000)
+        ys, ns = y[::step], ny[::step]
+        for s in range(0, k, 256):
+            c = cand[s:s + 256]
+            d2 = ((c[:, None, :] - ys[None, :, :]) ** 2).sum(-1)
+            j = np.argmin(d2, axis=1)
+            front = np.einsum("ij,ij->i", ns[j], c - ys[j])
+            keep[s:s + 256] = front > clearance
+    pts = cand[keep][:n]
+    nrm = fibonacci_directions(len(pts))[::-1].copy()
+    return pts, nrm
+
+
+def relative_errors(got, want, floor: float = 0.05) -> tuple[float, float]:
+    """(max, RMS) relative luminance error of ``got`` against ``want``.
+
+    Receivers whose true luminance irradiance is below ``floor`` times the
+    largest are left out (their relative error says nothing about what a
+    render shows).
+    """
+    g = np.asarray(got) @ LUMINANCE
+    w = np.asarray(want) @ LUMINANCE
+    ok = w > floor * w.max() if len(w) and w.max() > 0 else np.zeros(len(w), bool)
+    if not ok.any():
+        return 0.0, 0.0
+    r = (g[ok] - w[ok]) / w[ok]
+    return float(np.abs(r).max()), float(np.sqrt(np.mean(r * r)))
+
+
+# --------------------------------------------------------------------------
+# instancing: colours from a palette, intensity from the instance scale
+
+#: Colours in the palette of the ``instanced`` variant (one prototype each).
+PALETTE_SIZE = 16
+
+
+@dataclass
+class Palette:
+    """How the ``instanced`` variant represents a :class:`LightSet`.
+
+    USD cannot vary a light's colour or intensity per instance, only its
+    transform (usd-notes.md section 4). So each light takes the nearest of
+    a few prototype colours, and its intensity comes from the instance's
+    uniform scale ``s``: an unnormalized SphereLight keeps its radiance while
+    its world-space radius ``s r`` grows, so its intensity is
+    ``pi (s r)^2 L`` (UsdLux ``normalize = false``).
+
+    Attributes
+    ----------
+    colours : (P, 3) ndarray
+        Prototype colours, largest channel 1.
+    radiance : (P,) ndarray
+        Prototype surface radiance (``inputs:intensity``), set so that the
+        brightest instance of each prototype has scale 1.
+    labels : (K,) ndarray of int
+        Prototype of each light.
+    scales : (K,) ndarray
+        Instance scale of each light (0 < s <= 1).
+    """
+
+    colours: np.ndarray
+    radiance: np.ndarray
+    labels: np.ndarray
+    scales: np.ndarray
+
+    def intensity(self, radius: float) -> np.ndarray:
+        """(K, 3) on-axis intensity the instances give for prototype ``radius``."""
+        r = self.scales * radius
+        return (np.pi * r * r * self.radiance[self.labels])[:, None] * self.colours[self.labels]
+
+
+def _kmeans(x, w, k, iterations=30):
+    """Deterministic weighted k-means: farthest-point start from the heaviest."""
+    first = int(np.argmax(w))
+    centres = [x[first]]
+    dmin = ((x - x[first]) ** 2).sum(1)
+    for _ in range(1, k):
+        j = int(np.argmax(dmin * np.maximum(w, 1e-30)))
+        if dmin[j] <= 0:
+            break
+        centres.append(x[j])
+        dmin = np.minimum(dmin, ((x - x[j]) ** 2).sum(1))
+    c = np.array(centres)
+    for _ in range(iterations):
+        lab = np.argmin(((x[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
+        ws = np.bincount(lab, weights=w, minlength=len(c))
+        new = np.stack([np.bincount(lab, weights=w * x[:, a], minlength=len(c))
+                        for a in range(x.shape[1])], 1)
+        new = np.where(ws[:, None] > 0, new / np.maximum(ws, 1e-300)[:, None], c)
+        if np.allclose(new, c, atol=1e-12, rtol=0):
+            break
+        c = new
+    lab = np.argmin(((x[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
+    return c, lab
+
+
+def palette(lights: LightSet, radius: float, size: int = PALETTE_SIZE) -> Palette:
+    """Quantise the lights' colours to ``size`` prototypes (luminance-weighted
+    k-means on chromaticity); each instance's scale keeps its luminance
+    intensity exact, so only the chromaticity is approximated.
+
+    Parameters
+    ----------
+    lights : LightSet
+        Lights with positive luminance intensity.
+    radius : float
+        Prototype SphereLight radius (m).
+    size : int
+        Most prototypes.
+    """
+    I = np.maximum(lights.intensity, 0.0)
+    y = I @ LUMINANCE
+    if len(lights) == 0:
+        return Palette(np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros(0))
+    chroma = I / np.maximum(I.sum(1, keepdims=True), 1e-30)
+    centres, lab = _kmeans(chroma, y, max(1, min(size, len(lights))))
+    used, lab = np.unique(lab, return_inverse=True)
+    col = centres[used]
+    col = col / np.maximum(col.max(1, keepdims=True), 1e-30)
+    ycol = col @ LUMINANCE
+    peak = np.zeros(len(col))
+    np.maximum.at(peak, lab, y)
+    rad = peak / (np.pi * radius * radius * np.maximum(ycol, 1e-30))
+    s = np.sqrt(y / np.maximum(np.pi * radius * radius * rad[lab] * ycol[lab], 1e-300))
+    return Palette(col, rad, lab.astype(np.int64), np.clip(s, 0.0, 1.0))

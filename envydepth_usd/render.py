@@ -1,0 +1,349 @@
+"""A small CPU preview renderer: test objects near the probe centre under
+plain IBL and under the reconstructed local lighting.
+
+Pure numpy, vectorised over pixels x lights. It ray-casts a pinhole camera
+into a scene of test spheres and a ground shadow catcher and shades each
+hit with direct light only:
+
+* a *dome* (a lat-long radiance map, the original probe or the distant
+  residual), turned into directional samples: ``samples=None`` uses every
+  pixel (``L dOmega``, exact quadrature), an integer draws that many
+  directions by importance sampling (probability proportional to the
+  pixel's luminance times its solid angle, stratified and deterministic),
+  each weighted ``L dOmega / p``;
+* *point lights* (:class:`~envydepth_usd.lights.LightSet`: VPLs or cluster
+  lights) with a cosine lobe (one-sided Lambertian, the stage's model) or
+  isotropic.
+
+Each light and dome sample is tested for occlusion by the test spheres
+(shadow rays); the proxy geometry of the reconstruction is not an occluder.
+Materials: Lambertian albedo plus an optional normalised Blinn-Phong lobe
+``rho_s (m + 8) / (8 pi) (n . h)^m``. The ground is a shadow catcher: it
+shows the background (the probe seen through it) times the ratio of its
+shadowed to unshadowed irradiance, so only the test objects' shadows appear.
+
+Radiometry: a receiver with normal n gets ``E = sum_k I_k lobe_k |v|^-2 max(0,
+n . v^)`` from point lights and ``sum_s w_s max(0, n . w_s)`` from a dome;
+a Lambertian surface of albedo rho reflects ``rho E / pi``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .latlong import direction_to_uv, pixel_directions, pixel_solid_angles
+from .lights import LUMINANCE, LightSet
+
+__all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "irradiance",
+           "shade", "render", "default_scene", "default_camera"]
+
+
+@dataclass(frozen=True)
+class TestSphere:
+    """A test object: sphere, Lambertian albedo, optional glossy lobe."""
+
+    centre: tuple
+    radius: float
+    albedo: tuple = (0.8, 0.8, 0.8)
+    specular: float = 0.0
+    exponent: float = 64.0
+
+
+@dataclass
+class Scene:
+    """Test spheres and an optional ground shadow catcher at ``y = ground``."""
+
+    spheres: list = field(default_factory=list)
+    ground: float | None = None
+    ground_radius: float = 3.0
+
+
+@dataclass
+class Lighting:
+    """What lights the scene.
+
+    Attributes
+    ----------
+    dome : (H, W, 3) ndarray or None
+        Lat-long radiance (USD DomeLight convention, latlong.py).
+    samples : int or None
+        Dome samples (None: every pixel, exact).
+    lights : LightSet or None
+        Point lights.
+    lobe : {"cosine", "isotropic"}
+        Emission of the point lights (``I cos theta`` in front, or ``I``
+        everywhere).
+    """
+
+    dome: np.ndarray | None = None
+    samples: int | None = 1024
+    lights: LightSet | None = None
+    lobe: str = "cosine"
+
+
+@dataclass(frozen=True)
+class Camera:
+    eye: tuple
+    target: tuple
+    fov_deg: float = 55.0
+
+
+def dome_samples(radiance, samples: int | None = 1024):
+    """Directional samples of a lat-long dome.
+
+    Returns
+    -------
+    dirs : (S, 3) ndarray
+        Unit directions.
+    weights : (S, 3) ndarray
+        ``L dOmega / p`` (importance sampling, averaged over S) or
+        ``L dOmega`` (every pixel, ``samples=None``): ``sum_s weights_s
+        max(0, n . dirs_s)`` estimates the irradiance.
+    """
+    L = np.asarray(radiance, dtype=np.float64)
+    h, w = L.shape[:2]
+    dirs = pixel_directions(h, w).reshape(-1, 3)
+    dw = pixel_solid_angles(h, w).reshape(-1)
+    Lw = L.reshape(-1, 3) * dw[:, None]
+    if samples is None:
+        keep = Lw.max(axis=1) > 0
+        return dirs[keep], Lw[keep]
+    p = np.maximum(Lw @ LUMINANCE, 0.0)
+    total = p.sum()
+    if total <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    cdf = np.cumsum(p) / total
+    u = (np.arange(samples) + 0.5) / samples          # stratified, deterministic
+    idx = np.minimum(np.searchsorted(cdf, u), len(p) - 1)
+    prob = p[idx] / total
+    return dirs[idx], Lw[idx] / (prob[:, None] * samples)
+
+
+def _blocked(b, c2, tmax, skip, i):
+    """Sphere ``i`` blocks a ray whose closest approach parameter is ``b``
+    (distance along the ray to the foot of the centre) and ``c2 = |oc|^2 -
+    R^2``: in front, nearer than R, and before ``tmax``."""
+    hit = (b > 0) & (b * b > c2)
+    if tmax is not None:
+        hit &= (b - np.sqrt(np.maximum(b * b - c2, 0))) < tmax
+    if skip is not None:
+        hit &= (skip != i)[:, None]
+    return hit
+
+
+def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
+               exponent=None, skip=None, chunk: int = 2048):
+    """Direct irradiance (and optionally a Blinn-Phong lobe) at receivers.
+
+    Parameters
+    ----------
+    points, normals : (P, 3) ndarray
+    lighting : Lighting
+    spheres : sequence of TestSphere
+        Occluders. A receiver's own sphere (``skip``: its index, per point
+        or scalar) is not tested: on a convex surface ``n . l > 0`` already
+        excludes it.
+    views : (P, 3) ndarray, optional
+        Unit directions from the points to the eye; with ``exponent`` the
+        glossy integral ``sum (n . h)^m (n . l) L`` is returned too.
+
+    Returns
+    -------
+    E : (P, 3) ndarray
+        Shadowed irradiance.
+    E_open : (P, 3) ndarray
+        Unshadowed irradiance.
+    G : (P, 3) ndarray or None
+        Shadowed glossy integral (when ``views`` is given).
+
+    Notes
+    -----
+    Every pairwise quantity comes from matrix products: with ``v = y - x``,
+    ``|v|^2 = |x|^2 + |y|^2 - 2 x.y``, ``n.v = n.y - n.x``, and a sphere of
+    centre c blocks the segment when its foot ``b = (c - x).v / |v|`` lies
+    in front within R. Pairs are float32, sums float64.
+    """
+    f32 = np.float32
+    x = np.asarray(points, dtype=f32).reshape(-1, 3)
+    n = np.asarray(normals, dtype=f32).reshape(-1, 3)
+    P = len(x)
+    gloss = views is not None and exponent is not None
+    if gloss:
+        views = np.asarray(views, dtype=f32).reshape(-1, 3)
+    skip = None if skip is None else np.broadcast_to(np.asarray(skip), (P,))
+    centres = np.array([s.centre for s in spheres], dtype=f32).reshape(-1, 3)
+    radii = np.array([s.radius for s in spheres], dtype=f32)
+    E = np.zeros((P, 3))
+    E0 = np.zeros((P, 3))
+    G = np.zeros((P, 3)) if gloss else None
+    dome = None
+    if lighting.dome is not None:
+        dirs, wts = dome_samples(lighting.dome, lighting.samples)
+        dome = (dirs.astype(f32), wts)
+    pts = None
+    if lighting.lights is not None and len(lighting.lights):
+        ls = lighting.lights
+        pts = (ls.positions.astype(f32), ls.axes.astype(f32), ls.intensity)
+    K = 512
+    for s0 in range(0, P, chunk):
+        sl = slice(s0, s0 + chunk)
+        xs, ns = x[sl], n[sl]
+        sk = None if skip is None else skip[sl]
+        oc = centres[None, :, :] - xs[:, None, :]                      # (p, S, 3)
+        c2 = (oc * oc).sum(-1) - radii[None] ** 2                      # (p, S)
+        if gloss:
+            m = f32(exponent)
+            vs = views[sl]
+            nv = (ns * vs).sum(1)[:, None]
+        if dome is not None:
+            for k0 in range(0, len(dome[0]), K):
+                dk, wk = dome[0][k0:k0 + K], dome[1][k0:k0 + K]
+                cos = np.maximum(ns @ dk.T, 0)
+                vis = np.ones(cos.shape, dtype=bool)
+                for i in range(len(spheres)):
+                    vis &= ~_blocked(oc[:, i] @ dk.T, c2[:, i, None], None, sk, i)
+                E[sl] += (cos * vis) @ wk
+                E0[sl] += cos @ wk
+                if gloss:
+                    nh = (ns @ dk.T + nv) / np.sqrt(np.maximum(2 + 2 * (vs @ dk.T), 1e-12))
+                    G[sl] += (np.clip(nh, 0, 1) ** m * cos * vis) @ wk
+        if pts is not None:
+            xx = (xs * xs).sum(1)[:, None]
+            nx = (ns * xs).sum(1)[:, None]
+            for k0 in range(0, len(pts[0]), K):
+                y, a, Ik = pts[0][k0:k0 + K], pts[1][k0:k0 + K], pts[2][k0:k0 + K]
+                xy = xs @ y.T
+                d2 = np.maximum(xx + (y * y).sum(1)[None] - 2 * xy, 1e-12)
+                dist = np.sqrt(d2)
+                nu = (ns @ y.T - nx) / dist
+                cos_x = np.maximum(nu, 0)
+                if lighting.lobe == "cosine":
+                    emit = np.maximum((xs @ a.T - (a * y).sum(1)[None]) / dist, 0)
+                    g = cos_x * emit / d2
+                else:
+                    g = cos_x / d2
+                vis = np.ones(g.shape, dtype=bool)
+                for i in range(len(spheres)):
+                    c = centres[i]
+                    # (c - x).(y - x) = c.y - c.x - x.y + |x|^2
+                    b = ((y @ c)[None] - (xs @ c)[:, None] - xy + xx) / dist
+                    vis &= ~_blocked(b, c2[:, i, None], dist, sk, i)
+                E[sl] += (g * vis) @ Ik
+                E0[sl] += g @ Ik
+                if gloss:
+                    uv = (vs @ y.T - (vs * xs).sum(1)[:, None]) / dist
+                    nh = (nu + nv) / np.sqrt(np.maximum(2 + 2 * uv, 1e-12))
+                    G[sl] += (np.clip(nh, 0, 1) ** m * g * vis) @ Ik
+    return E, E0, G
+
+
+def _lookup(env, dirs):
+    h, w = env.shape[:2]
+    u, v = direction_to_uv(dirs)
+    c = np.clip((np.asarray(u) * w).astype(np.int64) % w, 0, w - 1)
+    r = np.clip((np.asarray(v) * h).astype(np.int64), 0, h - 1)
+    return np.asarray(env, dtype=np.float64)[r, c]
+
+
+def _camera_rays(cam: Camera, width: int, height: int):
+    eye = np.asarray(cam.eye, dtype=np.float64)
+    f = np.asarray(cam.target, dtype=np.float64) - eye
+    f /= np.linalg.norm(f)
+    right = np.cross(f, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, f)
+    t = np.tan(np.radians(cam.fov_deg) / 2)
+    xs = ((np.arange(width) + 0.5) / width * 2 - 1) * t
+    ys = (1 - (np.arange(height) + 0.5) / height * 2) * t * height / width
+    X, Y = np.meshgrid(xs, ys)
+    d = f[None, None] + X[..., None] * right + Y[..., None] * up
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    return eye, d.reshape(-1, 3)
+
+
+def _intersect(eye, d, scene: Scene):
+    """Nearest hit: (t, object index: -1 none, 0..S-1 sphere, S ground)."""
+    P = len(d)
+    t_best = np.full(P, np.inf)
+    obj = np.full(P, -1, dtype=np.int64)
+    for i, s in enumerate(scene.spheres):
+        oc = eye - np.asarray(s.centre, dtype=np.float64)
+        b = d @ oc
+        c = oc @ oc - s.radius ** 2
+        disc = b * b - c
+        t = -b - np.sqrt(np.maximum(disc, 0.0))
+        hit = (disc > 0) & (t > 1e-6) & (t < t_best)
+        t_best[hit], obj[hit] = t[hit], i
+    if scene.ground is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (scene.ground - eye[1]) / d[:, 1]
+        p = eye[None] + t[:, None] * d
+        r = np.hypot(p[:, 0], p[:, 2])
+        hit = (t > 1e-6) & (t < t_best) & (r < scene.ground_radius)
+        t_best[hit], obj[hit] = t[hit], len(scene.spheres)
+    return t_best, obj
+
+
+def shade(points, normals, views, sphere: TestSphere, lighting: Lighting, spheres=(),
+          skip=None):
+    """Outgoing radiance of a test sphere's surface points toward the eye."""
+    rho = np.asarray(sphere.albedo, dtype=np.float64)
+    want_gloss = sphere.specular > 0
+    E, _, G = irradiance(points, normals, lighting, spheres,
+                         views=views if want_gloss else None,
+                         exponent=sphere.exponent if want_gloss else None, skip=skip)
+    out = rho * E / np.pi
+    if want_gloss:
+        m = sphere.exponent
+        out = out + sphere.specular * (m + 8) / (8 * np.pi) * G
+    return out
+
+
+def render(scene: Scene, lighting: Lighting, camera: Camera, background,
+           width: int = 320, height: int = 200) -> np.ndarray:
+    """Render ``scene`` under ``lighting``; (height, width, 3) linear radiance.
+
+    ``background`` (lat-long) is what the camera sees where it hits no test
+    object and what the shadow catcher darkens.
+    """
+    eye, d = _camera_rays(camera, width, height)
+    t, obj = _intersect(eye, d, scene)
+    img = _lookup(background, d)
+    hitp = eye[None] + np.where(np.isfinite(t), t, 0.0)[:, None] * d
+    for i, s in enumerate(scene.spheres):
+        sel = np.nonzero(obj == i)[0]
+        if len(sel) == 0:
+            continue
+        p = hitp[sel]
+        nrm = (p - np.asarray(s.centre)) / s.radius
+        p = p + 1e-5 * nrm
+        img[sel] = shade(p, nrm, -d[sel], s, lighting, scene.spheres, skip=i)
+    sel = np.nonzero(obj == len(scene.spheres))[0]
+    if len(sel):
+        p = hitp[sel] + np.array([0.0, 1e-5, 0.0])
+        nrm = np.tile([0.0, 1.0, 0.0], (len(sel), 1))
+        E, E0, _ = irradiance(p, nrm, lighting, scene.spheres)
+        ratio = np.where(E0 > 0, E / np.maximum(E0, 1e-30), 1.0)
+        img[sel] = img[sel] * np.clip(ratio, 0.0, 1.0)
+    return img.reshape(height, width, 3)
+
+
+def default_scene(ground: float | None = -1.0) -> Scene:
+    """Diffuse and glossy spheres at several offsets from the probe centre,
+    standing on the ground (or floating at the centre's height without one)."""
+    r = 0.22
+    base = (ground + r) if ground is not None and ground > -2.5 else 0.0
+    spheres = [TestSphere((-0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
+               TestSphere((0.0, base, 0.5), r, (0.8, 0.8, 0.8)),
+               TestSphere((0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
+               TestSphere((-0.45, base, -1.0), r, (0.2, 0.2, 0.2), specular=0.6, exponent=60.0),
+               TestSphere((0.45, base, -1.0), r, (0.6, 0.3, 0.15), specular=0.3, exponent=20.0)]
+    return Scene(spheres=spheres, ground=ground if ground is not None and ground > -2.5 else None)
+
+
+def default_camera(scene: Scene) -> Camera:
+    """Looking at the spheres from 2 m in front, slightly above."""
+    y = scene.spheres[0].centre[1] if scene.spheres else 0.0
+    return Camera(eye=(0.0, y + 0.9, 2.0), target=(0.0, y, -0.3), fov_deg=55.0)
