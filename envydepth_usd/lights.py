@@ -40,7 +40,8 @@ irradiance::
     I_c = (sum_i I_i cos theta_i / d_i^2) |c|^2 / cos theta_c
 
 with ``cos theta_c`` the angle between ``a`` and the direction back to the
-probe (clamped at 0.05 against grazing clusters). Away from the centre and
+probe (at least half its VPLs' mean ``cos theta``, against clusters bent
+round a corner). Away from the centre and
 for other normals the match is approximate; the error shrinks with the
 cluster size and is measured (``benchmarks/bench_lights.py``).
 """
@@ -57,7 +58,7 @@ from .reconstruction import VPLSet
 __all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
            "allocate_budget", "light_irradiance", "fibonacci_directions",
            "receivers_in_front", "relative_errors", "LUMINANCE", "PALETTE_SIZE",
-           "Palette", "palette"]
+           "LEVEL_RATIO", "Palette", "palette"]
 
 #: Default light budget of a whole stage (``envydepth extract --lights``).
 DEFAULT_BUDGET = 4096
@@ -69,8 +70,9 @@ W_COLOUR = 1.0
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 #: Most members a cluster's split statistics are computed from.
 STATS_SAMPLE = 2048
-#: Smallest cos(theta_c) used to calibrate a cluster's intensity.
-MIN_COS = 0.05
+#: Smallest cos(theta_c), relative to its VPLs' mean cos(theta), used to
+#: calibrate a cluster's intensity.
+MIN_COS_RATIO = 0.5
 
 
 @dataclass
@@ -230,7 +232,13 @@ def _cluster_lights(p, nrm, I, e_rgb, labels, k) -> LightSet:
                    axis=1)
     dc = np.linalg.norm(centre, axis=1)
     cos_c = -np.einsum("ij,ij->i", axis, centre) / np.maximum(dc, 1e-12)
-    intensity = e_c * (dc * dc / np.maximum(cos_c, MIN_COS))[:, None]
+    # On a plane cos_c is the clusters' own (small far away, legitimately);
+    # only a cluster bent round a corner has a mean normal much more grazing
+    # than its members: limit the gain there to 1 / MIN_COS_RATIO.
+    cos_i = np.maximum(-np.einsum("ij,ij->i", nrm, p) / np.maximum(np.linalg.norm(p, axis=1),
+                                                                   1e-12), 0.0)
+    cos_mean = np.bincount(labels, weights=wt * cos_i, minlength=k) / np.maximum(norm, 1e-300)
+    intensity = e_c * (dc * dc / np.maximum(cos_c, MIN_COS_RATIO * cos_mean))[:, None]
     # a cluster facing away from the probe sends nothing there: keep its power
     power = np.stack([np.bincount(labels, weights=I[:, a], minlength=k) for a in range(3)],
                      axis=1)
@@ -399,8 +407,10 @@ def relative_errors(got, want, floor: float = 0.05) -> tuple[float, float]:
 # --------------------------------------------------------------------------
 # instancing: colours from a palette, intensity from the instance scale
 
-#: Colours in the palette of the ``instanced`` variant (one prototype each).
+#: Colours in the palette of the ``instanced`` variant.
 PALETTE_SIZE = 16
+#: Intensity ratio between neighbouring prototypes of one colour.
+LEVEL_RATIO = 1.25
 
 
 @dataclass
@@ -408,23 +418,23 @@ class Palette:
     """How the ``instanced`` variant represents a :class:`LightSet`.
 
     USD cannot vary a light's colour or intensity per instance, only its
-    transform (usd-notes.md section 4). So each light takes the nearest of
-    a few prototype colours, and its intensity comes from the instance's
-    uniform scale ``s``: an unnormalized SphereLight keeps its radiance while
-    its world-space radius ``s r`` grows, so its intensity is
-    ``pi (s r)^2 L`` (UsdLux ``normalize = false``).
+    transform (usd-notes.md section 4). So each light takes the prototype of
+    the nearest of a few colours at the nearest of a ladder of intensities,
+    and the instance's uniform scale ``s`` makes up the rest: an
+    unnormalized SphereLight keeps its radiance while its world-space radius
+    ``s r`` grows, so its intensity is ``pi (s r)^2 L`` (UsdLux
+    ``normalize = false``).
 
     Attributes
     ----------
     colours : (P, 3) ndarray
-        Prototype colours, largest channel 1.
+        Prototype colours, largest channel 1 (several prototypes share one).
     radiance : (P,) ndarray
-        Prototype surface radiance (``inputs:intensity``), set so that the
-        brightest instance of each prototype has scale 1.
+        Prototype surface radiance (``inputs:intensity``): its level.
     labels : (K,) ndarray of int
         Prototype of each light.
     scales : (K,) ndarray
-        Instance scale of each light (0 < s <= 1).
+        Instance scale of each light, within ``LEVEL_RATIO ** +-0.5``.
     """
 
     colours: np.ndarray
@@ -464,9 +474,13 @@ def _kmeans(x, w, k, iterations=30):
 
 
 def palette(lights: LightSet, radius: float, size: int = PALETTE_SIZE) -> Palette:
-    """Quantise the lights' colours to ``size`` prototypes (luminance-weighted
-    k-means on chromaticity); each instance's scale keeps its luminance
-    intensity exact, so only the chromaticity is approximated.
+    """Prototypes for the ``instanced`` variant: ``size`` colours
+    (luminance-weighted k-means on chromaticity) times intensity levels
+    :data:`LEVEL_RATIO` apart; each instance's scale (within
+    ``LEVEL_RATIO ** +-0.5``) makes its luminance intensity exact, so under
+    UsdLux only the chromaticity is approximated, and a renderer that ignores
+    instance scale for a light's power (Blender/Cycles) is off by at most a
+    factor ``LEVEL_RATIO ** +-1`` per light, by about nothing on average.
 
     Parameters
     ----------
@@ -486,9 +500,16 @@ def palette(lights: LightSet, radius: float, size: int = PALETTE_SIZE) -> Palett
     used, lab = np.unique(lab, return_inverse=True)
     col = centres[used]
     col = col / np.maximum(col.max(1, keepdims=True), 1e-30)
-    ycol = col @ LUMINANCE
-    peak = np.zeros(len(col))
-    np.maximum.at(peak, lab, y)
-    rad = peak / (np.pi * radius * radius * np.maximum(ycol, 1e-30))
-    s = np.sqrt(y / np.maximum(np.pi * radius * radius * rad[lab] * ycol[lab], 1e-300))
-    return Palette(col, rad, lab.astype(np.int64), np.clip(s, 0.0, 1.0))
+    # intensity levels LEVEL_RATIO apart below each colour's brightest light
+    top = np.zeros(len(col))
+    np.maximum.at(top, lab, y)
+    with np.errstate(divide="ignore"):
+        level = np.rint(np.log(top[lab] / np.maximum(y, 1e-300)) / np.log(LEVEL_RATIO))
+    level = np.clip(level, 0, 10 ** 6).astype(np.int64)
+    keys, proto = np.unique(np.stack([lab, level], axis=1), axis=0, return_inverse=True)
+    proto = proto.ravel()
+    pcol = col[keys[:, 0]]
+    ylev = top[keys[:, 0]] * LEVEL_RATIO ** (-keys[:, 1].astype(np.float64))
+    rad = ylev / (np.pi * radius * radius * np.maximum(pcol @ LUMINANCE, 1e-30))
+    s = np.sqrt(y / np.maximum(ylev[proto], 1e-300))
+    return Palette(pcol, rad, proto.astype(np.int64), s)

@@ -72,9 +72,10 @@ class Lighting:
         Dome samples (None: every pixel, exact).
     lights : LightSet or None
         Point lights.
-    lobe : {"cosine", "isotropic"}
-        Emission of the point lights (``I cos theta`` in front, or ``I``
-        everywhere).
+    lobe : {"cosine", "hemisphere", "isotropic"}
+        Emission of the point lights: ``I cos theta`` in front (the stage's
+        model), ``I`` in front and nothing behind (a SphereLight whose shaping
+        focus is dropped, e.g. by Blender's importer), or ``I`` everywhere.
     """
 
     dome: np.ndarray | None = None
@@ -222,6 +223,8 @@ def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
                 if lighting.lobe == "cosine":
                     emit = np.maximum((xs @ a.T - (a * y).sum(1)[None]) / dist, 0)
                     g = cos_x * emit / d2
+                elif lighting.lobe == "hemisphere":
+                    g = cos_x * ((xs @ a.T - (a * y).sum(1)[None]) > 0) / d2
                 else:
                     g = cos_x / d2
                 vis = np.ones(g.shape, dtype=bool)

@@ -119,13 +119,20 @@ def test_allocate_budget():
 def test_palette_keeps_luminance(room_vpls):
     lights = _reduce(room_vpls[0], 300)
     pal = L.palette(lights, 0.05, size=4)
-    assert len(pal.colours) <= 4
-    assert np.all(pal.scales > 0) and np.all(pal.scales <= 1.0 + 1e-12)
+    assert len(np.unique(pal.colours, axis=0)) <= 4
+    q = L.LEVEL_RATIO
+    assert np.all(pal.scales >= q ** -0.5 - 1e-9) and np.all(pal.scales <= q ** 0.5 + 1e-9)
     got = pal.intensity(0.05)
     np.testing.assert_allclose(got @ L.LUMINANCE, lights.intensity @ L.LUMINANCE, rtol=1e-9)
     # colour is approximated: a few prototypes are close but not exact
     chroma = lambda x: x / x.sum(1, keepdims=True)
     assert np.abs(chroma(got) - chroma(lights.intensity)).max() < 0.1
+    # a renderer that ignores the scale: each light within a factor q, the total ~exact
+    flat = got / (pal.scales ** 2)[:, None]
+    ratio = (flat @ L.LUMINANCE) / (lights.intensity @ L.LUMINANCE)
+    assert ratio.min() >= 1 / q - 1e-9 and ratio.max() <= q + 1e-9
+    assert (flat @ L.LUMINANCE).sum() / (lights.intensity @ L.LUMINANCE).sum() == \
+        pytest.approx(1.0, abs=0.03)
 
 
 def test_cosine_lobe_closed_form():
@@ -138,3 +145,25 @@ def test_cosine_lobe_closed_form():
     np.testing.assert_allclose(L.light_irradiance(lights, x, [[0, 1.0, 0]], lobe="hemisphere")[0, 0],
                                4.0 * cos / 5.0)
     np.testing.assert_allclose(L.light_irradiance(lights, x, [[0, -1.0, 0]]), 0.0)
+
+
+def test_far_grazing_ground_keeps_its_light():
+    """A ground patch 30-60 m away is seen at cos(theta) ~ 0.03-0.05; a cluster
+    of it must still give the centre its full irradiance (a fixed clamp on
+    cos(theta_c) used to halve it)."""
+    az = np.linspace(-0.3, 0.3, 40)
+    dist = np.linspace(30.0, 60.0, 30)
+    A, D = np.meshgrid(az, dist)
+    p = np.stack([D.ravel() * np.sin(A.ravel()), np.full(A.size, -1.6),
+                  D.ravel() * np.cos(A.ravel())], axis=1)
+    n = np.tile([0.0, 1.0, 0.0], (len(p), 1))
+    v = VPLSet(p, n, np.ones((len(p), 3)) * 50.0, np.ones((len(p), 3)), np.ones(len(p)),
+               np.linalg.norm(p, axis=1), np.zeros((len(p), 2), int))
+    for budget in (1, 8):
+        lights = L.reduce_vpls(v, budget)
+        d = np.linalg.norm(lights.positions, axis=1)
+        cos = -np.einsum("ij,ij->i", lights.axes, lights.positions) / d
+        got = (lights.intensity[:, 0] * cos / d ** 2).sum()
+        dv = np.linalg.norm(p, axis=1)
+        want = (50.0 * (1.6 / dv) / dv ** 2).sum()
+        assert got == pytest.approx(want, rel=1e-9)

@@ -136,3 +136,15 @@ def test_shadow_catcher_darkens_under_a_sphere():
     # just outside the sphere's silhouette (0.38 m from its foot) the sphere
     # hides part of the lit sky: darker than the open ground, not black
     assert 0.5 < img[8, 10, 0] < 0.9 and 0.5 < img[10, 8, 0] < 0.9
+
+
+def test_light_lobes():
+    light = one_light((0.0, 2.0, 0.0), (0.0, -1.0, 0.0), (4.0, 4.0, 4.0))
+    x = np.array([[1.0, 0.0, 0.0], [0.0, 3.0, 0.0]])     # in front of it, behind it
+    up = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+    cos = 2.0 / np.sqrt(5.0)
+    want = {"cosine": [4 * cos * cos / 5, 0.0], "hemisphere": [4 * cos / 5, 0.0],
+            "isotropic": [4 * cos / 5, 4.0]}
+    for lobe, w in want.items():
+        E, _, _ = R.irradiance(x, up, R.Lighting(lights=light, lobe=lobe))
+        np.testing.assert_allclose(E[:, 0], w, rtol=1e-6)

@@ -509,7 +509,7 @@ def test_light_prims(tmp_path, recon):
         assert shaping.GetShapingFocusAttr().Get() == 1.0
         light = UsdLux.SphereLight(p)
         assert light.GetNormalizeAttr().Get() is False
-        assert light.GetTreatAsPointAttr().Get() is True
+        assert not light.GetTreatAsPointAttr().Get()     # Blender would drop the radius
         assert np.isclose(max(light.GetColorAttr().Get()), 1.0)
         # local -Z (the emission axis) points up, away from the floor
         m = UsdGeom.Xformable(p).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
@@ -518,8 +518,11 @@ def test_light_prims(tmp_path, recon):
     vset.SetVariantSelection("instanced")
     inst = UsdGeom.PointInstancer(lights.GetChild("Instancer"))
     protos = inst.GetPrototypesRel().GetTargets()
-    assert 1 <= len(protos) <= 16
+    assert 1 <= len(protos) <= len(spheres)
     assert all(stage.GetPrimAtPath(t).GetTypeName() == "SphereLight" for t in protos)
+    colours = {tuple(np.round(stage.GetPrimAtPath(t).GetAttribute("inputs:color").Get(), 5))
+               for t in protos}
+    assert len(colours) <= 16
     assert len(inst.GetProtoIndicesAttr().Get()) == len(spheres)
     vset.SetVariantSelection("disks")
     assert all(p.GetTypeName() == "DiskLight" for p in lights.GetChildren())

@@ -8,6 +8,8 @@ stage, format 1 (shared/spec/output-stage.md), and reads one back:
 - :func:`read_stage` (:mod:`.read`): the annotation document, the VPL sets and
   the layers' schema attributes of a stage, as :class:`StageContents`.
 - :func:`describe_stage` (:mod:`.read`): a human summary for ``envydepth info``.
+- :func:`read_stage_lights` (:mod:`.read`, :mod:`.lights`): the authored
+  renderer-facing lights of one ``lightRepresentation`` variant.
 - :func:`register_schema`: make the project's codeless API schema
   ``EnvyDepthLayerAPI`` (``<repo>/schemas``) known to USD.
 

@@ -12,10 +12,11 @@ variant         content under ``Lights``
 ``disks``       (selected) one ``DiskLight`` per cluster light, ``Light_00000``
                 ... : one-sided Lambertian emitters, like the VPLs
 ``spheres``     one ``SphereLight`` per cluster light with ``ShapingAPI``
-                (cone 90 degrees, focus 1), ``treatAsPoint``
+                (cone 90 degrees, focus 1)
 ``instanced``   ``Instancer`` (PointInstancer) of SphereLight prototypes
-                ``Instancer/Prototypes/Colour_00`` ...: a palette of colours,
-                each instance's intensity from its scale
+                ``Instancer/Prototypes/Light_000`` ...: a palette of colours
+                times a ladder of intensities, fine-tuned by each instance's
+                scale
 ``none``        nothing: for pipelines that read the ``VPLs`` points
 ==============  ==============================================================
 
@@ -34,22 +35,28 @@ and of shaping) is ``a``, by ``xformOp:orient``.
   ``L = I / (pi r^2)``. No interpretation is involved; this is why
   ``disks`` is the selected variant.
 * SphereLight of radius ``r`` with ShapingAPI ``cone:angle = 90``,
-  ``cone:softness = 0``, ``focus = 1`` and ``treatAsPoint = true``: a point
-  of intensity ``pi r^2 L`` confined to the front hemisphere, with the focus
-  read as a cosine power about the light's axis (what point and spot lights
-  do, e.g. Storm's spot falloff): the same lobe, same ``L = I / (pi r^2)``.
+  ``cone:softness = 0`` and ``focus = 1``: a small sphere (r << its distance
+  to any receiver) of intensity ``pi r^2 L`` confined to the front hemisphere, with the focus
+  read as a cosine power about the light's axis (what spot lights do): the
+  same lobe, same ``L = I / (pi r^2)``.
   Caveat: the 25.05 text defines focus against the light's *surface*
   normal; for a finite sphere that leaves the intensity uniform within the
   cone (times 2/3), i.e. a hemisphere lobe. A renderer reading it that way
   (or ignoring focus, as Blender's importer does) renders these lights
   wrongly away from the probe; the benchmark measures that case too.
 * Instanced: the prototype's radiance ``L_p`` and colour come from a
-  palette (:func:`envydepth_usd.lights.palette`); the instance's uniform
-  scale ``s`` makes the world radius ``s r`` and so the intensity
-  ``pi (s r)^2 L_p`` (radiance is kept when normalize is off).
+  palette of 16 colours times intensity levels 1.25 apart
+  (:func:`envydepth_usd.lights.palette`); the instance's uniform scale
+  ``s`` (within 1.25^+-0.5) makes the world radius ``s r`` and so the
+  intensity ``pi (s r)^2 L_p`` (radiance is kept when normalize is off).
+  Blender ignores instance scale for a light's power; the ladder keeps it
+  within 25% per light there.
 
 ``r`` is :data:`LIGHT_RADIUS`, capped at a quarter of the light's distance
-to the probe. Lights are authored at the Sdf level in one change block
+to the probe. ``treatAsPoint`` is deliberately not authored: Blender's
+importer then drops the radius (and with it the ``pi r^2`` of an
+unnormalized light), which made the spheres 150 times too bright in Cycles
+(benchmarks/validate_cycles.py). Lights are authored at the Sdf level in one change block
 (usd-notes.md section 6).
 """
 
@@ -111,7 +118,6 @@ def _light_spec(layer, path, kind, radius, radiance, q=None, position=None):
     r = float(radius)
     if kind == "SphereLight":
         spec.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["ShapingAPI"]))
-        _attr(spec, "treatAsPoint", _T.Bool, True)
         _attr(spec, "inputs:shaping:cone:angle", _T.Float, 90.0)
         _attr(spec, "inputs:shaping:cone:softness", _T.Float, 0.0)
         _attr(spec, "inputs:shaping:focus", _T.Float, 1.0)
@@ -176,7 +182,7 @@ def _instancer_spec(layer, path, pos, q, pal) -> None:
     protos.typeName = "Scope"
     targets = []
     for p, colour in enumerate(pal.colours):
-        ppath = path.AppendChild("Prototypes").AppendChild(f"Colour_{p:02d}")
+        ppath = path.AppendChild("Prototypes").AppendChild(f"Light_{p:03d}")
         _light_spec(layer, ppath, "SphereLight", LIGHT_RADIUS, pal.radiance[p] * colour)
         targets.append(ppath)
     rel = Sdf.RelationshipSpec(spec, "prototypes", custom=False)
