@@ -91,6 +91,9 @@ class LightSet:
         VPLs per cluster.
     labels : (N,) ndarray of int
         Cluster of each input VPL (empty when not kept).
+    radii : (K,) ndarray or None
+        Radius of the disc with the cluster's surface area (sum of its
+        pixels' footprints ``dOmega d^2 / cos theta``), m; None if unknown.
     """
 
     positions: np.ndarray
@@ -98,6 +101,7 @@ class LightSet:
     intensity: np.ndarray
     counts: np.ndarray
     labels: np.ndarray
+    radii: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
@@ -112,10 +116,12 @@ class LightSet:
         sets = [s for s in sets if len(s)]
         if not sets:
             return cls.empty()
+        radii = (np.concatenate([s.radii for s in sets])
+                 if all(s.radii is not None for s in sets) else None)
         return cls(np.concatenate([s.positions for s in sets]),
                    np.concatenate([s.axes for s in sets]),
                    np.concatenate([s.intensity for s in sets]),
-                   np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64))
+                   np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64), radii)
 
 
 def _centre_weights(positions, normals, intensity):
@@ -210,10 +216,14 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     labels = np.empty(n_vpl, dtype=np.int64)
     for j, idx in enumerate(clusters):
         labels[idx] = j
-    return _cluster_lights(p, nrm, I, e_rgb, labels, len(clusters))
+    dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = -np.einsum("ij,ij->i", nrm, p) / d
+    area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
+    return _cluster_lights(p, nrm, I, e_rgb, labels, len(clusters), area)
 
 
-def _cluster_lights(p, nrm, I, e_rgb, labels, k) -> LightSet:
+def _cluster_lights(p, nrm, I, e_rgb, labels, k, area) -> LightSet:
     lum = I @ LUMINANCE
     wsum = np.bincount(labels, weights=lum, minlength=k)
     counts = np.bincount(labels, minlength=k)
@@ -244,7 +254,8 @@ def _cluster_lights(p, nrm, I, e_rgb, labels, k) -> LightSet:
                      axis=1)
     away = e_c.sum(axis=1) <= 0
     intensity[away] = power[away]
-    return LightSet(centre, axis, intensity, counts.astype(np.int64), labels)
+    radii = np.sqrt(np.bincount(labels, weights=area, minlength=k) / np.pi)
+    return LightSet(centre, axis, intensity, counts.astype(np.int64), labels, radii)
 
 
 def allocate_budget(layer_vpls, total: int) -> list[int]:

@@ -167,3 +167,14 @@ def test_far_grazing_ground_keeps_its_light():
         dv = np.linalg.norm(p, axis=1)
         want = (50.0 * (1.6 / dv) / dv ** 2).sum()
         assert got == pytest.approx(want, rel=1e-9)
+
+
+def test_cluster_radii_are_their_surface_area(room_vpls):
+    v = room_vpls[0][2]                                   # the floor
+    one_each = L.reduce_vpls(v, len(v))
+    d = np.linalg.norm(v.positions, axis=1)
+    cos = -np.einsum("ij,ij->i", v.normals, v.positions) / d
+    area = v.solid_angle * d * d / cos
+    np.testing.assert_allclose(np.sort(np.pi * one_each.radii ** 2), np.sort(area), rtol=1e-9)
+    few = L.reduce_vpls(v, 10)
+    assert np.pi * (few.radii ** 2).sum() == pytest.approx(area.sum(), rel=1e-9)

@@ -526,6 +526,15 @@ def test_light_prims(tmp_path, recon):
     assert len(inst.GetProtoIndicesAttr().Get()) == len(spheres)
     vset.SetVariantSelection("disks")
     assert all(p.GetTypeName() == "DiskLight" for p in lights.GetChildren())
+    # neighbouring lights never overlap: radius min(5 cm, d / 4, half the
+    # equal-area radius of the cluster's surface), in cluster order
+    from envydepth_usd.lights import allocate_budget, reduce_vpls
+    share = allocate_budget([lr.vpls for lr in recon.local_layers], 5)[0]
+    floor = reduce_vpls(recon.local_layers[0].vpls, share)
+    want = np.minimum(np.minimum(0.05, 0.25 * np.linalg.norm(floor.positions, axis=1)),
+                      0.5 * floor.radii)
+    got = [UsdLux.DiskLight(p).GetRadiusAttr().Get() for p in lights.GetChildren()]
+    np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
 def test_bad_light_budget(tmp_path, recon):

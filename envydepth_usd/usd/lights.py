@@ -53,7 +53,8 @@ and of shaping) is ``a``, by ``xformOp:orient``.
   within 25% per light there.
 
 ``r`` is :data:`LIGHT_RADIUS`, capped at a quarter of the light's distance
-to the probe. ``treatAsPoint`` is deliberately not authored: Blender's
+to the probe and at half the radius of the disc with the cluster's surface
+area (so neighbouring lights do not overlap). ``treatAsPoint`` is deliberately not authored: Blender's
 importer then drops the radius (and with it the ``pi r^2`` of an
 unnormalized light), which made the spheres 150 times too bright in Cycles
 (benchmarks/validate_cycles.py). Lights are authored at the Sdf level in one change block
@@ -93,8 +94,14 @@ def orientation_quaternions(axes: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def _radii(positions: np.ndarray) -> np.ndarray:
-    return np.minimum(LIGHT_RADIUS, 0.25 * np.linalg.norm(positions, axis=1))
+def _radii(positions: np.ndarray, cluster_radii=None) -> np.ndarray:
+    r = np.minimum(LIGHT_RADIUS, 0.25 * np.linalg.norm(positions, axis=1))
+    if cluster_radii is not None:
+        # neighbouring coplanar lights must not overlap: a renderer's BSDF
+        # rays find only the first of two coincident emitters (Cycles' MIS
+        # then undercounts them)
+        r = np.minimum(r, np.maximum(0.5 * cluster_radii, 1e-4))
+    return r
 
 
 def _attr(prim, name, type_name, value, uniform=False):
@@ -152,7 +159,7 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
     axes = lights.axes[keep]
     I = np.maximum(lights.intensity[keep], 0.0)
     q = orientation_quaternions(axes)
-    r = _radii(pos)
+    r = _radii(pos, None if lights.radii is None else lights.radii[keep])
     L = I / (np.pi * r * r)[:, None]
     pal = palette(LightSet(pos, axes, I, lights.counts[keep], np.zeros(0, np.int64)),
                   LIGHT_RADIUS)
