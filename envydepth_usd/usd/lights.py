@@ -35,15 +35,16 @@ and of shaping) is ``a``, by ``xformOp:orient``.
   ``L = I / (pi r^2)``. No interpretation is involved; this is why
   ``disks`` is the selected variant.
 * SphereLight of radius ``r`` with ShapingAPI ``cone:angle = 90``,
-  ``cone:softness = 0`` and ``focus = 1``: a small sphere (r << its distance
-  to any receiver) of intensity ``pi r^2 L`` confined to the front hemisphere, with the focus
-  read as a cosine power about the light's axis (what spot lights do): the
-  same lobe, same ``L = I / (pi r^2)``.
-  Caveat: the 25.05 text defines focus against the light's *surface*
-  normal; for a finite sphere that leaves the intensity uniform within the
-  cone (times 2/3), i.e. a hemisphere lobe. A renderer reading it that way
-  (or ignoring focus, as Blender's importer does) renders these lights
-  wrongly away from the probe; the benchmark measures that case too.
+  ``cone:softness = 0`` and ``focus = 1``: a small sphere (r much smaller
+  than its distance to any receiver) of intensity ``pi r^2 L`` confined to
+  the front hemisphere, with the focus read as a cosine power about the
+  light's axis (what spot lights do): the same lobe, same
+  ``L = I / (pi r^2)``. Caveat: the 25.05 text defines focus against the
+  light's *surface* normal; for a finite sphere that leaves the intensity
+  uniform within the cone (times 2/3), i.e. a hemisphere lobe. A renderer
+  reading it that way (or ignoring focus, as Blender's importer does)
+  renders these lights wrongly away from the probe; the benchmark measures
+  that case too.
 * Instanced: the prototype's radiance ``L_p`` and colour come from a
   palette of 16 colours times intensity levels 1.25 apart
   (:func:`envydepth_usd.lights.palette`); the instance's uniform scale
@@ -54,11 +55,12 @@ and of shaping) is ``a``, by ``xformOp:orient``.
 
 ``r`` is :data:`LIGHT_RADIUS`, capped at a quarter of the light's distance
 to the probe and at half the radius of the disc with the cluster's surface
-area (so neighbouring lights do not overlap). ``treatAsPoint`` is deliberately not authored: Blender's
-importer then drops the radius (and with it the ``pi r^2`` of an
-unnormalized light), which made the spheres 150 times too bright in Cycles
-(benchmarks/validate_cycles.py). Lights are authored at the Sdf level in one change block
-(usd-notes.md section 6).
+area, so neighbouring lights never overlap (Cycles' MIS undercounts
+coincident emitters). ``treatAsPoint`` is deliberately not authored:
+Blender's importer then drops the radius, and with it the ``pi r^2`` of an
+unnormalized light, which made the spheres 150 times too bright in Cycles
+(benchmarks/validate_cycles.py). Lights are authored at the Sdf level in
+one change block (usd-notes.md section 6).
 """
 
 from __future__ import annotations
