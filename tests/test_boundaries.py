@@ -33,7 +33,8 @@ def test_algorithms_import_no_qt_and_no_usd():
     r = _loaded_after(["envydepth_usd.pipeline", "envydepth_usd.selection",
                        "envydepth_usd.primitives", "envydepth_usd.vpl", "envydepth_usd.strokes",
                        "envydepth_usd.annotations", "envydepth_usd.probe",
-                       "envydepth_usd.pictures", "envydepth_usd.synthetic"])
+                       "envydepth_usd.pictures", "envydepth_usd.synthetic", "envydepth_usd.lights",
+                       "envydepth_usd.render", "envydepth_usd.preview", "envydepth_usd.vplfile"])
     assert r.returncode == 0, r.stdout + r.stderr
 
 

@@ -8,6 +8,8 @@ stage, format 1 (shared/spec/output-stage.md), and reads one back:
 - :func:`read_stage` (:mod:`.read`): the annotation document, the VPL sets and
   the layers' schema attributes of a stage, as :class:`StageContents`.
 - :func:`describe_stage` (:mod:`.read`): a human summary for ``envydepth info``.
+- :func:`read_stage_lights` (:mod:`.read`, :mod:`.lights`): the authored
+  renderer-facing lights of one ``lightRepresentation`` variant.
 - :func:`register_schema`: make the project's codeless API schema
   ``EnvyDepthLayerAPI`` (``<repo>/schemas``) known to USD.
 
@@ -36,7 +38,8 @@ from pathlib import Path
 from pxr import Plug
 
 __all__ = ["SCHEMA_DIR", "LAYER_API", "register_schema", "schema_available",
-           "write_stage", "read_stage", "describe_stage", "StageContents"]
+           "write_stage", "read_stage", "describe_stage", "StageContents",
+           "read_stage_lights"]
 
 #: Folder holding the codeless schema plugin (plugInfo.json,
 #: generatedSchema.usda, schema.usda) in a source checkout.
@@ -104,4 +107,4 @@ def schema_available() -> bool:
 _register_plugin()
 
 from .author import write_stage  # noqa: E402
-from .read import StageContents, describe_stage, read_stage  # noqa: E402
+from .read import StageContents, describe_stage, read_stage, read_stage_lights  # noqa: E402
