@@ -69,6 +69,7 @@ def compute_selections(annotations: Annotations, radiance, *, engine="fast",
             soft = propagate_exact(guide, seeds[active], **kw)
         else:
             soft = propagate(guide, seeds[active], work_height=work_height,
+                             epsilon=params["epsilon"],
                              progress=lambda f: _progress(progress, "selection", f), **kw)
         selections[active] = threshold(soft, params["epsilon"])
     _progress(progress, "selection", 1.0)

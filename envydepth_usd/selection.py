@@ -425,8 +425,8 @@ def _coarse_samples(S0, hc, wc):
     return rep, vals, held
 
 
-def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128,
-         wide_taps=4, resemble=float(np.exp(-4.0))):
+def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
+         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide``.
 
@@ -442,7 +442,11 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128,
     edge pixels of a small lamp, a thin window frame. Those pixels look
     again in a ``wide_taps x wide_taps`` window, where the feature's own
     samples are; only if none resembles them there either do the spatial
-    weights alone decide.
+    weights alone decide. With ``epsilon`` given, the second look is taken
+    only where it can change the binary selection ``S > epsilon``: where
+    the wide window's samples lie on both sides of it for some layer (any
+    blend of values on one side stays on that side). At 4096x2048 on real
+    texture that skips most of the pass.
     """
     h, w = guide.shape[:2]
     k = S_c.shape[1]
@@ -458,36 +462,70 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, rows_per_chunk=128,
         return range(lo, lo + n)
 
     offs = offsets(taps)
+    straddles = None if epsilon is None else _straddles(Sc, epsilon, offsets(wide_taps))
+    max_d2 = np.float32(-np.log(resemble) * sigma_r)      # best weight < resemble
     # Spatial weights factor into a row part and a column part.
     wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
     cx = [(x0 + d) % wc for d in offs]
-    for r0 in range(0, h, rows_per_chunk):
-        r1 = min(h, r0 + rows_per_chunk)
-        y = (np.arange(r0, r1) + 0.5) * hc / h - 0.5
-        y0 = np.floor(y).astype(np.int64)
+    gcx = [gc[:, c] for c in cx]                            # (hc, w, C) per column tap
+    scx = [Sc[:, c] for c in cx]                            # (hc, w, K)
+    xw = x0 % wc
+    y_all = (np.arange(h) + 0.5) * hc / h - 0.5
+    y0_all = np.floor(y_all).astype(np.int64)
+    # Fine rows in bands of equal anchor row: within a band every tap's
+    # coarse row is one row, broadcast over the band instead of gathered.
+    edges = np.r_[0, np.flatnonzero(np.diff(y0_all)) + 1, h]
+    for r0, r1 in zip(edges[:-1], edges[1:]):
+        y = y_all[r0:r1]
+        y0 = int(y0_all[r0])
         fg = guide[r0:r1].astype(np.float32, copy=False)
         num = np.zeros((r1 - r0, w, k), np.float32)
         den = np.zeros((r1 - r0, w), np.float32)
-        best = np.zeros((r1 - r0, w), np.float32)
+        dmin = np.full((r1 - r0, w), np.inf, np.float32)
         for dy in offs:
-            cy = np.clip(y0 + dy, 0, hc - 1)
+            cy = min(max(y0 + dy, 0), hc - 1)
             wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)[:, None]
-            g_row = gc[cy]                                   # (rows, wc, C)
-            s_row = Sc[cy]                                   # (rows, wc, K)
-            for wxi, cxi in zip(wx, cx):
-                diff = fg - g_row[:, cxi]
-                wr = np.exp(-np.einsum("rwc,rwc->rw", diff, diff) * inv_r)
-                np.maximum(best, wr, out=best)
-                wgt = (wy * wxi[None, :]) * wr
-                num += wgt[..., None] * s_row[:, cxi]
+            for wxi, g_c, s_c in zip(wx, gcx, scx):
+                diff = fg - g_c[cy]
+                d2 = np.einsum("rwc,rwc->rw", diff, diff)
+                np.minimum(dmin, d2, out=dmin)
+                d2 *= -inv_r
+                wgt = np.exp(d2, out=d2)
+                wgt *= wy
+                wgt *= wxi
+                num += wgt[..., None] * s_c[cy]
                 den += wgt
         res = num / np.maximum(den, 1e-30)[..., None]
-        lost = np.nonzero(best < resemble)
+        lost = dmin > max_d2
+        if straddles is not None:
+            # (where every range weight underflowed, the blend above is no
+            # blend at all: those pixels take the second look regardless)
+            lost &= straddles[y0 + 1][xw][None, :] | (den < 1e-30)
+        lost = np.nonzero(lost)
         if lost[0].size:
-            res[lost] = _jbu_wide(Sc, gc, fg[lost], y[lost[0]], y0[lost[0]], x[lost[1]],
-                                  x0[lost[1]], hc, wc, inv_r, offsets(wide_taps), resemble)
+            res[lost] = _jbu_wide(Sc, gc, fg[lost], y[lost[0]], np.full(lost[0].size, y0),
+                                  x[lost[1]], x0[lost[1]], hc, wc, inv_r, offsets(wide_taps),
+                                  resemble)
         out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
+
+
+def _straddles(Sc, epsilon, offs):
+    """For each upsampling anchor cell (rows -1 .. hc-1, every column):
+    whether, for some layer, the wide window's samples lie on both sides
+    of ``epsilon``. Row ``a + 1`` of the result is anchor row ``a``."""
+    hc, wc, _ = Sc.shape
+    above = Sc > epsilon
+    rows0 = np.arange(-1, hc)
+    any_above = np.zeros((hc + 1,) + Sc.shape[1:], bool)
+    any_below = np.zeros_like(any_above)
+    for dy in offs:
+        win = above[np.clip(rows0 + dy, 0, hc - 1)]
+        for dx in offs:
+            shifted = np.roll(win, -dx, axis=1)           # column b holds column b + dx
+            any_above |= shifted
+            any_below |= ~shifted
+    return (any_above & any_below).any(axis=2)
 
 
 def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
@@ -521,7 +559,7 @@ def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
 
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
-              hold_seeds=True, work_height=None, progress=None):
+              hold_seeds=True, work_height=None, progress=None, epsilon=None):
     """Fast edit propagation (the default engine); same contract as
     :func:`propagate_exact`.
 
@@ -532,6 +570,11 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         the default follows ``sigma_s``.
     progress : callable, optional
         ``progress(fraction)`` called during the iterations.
+    epsilon : float, optional
+        The threshold the caller will apply. Given, the upsampling skips
+        work that cannot change ``S > epsilon`` (see :func:`_jbu`); the
+        soft values of those few pixels then come from their nearest
+        samples alone.
 
     Notes
     -----
@@ -573,7 +616,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if (hc, wc) == (h, w):
         out = S.T.reshape(k, h, w)
     else:
-        out = _jbu(S, gc, guide, hc, wc, sigma_r)
+        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon)
         if hold_seeds:
             seeded = S0 != 0
             out[seeded] = S0[seeded]
@@ -591,6 +634,8 @@ def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     :data:`ENGINES`. Returns bool selections shaped like ``seeds``."""
     if engine not in ENGINES:
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "fast":
+        kwargs.setdefault("epsilon", epsilon)
     fn = propagate if engine == "fast" else propagate_exact
     soft = fn(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
               hold_seeds=hold_seeds, **kwargs)

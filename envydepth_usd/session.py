@@ -157,7 +157,7 @@ class SelectionSession:
                 soft = self._coarse[:, layers].T.reshape(len(layers), self.h, self.w)
             else:
                 soft = sel._jbu(self._coarse[:, layers], self._gc, self._preview_guide,
-                                self.hc, self.wc, self.params["sigma_r"])
+                                self.hc, self.wc, self.params["sigma_r"], epsilon=eps)
             seeds = self._seeds[layers][:, self._pr][:, :, self._pc]
             soft = np.where(seeds != 0, seeds, soft)
             self._preview[layers] = soft > eps
@@ -169,5 +169,6 @@ class SelectionSession:
         on the current seeds): what ``envydepth extract`` would select."""
         soft = sel.propagate(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
                              sigma_s=self.params["sigma_s"],
-                             iterations=int(self.params["iterations"]))
+                             iterations=int(self.params["iterations"]),
+                             epsilon=self.params["epsilon"])
         return soft > self.params["epsilon"]

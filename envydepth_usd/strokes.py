@@ -72,7 +72,11 @@ def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
     c_lo = np.ceil((u_s[si] - du) * width - 0.5).astype(np.int64)
     c_hi = np.floor((u_s[si] + du) * width - 0.5).astype(np.int64)
     whole |= (c_hi - c_lo + 1) >= width
-    diff = np.zeros((height, width + 1), dtype=np.int32)
+    # Only the rows the stroke reaches are filled: a stroke across a
+    # 4096-wide probe touches a few dozen of its 2048 rows.
+    rows = np.unique(ri)
+    ri = np.searchsorted(rows, ri)
+    diff = np.zeros((rows.size, width + 1), dtype=np.int32)
     w_rows = ri[whole]
     np.add.at(diff, (w_rows, np.zeros_like(w_rows)), 1)
     np.add.at(diff, (w_rows, np.full_like(w_rows, width)), -1)
@@ -86,7 +90,8 @@ def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
                      (r[~plain], np.zeros((~plain).sum(), np.int64), hi_m[~plain] + 1)):
         np.add.at(diff, (rr, a), 1)
         np.add.at(diff, (rr, b), -1)
-    mask = np.cumsum(diff[:, :width], axis=1) > 0
+    mask = np.zeros((height, width), dtype=bool)
+    mask[rows] = np.cumsum(diff[:, :width], axis=1) > 0
     r, c = uv_to_pixel(samples[:, 0], samples[:, 1], height, width)
     mask[r, c] = True
     return mask

@@ -348,3 +348,21 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     out = sel._jbu(S, gc, guide, hc, wc, 0.05)[0]
     np.testing.assert_allclose(out[28:31, 44:47], 1.0, atol=1e-3)
     assert out[guide[..., 0] == 0].max() < 1e-3
+
+
+def test_skipping_the_wide_upsampling_changes_no_selected_pixel(courtyard_exr):
+    # With epsilon given, the wide second look is skipped where it cannot
+    # change S > epsilon; the binary selections must be identical.
+    from envydepth_usd.probe import read_probe
+    from skimage.transform import resize
+    h = 256
+    rad = resize(np.asarray(read_probe(courtyard_exr).radiance), (h, 2 * h),
+                 anti_aliasing=True).astype(np.float32)
+    g = sel.range_guide(rad)
+    s = np.zeros((2, h, 2 * h), np.float32)
+    s[0, 224, :] = 1; s[0, 108, :] = -1
+    s[1, 16, :] = 1; s[1, 96, 120:300] = -1; s[1, 224, :] = -1
+    full = sel.propagate(g, s)
+    quick = sel.propagate(g, s, epsilon=1e-4)
+    assert (full != quick).any()                    # the skip did skip something
+    np.testing.assert_array_equal(full > 1e-4, quick > 1e-4)
