@@ -25,7 +25,7 @@ from .errors import AnnotationError, InputError
 
 __all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS",
            "Stroke", "Primitive", "Layer", "SelectionParams", "Annotations",
-           "load_annotations", "parse_annotations", "save_annotations",
+           "load_annotations", "parse_annotations", "parse_primitive", "save_annotations",
            "sanitize_prim_name"]
 
 FORMAT = "envydepth-annotations"
@@ -216,7 +216,9 @@ def _parse_stroke(obj, where: str) -> Stroke:
     return Stroke(mode=mode, radius_deg=radius, points=tuple(out))
 
 
-def _parse_primitive(obj, where: str) -> Primitive:
+def parse_primitive(obj, where: str = "primitive") -> Primitive:
+    """Validate one primitive object (the ``primitive`` of a layer) by the
+    document's rules; errors are :class:`AnnotationError` naming ``where``."""
     if not isinstance(obj, dict):
         _fail(where, f"expected an object with a 'type', found {obj!r}")
     if "type" not in obj:
@@ -323,7 +325,7 @@ def parse_annotations(doc, source=None) -> Annotations:
         seen_prim[pn] = name
         if "primitive" not in lo:
             _fail(f"{w}.primitive", "missing")
-        prim = _parse_primitive(lo["primitive"], f"{w}.primitive")
+        prim = parse_primitive(lo["primitive"], f"{w}.primitive")
         if prim.type == "extrusion":
             ref = prim.params["reference"]
             rw = f"{w}.primitive.reference"

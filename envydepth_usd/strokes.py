@@ -20,10 +20,10 @@ import numpy as np
 from .annotations import Stroke
 from .latlong import uv_to_pixel
 
-__all__ = ["stroke_mask", "rasterize_strokes", "layer_seeds"]
+__all__ = ["sample_polyline", "stroke_mask", "rasterize_strokes", "layer_seeds"]
 
 
-def _sample_polyline(points, radius: float) -> np.ndarray:
+def sample_polyline(points, radius: float) -> np.ndarray:
     """(u, v) samples along a polyline, no two further apart than a quarter
     of the brush radius (in angle), with u unwrapped across the seam."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -55,7 +55,7 @@ def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
     vanishes at low resolution.
     """
     radius = float(np.deg2rad(stroke.radius_deg))
-    samples = _sample_polyline(stroke.points, radius)
+    samples = sample_polyline(stroke.points, radius)
     lat_s = 0.5 * np.pi - np.pi * samples[:, 1]
     u_s = samples[:, 0]
     row_lat = 0.5 * np.pi - np.pi * (np.arange(height) + 0.5) / height

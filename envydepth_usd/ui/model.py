@@ -24,9 +24,10 @@ from typing import Callable
 import numpy as np
 
 from ..annotations import (PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
-                           Stroke, parse_annotations)
+                           Stroke, parse_annotations, parse_primitive)
 from ..errors import AnnotationError
 from ..latlong import great_circle_distance, uv_to_direction
+from ..strokes import sample_polyline
 
 __all__ = ["LayerState", "Edit", "Document", "PALETTE", "Event",
            "add_stroke", "remove_stroke", "add_layer", "remove_layer", "rename_layer",
@@ -211,9 +212,8 @@ def parse_primitive_fields(ptype: str, fields: dict[str, str]) -> Primitive:
         if not math.isfinite(value):
             raise AnnotationError(f"expected a finite number, found {text!r}", key)
         obj[key] = value
-    from ..annotations import _parse_primitive   # the document's own rules
     try:
-        return _parse_primitive(obj, "primitive")
+        return parse_primitive(obj, "primitive")   # the document's own rules
     except AnnotationError as e:
         raise AnnotationError(e.detail, (e.where or "").rsplit(".", 1)[-1]) from None
 
@@ -221,11 +221,10 @@ def parse_primitive_fields(ptype: str, fields: dict[str, str]) -> Primitive:
 def stroke_at(strokes, u: float, v: float, tolerance_deg: float) -> int | None:
     """Index of the stroke whose polyline passes nearest (u, v), if within
     its brush radius plus ``tolerance_deg`` (great-circle angle); else None."""
-    from ..strokes import _sample_polyline
     p = uv_to_direction(np.asarray([u]), np.asarray([v]))[0]
     best, best_d = None, np.inf
     for i, s in enumerate(strokes):
-        samples = _sample_polyline(s.points, np.deg2rad(max(s.radius_deg, 0.5)))
+        samples = sample_polyline(s.points, np.deg2rad(max(s.radius_deg, 0.5)))
         d = great_circle_distance(uv_to_direction(samples[:, 0], samples[:, 1]), p).min()
         d = np.rad2deg(d) - s.radius_deg
         if d <= tolerance_deg and d < best_d:
