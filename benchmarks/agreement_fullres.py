@@ -38,7 +38,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         ref = sel.threshold(sel.propagate(g, seeds[active], work_height=h))
         t_ref = time.perf_counter() - t0
-        fast = sel.threshold(sel.propagate(g, seeds[active], epsilon=1e-4))
+        fast = sel.select(g, seeds[active])
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
         names = [layers[k].name for k in active]
         print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s): " +

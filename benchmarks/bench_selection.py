@@ -93,7 +93,7 @@ def from_scratch(rad, layers):
     h, w = rad.shape[:2]
     g = sel.range_guide(rad)
     seeds = np.stack([rasterize_strokes(l.strokes, h, w) for l in layers])
-    out = sel.threshold(sel.propagate(g, seeds, epsilon=1e-4))
+    out = sel.select(g, seeds)
     return time.perf_counter() - t0, out
 
 
@@ -122,7 +122,7 @@ def main(argv=None):
         for _ in range(runs):
             clear_caches()
             t0 = time.perf_counter()
-            fa = sel.threshold(sel.propagate(g, seeds[active], epsilon=1e-4))
+            fa = sel.select(g, seeds[active])
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
         print(f"  baseline (paper's filter) at 128x64, {len(active)} layers: {t_base:.2f} s; fast engine "

@@ -20,7 +20,8 @@ from .annotations import Annotations
 from .errors import EnvyDepthWarning, InputError
 from .latlong import pixel_directions, pixel_solid_angles
 from .reconstruction import LayerResult, Reconstruction, VPLSet
-from .selection import ENGINES, EXACT_MAX_PIXELS, partition, propagate, propagate_exact, range_guide, threshold
+from .selection import (ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
+                        select, threshold)
 from .strokes import rasterize_strokes
 from .vpl import make_vpls
 
@@ -66,12 +67,13 @@ def compute_selections(annotations: Annotations, radiance, *, engine="fast",
         kw = dict(sigma_r=params["sigma_r"], sigma_s=params["sigma_s"],
                   iterations=int(params["iterations"]))
         if engine == "exact":
-            soft = propagate_exact(guide, seeds[active], **kw)
+            selections[active] = threshold(propagate_exact(guide, seeds[active], **kw),
+                                           params["epsilon"])
         else:
-            soft = propagate(guide, seeds[active], work_height=work_height,
-                             epsilon=params["epsilon"],
-                             progress=lambda f: _progress(progress, "selection", f), **kw)
-        selections[active] = threshold(soft, params["epsilon"])
+            selections[active] = select(guide, seeds[active], engine="fast",
+                                        epsilon=params["epsilon"], work_height=work_height,
+                                        progress=lambda f: _progress(progress, "selection", f),
+                                        **kw)
     _progress(progress, "selection", 1.0)
     return seeds, selections
 

@@ -426,7 +426,7 @@ def _coarse_samples(S0, hc, wc):
 
 
 def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
-         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None):
+         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None, binary=False):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide``.
 
@@ -447,12 +447,20 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     the wide window's samples lie on both sides of it for some layer (any
     blend of values on one side stays on that side). At 4096x2048 on real
     texture that skips most of the pass.
+
+    ``binary=True`` (with ``epsilon``) returns the selections ``S > epsilon``
+    as bool instead, by the same argument applied to the whole upsampling:
+    a pixel whose wide window lies on one side of ``epsilon`` for every
+    layer is on that side whatever the blend, so only the pixels near a
+    selection's boundary are upsampled at all.
     """
     h, w = guide.shape[:2]
     k = S_c.shape[1]
     Sc = S_c.reshape(hc, wc, k).astype(np.float32)
     gc = guide_c.reshape(hc, wc, -1).astype(np.float32)
-    out = np.empty((k, h, w), dtype=np.float32)
+    if binary and epsilon is None:
+        raise ValueError("binary upsampling needs the threshold epsilon")
+    out = np.empty((k, h, w), dtype=bool if binary else np.float32)
     x = (np.arange(w) + 0.5) * wc / w - 0.5
     x0 = np.floor(x).astype(np.int64)
     inv_r = np.float32(1.0 / sigma_r)
@@ -462,7 +470,8 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
         return range(lo, lo + n)
 
     offs = offsets(taps)
-    straddles = None if epsilon is None else _straddles(Sc, epsilon, offsets(wide_taps))
+    straddles, side = (None, None) if epsilon is None else _straddles(Sc, epsilon,
+                                                                        offsets(wide_taps))
     max_d2 = np.float32(-np.log(resemble) * sigma_r)      # best weight < resemble
     # Spatial weights factor into a row part and a column part.
     wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
@@ -475,45 +484,59 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     # Fine rows in bands of equal anchor row: within a band every tap's
     # coarse row is one row, broadcast over the band instead of gathered.
     edges = np.r_[0, np.flatnonzero(np.diff(y0_all)) + 1, h]
+    every = slice(None)
     for r0, r1 in zip(edges[:-1], edges[1:]):
         y = y_all[r0:r1]
         y0 = int(y0_all[r0])
-        fg = guide[r0:r1].astype(np.float32, copy=False)
-        num = np.zeros((r1 - r0, w, k), np.float32)
-        den = np.zeros((r1 - r0, w), np.float32)
-        dmin = np.full((r1 - r0, w), np.inf, np.float32)
+        cols = every
+        if binary:
+            out[:, r0:r1] = side[y0 + 1][xw].T[:, None, :]
+            cols = np.flatnonzero(straddles[y0 + 1][xw])
+            if cols.size == 0:
+                continue
+        fg = guide[r0:r1, cols].astype(np.float32, copy=False)
+        n = fg.shape[1]
+        num = np.zeros((r1 - r0, n, k), np.float32)
+        den = np.zeros((r1 - r0, n), np.float32)
+        dmin = np.full((r1 - r0, n), np.inf, np.float32)
         for dy in offs:
             cy = min(max(y0 + dy, 0), hc - 1)
             wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)[:, None]
             for wxi, g_c, s_c in zip(wx, gcx, scx):
-                diff = fg - g_c[cy]
+                diff = fg - g_c[cy, cols]
                 d2 = np.einsum("rwc,rwc->rw", diff, diff)
                 np.minimum(dmin, d2, out=dmin)
                 d2 *= -inv_r
                 wgt = np.exp(d2, out=d2)
                 wgt *= wy
-                wgt *= wxi
-                num += wgt[..., None] * s_c[cy]
+                wgt *= wxi[cols]
+                num += wgt[..., None] * s_c[cy, cols]
                 den += wgt
         res = num / np.maximum(den, 1e-30)[..., None]
         lost = dmin > max_d2
         if straddles is not None:
             # (where every range weight underflowed, the blend above is no
             # blend at all: those pixels take the second look regardless)
-            lost &= straddles[y0 + 1][xw][None, :] | (den < 1e-30)
+            lost &= straddles[y0 + 1][xw[cols]][None, :] | (den < 1e-30)
         lost = np.nonzero(lost)
         if lost[0].size:
+            xs, x0s = x[cols], x0[cols]
             res[lost] = _jbu_wide(Sc, gc, fg[lost], y[lost[0]], np.full(lost[0].size, y0),
-                                  x[lost[1]], x0[lost[1]], hc, wc, inv_r, offsets(wide_taps),
+                                  xs[lost[1]], x0s[lost[1]], hc, wc, inv_r, offsets(wide_taps),
                                   resemble)
-        out[:, r0:r1] = np.moveaxis(res, 2, 0)
+        if binary:
+            out[:, r0:r1, cols] = np.moveaxis(res > epsilon, 2, 0)
+        else:
+            out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
 
 
 def _straddles(Sc, epsilon, offs):
     """For each upsampling anchor cell (rows -1 .. hc-1, every column):
     whether, for some layer, the wide window's samples lie on both sides
-    of ``epsilon``. Row ``a + 1`` of the result is anchor row ``a``."""
+    of ``epsilon``; and, per layer, whether they lie above it (meaningful
+    where they do not straddle it). Row ``a + 1`` of the results is anchor
+    row ``a``: ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``."""
     hc, wc, _ = Sc.shape
     above = Sc > epsilon
     rows0 = np.arange(-1, hc)
@@ -525,7 +548,7 @@ def _straddles(Sc, epsilon, offs):
             shifted = np.roll(win, -dx, axis=1)           # column b holds column b + dx
             any_above |= shifted
             any_below |= ~shifted
-    return (any_above & any_below).any(axis=2)
+    return (any_above & any_below).any(axis=2), any_above & ~any_below
 
 
 def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
@@ -559,7 +582,8 @@ def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
 
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
-              hold_seeds=True, work_height=None, progress=None, epsilon=None):
+              hold_seeds=True, work_height=None, progress=None, epsilon=None,
+              _binary=False):
     """Fast edit propagation (the default engine); same contract as
     :func:`propagate_exact`.
 
@@ -615,11 +639,14 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
             progress(done / max(iterations, 1))
     if (hc, wc) == (h, w):
         out = S.T.reshape(k, h, w)
+        if _binary:
+            out = out > epsilon
     else:
-        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon)
+        # (_binary: see select(); the upsampling then only works near boundaries)
+        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon, binary=_binary)
         if hold_seeds:
             seeded = S0 != 0
-            out[seeded] = S0[seeded]
+            out[seeded] = (S0[seeded] > epsilon) if _binary else S0[seeded]
     return out[0] if single else out
 
 
@@ -631,14 +658,22 @@ def threshold(soft, epsilon=1e-4):
 def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
            epsilon=1e-4, engine="fast", hold_seeds=True, **kwargs):
     """Propagate and threshold in one call; ``engine`` is one of
-    :data:`ENGINES`. Returns bool selections shaped like ``seeds``."""
+    :data:`ENGINES`. Returns bool selections shaped like ``seeds``, the
+    same as ``threshold(propagate(...), epsilon)``.
+
+    The fast engine skips the upsampling wherever the result's side of
+    ``epsilon`` is already decided by the coarse solution (every sample
+    the upsampling could blend lies on one side), so only the pixels near a
+    selection's boundary are upsampled (tested identical to thresholding
+    the soft result).
+    """
     if engine not in ENGINES:
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
     if engine == "fast":
-        kwargs.setdefault("epsilon", epsilon)
-    fn = propagate if engine == "fast" else propagate_exact
-    soft = fn(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
-              hold_seeds=hold_seeds, **kwargs)
+        return propagate(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
+                         hold_seeds=hold_seeds, epsilon=epsilon, _binary=True, **kwargs)
+    soft = propagate_exact(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s,
+                           iterations=iterations, hold_seeds=hold_seeds, **kwargs)
     return threshold(soft, epsilon)
 
 

@@ -154,21 +154,20 @@ class SelectionSession:
         if layers:
             eps = self.params["epsilon"]
             if (self.hc, self.wc) == (self.h, self.w) and self.preview_shape == (self.h, self.w):
-                soft = self._coarse[:, layers].T.reshape(len(layers), self.h, self.w)
+                sel_ = self._coarse[:, layers].T.reshape(len(layers), self.h, self.w) > eps
             else:
-                soft = sel._jbu(self._coarse[:, layers], self._gc, self._preview_guide,
-                                self.hc, self.wc, self.params["sigma_r"], epsilon=eps)
+                sel_ = sel._jbu(self._coarse[:, layers], self._gc, self._preview_guide,
+                                self.hc, self.wc, self.params["sigma_r"], epsilon=eps,
+                                binary=True)
             seeds = self._seeds[layers][:, self._pr][:, :, self._pc]
-            soft = np.where(seeds != 0, seeds, soft)
-            self._preview[layers] = soft > eps
+            self._preview[layers] = np.where(seeds != 0, seeds > 0, sel_)
         return self._preview.copy()
 
     def full(self) -> np.ndarray:
         """Binary selections of all layers at the probe's resolution, with
         the extraction's engine (:func:`~envydepth_usd.selection.propagate`
         on the current seeds): what ``envydepth extract`` would select."""
-        soft = sel.propagate(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
-                             sigma_s=self.params["sigma_s"],
-                             iterations=int(self.params["iterations"]),
-                             epsilon=self.params["epsilon"])
-        return soft > self.params["epsilon"]
+        return sel.select(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
+                          sigma_s=self.params["sigma_s"],
+                          iterations=int(self.params["iterations"]),
+                          epsilon=self.params["epsilon"])

@@ -350,7 +350,7 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     assert out[guide[..., 0] == 0].max() < 1e-3
 
 
-def test_skipping_the_wide_upsampling_changes_no_selected_pixel(courtyard_exr):
+def test_skipping_upsampling_work_changes_no_selected_pixel(courtyard_exr):
     # With epsilon given, the wide second look is skipped where it cannot
     # change S > epsilon; the binary selections must be identical.
     from envydepth_usd.probe import read_probe
@@ -366,3 +366,6 @@ def test_skipping_the_wide_upsampling_changes_no_selected_pixel(courtyard_exr):
     quick = sel.propagate(g, s, epsilon=1e-4)
     assert (full != quick).any()                    # the skip did skip something
     np.testing.assert_array_equal(full > 1e-4, quick > 1e-4)
+    # select() upsamples only near boundaries; the same selections again
+    np.testing.assert_array_equal(sel.select(g, s), full > 1e-4)
+    np.testing.assert_array_equal(sel.select(g, s, epsilon=0.3), full > 0.3)
