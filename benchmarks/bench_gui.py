@@ -68,10 +68,17 @@ class Heartbeat:
         self.last, self.last_cpu = now, cpu
 
 
+#: Block until an event arrives, as an application's event loop does when idle
+#: (the 5 ms heartbeat guarantees one at least every 5 ms). Spinning on
+#: processEvents instead would keep the UI thread busy and holding the GIL,
+#: competing with the worker in a way no real session does.
+_WAIT = QtCore.QEventLoop.AllEvents | QtCore.QEventLoop.WaitForMoreEvents
+
+
 def wait(app, cond, timeout=60.0):
     t0 = time.perf_counter()
     while not cond():
-        app.processEvents(QtCore.QEventLoop.AllEvents, 5)
+        app.processEvents(_WAIT)
         if time.perf_counter() - t0 > timeout:
             raise TimeoutError("the panel did not update")
 
@@ -106,7 +113,7 @@ def main(argv=None):
         beat.reset()
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < 1.0:
-            app.processEvents(QtCore.QEventLoop.AllEvents, 5)
+            app.processEvents(_WAIT)
         idle.append(beat.max_gap - beat.period)
     print(f"idle heartbeat (nothing running), longest gap beyond 5 ms: "
           f"median {1000 * np.median(idle):.0f} ms, max {1000 * max(idle):.0f} ms; "
