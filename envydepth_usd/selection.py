@@ -51,7 +51,7 @@ import functools
 import numpy as np
 import scipy.sparse as sp
 
-from .latlong import pixel_directions, row_solid_angles, uv_to_direction
+from .latlong import pixel_directions, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape", "work_operator",
@@ -611,7 +611,6 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     _check(guide, S0, sigma_r, sigma_s, iterations)
     k, h, w = S0.shape
     hc, wc = work_shape(h, w, sigma_s, work_height)
-    std = np.sqrt(sigma_s / 2.0)
     if (hc, wc) == (h, w):
         gc = guide.reshape(h * w, -1).astype(np.float64)
         Sc = S0.reshape(k, -1).T.astype(np.float64)
