@@ -70,7 +70,46 @@ class LatestWins:
         return True
 
 
-class PropagationWorker(QtCore.QThread):
+class _LatestPendingThread(QtCore.QThread):
+    """A thread fed one job at a time: :meth:`_put` replaces any job still
+    waiting (the latest wins) and starts the thread; :meth:`_take`, in the
+    thread, waits for the next job and returns None once :meth:`stop` was
+    called."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._cond = threading.Condition()
+        self._pending = None
+        self._stop = False
+
+    def _put(self, job) -> None:
+        with self._cond:
+            self._pending = job
+            self._cond.notify()
+        if not self.isRunning():
+            self._before_start()
+            self.start()
+
+    def _before_start(self) -> None:
+        pass
+
+    def _take(self):
+        with self._cond:
+            while self._pending is None and not self._stop:
+                self._cond.wait()
+            if self._stop:
+                return None
+            job, self._pending = self._pending, None
+            return job
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self.wait()
+
+
+class PropagationWorker(_LatestPendingThread):
     """The propagation thread (see the module docstring).
 
     Signals
@@ -93,9 +132,6 @@ class PropagationWorker(QtCore.QThread):
 
     def __init__(self, parent=None, preview_width: int = 800):
         super().__init__(parent)
-        self._cond = threading.Condition()
-        self._pending = None
-        self._stop = False
         self._engine = None
         self._engine_key = None
         self.preview_width = preview_width
@@ -104,29 +140,18 @@ class PropagationWorker(QtCore.QThread):
         self.before_compute = None
 
     def submit(self, generation: int, request: PreviewRequest) -> None:
-        with self._cond:
-            self._pending = (generation, request)
-            self._cond.notify()
-        if not self.isRunning():
-            if sys.getswitchinterval() > SWITCH_INTERVAL:
-                sys.setswitchinterval(SWITCH_INTERVAL)
-            self.start()
+        self._put((generation, request))
 
-    def stop(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        self.wait()
+    def _before_start(self) -> None:
+        if sys.getswitchinterval() > SWITCH_INTERVAL:
+            sys.setswitchinterval(SWITCH_INTERVAL)
 
     def run(self) -> None:          # noqa: D401 - QThread entry point
         while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait()
-                if self._stop:
-                    return
-                gen, req = self._pending
-                self._pending = None
+            job = self._take()
+            if job is None:
+                return
+            gen, req = job
             try:
                 if self.before_compute is not None:
                     self.before_compute(gen)
@@ -198,7 +223,7 @@ class ExportWorker(QtCore.QThread):
             self.failed.emit(f"internal error: {type(e).__name__}: {e} (please report it)")
 
 
-class LatestJobThread(QtCore.QThread):
+class LatestJobThread(_LatestPendingThread):
     """A thread that runs the latest submitted callable (older pending ones
     are dropped) and emits ``done(generation, result)`` or
     ``failed(generation, message)``. The panel tone maps the probe for the
@@ -208,34 +233,15 @@ class LatestJobThread(QtCore.QThread):
     done = Signal(int, object)
     failed = Signal(int, str)
 
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self._cond = threading.Condition()
-        self._pending = None
-        self._stop = False
-
     def submit(self, generation: int, fn) -> None:
-        with self._cond:
-            self._pending = (generation, fn)
-            self._cond.notify()
-        if not self.isRunning():
-            self.start()
-
-    def stop(self) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify()
-        self.wait()
+        self._put((generation, fn))
 
     def run(self) -> None:
         while True:
-            with self._cond:
-                while self._pending is None and not self._stop:
-                    self._cond.wait()
-                if self._stop:
-                    return
-                gen, fn = self._pending
-                self._pending = None
+            job = self._take()
+            if job is None:
+                return
+            gen, fn = job
             try:
                 result = fn()
             except Exception as e:      # reported by the panel; the thread goes on
