@@ -66,6 +66,7 @@ TRUNCATION = 3.0
 #: Squared range distance, in units of sigma_r, within which a fine pixel
 #: counts as the same mode as its cell's sample (cell_modes).
 MODE_WINDOW = 3.0
+MASS = True
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -115,12 +116,28 @@ def _check(guide, seeds, sigma_r, sigma_s, iterations):
         raise ValueError(f"iterations must be >= 0, got {iterations}")
 
 
-def _iterate(P, S, held, held_vals, iterations):
+def _iterate(P, S, free, pinned, iterations):
+    """``iterations`` passes of ``S <- free * (P @ S) + pinned``.
+
+    ``free`` is the share of each node not held at a seed and ``pinned`` the
+    held share's value: 0 and the seed on a seeded pixel, 1 and 0 on an
+    unseeded one, and the fractions in between on a work-grid cell that a
+    stroke covers in part (see :func:`_coarse_samples`). ``free=None``: no
+    holding.
+    """
     for _ in range(iterations):
         S = P @ S
-        if held is not None:
-            S[held] = held_vals
+        if free is not None:
+            S *= free
+            S += pinned
     return S
+
+
+def _pixel_holding(S0):
+    """``free`` and ``pinned`` of :func:`_iterate` for seeds held pixel by
+    pixel: (N, K) each."""
+    flat = S0.reshape(S0.shape[0], -1).T.astype(np.float64)
+    return (flat == 0).astype(np.float64), flat
 
 
 def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
@@ -171,11 +188,8 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     P = np.exp(logw, out=logw)
     P /= P.sum(axis=1, keepdims=True)
     S = S0.reshape(k, n).T.copy()
-    held, vals = None, None
-    if hold_seeds:
-        held = S0.reshape(k, n).T != 0
-        vals = S[held]
-    S = _iterate(P, S, held, vals, iterations)
+    free, pinned = _pixel_holding(S0) if hold_seeds else (None, None)
+    S = _iterate(P, S, free, pinned, iterations)
     out = S.T.reshape(k, h, w)
     return out[0] if single else out
 
@@ -276,7 +290,7 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
-def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None):
+def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
@@ -289,6 +303,11 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None):
         between a pixel of one and a pixel of the other, each spread
         normally about its sample: ``(sigma_r / D)^(C/2) exp(-||g_a -
         g_b||^2 / D)`` with ``D = sigma_r + 2 (v_a + v_b)``.
+    mass : (hc * wc,) ndarray, optional
+        Number of fine pixels each cell stands for: the paper's filter sums
+        over pixels, so a cell weighs as much as its pixels together (on a
+        grid sub-sampled by a non-integer factor, cells of 2 and 3 rows
+        alternate).
 
     Returns
     -------
@@ -309,6 +328,8 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None):
         v = np.asarray(variance, dtype=np.float64)
         log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, gc.shape[1])
     wgt = np.exp(log_range - dist ** 2 / s_eff)
+    if mass is not None:
+        wgt *= np.asarray(mass, dtype=np.float64)[indices]
     rowsum = np.add.reduceat(wgt, indptr[:-1])
     wgt /= np.repeat(rowsum, counts)
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
@@ -389,27 +410,47 @@ def _subsample_rows_cols(h, w, hc, wc):
     return r, c
 
 
+def cell_pixel_counts(h, w, hc, wc):
+    """Number of fine pixels in each work-grid cell, (hc * wc,) float64."""
+    rows_per = np.bincount(np.arange(h) * hc // h, minlength=hc)
+    cols_per = np.bincount(np.arange(w) * wc // w, minlength=wc)
+    return np.outer(rows_per, cols_per).ravel().astype(np.float64)
+
+
 def _coarse_samples(S0, hc, wc):
     """Point sub-sampling of the probe onto the work grid, with its seeds.
 
     Each coarse cell is represented by one fine pixel: the seeded pixel
-    nearest the cell's centre if the cell holds any seed, else the pixel at
-    its centre. A cell is held, for a layer, at the seed of its
-    representative pixel, so a held value always comes with the colour it
-    was painted on (a cell straddling a stroke's end and a window must not
-    pin the window's colour to +1).
+    nearest the cell's centre if the cell holds any seed (of any layer),
+    else the pixel at its centre, so a held cell's colour is a colour that
+    was painted on.
+
+    A cell stands for all its fine pixels, so for each layer it is held in
+    proportion to the share of them that layer's strokes cover: after every
+    pass its value is ``(1 - f) * filtered + f * seed`` (:func:`_iterate`),
+    the mean over its pixels of what the paper's filter does to them (the
+    seeded ones pinned, the others filtered). Why not hold the whole cell
+    at its representative's seed: a stroke one cell wide then pins two or
+    three rows of cells and its selection reaches too far; and a layer
+    whose stroke shares a cell with another layer's stroke lost its seed
+    there whenever the other layer's pixel was the representative (a small
+    stroke inside another layer's could vanish from the work grid).
 
     Returns
     -------
     rep : (hc * wc,) int
         Flat fine index of each cell's representative pixel.
-    values : (hc * wc, K) float
-    held : (hc * wc, K) bool
+    free, pinned : (hc * wc, K) float64
+        The cell's unseeded share of pixels, and the sum of its seeds over
+        its pixel count, per layer.
     """
     k, h, w = S0.shape
     rs, cs = _subsample_rows_cols(h, w, hc, wc)
     rep = (rs[:, None] * w + cs[None, :]).ravel()
-    seeded = np.nonzero((S0 != 0).any(axis=0).ravel())[0]
+    free = np.ones((hc * wc, k))
+    pinned = np.zeros((hc * wc, k))
+    flat = S0.reshape(k, -1)
+    seeded = np.nonzero((flat != 0).any(axis=0))[0]
     if seeded.size:
         r, c = np.divmod(seeded, w)
         cell = (r * hc // h) * wc + (c * wc // w)
@@ -420,9 +461,13 @@ def _coarse_samples(S0, hc, wc):
         cell_sorted = cell[order]
         first = np.r_[True, cell_sorted[1:] != cell_sorted[:-1]]
         rep[cell_sorted[first]] = seeded[order][first]
-    vals = S0.reshape(k, -1)[:, rep].T.astype(np.float64)
-    held = vals != 0
-    return rep, vals, held
+        count = cell_pixel_counts(h, w, hc, wc)
+        for j in range(k):
+            v = flat[j, seeded].astype(np.float64)
+            on = v != 0
+            free[:, j] -= np.bincount(cell[on], minlength=hc * wc) / count
+            pinned[:, j] = np.bincount(cell, weights=v, minlength=hc * wc) / count
+    return rep, free, pinned
 
 
 def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
@@ -507,6 +552,9 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
                 d2 = np.einsum("rwc,rwc->rw", diff, diff)
                 np.minimum(dmin, d2, out=dmin)
                 d2 *= -inv_r
+                # e^-80 floor: below it float32 goes subnormal, and
+                # arithmetic on subnormals is many times slower
+                np.maximum(d2, np.float32(-80.0), out=d2)
                 wgt = np.exp(d2, out=d2)
                 wgt *= wy
                 wgt *= wxi[cols]
@@ -613,26 +661,26 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     hc, wc = work_shape(h, w, sigma_s, work_height)
     if (hc, wc) == (h, w):
         gc = guide.reshape(h * w, -1).astype(np.float64)
-        Sc = S0.reshape(k, -1).T.astype(np.float64)
-        held = Sc != 0 if hold_seeds else None
+        free, pinned = _pixel_holding(S0)
         variance = None
     else:
-        rep, Sc, held = _coarse_samples(S0, hc, wc)
+        rep, free, pinned = _coarse_samples(S0, hc, wc)
         gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
         modes, variance = cell_modes(guide, gc, hc, wc, sigma_r)
-        if not hold_seeds:
-            held = None
+    # start from the seeds (each cell: the mean over its pixels)
+    S = pinned.copy()
+    if not hold_seeds:
+        free, pinned = None, None
     if variance is None:
         P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     else:
-        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance)
-    vals = Sc[held] if held is not None else None
+        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance,
+                          cell_pixel_counts(h, w, hc, wc) if MASS else None)
     step = max(1, iterations // 20)
     done = 0
-    S = Sc
     while done < iterations:
         m = min(step, iterations - done)
-        S = _iterate(P, S, held, vals, m)
+        S = _iterate(P, S, free, pinned, m)
         done += m
         if progress is not None:
             progress(done / max(iterations, 1))

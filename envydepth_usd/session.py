@@ -117,9 +117,9 @@ class SelectionSession:
         seeds = self._seeds
         if (self.hc, self.wc) == (self.h, self.w):
             rep = np.arange(self.h * self.w)
-            vals = seeds.reshape(self.n_layers, -1).T.astype(np.float64)
+            holding = sel._pixel_holding(seeds)
         else:
-            rep, vals, _ = sel._coarse_samples(seeds, self.hc, self.wc)
+            rep, *holding = sel._coarse_samples(seeds, self.hc, self.wc)
         if self._rep is None or not np.array_equal(rep, self._rep):
             self._rep = rep
             self._gc = self.guide.reshape(self.h * self.w, -1)[rep].astype(np.float64)
@@ -132,17 +132,15 @@ class SelectionSession:
                                         variance)
             # The other layers' previews were made with the previous matrix,
             # which differs in a few cells; they are kept (full() is exact).
-        return vals
+        return holding
 
     def _iterate(self, layers):
-        vals = self._refresh_operator()
+        free, pinned = self._refresh_operator()
         layers = sorted(set(layers) | self._dirty)
         if not layers:
             return []
-        S = vals[:, layers].copy()
-        held = S != 0
-        self._coarse[:, layers] = sel._iterate(self._P, S, held, S[held],
-                                               int(self.params["iterations"]))
+        self._coarse[:, layers] = sel._iterate(self._P, pinned[:, layers].copy(), free[:, layers],
+                                               pinned[:, layers], int(self.params["iterations"]))
         return layers
 
     def update(self) -> np.ndarray:
