@@ -46,7 +46,9 @@ Two engines share this interface:
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -66,7 +68,11 @@ TRUNCATION = 3.0
 #: Squared range distance, in units of sigma_r, within which a fine pixel
 #: counts as the same mode as its cell's sample (cell_modes).
 MODE_WINDOW = 3.0
-MASS = True
+#: Filter weights (row-normalised) below this are dropped (work_operator).
+PRUNE = 1e-9
+#: A cell gets a second node when at least this share of its pixels lies
+#: outside its sample's mode (cell_nodes).
+SECOND_NODE_SHARE = 0.1
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -124,13 +130,51 @@ def _iterate(P, S, free, pinned, iterations):
     unseeded one, and the fractions in between on a work-grid cell that a
     stroke covers in part (see :func:`_coarse_samples`). ``free=None``: no
     holding.
+
+    A large product is split into row blocks run on two threads (scipy's
+    sparse product releases the GIL; each row's arithmetic is unchanged, so
+    the result is identical).
     """
+    blocks = _row_blocks(P)
     for _ in range(iterations):
-        S = P @ S
+        if blocks is None:
+            S = P @ S
+        else:
+            out = np.empty((P.shape[0],) + S.shape[1:], dtype=np.result_type(P.dtype, S.dtype))
+            jobs = [_pool().submit(_block_product, b, lo, hi, S, out) for b, lo, hi in blocks[1:]]
+            _block_product(*blocks[0], S, out)
+            for j in jobs:
+                j.result()
+            S = out
         if free is not None:
             S *= free
             S += pinned
     return S
+
+
+#: Non-zeros from which a pass is split over threads.
+THREADED_NNZ = 400_000
+
+
+def _row_blocks(P):
+    workers = min(2, os.cpu_count() or 1)
+    if workers < 2 or not sp.issparse(P) or P.nnz < THREADED_NNZ:
+        return None
+    blocks = getattr(P, "_envydepth_blocks", None)       # cut once per operator
+    if blocks is None:
+        cut = int(np.searchsorted(P.indptr, P.nnz // 2))
+        blocks = [(P[:cut], 0, cut), (P[cut:], cut, P.shape[0])]
+        P._envydepth_blocks = blocks
+    return blocks
+
+
+def _block_product(block, lo, hi, S, out):
+    out[lo:hi] = block @ S
+
+
+@functools.lru_cache(maxsize=1)
+def _pool():
+    return concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="envydepth-pass")
 
 
 def _pixel_holding(S0):
@@ -290,7 +334,7 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
-def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None):
+def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second=None):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
@@ -308,10 +352,16 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None):
         over pixels, so a cell weighs as much as its pixels together (on a
         grid sub-sampled by a non-integer factor, cells of 2 and 3 rows
         alternate).
+    second : (hc * wc,) int ndarray, optional
+        Node index of each cell's second node, -1 where it has none (see
+        :func:`cell_nodes`); ``gc``, ``variance`` and ``mass`` then have one
+        row per node, cells first. Every node of a cell is linked to every
+        node of each neighbouring cell (and to the other node of its own).
 
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (hc * wc, hc * wc)
+    scipy.sparse.csr_matrix, shape (N, N)
+        N = hc * wc, plus the second nodes.
     """
     std = np.sqrt(sigma_s / 2.0)
     radius = float(TRUNCATION * std)
@@ -319,20 +369,65 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None):
     n = hc * wc
     counts = np.diff(indptr)
     rows = np.repeat(np.arange(n), counts)
-    gdiff = gc[rows] - gc[indices]
+    if second is not None:
+        rows, indices, dist, indptr, n = _expand_pairs(rows, np.asarray(indices),
+                                                       np.asarray(dist), second, len(gc))
+        counts = np.diff(indptr)
+    # per-pair arithmetic in float32 (a million pairs and more; the weights
+    # need no more), the matrix in float64
+    g32 = np.asarray(gc, dtype=np.float32)
+    gdiff = g32[rows]
+    gdiff -= g32[indices]
     s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
     gd2 = np.einsum("ij,ij->i", gdiff, gdiff)
+    del gdiff
     if variance is None:
-        log_range = -gd2 / sigma_r
+        log_range = gd2 * np.float32(-1.0 / sigma_r)
     else:
-        v = np.asarray(variance, dtype=np.float64)
-        log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, gc.shape[1])
-    wgt = np.exp(log_range - dist ** 2 / s_eff)
+        v = np.asarray(variance, dtype=np.float32)
+        log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r,
+                                              gc.shape[1]).astype(np.float32, copy=False)
+    d2 = np.asarray(dist, dtype=np.float32) ** 2
+    d2 *= np.float32(1.0 / s_eff)
+    log_range -= d2
+    wgt = np.exp(log_range).astype(np.float64)
     if mass is not None:
         wgt *= np.asarray(mass, dtype=np.float64)[indices]
     rowsum = np.add.reduceat(wgt, indptr[:-1])
     wgt /= np.repeat(rowsum, counts)
+    # Pairs across strong edges weigh next to nothing; 200 passes through a
+    # weight under PRUNE carry less than 1e-6 of a seed, far below the
+    # threshold's 1e-4, and dropping them saves a sixth to a quarter of every
+    # pass on real probes.
+    keep = wgt >= PRUNE
+    if not keep.all():
+        kept = np.add.reduceat(keep.astype(np.int64), indptr[:-1])
+        rows_k = np.repeat(np.arange(n), counts)[keep]
+        wgt, indices = wgt[keep], np.asarray(indices)[keep]
+        counts = kept
+        indptr = np.r_[0, np.cumsum(kept)]
+        wgt /= np.bincount(rows_k, weights=wgt, minlength=n)[rows_k]
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
+
+
+def _expand_pairs(rows, cols, dist, second, n_nodes):
+    """Cell pairs to node pairs (first node of a cell = the cell), sorted by
+    row as CSR wants: ``rows, cols, dist, indptr, n_nodes``."""
+    ra, cb = second[rows], second[cols]
+    parts = [(rows, cols, dist)]
+    m = ra >= 0
+    parts.append((ra[m], cols[m], dist[m]))
+    m = cb >= 0
+    parts.append((rows[m], cb[m], dist[m]))
+    m = (ra >= 0) & (cb >= 0)
+    parts.append((ra[m], cb[m], dist[m]))
+    r = np.concatenate([x[0] for x in parts])
+    c = np.concatenate([x[1] for x in parts])
+    d = np.concatenate([x[2] for x in parts])
+    order = np.argsort(r, kind="stable")
+    r, c, d = r[order], c[order], d[order]
+    indptr = np.r_[0, np.cumsum(np.bincount(r, minlength=n_nodes))]
+    return r, c, d, indptr, n_nodes
 
 
 def log_expected_range_weight(d2, var_sum, sigma_r, channels):
@@ -340,8 +435,8 @@ def log_expected_range_weight(d2, var_sum, sigma_r, channels):
     ``y ~ N(b, v_b I)`` in ``channels`` dimensions, ``d2 = ||a - b||^2``,
     ``var_sum = v_a + v_b``: ``(C/2) log(sigma_r / D) - d2 / D`` with
     ``D = sigma_r + 2 var_sum`` (a Gaussian convolved with a Gaussian)."""
-    den = sigma_r + 2.0 * np.asarray(var_sum, dtype=np.float64)
-    return 0.5 * channels * np.log(sigma_r / den) - np.asarray(d2, dtype=np.float64) / den
+    den = sigma_r + 2.0 * np.asarray(var_sum)
+    return 0.5 * channels * np.log(sigma_r / den) - np.asarray(d2) / den
 
 
 def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
@@ -401,6 +496,109 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
     sq = cell_sums(np.einsum("rwc,rwc->rw", dm, d)).astype(np.float64) / n
     var = (np.maximum(sq - (mean ** 2).sum(-1), 0.0) / nch).ravel()
     return np.asarray(gc, dtype=np.float64) + mean.reshape(-1, nch), var
+
+
+def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
+    """Up to two nodes per work-grid cell: its sample's mode, and the rest.
+
+    A cell that straddles an edge, or holds a feature smaller than itself
+    (a lamp, a gap between curtains), has pixels that do not resemble its
+    sample. One node per cell drops them from the filter: light cannot leak
+    through them to the far side of a thin edge as it does in the paper's
+    filter, and nothing carries their own selection. Where at least
+    :data:`SECOND_NODE_SHARE` of a cell's pixels lie outside its sample's
+    mode, they become a second node, represented by the one of them nearest
+    their mean (a colour that occurs, not a blend). Each pixel belongs to
+    the nearer of its cell's samples; each node's mode (its pixels within
+    ``MODE_WINDOW * sigma_r`` of its sample) gives its mean and variance as
+    in :func:`cell_modes`, its mass is its share of the cell's pixels, and
+    its held share (:func:`_coarse_samples`) counts the seeded pixels that
+    belong to it. Pixels are strided to at most ``samples_per_cell`` a side
+    per cell, as in :func:`cell_modes`.
+
+    Returns
+    -------
+    second : (hc * wc,) int
+        Node index of each cell's second node (``hc * wc`` onwards), -1 where none.
+    node_rep : (N,) int
+        Flat fine index of each node's sample.
+    modes, variance, mass : (N, C), (N,), (N,) float64
+    free, pinned : (N, K) float64
+        The held share of each node and its value, per layer (see :func:`_iterate`).
+    """
+    h, w, nch = guide.shape
+    k = S0.shape[0]
+    n = hc * wc
+    flat_guide = guide.reshape(-1, nch)
+    sr = max(1, (h // hc) // samples_per_cell)
+    sc = max(1, (w // wc) // samples_per_cell)
+    rows = np.arange(0, h, sr)
+    cols = np.arange(0, w, sc)
+    g = np.asarray(guide, dtype=np.float32)[rows][:, cols].reshape(-1, nch)
+    cell = ((rows * hc // h)[:, None] * wc + (cols * wc // w)[None, :]).ravel()
+    pix = (rows[:, None] * w + cols[None, :]).ravel()
+    samp1 = flat_guide[rep].astype(np.float32)
+    d1 = np.einsum("mc,mc->m", g - samp1[cell], g - samp1[cell])
+    window = np.float32(MODE_WINDOW * sigma_r)
+    outside = d1 > window
+    cnt = np.bincount(cell, minlength=n).astype(np.float64)
+    n_out = np.bincount(cell, weights=outside, minlength=n)
+    has2 = (n_out > 0) & (n_out >= SECOND_NODE_SHARE * cnt)
+    # the second sample: the outside pixel nearest the outside pixels' mean
+    cand = np.flatnonzero(outside & has2[cell])
+    cc = cell[cand]
+    mean_out = np.stack([np.bincount(cc, weights=g[cand, c], minlength=n)
+                         for c in range(nch)], axis=1) / np.maximum(n_out, 1)[:, None]
+    diff = g[cand] - mean_out[cc]
+    order = np.lexsort((np.einsum("mc,mc->m", diff, diff), cc))
+    first = np.r_[True, cc[order][1:] != cc[order][:-1]] if order.size else np.zeros(0, bool)
+    best = cand[order[first]]
+    sec_cells = cell[best]
+    second = np.full(n, -1, dtype=np.int64)
+    second[sec_cells] = n + np.arange(sec_cells.size)
+    N = n + sec_cells.size
+    node_rep = np.r_[rep, pix[best]]
+    samp = flat_guide[node_rep].astype(np.float32)
+
+    def nearer(values, cells):
+        """Node of each pixel: the nearer of its cell's samples."""
+        da = np.einsum("mc,mc->m", values - samp[cells], values - samp[cells])
+        node = cells.copy()
+        two = second[cells] >= 0
+        if two.any():
+            db = np.einsum("mc,mc->m", values[two] - samp[second[cells[two]]],
+                           values[two] - samp[second[cells[two]]])
+            node[np.flatnonzero(two)[db < da[two]]] = second[cells[two]][db < da[two]]
+        return node
+
+    node_of = nearer(g, cell)
+    dd = g - samp[node_of]
+    inmode = np.einsum("mc,mc->m", dd, dd) <= window
+    n_mode = np.maximum(np.bincount(node_of, weights=inmode, minlength=N), 1.0)
+    mean = np.stack([np.bincount(node_of, weights=dd[:, c] * inmode, minlength=N)
+                     for c in range(nch)], axis=1) / n_mode[:, None]
+    sq = np.bincount(node_of, weights=np.einsum("mc,mc->m", dd, dd) * inmode,
+                     minlength=N) / n_mode
+    variance = np.maximum(sq - (mean ** 2).sum(1), 0.0) / nch
+    modes = samp.astype(np.float64) + mean
+    share = np.bincount(node_of, minlength=N) / np.r_[cnt, cnt[sec_cells]]
+    mass = share * np.r_[cell_pixel_counts(h, w, hc, wc), np.zeros(sec_cells.size)]
+    mass[n:] = share[n:] * cell_pixel_counts(h, w, hc, wc)[sec_cells]
+    mass = np.maximum(mass, 1.0)
+    free = np.ones((N, k))
+    pinned = np.zeros((N, k))
+    flat = S0.reshape(k, -1)
+    seeded = np.nonzero((flat != 0).any(axis=0))[0]
+    if seeded.size:
+        r, c = np.divmod(seeded, w)
+        node = nearer(flat_guide[seeded].astype(np.float32), (r * hc // h) * wc + (c * wc // w))
+        for j in range(k):
+            v = flat[j, seeded].astype(np.float64)
+            free[:, j] -= np.bincount(node, weights=v != 0, minlength=N) / mass
+            pinned[:, j] = np.bincount(node, weights=v, minlength=N) / mass
+        np.clip(free, 0.0, 1.0, out=free)
+        np.clip(pinned, -1.0, 1.0, out=pinned)
+    return second, node_rep, modes, variance, mass, free, pinned
 
 
 def _subsample_rows_cols(h, w, hc, wc):
@@ -471,7 +669,7 @@ def _coarse_samples(S0, hc, wc):
 
 
 def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
-         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None, binary=False):
+         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None, binary=False, second=None):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide``.
 
@@ -498,11 +696,27 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     a pixel whose wide window lies on one side of ``epsilon`` for every
     layer is on that side whatever the blend, so only the pixels near a
     selection's boundary are upsampled at all.
+
+    ``second``: ``(index, S2, g2)``, the second nodes of :func:`cell_nodes`
+    (each cell's node index, their selections and samples). A fine pixel
+    then blends both nodes of each of its cells, each by its own range
+    weight, so a pixel takes the selection of the node it resembles.
     """
     h, w = guide.shape[:2]
     k = S_c.shape[1]
-    Sc = S_c.reshape(hc, wc, k).astype(np.float32)
-    gc = guide_c.reshape(hc, wc, -1).astype(np.float32)
+    Sc = S_c[:hc * wc].reshape(hc, wc, k).astype(np.float32)
+    gc = guide_c[:hc * wc].reshape(hc, wc, -1).astype(np.float32)
+    S2 = g2 = m2 = None
+    if second is not None:
+        index, s2, gg2 = second
+        has = index >= 0
+        S2 = Sc.copy().reshape(-1, k)
+        S2[has] = s2[index[has] - hc * wc]
+        S2 = S2.reshape(hc, wc, k)
+        g2 = gc.copy().reshape(-1, gc.shape[2])
+        g2[has] = gg2[index[has] - hc * wc]
+        g2 = g2.reshape(gc.shape)
+        m2 = has.reshape(hc, wc).astype(np.float32)
     if binary and epsilon is None:
         raise ValueError("binary upsampling needs the threshold epsilon")
     out = np.empty((k, h, w), dtype=bool if binary else np.float32)
@@ -515,14 +729,19 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
         return range(lo, lo + n)
 
     offs = offsets(taps)
-    straddles, side = (None, None) if epsilon is None else _straddles(Sc, epsilon,
-                                                                        offsets(wide_taps))
+    straddles, side = (None, None) if epsilon is None else _straddles(
+        Sc, epsilon, offsets(wide_taps), None if S2 is None else S2)
     max_d2 = np.float32(-np.log(resemble) * sigma_r)      # best weight < resemble
     # Spatial weights factor into a row part and a column part.
     wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
     cx = [(x0 + d) % wc for d in offs]
     gcx = [gc[:, c] for c in cx]                            # (hc, w, C) per column tap
     scx = [Sc[:, c] for c in cx]                            # (hc, w, K)
+    if S2 is not None:
+        g2x = [g2[:, c] for c in cx]
+        s2x = [S2[:, c] for c in cx]
+        m2x = [m2[:, c] for c in cx]
+        row_has2 = m2.any(axis=1)
     xw = x0 % wc
     y_all = (np.arange(h) + 0.5) * hc / h - 0.5
     y0_all = np.floor(y_all).astype(np.int64)
@@ -547,19 +766,28 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
         for dy in offs:
             cy = min(max(y0 + dy, 0), hc - 1)
             wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)[:, None]
-            for wxi, g_c, s_c in zip(wx, gcx, scx):
-                diff = fg - g_c[cy, cols]
-                d2 = np.einsum("rwc,rwc->rw", diff, diff)
-                np.minimum(dmin, d2, out=dmin)
-                d2 *= -inv_r
-                # e^-80 floor: below it float32 goes subnormal, and
-                # arithmetic on subnormals is many times slower
-                np.maximum(d2, np.float32(-80.0), out=d2)
-                wgt = np.exp(d2, out=d2)
-                wgt *= wy
-                wgt *= wxi[cols]
-                num += wgt[..., None] * s_c[cy, cols]
-                den += wgt
+            for i, (wxi, g_c, s_c) in enumerate(zip(wx, gcx, scx)):
+                slots = [(g_c, s_c, None)]
+                if S2 is not None and row_has2[cy]:
+                    slots.append((g2x[i], s2x[i], m2x[i]))
+                for g_s, s_s, m_s in slots:
+                    # the second slot only where the tap's cell has a second node
+                    sub = every if m_s is None else np.flatnonzero(m_s[cy, cols])
+                    if m_s is not None and sub.size == 0:
+                        continue
+                    c_s = cols if m_s is None else (sub if cols is every else cols[sub])
+                    diff = fg[:, sub] - g_s[cy, c_s]
+                    d2 = np.einsum("rwc,rwc->rw", diff, diff)
+                    dmin[:, sub] = np.minimum(dmin[:, sub], d2)
+                    d2 *= -inv_r
+                    # e^-80 floor: below it float32 goes subnormal, and
+                    # arithmetic on subnormals is many times slower
+                    np.maximum(d2, np.float32(-80.0), out=d2)
+                    wgt = np.exp(d2, out=d2)
+                    wgt *= wy
+                    wgt *= wxi[c_s]
+                    num[:, sub] += wgt[..., None] * s_s[cy, c_s]
+                    den[:, sub] += wgt
         res = num / np.maximum(den, 1e-30)[..., None]
         lost = dmin > max_d2
         if straddles is not None:
@@ -579,23 +807,27 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     return out
 
 
-def _straddles(Sc, epsilon, offs):
+def _straddles(Sc, epsilon, offs, S2=None):
     """For each upsampling anchor cell (rows -1 .. hc-1, every column):
     whether, for some layer, the wide window's samples lie on both sides
     of ``epsilon``; and, per layer, whether they lie above it (meaningful
     where they do not straddle it). Row ``a + 1`` of the results is anchor
-    row ``a``: ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``."""
+    row ``a``: ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``. ``S2``: the second
+    nodes' selections on the grid (the first node's where a cell has none)."""
     hc, wc, _ = Sc.shape
     above = Sc > epsilon
+    below = ~above if S2 is None else ~(S2 > epsilon) | ~above
+    if S2 is not None:
+        above = above | (S2 > epsilon)
     rows0 = np.arange(-1, hc)
     any_above = np.zeros((hc + 1,) + Sc.shape[1:], bool)
     any_below = np.zeros_like(any_above)
     for dy in offs:
-        win = above[np.clip(rows0 + dy, 0, hc - 1)]
+        r = np.clip(rows0 + dy, 0, hc - 1)
+        win, win_below = above[r], below[r]
         for dx in offs:
-            shifted = np.roll(win, -dx, axis=1)           # column b holds column b + dx
-            any_above |= shifted
-            any_below |= ~shifted
+            any_above |= np.roll(win, -dx, axis=1)        # column b holds column b + dx
+            any_below |= np.roll(win_below, -dx, axis=1)
     return (any_above & any_below).any(axis=2), any_above & ~any_below
 
 
@@ -663,19 +895,20 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         gc = guide.reshape(h * w, -1).astype(np.float64)
         free, pinned = _pixel_holding(S0)
         variance = None
+        second = None
     else:
-        rep, free, pinned = _coarse_samples(S0, hc, wc)
-        gc = guide.reshape(h * w, -1)[rep].astype(np.float64)
-        modes, variance = cell_modes(guide, gc, hc, wc, sigma_r)
-    # start from the seeds (each cell: the mean over its pixels)
+        rep, _, _ = _coarse_samples(S0, hc, wc)
+        second, node_rep, modes, variance, mass, free, pinned = cell_nodes(
+            guide, S0, rep, hc, wc, sigma_r)
+        gc = guide.reshape(h * w, -1)[node_rep].astype(np.float64)
+    # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
     if not hold_seeds:
         free, pinned = None, None
     if variance is None:
         P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     else:
-        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance,
-                          cell_pixel_counts(h, w, hc, wc) if MASS else None)
+        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, second)
     step = max(1, iterations // 20)
     done = 0
     while done < iterations:
@@ -690,7 +923,9 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
             out = out > epsilon
     else:
         # (_binary: see select(); the upsampling then only works near boundaries)
-        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon, binary=_binary)
+        n = hc * wc
+        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon, binary=_binary,
+                   second=(second, S[n:], gc[n:]) if len(S) > n else None)
         if hold_seeds:
             seeded = S0 != 0
             out[seeded] = (S0[seeded] > epsilon) if _binary else S0[seeded]

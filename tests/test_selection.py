@@ -418,3 +418,35 @@ def test_skipping_upsampling_work_changes_no_selected_pixel(courtyard_exr):
     # select() upsamples only near boundaries; the same selections again
     np.testing.assert_array_equal(sel.select(g, s), full > 1e-4)
     np.testing.assert_array_equal(sel.select(g, s, epsilon=0.3), full > 0.3)
+
+
+def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
+    # A one-pixel bright line through 4x4-pixel cells: a quarter of each of
+    # those cells lies outside its sample's mode, so exactly those cells get
+    # a second node, sampled on the line, weighing its four pixels.
+    h, w, hc, wc = 64, 128, 16, 32
+    rad = np.full((h, w, 3), 0.2, np.float32)
+    rad[30] = 5.0
+    g = sel.range_guide(rad)
+    seeds = np.zeros((1, h, w), np.float32)
+    seeds[0, 30, 8:16] = 1                       # on the line, two whole cells
+    seeds[0, 10, 10:14] = -1                     # on the background
+    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
+    second, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+        g, seeds, rep, hc, wc, 0.05)
+    cells = np.flatnonzero(second >= 0)
+    assert set(cells // wc) == {30 // 4} and cells.size == wc
+    n = hc * wc
+    on_line = node_rep // w == 30
+    assert (on_line[cells] ^ on_line[second[cells]]).all()   # one node of each on the line
+    line_node = np.where(on_line[cells], cells, second[cells])
+    rest_node = np.where(on_line[cells], second[cells], cells)
+    np.testing.assert_allclose(mass[line_node], 4.0)
+    np.testing.assert_allclose(mass[rest_node], 12.0)
+    np.testing.assert_allclose(mass.sum(), h * w)
+    # the include stroke on the line pins the line's nodes only (a quarter
+    # of a cell per stroke pixel row: all four pixels of the line node)
+    hit = pinned[:, 0] > 0
+    assert hit.any() and on_line[hit].all()
+    np.testing.assert_allclose(pinned[hit, 0], 1.0)
+    assert (pinned[:, 0] < 0).any() and not on_line[pinned[:, 0] < 0].any()
