@@ -12,7 +12,9 @@ Cases (each printed as median and spread of ``--runs`` runs):
 5. peak extra memory of case 4 (tracemalloc: numpy allocations included).
 
 Probes: the synthetic box room (envydepth_usd.synthetic) and Debian
-blender-data's CC0 courtyard and interior, resampled to each size. The
+blender-data's CC0 courtyard (the sample's annotation plus three front-defined
+bands) and interior (its own annotation, benchmarks/annotations/interior.json),
+resampled to each size. The
 baseline is the paper's straightforward filter (propagate_exact: the same
 kernel, 200 passes, vectorised numpy). Its N x N kernel makes it infeasible
 beyond a few thousand pixels, so it is run in this process at 128x64 (the largest
@@ -61,24 +63,27 @@ def probes():
                           "strokes": [{"mode": "include", "radius_deg": 2.0, "points": [[0.5, 0.47]]}]})
     out = [("room (synthetic)", rad, parse_annotations(doc).layers)]
     from envydepth_usd.probe import read_probe
-    cy = ROOT / "sample_stages" / "courtyard" / "courtyard.json"
+    own = {"courtyard": ROOT / "sample_stages" / "courtyard" / "courtyard.json",
+           "interior": ROOT / "benchmarks" / "annotations" / "interior.json"}
     for name in ("courtyard", "interior"):
         p = WORLDS / f"{name}.exr"
         if not p.is_file():
             print(f"({name}: skipped, apt-get install blender-data)")
             continue
-        # The courtyard sample's four layers plus three bands (a short include
-        # stroke and a far exclude line each). The interior reuses the same
-        # strokes: for it they are arbitrary strokes, not a meaningful annotation.
-        layers = list(load_annotations(cy).layers)
-        extra = parse_annotations({"format": "envydepth-annotations", "version": 1, "probe": "x",
-                                   "layers": [{"name": f"band{i}", "primitive": {"type": "distant"},
-                                               "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                                            "points": [[0.1 + 0.3 * i, 0.55], [0.2 + 0.3 * i, 0.55]]},
-                                                           {"mode": "exclude", "radius_deg": 2.0,
-                                                            "points": [[0.05, 0.3], [0.95, 0.3]]}]}
-                                              for i in range(3)]}).layers
-        out.append((f"{name} (real, CC0)", np.asarray(read_probe(p).radiance), tuple(layers) + tuple(extra)))
+        layers = list(load_annotations(own[name]).layers)
+        if name == "courtyard":
+            # The sample's four layers plus three bands whose extent no image
+            # edge bounds (a short include stroke and an exclude line each):
+            # fronts, the hardest case for any approximation of the filter.
+            layers += parse_annotations({
+                "format": "envydepth-annotations", "version": 1, "probe": "x",
+                "layers": [{"name": f"band{i}", "primitive": {"type": "distant"},
+                            "strokes": [{"mode": "include", "radius_deg": 2.0,
+                                         "points": [[0.1 + 0.3 * i, 0.55], [0.2 + 0.3 * i, 0.55]]},
+                                        {"mode": "exclude", "radius_deg": 2.0,
+                                         "points": [[0.05, 0.3], [0.95, 0.3]]}]}
+                           for i in range(3)]}).layers
+        out.append((f"{name} (real, CC0)", np.asarray(read_probe(p).radiance), tuple(layers)))
     return out
 
 

@@ -1,0 +1,129 @@
+"""Agreement of the fast engine with the paper's filter itself, untruncated,
+at 256x128, where the fast engine sub-samples (2.67x, onto its 48x96 grid).
+
+    .venv/bin/python benchmarks/agreement_exact.py [--height 128]
+
+``selection.propagate_exact`` holds its N x N kernel in float64 and stops at
+8192 pixels (128x64), a size the fast engine iterates at its own resolution.
+This script runs the same filter (eq. 7-8, full kernel, 200 passes, seeds
+held) with the kernel in float32, built in blocks of rows: 4.3 GB at 256x128,
+about 3-4 minutes a probe on 2 cores. A measurement, not a test; the float32
+filter agrees with ``propagate_exact`` to 1.3e-5 on a 32x64 check (printed).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_selection import probes, resample  # noqa: E402
+from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.latlong import pixel_directions  # noqa: E402
+from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
+
+
+def exact_float32(guide, seeds, sigma_r=0.05, sigma_s=0.02, iterations=200, block=256):
+    """The paper's filter with the full kernel, float32, blockwise."""
+    h, w = guide.shape[:2]
+    n = h * w
+    g = guide.reshape(n, -1).astype(np.float64)
+    d = pixel_directions(h, w).reshape(n, 3).astype(np.float64)
+    gg = (g * g).sum(1)
+    P = np.empty((n, n), np.float32)
+    # reused buffers: fresh multi-GB temporaries page-fault slowly here
+    A = np.empty((block, n))
+    B = np.empty((block, n))
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        x, y = A[:b - a], B[:b - a]
+        np.matmul(d[a:b], d.T, out=x)                     # cos of the angle
+        x *= -2.0; x += 2.0; np.maximum(x, 0.0, out=x)
+        np.sqrt(x, out=x); x *= 0.5; np.minimum(x, 1.0, out=x)
+        np.arcsin(x, out=x); x *= 2.0                     # great-circle distance (chord form)
+        np.square(x, out=x); x *= -1.0 / sigma_s
+        np.matmul(g[a:b], g.T, out=y); y *= -2.0
+        y += gg[a:b, None]; y += gg[None, :]
+        np.maximum(y, 0.0, out=y); y *= -1.0 / sigma_r
+        x += y
+        np.exp(x, out=x)
+        x /= x.sum(axis=1, keepdims=True)
+        x[x < 1e-30] = 0.0          # float32 subnormals would make every pass ~100x slower
+        P[a:b] = x
+    k = seeds.shape[0]
+    S = np.ascontiguousarray(seeds.reshape(k, n).T, dtype=np.float32)
+    held = S != 0
+    vals = S[held]
+    for _ in range(iterations):
+        S = P @ S
+        S[held] = vals
+    return S.T.reshape(k, h, w)
+
+
+def check():
+    rng = np.random.default_rng(0)
+    g = (rng.normal(size=(32, 64, 3)) * 0.1).astype(np.float32)
+    s = np.zeros((2, 32, 64), np.float32)
+    s[0, 10, 10] = 1; s[0, 20, 40] = -1; s[1, 5, :] = 1; s[1, 25, :] = -1
+    a, b = exact_float32(g, s), sel.propagate_exact(g, s)
+    print(f"float32 filter vs propagate_exact at 64x32: max |diff| {abs(a - b).max():.1e}, "
+          f"binary pixels that differ: {int(((a > 1e-4) != (b > 1e-4)).sum())}")
+
+
+def stages(guide, seeds, soft_ref, epsilon=1e-4):
+    """Which stage of the fast engine loses agreement: the work-grid solve
+    (its ``S > epsilon`` at each cell's representative pixel against the exact
+    filter's there) and the upsampling (the exact filter's values at the
+    representative pixels, upsampled, against the exact filter everywhere)."""
+    g = guide.astype(np.float32)
+    s0 = seeds.astype(np.float32)
+    k, h, w = s0.shape
+    hc, wc = sel.work_shape(h, w, 0.02)
+    rep, free, pinned = sel._coarse_samples(s0, hc, wc)
+    gc = g.reshape(h * w, -1)[rep].astype(np.float64)
+    modes, variance = sel.cell_modes(g, gc, hc, wc, 0.05)
+    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, sel.cell_pixel_counts(h, w, hc, wc))
+    coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
+    at_rep = soft_ref.reshape(k, -1).T[rep]
+    up = sel._jbu(at_rep, gc, g, hc, wc, 0.05, epsilon=epsilon, binary=True)
+    full = soft_ref > epsilon
+
+    def iou(a, b):
+        return (a & b).sum() / max((a | b).sum(), 1)
+    return ([iou(at_rep[:, j] > epsilon, coarse[:, j]) for j in range(k)],
+            [iou(full[j], up[j]) for j in range(k)])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--height", type=int, default=128)
+    h = ap.parse_args(argv).height
+    check()
+    for name, full, layers in probes():
+        small = resample(full, h)
+        g = sel.range_guide(small)
+        seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
+        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        t0 = time.perf_counter()
+        soft = exact_float32(g, seeds[active])
+        ref = soft > 1e-4
+        t_ref = time.perf_counter() - t0
+        fast = sel.select(g, seeds[active])
+        ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
+        names = [layers[k].name for k in active]
+        print(f"{name} at {2 * h}x{h} (exact filter {t_ref:.0f} s): " +
+              ", ".join(f"{n} {x:.3f} ({int(f.sum()) - int(r.sum()):+d} of {int(r.sum())} px)"
+                        for n, x, r, f in zip(names, ious, ref, fast)) +
+              f"; min {min(ious):.3f}", flush=True)
+        solve, upsample = stages(g, seeds[active], soft)
+        print("   work-grid solve alone:  " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, solve)))
+        print("   upsampling alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
