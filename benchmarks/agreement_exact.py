@@ -76,25 +76,28 @@ def check():
 
 def stages(guide, seeds, soft_ref, epsilon=1e-4):
     """Which stage of the fast engine loses agreement: the work-grid solve
-    (its ``S > epsilon`` at each cell's representative pixel against the exact
-    filter's there) and the upsampling (the exact filter's values at the
-    representative pixels, upsampled, against the exact filter everywhere)."""
+    (its ``S > epsilon`` at each node's sample against the exact filter's
+    there) and the upsampling (the exact filter's values at the node
+    samples, upsampled, against the exact filter everywhere). The same
+    steps as ``selection.propagate``."""
     g = guide.astype(np.float32)
     s0 = seeds.astype(np.float32)
     k, h, w = s0.shape
     hc, wc = sel.work_shape(h, w, 0.02)
-    rep, free, pinned = sel._coarse_samples(s0, hc, wc)
-    gc = g.reshape(h * w, -1)[rep].astype(np.float64)
-    modes, variance = sel.cell_modes(g, gc, hc, wc, 0.05)
-    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, sel.cell_pixel_counts(h, w, hc, wc))
+    n = hc * wc
+    rep, _, _ = sel._coarse_samples(s0, hc, wc)
+    second, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(g, s0, rep, hc, wc, 0.05)
+    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, second)
     coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
-    at_rep = soft_ref.reshape(k, -1).T[rep]
-    up = sel._jbu(at_rep, gc, g, hc, wc, 0.05, epsilon=epsilon, binary=True)
+    at_nodes = soft_ref.reshape(k, -1).T[node_rep]
+    gc = g.reshape(h * w, -1)[node_rep].astype(np.float64)
+    up = sel._jbu(at_nodes, gc, g, hc, wc, 0.05, epsilon=epsilon, binary=True,
+                  second=(second, at_nodes[n:], gc[n:]))
     full = soft_ref > epsilon
 
     def iou(a, b):
         return (a & b).sum() / max((a | b).sum(), 1)
-    return ([iou(at_rep[:, j] > epsilon, coarse[:, j]) for j in range(k)],
+    return ([iou(at_nodes[:, j] > epsilon, coarse[:, j]) for j in range(k)],
             [iou(full[j], up[j]) for j in range(k)])
 
 

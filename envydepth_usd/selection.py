@@ -35,11 +35,13 @@ Two engines share this interface:
     the filter as written, with the full N x N kernel; only for small maps
     (it is the reference the tests compare with).
 ``propagate`` (the default, "fast")
-    the same filter on a sub-sampled grid whose pitch is half the spatial
+    the same filter on a sub-sampled grid whose pitch is two thirds of the spatial
     standard deviation (point sub-sampling, as in Banterle et al. 2012's
     subsampled bilateral filter, so no blended "bridge" pixels appear across
-    edges), with the kernel truncated at three standard deviations and
-    stored as one sparse matrix shared by every layer; then joint bilateral
+    edges), with a second node in each cell whose pixels do not all
+    resemble its sample (:func:`cell_nodes`), each cell held per layer in
+    proportion to its seeded pixels, the kernel truncated at three standard
+    deviations and stored as one sparse matrix shared by every layer; then joint bilateral
     upsampling (Kopf et al. 2007) back to the probe's resolution, guided by
     the full-resolution range encoding, and the full-resolution seeds held.
 """
@@ -57,7 +59,7 @@ from .latlong import pixel_directions, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape", "work_operator",
-           "cell_modes"]
+           "cell_modes", "cell_nodes", "cell_pixel_counts"]
 
 ENGINES = ("fast", "exact")
 
