@@ -21,10 +21,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_selection import probes, resample  # noqa: E402
+from bench_selection import agreement_case, probes  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
 from envydepth_usd.latlong import pixel_directions  # noqa: E402
-from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 
 
 def exact_float32(guide, seeds, sigma_r=0.05, sigma_s=0.02, iterations=200, block=256):
@@ -107,22 +106,18 @@ def main(argv=None):
     h = ap.parse_args(argv).height
     check()
     for name, full, layers in probes():
-        small = resample(full, h)
-        g = sel.range_guide(small)
-        seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
-        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        g, seeds, names = agreement_case(full, layers, h)
         t0 = time.perf_counter()
-        soft = exact_float32(g, seeds[active])
+        soft = exact_float32(g, seeds)
         ref = soft > 1e-4
         t_ref = time.perf_counter() - t0
-        fast = sel.select(g, seeds[active])
+        fast = sel.select(g, seeds)
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
-        names = [layers[k].name for k in active]
         print(f"{name} at {2 * h}x{h} (exact filter {t_ref:.0f} s): " +
               ", ".join(f"{n} {x:.3f} ({int(f.sum()) - int(r.sum()):+d} of {int(r.sum())} px)"
                         for n, x, r, f in zip(names, ious, ref, fast)) +
               f"; min {min(ious):.3f}", flush=True)
-        solve, upsample = stages(g, seeds[active], soft)
+        solve, upsample = stages(g, seeds, soft)
         print("   work-grid solve alone:  " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, solve)))
         print("   upsampling alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
               flush=True)

@@ -21,9 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_selection import probes, resample  # noqa: E402
+from bench_selection import agreement_case, probes  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
-from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 
 
 def main(argv=None):
@@ -31,16 +30,12 @@ def main(argv=None):
     ap.add_argument("--height", type=int, default=192)
     h = ap.parse_args(argv).height
     for name, full, layers in probes():
-        small = resample(full, h)
-        g = sel.range_guide(small)
-        seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
-        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        g, seeds, names = agreement_case(full, layers, h)
         t0 = time.perf_counter()
-        ref = sel.threshold(sel.propagate(g, seeds[active], work_height=h))
+        ref = sel.threshold(sel.propagate(g, seeds, work_height=h))
         t_ref = time.perf_counter() - t0
-        fast = sel.select(g, seeds[active])
+        fast = sel.select(g, seeds)
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
-        names = [layers[k].name for k in active]
         print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s): " +
               ", ".join(f"{n} {x:.3f}" for n, x in zip(names, ious)), flush=True)
 

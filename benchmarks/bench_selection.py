@@ -87,6 +87,15 @@ def probes():
     return out
 
 
+def agreement_case(full, layers, h):
+    """The probe at ``2h x h``: its range encoding, the seeds of its first six
+    layers that have an include stroke, and those layers' names."""
+    g = sel.range_guide(resample(full, h))
+    seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
+    active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+    return g, seeds[active], [layers[k].name for k in active]
+
+
 def clear_caches():
     sel._neighbourhood.cache_clear()
     sel._calibrated_sigma_s.cache_clear()
@@ -116,24 +125,21 @@ def main(argv=None):
         print(f"== {name}")
         # baseline and agreement at 128x64 (the largest the exact filter takes; the fast
         # engine sub-samples it to its 48x96 work grid)
-        small = resample(full, 64)
-        g = sel.range_guide(small)
-        seeds = np.stack([rasterize_strokes(l.strokes, 64, 128) for l in layers[:6]])
-        active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
+        g, seeds, _ = agreement_case(full, layers, 64)
         t0 = time.perf_counter()
-        ex = sel.threshold(sel.propagate_exact(g, seeds[active]))
+        ex = sel.threshold(sel.propagate_exact(g, seeds))
         t_base = time.perf_counter() - t0
         fast_t = []
         for _ in range(runs):
             clear_caches()
             t0 = time.perf_counter()
-            fa = sel.select(g, seeds[active])
+            fa = sel.select(g, seeds)
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
-        print(f"  baseline (paper's filter) at 128x64, {len(active)} layers: {t_base:.2f} s; fast engine "
+        print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; fast engine "
               f"{statistics.median(fast_t) * 1e3:.1f} ms -> {t_base / statistics.median(fast_t):,.0f}x; "
               f"IoU vs baseline: min {min(ious):.3f} ({', '.join(f'{x:.3f}' for x in ious)})")
-        per_pair = t_base / (len(active) * (64 * 128) ** 2)
+        per_pair = t_base / (len(seeds) * (64 * 128) ** 2)
 
         r1600 = resample(full, 800)
         one = [layers[2] if len(layers) > 2 and layers[2].strokes else layers[0]]
