@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .reconstruction import VPLSet
+from .vpl import receivers
 
 __all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
            "allocate_budget", "light_irradiance", "fibonacci_directions",
@@ -331,10 +332,7 @@ def light_irradiance(lights: LightSet, points, normals, *, lobe: str = "cosine",
     -------
     (M, 3) ndarray
     """
-    x = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    nx = np.atleast_2d(np.asarray(normals, dtype=np.float64))
-    x, nx = np.broadcast_arrays(x, nx)
-    out = np.zeros((x.shape[0], 3))
+    x, nx, out = receivers(points, normals)
     for s in range(0, len(lights), chunk):
         y = lights.positions[s:s + chunk]
         a = lights.axes[s:s + chunk]

@@ -584,9 +584,8 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
     variance = np.maximum(sq - (mean ** 2).sum(1), 0.0) / nch
     modes = samp.astype(np.float64) + mean
     share = np.bincount(node_of, minlength=N) / np.r_[cnt, cnt[sec_cells]]
-    mass = share * np.r_[cell_pixel_counts(h, w, hc, wc), np.zeros(sec_cells.size)]
-    mass[n:] = share[n:] * cell_pixel_counts(h, w, hc, wc)[sec_cells]
-    mass = np.maximum(mass, 1.0)
+    counts = cell_pixel_counts(h, w, hc, wc)
+    mass = np.maximum(share * np.r_[counts, counts[sec_cells]], 1.0)
     free = np.ones((N, k))
     pinned = np.zeros((N, k))
     flat = S0.reshape(k, -1)
@@ -617,6 +616,26 @@ def cell_pixel_counts(h, w, hc, wc):
     return np.outer(rows_per, cols_per).ravel().astype(np.float64)
 
 
+def _representatives(S0, hc, wc):
+    """Each work-grid cell's representative pixel (see :func:`_coarse_samples`),
+    with the flat indices of the seeded pixels (of any layer) and their cells."""
+    k, h, w = S0.shape
+    rs, cs = _subsample_rows_cols(h, w, hc, wc)
+    rep = (rs[:, None] * w + cs[None, :]).ravel()
+    seeded = np.nonzero((S0.reshape(k, -1) != 0).any(axis=0))[0]
+    r, c = np.divmod(seeded, w)
+    cell = (r * hc // h) * wc + (c * wc // w)
+    if seeded.size:
+        cr = (np.arange(hc) + 0.5) * h / hc
+        cc = (np.arange(wc) + 0.5) * w / wc
+        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
+        order = np.lexsort((dist, cell))
+        cell_sorted = cell[order]
+        first = np.r_[True, cell_sorted[1:] != cell_sorted[:-1]]
+        rep[cell_sorted[first]] = seeded[order][first]
+    return rep, seeded, cell
+
+
 def _coarse_samples(S0, hc, wc):
     """Point sub-sampling of the probe onto the work grid, with its seeds.
 
@@ -645,22 +664,11 @@ def _coarse_samples(S0, hc, wc):
         its pixel count, per layer.
     """
     k, h, w = S0.shape
-    rs, cs = _subsample_rows_cols(h, w, hc, wc)
-    rep = (rs[:, None] * w + cs[None, :]).ravel()
+    rep, seeded, cell = _representatives(S0, hc, wc)
     free = np.ones((hc * wc, k))
     pinned = np.zeros((hc * wc, k))
-    flat = S0.reshape(k, -1)
-    seeded = np.nonzero((flat != 0).any(axis=0))[0]
     if seeded.size:
-        r, c = np.divmod(seeded, w)
-        cell = (r * hc // h) * wc + (c * wc // w)
-        cr = (np.arange(hc) + 0.5) * h / hc
-        cc = (np.arange(wc) + 0.5) * w / wc
-        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
-        order = np.lexsort((dist, cell))
-        cell_sorted = cell[order]
-        first = np.r_[True, cell_sorted[1:] != cell_sorted[:-1]]
-        rep[cell_sorted[first]] = seeded[order][first]
+        flat = S0.reshape(k, -1)
         count = cell_pixel_counts(h, w, hc, wc)
         for j in range(k):
             v = flat[j, seeded].astype(np.float64)
@@ -899,7 +907,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         variance = None
         second = None
     else:
-        rep, _, _ = _coarse_samples(S0, hc, wc)
+        rep = _representatives(S0, hc, wc)[0]
         second, node_rep, modes, variance, mass, free, pinned = cell_nodes(
             guide, S0, rep, hc, wc, sigma_r)
         gc = guide.reshape(h * w, -1)[node_rep].astype(np.float64)

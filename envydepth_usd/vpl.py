@@ -40,7 +40,7 @@ import numpy as np
 
 from .reconstruction import VPLSet
 
-__all__ = ["make_vpls", "vpl_irradiance", "envmap_irradiance"]
+__all__ = ["make_vpls", "vpl_irradiance", "envmap_irradiance", "receivers"]
 
 
 def make_vpls(directions, t, normals, radiance, solid_angle, pixels) -> VPLSet:
@@ -73,6 +73,15 @@ def make_vpls(directions, t, normals, radiance, solid_angle, pixels) -> VPLSet:
                   pixels=np.asarray(pixels, dtype=np.int64).reshape(-1, 2))
 
 
+def receivers(points, normals):
+    """Receiver positions and normals as matching (M, 3) float64 arrays, and
+    a zeroed (M, 3) irradiance to accumulate into."""
+    x = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    nx = np.atleast_2d(np.asarray(normals, dtype=np.float64))
+    x, nx = np.broadcast_arrays(x, nx)
+    return x, nx, np.zeros((x.shape[0], 3))
+
+
 def vpl_irradiance(vpls: VPLSet, points, normals, chunk: int = 2048) -> np.ndarray:
     """Irradiance from a VPL set at receivers (no occlusion).
 
@@ -85,10 +94,7 @@ def vpl_irradiance(vpls: VPLSet, points, normals, chunk: int = 2048) -> np.ndarr
     -------
     (M, 3) ndarray
     """
-    x = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    nx = np.atleast_2d(np.asarray(normals, dtype=np.float64))
-    x, nx = np.broadcast_arrays(x, nx)
-    out = np.zeros((x.shape[0], 3))
+    x, nx, out = receivers(points, normals)
     if len(vpls) == 0:
         return out
     y = vpls.positions
