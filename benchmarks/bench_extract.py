@@ -4,7 +4,9 @@
 
 Probes: the synthetic box room (6 layers: window, lamp, floor, ceiling, walls,
 and a distant catch-all) and Debian blender-data's CC0 courtyard (4 layers),
-resampled to each size. Stages: strokes + selection (fast engine), primitives
+resampled to each size; and a fully local 1024x512 case (every pixel a VPL on
+a floor or a ceiling, 524,288 VPLs, built without the pipeline) for the USD
+write alone. Stages: strokes + selection (fast engine), primitives
 and VPLs, residual, USD write (.usdc). The baseline printed beside the fast
 selection is the paper's straightforward filter (same kernel and iteration
 count, vectorised numpy, full resolution) timed on a 64x32 probe, where it
@@ -76,6 +78,44 @@ def time_case(name, probe, ann, runs):
     return stages, rec.vpl_count()
 
 
+def fully_local_case(h=512, w=1024):
+    """A reconstruction whose every pixel is a VPL: the top half on a
+    ceiling, the bottom half on a floor (the stage write's worst case)."""
+    from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
+    from envydepth_usd.reconstruction import LayerResult, Reconstruction
+    from envydepth_usd.vpl import make_vpls
+    rng = np.random.default_rng(0)
+    radiance = rng.uniform(0.1, 2.0, size=(h, w, 3)).astype(np.float32)
+    ann = parse_annotations({
+        "format": "envydepth-annotations", "version": 1, "probe": "p.exr",
+        "layers": [{"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 2.0}},
+                   {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5}}]})
+    dirs, omega = pixel_directions(h, w), pixel_solid_angles(h, w)
+    top = np.zeros((h, w), bool)
+    top[: h // 2] = True
+    layers = []
+    for lay, mask, height in ((ann.layers[0], top, 2.0), (ann.layers[1], ~top, -1.5)):
+        r, c = np.nonzero(mask)
+        d = dirs[r, c]
+        n = np.broadcast_to((0.0, -np.sign(height), 0.0), d.shape).copy()
+        vpls = make_vpls(d, height / d[:, 1], n, radiance[r, c].astype(np.float64),
+                         omega[r, c], np.stack([r, c], axis=1))
+        layers.append(LayerResult(layer=lay, selection=mask, local=mask, vpls=vpls))
+    return Reconstruction(annotations=ann, radiance=radiance, residual=np.zeros_like(radiance),
+                          owner=np.where(top, 0, 1), layers=layers)
+
+
+def time_fully_local(runs):
+    rec = fully_local_case()
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            usd.write_stage(rec, Path(tmp) / "big.usdc")
+            times.append(time.perf_counter() - t0)
+    return times, rec.vpl_count()
+
+
 def baseline_exact_per_iteration():
     """Seconds per pass of the paper's filter with the full kernel, per N^2."""
     rad, _, _ = synthetic.box_room().render(32, 64)
@@ -91,6 +131,9 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 2048])
     args = ap.parse_args(argv)
+    times, nvpl = time_fully_local(args.runs)
+    print(f"1024x512 fully local ({nvpl:,} VPLs), USD write alone: "
+          f"{statistics.median(times):.3f} s (spread {max(times) - min(times):.3f} s)\n")
     per_n2 = baseline_exact_per_iteration()
     print(f"baseline (paper's filter, full kernel, 200 passes): {per_n2 * 1e9:.3f} s per 10^9 pixel pairs")
     for width in args.sizes:
