@@ -1,7 +1,7 @@
 """Agreement of the fast engine with the paper's filter itself, untruncated,
 at 256x128, where the fast engine sub-samples (2.67x, onto its 48x96 grid).
 
-    .venv/bin/python benchmarks/agreement_exact.py [--height 128]
+    .venv/bin/python benchmarks/agreement_exact.py [--height 128] [--cache DIR]
 
 ``selection.propagate_exact`` holds its N x N kernel in float64 and stops at
 8192 pixels (128x64), a size the fast engine iterates at its own resolution.
@@ -9,6 +9,8 @@ This script runs the same filter (eq. 7-8, full kernel, 200 passes, seeds
 held) with the kernel in float32, built in blocks of rows: 4.3 GB at 256x128,
 about 3-4 minutes a probe on 2 cores. A measurement, not a test; the float32
 filter agrees with ``propagate_exact`` to 1.3e-5 on a 32x64 check (printed).
+``--cache DIR`` keeps each probe's exact result there (``exact<H>_<probe>.npz``,
+with the inputs it was computed from) and reuses it while the inputs match.
 """
 
 import argparse
@@ -76,22 +78,23 @@ def check():
 def stages(guide, seeds, soft_ref, epsilon=1e-4):
     """Which stage of the fast engine loses agreement: the work-grid solve
     (its ``S > epsilon`` at each node's sample against the exact filter's
-    there) and the upsampling (the exact filter's values at the node
-    samples, upsampled, against the exact filter everywhere). The same
-    steps as ``selection.propagate``."""
+    there) and the final pass (taken at every pixel from the exact filter's
+    values at the node samples, against the exact filter everywhere). The
+    same steps as ``selection.propagate``."""
     g = guide.astype(np.float32)
     s0 = seeds.astype(np.float32)
     k, h, w = s0.shape
     hc, wc = sel.work_shape(h, w, 0.02)
-    n = hc * wc
-    rep, _, _ = sel._coarse_samples(s0, hc, wc)
+    rep = sel._representatives(s0, hc, wc)[0]
     second, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(g, s0, rep, hc, wc, 0.05)
     P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, second)
     coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
     at_nodes = soft_ref.reshape(k, -1).T[node_rep]
-    gc = g.reshape(h * w, -1)[node_rep].astype(np.float64)
-    up = sel._jbu(at_nodes, gc, g, hc, wc, 0.05, epsilon=epsilon, binary=True,
-                  second=(second, at_nodes[n:], gc[n:]))
+    pixels = np.arange(h * w)
+    up = sel._final_pass(at_nodes, node_rep, modes, variance, mass, second, g, hc, wc, 0.05, 0.02,
+                         pixels, 200, s0.reshape(k, -1)).T.reshape(k, h, w)
+    up[s0 != 0] = s0[s0 != 0]
+    up = up > epsilon
     full = soft_ref > epsilon
 
     def iou(a, b):
@@ -100,26 +103,44 @@ def stages(guide, seeds, soft_ref, epsilon=1e-4):
             [iou(full[j], up[j]) for j in range(k)])
 
 
+def cached_exact(g, seeds, cache, name):
+    """The exact filter's result, from ``cache`` when its inputs match."""
+    if cache is not None:
+        path = Path(cache) / name
+        if path.is_file():
+            z = np.load(path)
+            if np.array_equal(z["g"], g) and np.array_equal(z["seeds"], seeds):
+                return z["soft"], True
+    soft = exact_float32(g, seeds)
+    if cache is not None:
+        Path(cache).mkdir(parents=True, exist_ok=True)
+        np.savez(path, g=g, seeds=seeds, soft=soft)
+    return soft, False
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=128)
-    h = ap.parse_args(argv).height
+    ap.add_argument("--cache", help="folder to keep the exact results in")
+    args = ap.parse_args(argv)
+    h = args.height
     check()
-    for name, full, layers in probes():
+    for i, (name, full, layers) in enumerate(probes()):
         g, seeds, names = agreement_case(full, layers, h)
         t0 = time.perf_counter()
-        soft = exact_float32(g, seeds)
+        soft, cached = cached_exact(g, seeds, args.cache, f"exact{h}_{i}.npz")
         ref = soft > 1e-4
         t_ref = time.perf_counter() - t0
         fast = sel.select(g, seeds)
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
-        print(f"{name} at {2 * h}x{h} (exact filter {t_ref:.0f} s): " +
+        how = "exact filter: cached" if cached else f"exact filter {t_ref:.0f} s"
+        print(f"{name} at {2 * h}x{h} ({how}): " +
               ", ".join(f"{n} {x:.3f} ({int(f.sum()) - int(r.sum()):+d} of {int(r.sum())} px)"
                         for n, x, r, f in zip(names, ious, ref, fast)) +
               f"; min {min(ious):.3f}", flush=True)
         solve, upsample = stages(g, seeds, soft)
         print("   work-grid solve alone:  " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, solve)))
-        print("   upsampling alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
+        print("   final pass alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
               flush=True)
 
 

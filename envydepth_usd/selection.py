@@ -41,9 +41,11 @@ Two engines share this interface:
     edges), with a second node in each cell whose pixels do not all
     resemble its sample (:func:`cell_nodes`), each cell held per layer in
     proportion to its seeded pixels, the kernel truncated at three standard
-    deviations and stored as one sparse matrix shared by every layer; then joint bilateral
-    upsampling (Kopf et al. 2007) back to the probe's resolution, guided by
-    the full-resolution range encoding, and the full-resolution seeds held.
+    deviations and stored as one sparse matrix shared by every layer, for
+    all passes but the last; the last is taken at the probe's own pixels
+    near the selections' boundaries, each blending the nodes with the
+    filter's own weights (:func:`_final_pass`), and the full-resolution
+    seeds are held.
 """
 
 from __future__ import annotations
@@ -681,7 +683,8 @@ def _coarse_samples(S0, hc, wc):
 def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
          wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None, binary=False, second=None):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
-    fine grid of ``guide``.
+    fine grid of ``guide`` (the session's preview; :func:`propagate` takes
+    its last pass at full resolution instead, :func:`_final_pass`).
 
     Each fine pixel blends the ``taps x taps`` coarse samples around it
     (columns wrap across the seam, rows clamp at the poles) with weights
@@ -817,6 +820,133 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     return out
 
 
+#: Offsets from a pixel's anchor cell (the cell whose centre is up-left of
+#: it) of the 2 x 2 cells whose nodes decide whether it needs the final pass.
+FINAL_PASS_WINDOW = range(0, 2)
+#: The final pass blends the nodes of the cells within this many spatial
+#: deviations plus this many cell pitches of the pixel's cell centre (so
+#: every node within FINAL_PASS_REACH deviations of the pixel itself).
+FINAL_PASS_REACH = 2.0
+FINAL_PASS_MARGIN = 0.5
+
+
+def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
+                sigma_r, sigma_s, pixels, iterations, start=None):
+    """The last pass of the filter (eq. 7), evaluated at fine pixels from the
+    nodes' selections after the other passes.
+
+    Pixel ``i`` takes the weighted mean of the nodes within reach, each
+    weighing as many fine pixels as it stands for (``mass``) times the
+    *expected* range weight between pixel ``i``'s own range encoding and a
+    pixel of the node's mode (:func:`log_expected_range_weight` with the
+    pixel's variance zero), times the spatial weight of eq. 8. That is the
+    paper's pass with its sum over pixels estimated from the nodes; unlike
+    a joint bilateral upsampling's few taps, it sees every node the
+    filter's kernel reaches, so a pixel on a feature smaller than a cell
+    finds the feature's nodes wherever they are, and an edge pixel is
+    weighed against both sides by the filter's own weights.
+
+    The pixel's own weight in eq. 7 is 1, against ``a_i`` for all the
+    others together: a pixel unlike everything around it (an anti-aliased
+    rim) barely moves from its start in ``iterations`` passes. Its value is
+    therefore ``F + (1 + a_i)^-T (S0 - F)`` with ``F`` the weighted mean,
+    which is exact if its neighbours kept their final values throughout.
+
+    The spatial weight uses the chord for the great-circle distance (as a
+    dot product; 0.6% apart in weight at three standard deviations), so the
+    log weight of every pixel-node pair is one inner product: the pass is,
+    per work-grid cell, two small matrix products and an exponential.
+
+    Parameters
+    ----------
+    S : (N, K) ndarray
+        Node selections.
+    pixels : (M,) int ndarray
+        Flat fine indices to evaluate.
+    start : (K, M) ndarray, optional
+        The pixels' values before the first pass (their seeds); zero if
+        not given.
+
+    Returns
+    -------
+    (M, K) ndarray of float32
+    """
+    h, w, nch = guide.shape
+    k = S.shape[1]
+    out = np.empty((pixels.size, k), np.float32)
+    if pixels.size == 0:
+        return out
+    std = np.sqrt(sigma_s / 2.0)
+    # every node within FINAL_PASS_REACH deviations of a pixel of the cell
+    radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
+    indptr, indices, _ = _neighbourhood(hc, wc, radius)
+    if second is not None:
+        # both nodes of every cell within reach
+        rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
+        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices),
+                                                    rows, second, len(modes))  # (no distances)
+    var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
+    D = sigma_r + 2.0 * var
+    mu = np.asarray(modes, dtype=np.float64)
+    m = np.ones(len(mu)) if mass is None else np.asarray(mass, np.float64)
+    row_dir, col_dir = _pixel_direction_tables(h, w)
+    rr, cc = np.divmod(node_rep, w)
+    G = np.concatenate([-1.0 / D[:, None], 2.0 * mu / D[:, None],
+                        (2.0 / sigma_s) * _directions(row_dir, col_dir, rr, cc),
+                        (np.log(m) + 0.5 * nch * np.log(sigma_r / D)
+                         - (mu * mu).sum(1) / D - 2.0 / sigma_s)[:, None]], axis=1)
+    G = G.astype(np.float32)
+    S1 = np.ones((len(S), k + 1), np.float32)       # the last column sums the weights
+    S1[:, :k] = S
+    r, c = np.divmod(pixels, w)
+    cell = (r * hc // h) * wc + c * wc // w
+    order = np.argsort(cell, kind="stable")
+    bounds = np.r_[0, np.cumsum(np.bincount(cell, minlength=hc * wc))]
+    r, c = r[order], c[order]
+    # per pixel, in cell order: [|g|^2, g, direction, 1]
+    g = guide.reshape(-1, nch)[pixels[order]].astype(np.float32)
+    F = np.empty((g.shape[0], nch + 5), np.float32)
+    F[:, 0] = (g * g).sum(1)
+    F[:, 1:nch + 1] = g
+    F[:, nch + 1:nch + 4] = _directions(row_dir, col_dir, r, c)
+    F[:, nch + 4] = 1.0
+    num = np.empty((pixels.size, k + 1), np.float32)
+    # (two threads measured no faster: the per-cell products are too small)
+    for t in np.flatnonzero(np.diff(bounds)):
+        lo, hi = bounds[t], bounds[t + 1]
+        nodes = indices[indptr[t]:indptr[t + 1]]
+        W = F[lo:hi] @ G[nodes].T                   # log weights, at most log(mass)
+        np.maximum(W, np.float32(-80.0), out=W)     # no float32 subnormals
+        np.exp(W, out=W)
+        np.matmul(W, S1[nodes], out=num[lo:hi])
+    den = num[:, k:]
+    val = num[:, :k] / den
+    # the pixel's own inertia: (1 + a)^-T, a = den
+    stay = np.exp(-iterations * np.log1p(den))
+    if start is not None:
+        val += stay * (np.asarray(start, np.float32)[:, order].T - val)
+    else:
+        val -= stay * val
+    out[order] = val
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_direction_tables(h, w):
+    """Pixel-centre directions factored by row and column:
+    ``(cos lat, sin lat)`` per row and ``(sin lon, cos lon)`` per column."""
+    lat = 0.5 * np.pi - np.pi * (np.arange(h) + 0.5) / h
+    phi = np.pi - 2.0 * np.pi * (np.arange(w) + 0.5) / w
+    return np.stack([np.cos(lat), np.sin(lat)], 1), np.stack([np.sin(phi), np.cos(phi)], 1)
+
+
+def _directions(row_dir, col_dir, r, c):
+    """Unit directions of pixels (rows ``r``, columns ``c``), as
+    :func:`.latlong.pixel_directions` gives them."""
+    cl, sl = row_dir[r, 0], row_dir[r, 1]
+    return np.stack([cl * col_dir[c, 0], sl, cl * col_dir[c, 1]], axis=1)
+
+
 def _straddles(Sc, epsilon, offs, S2=None):
     """For each upsampling anchor cell (rows -1 .. hc-1, every column):
     whether, for some layer, the wide window's samples lie on both sides
@@ -885,10 +1015,10 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     progress : callable, optional
         ``progress(fraction)`` called during the iterations.
     epsilon : float, optional
-        The threshold the caller will apply. Given, the upsampling skips
-        work that cannot change ``S > epsilon`` (see :func:`_jbu`); the
-        soft values of those few pixels then come from their nearest
-        samples alone.
+        The threshold the caller will apply. Given, the last pass is taken
+        at full resolution only where the nearest nodes lie on both sides
+        of ``epsilon`` (see :func:`_fill_away_from_boundaries`); elsewhere a
+        pixel's soft value is its cell's node's, on the same side.
 
     Notes
     -----
@@ -910,7 +1040,6 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         rep = _representatives(S0, hc, wc)[0]
         second, node_rep, modes, variance, mass, free, pinned = cell_nodes(
             guide, S0, rep, hc, wc, sigma_r)
-        gc = guide.reshape(h * w, -1)[node_rep].astype(np.float64)
     # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
     if not hold_seeds:
@@ -919,27 +1048,71 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     else:
         P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, second)
+    own = (hc, wc) == (h, w)
+    # sub-sampled: the last pass is taken at full resolution (_final_pass)
+    on_grid = iterations if own else max(iterations - 1, 0)
     step = max(1, iterations // 20)
     done = 0
-    while done < iterations:
-        m = min(step, iterations - done)
+    while done < on_grid:
+        m = min(step, on_grid - done)
         S = _iterate(P, S, free, pinned, m)
         done += m
         if progress is not None:
-            progress(done / max(iterations, 1))
-    if (hc, wc) == (h, w):
+            progress(0.9 * done / max(iterations, 1))
+    if own:
         out = S.T.reshape(k, h, w)
         if _binary:
             out = out > epsilon
     else:
-        # (_binary: see select(); the upsampling then only works near boundaries)
-        n = hc * wc
-        out = _jbu(S, gc, guide, hc, wc, sigma_r, epsilon=epsilon, binary=_binary,
-                   second=(second, S[n:], gc[n:]) if len(S) > n else None)
+        out, pixels = _fill_away_from_boundaries(S, second, hc, wc, h, w, epsilon, _binary)
+        if pixels.size:
+            start = S0.reshape(k, -1)[:, pixels]
+            vals = _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
+                               sigma_r, sigma_s, pixels, iterations, start)
+            out.reshape(k, -1)[:, pixels] = (vals > epsilon).T if _binary else vals.T
         if hold_seeds:
             seeded = S0 != 0
             out[seeded] = (S0[seeded] > epsilon) if _binary else S0[seeded]
+    if progress is not None:
+        progress(1.0)
     return out[0] if single else out
+
+
+def _fill_away_from_boundaries(S, second, hc, wc, h, w, epsilon, binary):
+    """Where the last pass need not be taken at full resolution.
+
+    Without ``epsilon``: nowhere (every pixel is evaluated). With it, a
+    pixel whose nearest 2 x 2 cells (:data:`FINAL_PASS_WINDOW`, both nodes
+    of each) all lie on one side of ``epsilon`` for every layer keeps that
+    side, and as soft value its own cell's node's; the others are returned
+    for :func:`_final_pass`. (The 4 x 4 cells around it select the same
+    pixels, measured, at twice the cost.)
+
+    Returns the filled ``(K, H, W)`` output (bool if ``binary``) and the
+    flat indices of the pixels still to evaluate.
+    """
+    k = S.shape[1]
+    n = hc * wc
+    dtype = bool if binary else np.float32
+    if epsilon is None:
+        return np.empty((k, h, w), dtype), np.arange(h * w)
+    Sc = S[:n].reshape(hc, wc, k).astype(np.float32)
+    S2 = None
+    if len(S) > n:
+        has = second >= 0
+        S2 = Sc.copy().reshape(-1, k)
+        S2[has] = S[second[has]]
+        S2 = S2.reshape(hc, wc, k)
+    straddles, side = _straddles(Sc, epsilon, FINAL_PASS_WINDOW, S2)
+    ay = np.floor((np.arange(h) + 0.5) * hc / h - 0.5).astype(np.int64) + 1
+    ax = np.floor((np.arange(w) + 0.5) * wc / w - 0.5).astype(np.int64) % wc
+    todo = straddles[ay][:, ax]
+    if binary:
+        out = np.ascontiguousarray(np.moveaxis(side[ay][:, ax], 2, 0))
+    else:
+        cy, cx = np.arange(h) * hc // h, np.arange(w) * wc // w
+        out = np.ascontiguousarray(np.moveaxis(Sc[cy][:, cx], 2, 0))
+    return out, np.flatnonzero(todo)
 
 
 def threshold(soft, epsilon=1e-4):
@@ -950,14 +1123,12 @@ def threshold(soft, epsilon=1e-4):
 def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
            epsilon=1e-4, engine="fast", hold_seeds=True, **kwargs):
     """Propagate and threshold in one call; ``engine`` is one of
-    :data:`ENGINES`. Returns bool selections shaped like ``seeds``, the
-    same as ``threshold(propagate(...), epsilon)``.
+    :data:`ENGINES`. Returns bool selections shaped like ``seeds``.
 
-    The fast engine skips the upsampling wherever the result's side of
-    ``epsilon`` is already decided by the coarse solution (every sample
-    the upsampling could blend lies on one side), so only the pixels near a
-    selection's boundary are upsampled (tested identical to thresholding
-    the soft result).
+    The fast engine takes its full-resolution last pass only near the
+    selections' boundaries (where the nearest nodes straddle ``epsilon``);
+    the result is exactly ``propagate(..., epsilon=epsilon) > epsilon``
+    (tested).
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
