@@ -414,24 +414,48 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
 
 
-def _expand_pairs(rows, cols, dist, second, n_nodes):
+def _expand_pairs(rows, cols, dist, second, n_nodes, cells_only=False):
     """Cell pairs to node pairs (first node of a cell = the cell), sorted by
-    row as CSR wants: ``rows, cols, dist, indptr, n_nodes``."""
-    ra, cb = second[rows], second[cols]
-    parts = [(rows, cols, dist)]
-    m = ra >= 0
-    parts.append((ra[m], cols[m], dist[m]))
+    row as CSR wants: ``rows, cols, dist, indptr, n_nodes``.
+
+    ``rows`` must be sorted (a CSR pattern's rows). A cell's row becomes its
+    neighbours followed by their second nodes; a second node's row is a
+    copy of its cell's (both nodes of a cell link to the same nodes at the
+    same distances). Built by placing each part at its offset, not by
+    sorting. ``cells_only``: the cells' rows alone (``n_nodes`` rows are
+    still described by ``indptr``; the second nodes' are empty).
+    """
+    n = second.size
+    base = np.bincount(rows, minlength=n)
+    cb = second[cols]
     m = cb >= 0
-    parts.append((rows[m], cb[m], dist[m]))
-    m = (ra >= 0) & (cb >= 0)
-    parts.append((ra[m], cb[m], dist[m]))
-    r = np.concatenate([x[0] for x in parts])
-    c = np.concatenate([x[1] for x in parts])
-    d = np.concatenate([x[2] for x in parts])
-    order = np.argsort(r, kind="stable")
-    r, c, d = r[order], c[order], d[order]
-    indptr = np.r_[0, np.cumsum(np.bincount(r, minlength=n_nodes))]
-    return r, c, d, indptr, n_nodes
+    rm = rows[m]
+    extra = np.bincount(rm, minlength=n)
+    indptr = np.r_[0, np.cumsum(base + extra)]
+    first = np.r_[0, np.cumsum(base)][:-1]
+    out_c = np.empty(indptr[-1], dtype=np.asarray(cols).dtype)
+    out_d = np.empty(indptr[-1], dtype=np.asarray(dist).dtype)
+    pos = indptr[rows] + (np.arange(rows.size) - first[rows])
+    out_c[pos] = cols
+    out_d[pos] = dist
+    rank = np.arange(rm.size) - np.searchsorted(rm, rm)
+    pos = indptr[rm] + base[rm] + rank
+    out_c[pos] = cb[m]
+    out_d[pos] = dist[m]
+    out_r = np.repeat(np.arange(n), base + extra)
+    sec_cells = np.flatnonzero(second >= 0)
+    length = (base + extra)[sec_cells] * (not cells_only)
+    if length.sum():
+        # the second nodes are numbered in cell order, so their rows follow
+        starts = np.repeat(indptr[sec_cells], length)
+        idx = starts + np.arange(length.sum()) - np.repeat(np.cumsum(length) - length, length)
+        out_c = np.concatenate([out_c, out_c[idx]])
+        out_d = np.concatenate([out_d, out_d[idx]])
+        out_r = np.concatenate([out_r, np.repeat(second[sec_cells], length)])
+    tail = np.zeros(n_nodes - n, dtype=np.int64)
+    tail[second[sec_cells] - n] = length
+    indptr = np.r_[indptr, indptr[-1] + np.cumsum(tail)]
+    return out_r, out_c, out_d, indptr, n_nodes
 
 
 def log_expected_range_weight(d2, var_sum, sigma_r, channels):
@@ -883,8 +907,8 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
     if second is not None:
         # both nodes of every cell within reach
         rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
-        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices),
-                                                    rows, second, len(modes))  # (no distances)
+        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices), rows, second,
+                                                    len(modes), cells_only=True)  # (no distances)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
     D = sigma_r + 2.0 * var
     mu = np.asarray(modes, dtype=np.float64)

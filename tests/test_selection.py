@@ -403,6 +403,36 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     assert out[guide[..., 0] == 0].max() < 1e-3
 
 
+def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells():
+    # Brute force: for each pair of neighbouring cells, every node of one
+    # with every node of the other, at the cells' distance; rows in order.
+    rng = np.random.default_rng(5)
+    hc, wc = 6, 12
+    n = hc * wc
+    indptr, indices, dist = sel._neighbourhood(hc, wc, 0.9)
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    has = rng.random(n) < 0.4
+    second = np.full(n, -1)
+    second[has] = n + np.arange(has.sum())
+    r, c, d, ptr, n_nodes = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
+                                              second, n + has.sum())
+    assert n_nodes == n + has.sum() and ptr[-1] == r.size
+    assert np.all(np.diff(r) >= 0) and np.array_equal(np.diff(ptr), np.bincount(r, minlength=n_nodes))
+    want = set()
+    for a, b, dd in zip(rows, indices, dist):
+        for x in (a, second[a]):
+            for y in (b, second[b]):
+                if x >= 0 and y >= 0:
+                    want.add((int(x), int(y), float(dd)))
+    got = list(zip(r.tolist(), c.tolist(), d.tolist()))
+    assert len(got) == len(want) and set(got) == want
+    # cells_only: the cells' rows, the same as above
+    r2, c2, d2, ptr2, _ = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
+                                            second, n_nodes, cells_only=True)
+    assert np.array_equal(ptr2[:n + 1], ptr[:n + 1]) and np.array_equal(c2, c[:ptr[n]])
+    assert ptr2[-1] == ptr2[n]
+
+
 def test_final_pass_is_the_brute_force_pixel_node_sum():
     # The final pass written out pair by pair: each pixel against every node
     # of the cells whose centre lies within reach of its own cell's centre,
