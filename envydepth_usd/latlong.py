@@ -24,9 +24,11 @@ All functions are pure numpy and broadcast over leading dimensions.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-__all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions",
+__all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions", "pixel_directions_at",
            "pixel_solid_angles", "row_solid_angles", "great_circle_distance",
            "uv_to_pixel", "pixel_uv"]
 
@@ -87,6 +89,27 @@ def pixel_directions(height: int, width: int) -> np.ndarray:
     """Unit direction of every pixel centre, shape ``(H, W, 3)``."""
     u, v = pixel_uv(height, width)
     return uv_to_direction(u, v)
+
+
+def pixel_directions_at(height: int, width: int, rows, cols) -> np.ndarray:
+    """Unit directions of the centres of some pixels, shape ``(N, 3)``: the
+    rows of :func:`pixel_directions` at ``rows``, ``cols`` without the whole
+    map (from per-row and per-column tables of the same angles)."""
+    lat, phi = _pixel_angles(height, width)
+    rows, cols = np.asarray(rows), np.asarray(cols)
+    c = lat[0][rows]
+    return np.stack([c * phi[0][cols], lat[1][rows], c * phi[1][cols]], axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_angles(height, width):
+    """``(cos, sin)`` of each row's latitude and ``(sin, cos)`` of each
+    column's longitude angle, as :func:`uv_to_direction` uses them."""
+    u = (np.arange(width) + 0.5) / width
+    v = (np.arange(height) + 0.5) / height
+    theta = 0.5 * np.pi - np.pi * v
+    phi = np.pi - 2.0 * np.pi * u
+    return (np.cos(theta), np.sin(theta)), (np.sin(phi), np.cos(phi))
 
 
 def row_solid_angles(height: int, width: int) -> np.ndarray:

@@ -57,7 +57,7 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
-from .latlong import pixel_directions, row_solid_angles
+from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape", "work_operator",
@@ -913,10 +913,9 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
     D = sigma_r + 2.0 * var
     mu = np.asarray(modes, dtype=np.float64)
     m = np.ones(len(mu)) if mass is None else np.asarray(mass, np.float64)
-    row_dir, col_dir = _pixel_direction_tables(h, w)
     rr, cc = np.divmod(node_rep, w)
     G = np.concatenate([-1.0 / D[:, None], 2.0 * mu / D[:, None],
-                        (2.0 / sigma_s) * _directions(row_dir, col_dir, rr, cc),
+                        (2.0 / sigma_s) * pixel_directions_at(h, w, rr, cc),
                         (np.log(m) + 0.5 * nch * np.log(sigma_r / D)
                          - (mu * mu).sum(1) / D - 2.0 / sigma_s)[:, None]], axis=1)
     G = G.astype(np.float32)
@@ -932,7 +931,7 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
     F = np.empty((g.shape[0], nch + 5), np.float32)
     F[:, 0] = (g * g).sum(1)
     F[:, 1:nch + 1] = g
-    F[:, nch + 1:nch + 4] = _directions(row_dir, col_dir, r, c)
+    F[:, nch + 1:nch + 4] = pixel_directions_at(h, w, r, c)
     F[:, nch + 4] = 1.0
     num = np.empty((pixels.size, k + 1), np.float32)
     # (two threads measured no faster: the per-cell products are too small)
@@ -953,22 +952,6 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
         val -= stay * val
     out[order] = val
     return out
-
-
-@functools.lru_cache(maxsize=8)
-def _pixel_direction_tables(h, w):
-    """Pixel-centre directions factored by row and column:
-    ``(cos lat, sin lat)`` per row and ``(sin lon, cos lon)`` per column."""
-    lat = 0.5 * np.pi - np.pi * (np.arange(h) + 0.5) / h
-    phi = np.pi - 2.0 * np.pi * (np.arange(w) + 0.5) / w
-    return np.stack([np.cos(lat), np.sin(lat)], 1), np.stack([np.sin(phi), np.cos(phi)], 1)
-
-
-def _directions(row_dir, col_dir, r, c):
-    """Unit directions of pixels (rows ``r``, columns ``c``), as
-    :func:`.latlong.pixel_directions` gives them."""
-    cl, sl = row_dir[r, 0], row_dir[r, 1]
-    return np.stack([cl * col_dir[c, 0], sl, cl * col_dir[c, 1]], axis=1)
 
 
 def _straddles(Sc, epsilon, offs, S2=None):

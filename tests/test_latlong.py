@@ -230,3 +230,11 @@ def test_broadcasting_over_leading_dims():
     r, c = ll.uv_to_pixel(np.zeros((2, 3)) + 0.3, np.zeros((2, 3)) + 0.6, 10, 20)
     assert r.shape == c.shape == (2, 3)
     assert np.all(r == 6) and np.all(c == 6)
+
+
+def test_pixel_directions_at_are_those_of_the_whole_map():
+    h, w = 37, 74
+    rng = np.random.default_rng(0)
+    rows, cols = rng.integers(0, h, 500), rng.integers(0, w, 500)
+    np.testing.assert_allclose(ll.pixel_directions_at(h, w, rows, cols),
+                               ll.pixel_directions(h, w)[rows, cols], atol=1e-15)
