@@ -86,12 +86,12 @@ def stages(guide, seeds, soft_ref, epsilon=1e-4):
     k, h, w = s0.shape
     hc, wc = sel.work_shape(h, w, 0.02)
     rep = sel._representatives(s0, hc, wc)[0]
-    second, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(g, s0, rep, hc, wc, 0.05)
-    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, second)
+    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(g, s0, rep, hc, wc, 0.05)
+    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra)
     coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
     at_nodes = soft_ref.reshape(k, -1).T[node_rep]
     pixels = np.arange(h * w)
-    up = sel._final_pass(at_nodes, node_rep, modes, variance, mass, second, g, hc, wc, 0.05, 0.02,
+    up = sel._final_pass(at_nodes, node_rep, modes, variance, mass, extra, g, hc, wc, 0.05, 0.02,
                          pixels, 200, s0.reshape(k, -1)).T.reshape(k, h, w)
     up[s0 != 0] = s0[s0 != 0]
     up = up > epsilon

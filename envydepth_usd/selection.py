@@ -39,7 +39,8 @@ Two engines share this interface:
     standard deviation (point sub-sampling, as in Banterle et al. 2012's
     subsampled bilateral filter, so no blended "bridge" pixels appear across
     edges), with a second node in each cell whose pixels do not all
-    resemble its sample (:func:`cell_nodes`), each cell held per layer in
+    resemble its sample (:func:`cell_nodes`; more are possible, two are
+    used), each cell held per layer in
     proportion to its seeded pixels, the kernel truncated at three standard
     deviations and stored as one sparse matrix shared by every layer, for
     all passes but the last; the last is taken at the probe's own pixels
@@ -74,9 +75,14 @@ TRUNCATION = 3.0
 MODE_WINDOW = 3.0
 #: Filter weights (row-normalised) below this are dropped (work_operator).
 PRUNE = 1e-9
-#: A cell gets a second node when at least this share of its pixels lies
-#: outside its sample's mode (cell_nodes).
+#: A cell gets a further node when at least this share of its pixels lies
+#: outside the modes of its nodes so far (cell_nodes), up to
+#: MAX_NODES_PER_CELL nodes.
 SECOND_NODE_SHARE = 0.1
+#: Two, measured: a third node helps the courtyard's fronts (ground 0.981 ->
+#: 0.990, band0 0.957 -> 0.965 against the paper's filter at 256x128) and
+#: costs the interior's window (0.944 -> 0.878); see benchmarks/README.md.
+MAX_NODES_PER_CELL = 2
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -338,7 +344,7 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
-def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second=None):
+def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
@@ -356,16 +362,16 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second
         over pixels, so a cell weighs as much as its pixels together (on a
         grid sub-sampled by a non-integer factor, cells of 2 and 3 rows
         alternate).
-    second : (hc * wc,) int ndarray, optional
-        Node index of each cell's second node, -1 where it has none (see
+    extra : (R, hc * wc) int ndarray, optional
+        Node index of each cell's further nodes, -1 where it has none (see
         :func:`cell_nodes`); ``gc``, ``variance`` and ``mass`` then have one
         row per node, cells first. Every node of a cell is linked to every
-        node of each neighbouring cell (and to the other node of its own).
+        node of each neighbouring cell (and to the other nodes of its own).
 
     Returns
     -------
     scipy.sparse.csr_matrix, shape (N, N)
-        N = hc * wc, plus the second nodes.
+        N = hc * wc, plus the further nodes.
     """
     std = np.sqrt(sigma_s / 2.0)
     radius = float(TRUNCATION * std)
@@ -373,9 +379,9 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second
     n = hc * wc
     counts = np.diff(indptr)
     rows = np.repeat(np.arange(n), counts)
-    if second is not None:
+    if extra is not None:
         rows, indices, dist, indptr, n = _expand_pairs(rows, np.asarray(indices),
-                                                       np.asarray(dist), second, len(gc))
+                                                       np.asarray(dist), extra, len(gc))
         counts = np.diff(indptr)
     # per-pair arithmetic in float32 (a million pairs and more; the weights
     # need no more), the matrix in float64
@@ -414,46 +420,61 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, second
     return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
 
 
-def _expand_pairs(rows, cols, dist, second, n_nodes, cells_only=False):
+def _expand_pairs(rows, cols, dist, extra, n_nodes, cells_only=False):
     """Cell pairs to node pairs (first node of a cell = the cell), sorted by
     row as CSR wants: ``rows, cols, dist, indptr, n_nodes``.
 
-    ``rows`` must be sorted (a CSR pattern's rows). A cell's row becomes its
-    neighbours followed by their second nodes; a second node's row is a
-    copy of its cell's (both nodes of a cell link to the same nodes at the
-    same distances). Built by placing each part at its offset, not by
-    sorting. ``cells_only``: the cells' rows alone (``n_nodes`` rows are
-    still described by ``indptr``; the second nodes' are empty).
+    ``rows`` must be sorted (a CSR pattern's rows); ``extra`` is the
+    further nodes of :func:`cell_nodes`, ``(R, n)`` (or ``(n,)`` for one).
+    A cell's row becomes its neighbours, then their second nodes, then
+    their third, and so on; a further node's row is a copy of its cell's
+    (every node of a cell links to the same nodes at the same distances).
+    Built by placing each part at its offset, not by sorting.
+    ``cells_only``: the cells' rows alone (``n_nodes`` rows are still
+    described by ``indptr``; the further nodes' are empty).
     """
-    n = second.size
+    extra = np.atleast_2d(extra)
+    n = extra.shape[1]
+    cols = np.asarray(cols)
+    dist = np.asarray(dist)
     base = np.bincount(rows, minlength=n)
-    cb = second[cols]
-    m = cb >= 0
-    rm = rows[m]
-    extra = np.bincount(rm, minlength=n)
-    indptr = np.r_[0, np.cumsum(base + extra)]
+    parts = []
+    count = base.copy()
+    for x in extra:
+        cb = x[cols]
+        m = cb >= 0
+        rm = rows[m]
+        parts.append((rm, cb[m], dist[m], count.copy()))
+        count += np.bincount(rm, minlength=n)
+    indptr = np.r_[0, np.cumsum(count)]
     first = np.r_[0, np.cumsum(base)][:-1]
-    out_c = np.empty(indptr[-1], dtype=np.asarray(cols).dtype)
-    out_d = np.empty(indptr[-1], dtype=np.asarray(dist).dtype)
+    out_c = np.empty(indptr[-1], dtype=cols.dtype)
+    out_d = np.empty(indptr[-1], dtype=dist.dtype)
     pos = indptr[rows] + (np.arange(rows.size) - first[rows])
     out_c[pos] = cols
     out_d[pos] = dist
-    rank = np.arange(rm.size) - np.searchsorted(rm, rm)
-    pos = indptr[rm] + base[rm] + rank
-    out_c[pos] = cb[m]
-    out_d[pos] = dist[m]
-    out_r = np.repeat(np.arange(n), base + extra)
-    sec_cells = np.flatnonzero(second >= 0)
-    length = (base + extra)[sec_cells] * (not cells_only)
-    if length.sum():
-        # the second nodes are numbered in cell order, so their rows follow
-        starts = np.repeat(indptr[sec_cells], length)
-        idx = starts + np.arange(length.sum()) - np.repeat(np.cumsum(length) - length, length)
-        out_c = np.concatenate([out_c, out_c[idx]])
-        out_d = np.concatenate([out_d, out_d[idx]])
-        out_r = np.concatenate([out_r, np.repeat(second[sec_cells], length)])
+    for rm, cb, dm, offset in parts:
+        rank = np.arange(rm.size) - np.searchsorted(rm, rm)
+        pos = indptr[rm] + offset[rm] + rank
+        out_c[pos] = cb
+        out_d[pos] = dm
+    out_r = np.repeat(np.arange(n), count)
     tail = np.zeros(n_nodes - n, dtype=np.int64)
-    tail[second[sec_cells] - n] = length
+    if not cells_only:
+        # the further nodes are numbered row by row, in cell order, so their
+        # rows follow in that order
+        cs, ls, rs = [out_c], [out_d], [out_r]
+        for x in extra:
+            sec_cells = np.flatnonzero(x >= 0)
+            length = count[sec_cells]
+            if not length.sum():
+                continue
+            starts = np.repeat(indptr[sec_cells], length)
+            idx = starts + np.arange(length.sum()) - np.repeat(np.cumsum(length) - length, length)
+            cs.append(out_c[idx]); ls.append(out_d[idx])
+            rs.append(np.repeat(x[sec_cells], length))
+            tail[x[sec_cells] - n] = length
+        out_c, out_d, out_r = np.concatenate(cs), np.concatenate(ls), np.concatenate(rs)
     indptr = np.r_[indptr, indptr[-1] + np.cumsum(tail)]
     return out_r, out_c, out_d, indptr, n_nodes
 
@@ -526,28 +547,34 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
     return np.asarray(gc, dtype=np.float64) + mean.reshape(-1, nch), var
 
 
-def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
-    """Up to two nodes per work-grid cell: its sample's mode, and the rest.
+def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None):
+    """Up to :data:`MAX_NODES_PER_CELL` nodes per work-grid cell: its
+    sample's mode, then, one at a time, the pixels that resemble none of
+    the nodes so far.
 
     A cell that straddles an edge, or holds a feature smaller than itself
     (a lamp, a gap between curtains), has pixels that do not resemble its
     sample. One node per cell drops them from the filter: light cannot leak
     through them to the far side of a thin edge as it does in the paper's
     filter, and nothing carries their own selection. Where at least
-    :data:`SECOND_NODE_SHARE` of a cell's pixels lie outside its sample's
-    mode, they become a second node, represented by the one of them nearest
-    their mean (a colour that occurs, not a blend). Each pixel belongs to
-    the nearer of its cell's samples; each node's mode (its pixels within
-    ``MODE_WINDOW * sigma_r`` of its sample) gives its mean and variance as
-    in :func:`cell_modes`, its mass is its share of the cell's pixels, and
-    its held share (:func:`_coarse_samples`) counts the seeded pixels that
-    belong to it. Pixels are strided to at most ``samples_per_cell`` a side
-    per cell, as in :func:`cell_modes`.
+    :data:`SECOND_NODE_SHARE` of a cell's pixels lie outside the modes of
+    its nodes so far, they become a further node, represented by the one of
+    them nearest their mean (a colour that occurs, not a blend). Each pixel
+    belongs to the nearest of its cell's samples; each node's mode (its
+    pixels within ``MODE_WINDOW * sigma_r`` of its sample) gives its mean
+    and variance as in :func:`cell_modes`, its mass is its share of the
+    cell's pixels, and its held share (:func:`_coarse_samples`) counts the
+    seeded pixels that belong to it. Pixels are strided to at most
+    ``samples_per_cell`` a side per cell, as in :func:`cell_modes`.
 
     Returns
     -------
-    second : (hc * wc,) int
-        Node index of each cell's second node (``hc * wc`` onwards), -1 where none.
+    extra : (R, hc * wc) int
+        Node index of each cell's further nodes (row ``r``: its node
+        ``r + 2``), -1 where none; the first node of cell ``c`` is node
+        ``c``, and the further nodes are numbered from ``hc * wc`` on, row
+        by row, in cell order within a row. ``R = max_nodes - 1`` at most
+        (rows no cell uses are left out).
     node_rep : (N,) int
         Flat fine index of each node's sample.
     modes, variance, mass : (N, C), (N,), (N,) float64
@@ -557,6 +584,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
     h, w, nch = guide.shape
     k = S0.shape[0]
     n = hc * wc
+    max_nodes = MAX_NODES_PER_CELL if max_nodes is None else int(max_nodes)
     flat_guide = guide.reshape(-1, nch)
     sr = max(1, (h // hc) // samples_per_cell)
     sc = max(1, (w // wc) // samples_per_cell)
@@ -566,37 +594,54 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
     cell = ((rows * hc // h)[:, None] * wc + (cols * wc // w)[None, :]).ravel()
     pix = (rows[:, None] * w + cols[None, :]).ravel()
     samp1 = flat_guide[rep].astype(np.float32)
-    d1 = np.einsum("mc,mc->m", g - samp1[cell], g - samp1[cell])
+    nearest = np.einsum("mc,mc->m", g - samp1[cell], g - samp1[cell])
     window = np.float32(MODE_WINDOW * sigma_r)
-    outside = d1 > window
     cnt = np.bincount(cell, minlength=n).astype(np.float64)
-    n_out = np.bincount(cell, weights=outside, minlength=n)
-    has2 = (n_out > 0) & (n_out >= SECOND_NODE_SHARE * cnt)
-    # the second sample: the outside pixel nearest the outside pixels' mean
-    cand = np.flatnonzero(outside & has2[cell])
-    cc = cell[cand]
-    mean_out = np.stack([np.bincount(cc, weights=g[cand, c], minlength=n)
-                         for c in range(nch)], axis=1) / np.maximum(n_out, 1)[:, None]
-    diff = g[cand] - mean_out[cc]
-    order = np.lexsort((np.einsum("mc,mc->m", diff, diff), cc))
-    first = np.r_[True, cc[order][1:] != cc[order][:-1]] if order.size else np.zeros(0, bool)
-    best = cand[order[first]]
-    sec_cells = cell[best]
-    second = np.full(n, -1, dtype=np.int64)
-    second[sec_cells] = n + np.arange(sec_cells.size)
-    N = n + sec_cells.size
-    node_rep = np.r_[rep, pix[best]]
+    extra, reps = [], [rep]
+    N = n
+    for _ in range(max_nodes - 1):
+        outside = nearest > window
+        n_out = np.bincount(cell, weights=outside, minlength=n)
+        has = (n_out > 0) & (n_out >= SECOND_NODE_SHARE * cnt)
+        if not has.any():
+            break
+        # the new sample: the outside pixel nearest the outside pixels' mean
+        cand = np.flatnonzero(outside & has[cell])
+        cc = cell[cand]
+        mean_out = np.stack([np.bincount(cc, weights=g[cand, c], minlength=n)
+                             for c in range(nch)], axis=1) / np.maximum(n_out, 1)[:, None]
+        diff = g[cand] - mean_out[cc]
+        order = np.lexsort((np.einsum("mc,mc->m", diff, diff), cc))
+        first = np.r_[True, cc[order][1:] != cc[order][:-1]]
+        best = cand[order[first]]
+        new_cells = cell[best]
+        idx = np.full(n, -1, dtype=np.int64)
+        idx[new_cells] = N + np.arange(new_cells.size)
+        N += new_cells.size
+        extra.append(idx)
+        reps.append(pix[best])
+        on = idx[cell] >= 0
+        s_new = flat_guide[pix[best]].astype(np.float32)
+        dn = g[on] - s_new[np.searchsorted(new_cells, cell[on])]
+        nearest[on] = np.minimum(nearest[on], np.einsum("mc,mc->m", dn, dn))
+    extra = np.array(extra, dtype=np.int64).reshape(-1, n)
+    node_rep = np.concatenate(reps)
+    node_cell = np.r_[np.arange(n), np.concatenate([np.flatnonzero(x >= 0) for x in extra])
+                      if len(extra) else np.zeros(0, np.int64)]
     samp = flat_guide[node_rep].astype(np.float32)
 
     def nearer(values, cells):
-        """Node of each pixel: the nearer of its cell's samples."""
+        """Node of each pixel: the nearest of its cell's samples."""
         da = np.einsum("mc,mc->m", values - samp[cells], values - samp[cells])
         node = cells.copy()
-        two = second[cells] >= 0
-        if two.any():
-            db = np.einsum("mc,mc->m", values[two] - samp[second[cells[two]]],
-                           values[two] - samp[second[cells[two]]])
-            node[np.flatnonzero(two)[db < da[two]]] = second[cells[two]][db < da[two]]
+        for x in extra:
+            two = np.flatnonzero(x[cells] >= 0)
+            if two.size:
+                other = x[cells[two]]
+                db = np.einsum("mc,mc->m", values[two] - samp[other], values[two] - samp[other])
+                closer = db < da[two]
+                node[two[closer]] = other[closer]
+                da[two[closer]] = db[closer]
         return node
 
     node_of = nearer(g, cell)
@@ -609,9 +654,9 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
                      minlength=N) / n_mode
     variance = np.maximum(sq - (mean ** 2).sum(1), 0.0) / nch
     modes = samp.astype(np.float64) + mean
-    share = np.bincount(node_of, minlength=N) / np.r_[cnt, cnt[sec_cells]]
+    share = np.bincount(node_of, minlength=N) / cnt[node_cell]
     counts = cell_pixel_counts(h, w, hc, wc)
-    mass = np.maximum(share * np.r_[counts, counts[sec_cells]], 1.0)
+    mass = np.maximum(share * counts[node_cell], 1.0)
     free = np.ones((N, k))
     pinned = np.zeros((N, k))
     flat = S0.reshape(k, -1)
@@ -625,7 +670,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5):
             pinned[:, j] = np.bincount(node, weights=v, minlength=N) / mass
         np.clip(free, 0.0, 1.0, out=free)
         np.clip(pinned, -1.0, 1.0, out=pinned)
-    return second, node_rep, modes, variance, mass, free, pinned
+    return extra, node_rep, modes, variance, mass, free, pinned
 
 
 def _subsample_rows_cols(h, w, hc, wc):
@@ -766,8 +811,13 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
         return range(lo, lo + n)
 
     offs = offsets(taps)
-    straddles, side = (None, None) if epsilon is None else _straddles(
-        Sc, epsilon, offsets(wide_taps), None if S2 is None else S2)
+    straddles = side = None
+    if epsilon is not None:
+        above = Sc > epsilon
+        below = ~above
+        if S2 is not None:
+            above, below = above | (S2 > epsilon), below | ~(S2 > epsilon)
+        straddles, side = _straddles(above, below, offsets(wide_taps))
     max_d2 = np.float32(-np.log(resemble) * sigma_r)      # best weight < resemble
     # Spatial weights factor into a row part and a column part.
     wx = [np.exp(-0.5 * (x - (x0 + d)) ** 2).astype(np.float32) for d in offs]
@@ -854,7 +904,7 @@ FINAL_PASS_REACH = 2.0
 FINAL_PASS_MARGIN = 0.5
 
 
-def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
+def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
                 sigma_r, sigma_s, pixels, iterations, start=None):
     """The last pass of the filter (eq. 7), evaluated at fine pixels from the
     nodes' selections after the other passes.
@@ -904,10 +954,10 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
     # every node within FINAL_PASS_REACH deviations of a pixel of the cell
     radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
     indptr, indices, _ = _neighbourhood(hc, wc, radius)
-    if second is not None:
-        # both nodes of every cell within reach
+    if extra is not None:
+        # every node of every cell within reach
         rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
-        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices), rows, second,
+        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices), rows, extra,
                                                     len(modes), cells_only=True)  # (no distances)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
     D = sigma_r + 2.0 * var
@@ -954,20 +1004,17 @@ def _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
     return out
 
 
-def _straddles(Sc, epsilon, offs, S2=None):
+def _straddles(above, below, offs):
     """For each upsampling anchor cell (rows -1 .. hc-1, every column):
-    whether, for some layer, the wide window's samples lie on both sides
-    of ``epsilon``; and, per layer, whether they lie above it (meaningful
-    where they do not straddle it). Row ``a + 1`` of the results is anchor
-    row ``a``: ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``. ``S2``: the second
-    nodes' selections on the grid (the first node's where a cell has none)."""
-    hc, wc, _ = Sc.shape
-    above = Sc > epsilon
-    below = ~above if S2 is None else ~(S2 > epsilon) | ~above
-    if S2 is not None:
-        above = above | (S2 > epsilon)
+    whether, for some layer, the window's cells have nodes on both sides of
+    epsilon; and, per layer, whether they lie above it (meaningful where
+    they do not straddle it). ``above``, ``below``: ``(hc, wc, K)``, whether
+    some node of each cell lies above epsilon, and whether some lies at or
+    below it. Row ``a + 1`` of the results is anchor row ``a``:
+    ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``."""
+    hc = above.shape[0]
     rows0 = np.arange(-1, hc)
-    any_above = np.zeros((hc + 1,) + Sc.shape[1:], bool)
+    any_above = np.zeros((hc + 1,) + above.shape[1:], bool)
     any_below = np.zeros_like(any_above)
     for dy in offs:
         r = np.clip(rows0 + dy, 0, hc - 1)
@@ -1042,10 +1089,10 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         gc = guide.reshape(h * w, -1).astype(np.float64)
         free, pinned = _pixel_holding(S0)
         variance = None
-        second = None
+        extra = None
     else:
         rep = _representatives(S0, hc, wc)[0]
-        second, node_rep, modes, variance, mass, free, pinned = cell_nodes(
+        extra, node_rep, modes, variance, mass, free, pinned = cell_nodes(
             guide, S0, rep, hc, wc, sigma_r)
     # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
@@ -1054,7 +1101,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if variance is None:
         P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     else:
-        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, second)
+        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra)
     own = (hc, wc) == (h, w)
     # sub-sampled: the last pass is taken at full resolution (_final_pass)
     on_grid = iterations if own else max(iterations - 1, 0)
@@ -1071,10 +1118,10 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         if _binary:
             out = out > epsilon
     else:
-        out, pixels = _fill_away_from_boundaries(S, second, hc, wc, h, w, epsilon, _binary)
+        out, pixels = _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, _binary)
         if pixels.size:
             start = S0.reshape(k, -1)[:, pixels]
-            vals = _final_pass(S, node_rep, modes, variance, mass, second, guide, hc, wc,
+            vals = _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
                                sigma_r, sigma_s, pixels, iterations, start)
             out.reshape(k, -1)[:, pixels] = (vals > epsilon).T if _binary else vals.T
         if hold_seeds:
@@ -1085,11 +1132,11 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     return out[0] if single else out
 
 
-def _fill_away_from_boundaries(S, second, hc, wc, h, w, epsilon, binary):
+def _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary):
     """Where the last pass need not be taken at full resolution.
 
     Without ``epsilon``: nowhere (every pixel is evaluated). With it, a
-    pixel whose nearest 2 x 2 cells (:data:`FINAL_PASS_WINDOW`, both nodes
+    pixel whose nearest 2 x 2 cells (:data:`FINAL_PASS_WINDOW`, every node
     of each) all lie on one side of ``epsilon`` for every layer keeps that
     side, and as soft value its own cell's node's; the others are returned
     for :func:`_final_pass`. (The 4 x 4 cells around it select the same
@@ -1104,13 +1151,15 @@ def _fill_away_from_boundaries(S, second, hc, wc, h, w, epsilon, binary):
     if epsilon is None:
         return np.empty((k, h, w), dtype), np.arange(h * w)
     Sc = S[:n].reshape(hc, wc, k).astype(np.float32)
-    S2 = None
-    if len(S) > n:
-        has = second >= 0
-        S2 = Sc.copy().reshape(-1, k)
-        S2[has] = S[second[has]]
-        S2 = S2.reshape(hc, wc, k)
-    straddles, side = _straddles(Sc, epsilon, FINAL_PASS_WINDOW, S2)
+    above = (Sc > epsilon).reshape(n, k)
+    below = ~above
+    for x in ([] if extra is None else extra):
+        has = np.flatnonzero(x >= 0)
+        up = S[x[has]] > epsilon
+        above[has] |= up
+        below[has] |= ~up
+    straddles, side = _straddles(above.reshape(hc, wc, k), below.reshape(hc, wc, k),
+                                 FINAL_PASS_WINDOW)
     ay = np.floor((np.arange(h) + 0.5) * hc / h - 0.5).astype(np.int64) + 1
     ax = np.floor((np.arange(w) + 0.5) * wc / w - 0.5).astype(np.int64) % wc
     todo = straddles[ay][:, ax]

@@ -403,32 +403,39 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     assert out[guide[..., 0] == 0].max() < 1e-3
 
 
-def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells():
+@pytest.mark.parametrize("further", [1, 2])
+def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells(further):
     # Brute force: for each pair of neighbouring cells, every node of one
     # with every node of the other, at the cells' distance; rows in order.
+    # Further nodes numbered as cell_nodes numbers them: rank by rank, in
+    # cell order, a cell's third node only where it has a second.
     rng = np.random.default_rng(5)
     hc, wc = 6, 12
     n = hc * wc
     indptr, indices, dist = sel._neighbourhood(hc, wc, 0.9)
     rows = np.repeat(np.arange(n), np.diff(indptr))
-    has = rng.random(n) < 0.4
-    second = np.full(n, -1)
-    second[has] = n + np.arange(has.sum())
-    r, c, d, ptr, n_nodes = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
-                                              second, n + has.sum())
-    assert n_nodes == n + has.sum() and ptr[-1] == r.size
+    extra = np.full((further, n), -1)
+    has = np.ones(n, bool)
+    n_nodes = n
+    for x in extra:
+        has &= rng.random(n) < 0.5
+        x[has] = n_nodes + np.arange(has.sum())
+        n_nodes += has.sum()
+    r, c, d, ptr, got_nodes = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
+                                                extra, n_nodes)
+    assert got_nodes == n_nodes and ptr[-1] == r.size
     assert np.all(np.diff(r) >= 0) and np.array_equal(np.diff(ptr), np.bincount(r, minlength=n_nodes))
     want = set()
     for a, b, dd in zip(rows, indices, dist):
-        for x in (a, second[a]):
-            for y in (b, second[b]):
+        for x in (a, *extra[:, a]):
+            for y in (b, *extra[:, b]):
                 if x >= 0 and y >= 0:
                     want.add((int(x), int(y), float(dd)))
     got = list(zip(r.tolist(), c.tolist(), d.tolist()))
     assert len(got) == len(want) and set(got) == want
     # cells_only: the cells' rows, the same as above
     r2, c2, d2, ptr2, _ = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
-                                            second, n_nodes, cells_only=True)
+                                            extra, n_nodes, cells_only=True)
     assert np.array_equal(ptr2[:n + 1], ptr[:n + 1]) and np.array_equal(c2, c[:ptr[n]])
     assert ptr2[-1] == ptr2[n]
 
@@ -448,17 +455,19 @@ def test_final_pass_is_the_brute_force_pixel_node_sum():
     seeds = np.zeros((2, h, w), np.float32)
     seeds[0, 30, 62:70] = 1; seeds[0, 75, :] = -1; seeds[1, 9, :] = 1
     rep = sel._representatives(seeds, hc, wc)[0]
-    second, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, sr)
+    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, sr)
+    second = extra[0]
     assert (second >= 0).sum() > wc / 2                   # second nodes on the feature
     S = rng.uniform(-1, 1, size=(len(modes), 2))
     pixels = np.r_[rng.choice(h * w, 150, replace=False), 30 * w + np.arange(60, 90)]
     start = seeds.reshape(2, -1)[:, pixels]
-    got = sel._final_pass(S, node_rep, modes, var, mass, second, g, hc, wc, sr, ss,
+    got = sel._final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, sr, ss,
                           pixels, T, start)
     d = pixel_directions(h, w).reshape(-1, 3)
     centre = pixel_directions(hc, wc).reshape(-1, 3)
     reach = sel.FINAL_PASS_REACH * np.sqrt(ss / 2) + sel.FINAL_PASS_MARGIN * np.pi / hc
     node_cell = np.r_[np.arange(hc * wc), np.flatnonzero(second >= 0)]
+    assert len(extra) == 1                                # (two nodes a cell at most)
     flat = g.reshape(-1, 3)
     for n_i, i in enumerate(pixels):
         r, c = divmod(int(i), w)
@@ -485,9 +494,9 @@ def test_a_pixel_unlike_every_node_stays_at_its_start():
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 20, :] = 1
     rep = sel._representatives(seeds, hc, wc)[0]
-    second, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05)
+    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05)
     S = np.ones((len(modes), 1))
-    out = sel._final_pass(S, node_rep, modes, var, mass, second, g, hc, wc, 0.05, 0.02,
+    out = sel._final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, 0.05, 0.02,
                           np.array([5 * w + 5, 5 * w + 30]), 200)
     assert abs(out[0, 0]) < 1e-6                          # stays at 0
     assert out[1, 0] == pytest.approx(1.0, abs=1e-6)      # an ordinary pixel: the blend
@@ -541,6 +550,43 @@ def test_skipping_the_final_pass_away_from_boundaries(courtyard_exr):
     assert (a != b).mean() < 1e-3
 
 
+def test_a_cell_of_three_colours_gets_three_nodes_when_allowed():
+    # A two-pixel band of alternately bright and dark columns through
+    # 4x4-pixel cells on a flat background: each of those cells holds three
+    # modes of 8, 4 and 4 pixels. With up to three nodes a cell, each mode
+    # is a node of its own, weighing its pixels; with two (the default), one
+    # of the band's colours is the second node and the other's pixels count
+    # with the nearer sample, the background's.
+    h, w, hc, wc = 64, 128, 16, 32
+    rad = np.full((h, w, 3), 0.2, np.float32)
+    rad[29:31, ::2] = 5.0                      # rows 29-30, even columns: bright
+    rad[29:31, 1::2] = 0.01                    # odd columns: dark
+    g = sel.range_guide(rad)
+    seeds = np.zeros((1, h, w), np.float32)
+    seeds[0, 10, 10:14] = 1
+    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
+    n = hc * wc
+    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+        g, seeds, rep, hc, wc, 0.05, max_nodes=3)
+    assert extra.shape == (2, n)
+    line = np.arange(n) // wc == 29 // 4
+    assert np.array_equal(extra[0] >= 0, line) and np.array_equal(extra[1] >= 0, line)
+    cells = np.flatnonzero(line)
+    nodes = np.stack([cells, extra[0, cells], extra[1, cells]])
+    colour = np.round(g.reshape(-1, 3)[node_rep[nodes], 0], 3)
+    want = np.round(g[[0, 29, 29], [0, 0, 1], 0], 3)           # background, bright, dark
+    assert all(sorted(colour[:, i]) == sorted(want) for i in range(cells.size))
+    np.testing.assert_allclose(np.sort(mass[nodes], axis=0), [[4.0] * wc, [4.0] * wc, [8.0] * wc])
+    np.testing.assert_allclose(mass.sum(), h * w)
+    np.testing.assert_allclose(variance[nodes], 0.0, atol=1e-9)  # each node is one colour
+    two = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=2)
+    assert two[0].shape == (1, n) and np.array_equal(two[0][0] >= 0, line)
+    np.testing.assert_allclose(np.sort(two[4][np.stack([cells, two[0][0, cells]])], axis=0),
+                               [[4.0] * wc, [12.0] * wc])
+    one = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=1)
+    assert one[0].shape == (0, n) and len(one[1]) == n
+
+
 def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
     # A one-pixel bright line through 4x4-pixel cells: a quarter of each of
     # those cells lies outside its sample's mode, so exactly those cells get
@@ -553,8 +599,10 @@ def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
     seeds[0, 30, 8:16] = 1                       # on the line, two whole cells
     seeds[0, 10, 10:14] = -1                     # on the background
     rep, _, _ = sel._coarse_samples(seeds, hc, wc)
-    second, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
         g, seeds, rep, hc, wc, 0.05)
+    assert extra.shape == (1, hc * wc)
+    second = extra[0]
     cells = np.flatnonzero(second >= 0)
     assert set(cells // wc) == {30 // 4} and cells.size == wc
     n = hc * wc
