@@ -75,7 +75,7 @@ def check():
           f"binary pixels that differ: {int(((a > 1e-4) != (b > 1e-4)).sum())}")
 
 
-def stages(guide, seeds, soft_ref, epsilon=1e-4):
+def stages(guide, seeds, soft_ref, epsilon=1e-4, nodes="fast"):
     """Which stage of the fast engine loses agreement: the work-grid solve
     (its ``S > epsilon`` at each node's sample against the exact filter's
     there) and the final pass (taken at every pixel from the exact filter's
@@ -86,8 +86,11 @@ def stages(guide, seeds, soft_ref, epsilon=1e-4):
     k, h, w = s0.shape
     hc, wc = sel.work_shape(h, w, 0.02)
     rep = sel._representatives(s0, hc, wc)[0]
-    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(g, s0, rep, hc, wc, 0.05)
-    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra)
+    m = sel.NODE_MODELS[nodes]
+    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+        g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
+        grey_axis=m.grey_axis)
+    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra, prune=m.prune)
     coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
     at_nodes = soft_ref.reshape(k, -1).T[node_rep]
     pixels = np.arange(h * w)
@@ -122,6 +125,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--cache", help="folder to keep the exact results in")
+    ap.add_argument("--engine", choices=sorted(sel.NODE_MODELS), default="fast",
+                    help="the fast engine's node model (selection.NODE_MODELS)")
     args = ap.parse_args(argv)
     h = args.height
     check()
@@ -131,14 +136,14 @@ def main(argv=None):
         soft, cached = cached_exact(g, seeds, args.cache, f"exact{h}_{i}.npz")
         ref = soft > 1e-4
         t_ref = time.perf_counter() - t0
-        fast = sel.select(g, seeds)
+        fast = sel.select(g, seeds, engine=args.engine)
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
         how = "exact filter: cached" if cached else f"exact filter {t_ref:.0f} s"
         print(f"{name} at {2 * h}x{h} ({how}): " +
               ", ".join(f"{n} {x:.3f} ({int(f.sum()) - int(r.sum()):+d} of {int(r.sum())} px)"
                         for n, x, r, f in zip(names, ious, ref, fast)) +
               f"; min {min(ious):.3f}", flush=True)
-        solve, upsample = stages(g, seeds, soft)
+        solve, upsample = stages(g, seeds, soft, nodes=args.engine)
         print("   work-grid solve alone:  " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, solve)))
         print("   final pass alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
               flush=True)

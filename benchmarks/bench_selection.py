@@ -1,6 +1,6 @@
 """Selection speed and agreement (the interactive-selection targets).
 
-    .venv/bin/python benchmarks/bench_selection.py [--runs 5]
+    .venv/bin/python benchmarks/bench_selection.py [--runs 5] [--engine fine]
 
 Cases (each printed as median and spread of ``--runs`` runs):
 
@@ -101,13 +101,13 @@ def clear_caches():
     sel._calibrated_sigma_s.cache_clear()
 
 
-def from_scratch(rad, layers):
+def from_scratch(rad, layers, engine="fast"):
     clear_caches()
     t0 = time.perf_counter()
     h, w = rad.shape[:2]
     g = sel.range_guide(rad)
     seeds = np.stack([rasterize_strokes(l.strokes, h, w) for l in layers])
-    out = sel.select(g, seeds)
+    out = sel.select(g, seeds, engine=engine)
     return time.perf_counter() - t0, out
 
 
@@ -118,9 +118,13 @@ def stats(xs):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--engine", choices=sorted(sel.NODE_MODELS), default="fast",
+                    help="the fast engine's node model (selection.NODE_MODELS); the session's "
+                         "preview does not depend on it")
     args = ap.parse_args(argv)
     runs = args.runs
-    print(f"runs per case: {runs}; median (spread = max - min)\n")
+    engine = args.engine
+    print(f"runs per case: {runs}; median (spread = max - min); engine: {engine}\n")
     for name, full, layers in probes():
         print(f"== {name}")
         # baseline and agreement at 128x64 (the largest the exact filter takes; the fast
@@ -133,7 +137,7 @@ def main(argv=None):
         for _ in range(runs):
             clear_caches()
             t0 = time.perf_counter()
-            fa = sel.select(g, seeds)
+            fa = sel.select(g, seeds, engine=engine)
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
         print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; fast engine "
@@ -143,12 +147,12 @@ def main(argv=None):
 
         r1600 = resample(full, 800)
         one = [layers[2] if len(layers) > 2 and layers[2].strokes else layers[0]]
-        t1 = [from_scratch(r1600, one)[0] for _ in range(runs)]
+        t1 = [from_scratch(r1600, one, engine)[0] for _ in range(runs)]
         n = 800 * 1600
         print(f"  1600x800 one layer, from scratch:   {stats(t1)}; baseline estimate "
               f"{per_pair * n * n:,.0f} s -> {per_pair * n * n / statistics.median(t1):,.0f}x (estimated)")
         six = list(layers[:6])
-        t6 = [from_scratch(r1600, six)[0] for _ in range(runs)]
+        t6 = [from_scratch(r1600, six, engine)[0] for _ in range(runs)]
         print(f"  1600x800 six layers, from scratch:  {stats(t6)}")
 
         ses = SelectionSession(r1600, len(six))
@@ -166,11 +170,11 @@ def main(argv=None):
               f"{stats(ti)}")
 
         r4k = resample(full, 2048)
-        t4 = [from_scratch(r4k, one)[0] for _ in range(max(1, runs // 2))]
+        t4 = [from_scratch(r4k, one, engine)[0] for _ in range(max(1, runs // 2))]
         print(f"  4096x2048 one layer, from scratch:  {stats(t4)}")
         tracemalloc.start()
         base = tracemalloc.get_traced_memory()[0]
-        from_scratch(r4k, one)
+        from_scratch(r4k, one, engine)
         peak = tracemalloc.get_traced_memory()[1] - base
         tracemalloc.stop()
         print(f"  4096x2048 peak extra memory:        {peak / 2 ** 30:.2f} GiB\n")

@@ -1,20 +1,21 @@
 """How much selection the fast engine lets through an anti-aliased edge,
 against the paper's filter itself (a synthetic probe with known geometry).
 
-    .venv/bin/python benchmarks/edge_leak.py [--max-nodes 2]
+    .venv/bin/python benchmarks/edge_leak.py
 
 The probe is 128x64, the largest the exact engine takes, flat grey with a
 band 48 pixels wide of another grey, its edges blurred by a Gaussian of
 ``blur`` pixels (0: hard edges; 0.7 is about what resampling a photograph
 leaves). An include stroke lies left of the band and an exclude stroke right
 of it, both on the background. The fast engine is forced to sub-sample 2x
-(``work_height=32``), as it does (more so) on every production probe.
+(``work_height=32``), as it does (more so) on every production probe, with
+each of its node models (``selection.NODE_MODELS``).
 
-Printed per case: the soft selection at the band's centre from each engine,
-their ratio (the fast engine's *leak* through the edge relative to the
-filter's), and the binary IoU. A measurement, not a test: it is where the
-work-grid solve's remaining loss on real probes was traced to (see
-benchmarks/README.md, "Where the target is still not met").
+Printed per case: the soft selection at the band's centre from the exact
+engine, and per node model its ratio to it (the model's *leak* through the
+edge relative to the filter's) and the binary IoU. A measurement, not a test
+(the test suite checks the hardest case): it is where the fast model's
+remaining loss on real probes was traced to (benchmarks/README.md, session 5).
 """
 
 import argparse
@@ -47,21 +48,21 @@ def band_probe(blur, step, h=64, w=128):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--max-nodes", type=int, default=sel.MAX_NODES_PER_CELL,
-                    help="nodes per work-grid cell (selection.MAX_NODES_PER_CELL)")
-    args = ap.parse_args(argv)
-    sel.MAX_NODES_PER_CELL = args.max_nodes
-    print(f"max nodes per cell: {args.max_nodes}; soft selection at the band's centre "
-          "(row 32, column 64)")
+    ap.parse_args(argv)
+    print("soft selection at the band's centre (row 32, column 64); per node model: "
+          "model / exact (IoU)")
     for blur, step in CASES:
         guide, seeds = band_probe(blur, step)
         exact = sel.propagate_exact(guide, seeds)[0]
-        fast = sel.propagate(guide, seeds, work_height=32)[0]
-        a, b = exact > 1e-4, fast > 1e-4
-        iou = (a & b).sum() / max((a | b).sum(), 1)
-        e, f = exact[32, 64], fast[32, 64]
-        print(f"blur {blur:.1f} px, step {step:.1f}: exact {e:+.2e}, fast {f:+.2e} "
-              f"(fast / exact {f / e if e else float('nan'):.3f}), IoU {iou:.3f}", flush=True)
+        e = exact[32, 64]
+        cells = []
+        for name in sel.NODE_MODELS:
+            got = sel.propagate(guide, seeds, work_height=32, nodes=name)[0]
+            a, b = exact > 1e-4, got > 1e-4
+            iou = (a & b).sum() / max((a | b).sum(), 1)
+            cells.append(f"{name} {got[32, 64] / e if e else float('nan'):.2f} ({iou:.3f})")
+        print(f"blur {blur:.1f} px, step {step:.1f}: exact {e:+.2e}; " + ", ".join(cells),
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -279,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("annotations", help="annotation document (JSON, format 1)")
     e.add_argument("-o", "--output", required=True, help="stage to write (.usda or .usdc)")
     e.add_argument("--selection", choices=ENGINES, default="fast",
-                   help="selection engine (default: fast; exact is for small probes)")
+                   help="selection engine (default: fast; fine: closer to the paper's filter "
+                        "at edges, about 2.5x the time; exact is for small probes)")
     _add_lights_option(e)
     e.set_defaults(func=cmd_extract)
 

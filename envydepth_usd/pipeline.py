@@ -70,7 +70,7 @@ def compute_selections(annotations: Annotations, radiance, *, engine="fast",
             selections[active] = threshold(propagate_exact(guide, seeds[active], **kw),
                                            params["epsilon"])
         else:
-            selections[active] = select(guide, seeds[active], engine="fast",
+            selections[active] = select(guide, seeds[active], engine=engine,
                                         epsilon=params["epsilon"], work_height=work_height,
                                         progress=lambda f: _progress(progress, "selection", f),
                                         **kw)
@@ -94,8 +94,9 @@ def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
     probe : Probe, optional
         The probe, if already loaded; else it is read from
         ``annotations.probe_path()`` in ``annotations.probe_colorspace``.
-    engine : {'fast', 'exact'}
-        Selection engine (see :mod:`.selection`).
+    engine : {'fast', 'fine', 'exact'}
+        Selection engine (see :mod:`.selection`; ``fine``: the fast engine
+        with its fine node model).
     progress : callable, optional
         ``progress(stage, fraction, message)``; ``stage`` is one of :data:`STAGES`.
 

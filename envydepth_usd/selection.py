@@ -39,19 +39,24 @@ Two engines share this interface:
     standard deviation (point sub-sampling, as in Banterle et al. 2012's
     subsampled bilateral filter, so no blended "bridge" pixels appear across
     edges), with a second node in each cell whose pixels do not all
-    resemble its sample (:func:`cell_nodes`; more are possible, two are
-    used), each cell held per layer in
+    resemble its sample (:func:`cell_nodes`), each cell held per layer in
     proportion to its seeded pixels, the kernel truncated at three standard
     deviations and stored as one sparse matrix shared by every layer, for
     all passes but the last; the last is taken at the probe's own pixels
     near the selections' boundaries, each blending the nodes with the
     filter's own weights (:func:`_final_pass`), and the full-resolution
     seeds are held.
+``propagate(..., nodes="fine")`` (engine "fine")
+    the same, with up to four nodes a cell of narrower modes and their
+    texture along the grey axis kept apart from across it
+    (:data:`NODE_MODELS`): closer to the paper's filter where a selection
+    ends at an anti-aliased edge, at about 2.5x the time.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import functools
 import os
 
@@ -62,9 +67,10 @@ from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "work_shape", "work_operator",
-           "cell_modes", "cell_nodes", "cell_pixel_counts"]
+           "cell_modes", "cell_nodes", "cell_pixel_counts", "NodeModel", "NODE_MODELS",
+           "log_grey_two_point_weight"]
 
-ENGINES = ("fast", "exact")
+ENGINES = ("fast", "fine", "exact")
 
 #: Work-grid pitch of the fast engine is the spatial standard deviation
 #: divided by this; its kernel is truncated at TRUNCATION deviations.
@@ -79,10 +85,46 @@ PRUNE = 1e-9
 #: outside the modes of its nodes so far (cell_nodes), up to
 #: MAX_NODES_PER_CELL nodes.
 SECOND_NODE_SHARE = 0.1
-#: Two, measured: a third node helps the courtyard's fronts (ground 0.981 ->
-#: 0.990, band0 0.957 -> 0.965 against the paper's filter at 256x128) and
-#: costs the interior's window (0.944 -> 0.878); see benchmarks/README.md.
+#: The fast node model's limit. With its wide modes a third node helps the
+#: courtyard's fronts (band0 0.957 -> 0.965 against the paper's filter at
+#: 256x128) and costs the interior's window (0.944 -> 0.878); more nodes pay
+#: only with narrower modes (the fine model, NODE_MODELS).
 MAX_NODES_PER_CELL = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeModel:
+    """How the fast engine stands for the fine pixels of a work-grid cell.
+
+    Attributes
+    ----------
+    max_nodes : int
+        Nodes a cell may have (:func:`cell_nodes`).
+    mode_window : float
+        Squared range distance, in units of sigma_r, within which a pixel
+        belongs to a node's mode; pixels outside every mode of a cell make
+        a further node.
+    grey_axis : bool
+        Model a node's texture along the grey axis ``(1, ..., 1) / sqrt(C)``
+        apart from across it: two points at the mean plus and minus the
+        standard deviation along it (:func:`log_grey_two_point_weight`),
+        instead of one variance averaged over the channels.
+    prune : float
+        Row-normalised weights below this are dropped (:func:`work_operator`).
+    """
+
+    max_nodes: int = MAX_NODES_PER_CELL
+    mode_window: float = MODE_WINDOW
+    grey_axis: bool = False
+    prune: float = PRUNE
+
+
+#: The fast engine's node models. ``fast``: two nodes a cell, wide modes
+#: (the interactive default). ``fine``: up to four nodes of narrow modes
+#: with their texture along the grey axis; against the paper's filter at
+#: 256x128 every benchmark layer but one reaches IoU 0.97 (the fast model:
+#: 14 of 18), at about 2.5x the time (benchmarks/README.md).
+NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True)}
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -344,15 +386,18 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     return s
 
 
-def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None):
+def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
+                  prune=PRUNE):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
     ----------
     gc : (hc * wc, C) ndarray
         Range encoding of each work-grid pixel.
-    variance : (hc * wc,) ndarray, optional
-        Texture variance of each cell (see :func:`cell_modes`). With
+    variance : (hc * wc,) or (hc * wc, 2) ndarray, optional
+        Texture variance of each cell (see :func:`cell_modes`); two columns:
+        along the grey axis and across it (:func:`cell_nodes` with
+        ``grey_axis``; the weight is then :func:`log_grey_two_point_weight`). With
         it, the range weight between two cells is the *expected* weight
         between a pixel of one and a pixel of the other, each spread
         normally about its sample: ``(sigma_r / D)^(C/2) exp(-||g_a -
@@ -390,11 +435,20 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
     gdiff -= g32[indices]
     s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
     gd2 = np.einsum("ij,ij->i", gdiff, gdiff)
+    v = None if variance is None else np.asarray(variance, dtype=np.float32)
+    along = None
+    if v is not None and v.ndim == 2:
+        along = gdiff.sum(1)
+        along *= np.float32(1.0 / np.sqrt(gc.shape[1]))
     del gdiff
-    if variance is None:
+    if v is None:
         log_range = gd2 * np.float32(-1.0 / sigma_r)
+    elif along is not None:
+        sd = np.sqrt(v[:, 0])
+        log_range = log_grey_two_point_weight(gd2, along, sd[rows], sd[indices],
+                                              v[rows, 1] + v[indices, 1], sigma_r, gc.shape[1])
+        del along
     else:
-        v = np.asarray(variance, dtype=np.float32)
         log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r,
                                               gc.shape[1]).astype(np.float32, copy=False)
     d2 = np.asarray(dist, dtype=np.float32) ** 2
@@ -408,8 +462,9 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
     # Pairs across strong edges weigh next to nothing; 200 passes through a
     # weight under PRUNE carry less than 1e-6 of a seed, far below the
     # threshold's 1e-4, and dropping them saves a sixth to a quarter of every
-    # pass on real probes.
-    keep = wgt >= PRUNE
+    # pass on real probes. (Not higher: at 1e-4 the pairs that carry a
+    # selection through an anti-aliased edge go too, benchmarks/edge_leak.py.)
+    keep = wgt >= prune
     if not keep.all():
         kept = np.add.reduceat(keep.astype(np.int64), indptr[:-1])
         rows_k = np.repeat(np.arange(n), counts)[keep]
@@ -488,6 +543,60 @@ def log_expected_range_weight(d2, var_sum, sigma_r, channels):
     return 0.5 * channels * np.log(sigma_r / den) - np.asarray(d2) / den
 
 
+def log_grey_two_point_weight(d2, along, sd_a, sd_b, var_across_sum, sigma_r, channels):
+    """Log of ``E[exp(-||x - y||^2 / sigma_r)]`` between a pixel ``x`` of one
+    node and a pixel ``y`` of another, each node's texture split along the
+    grey axis ``u = (1, ..., 1) / sqrt(C)`` and across it.
+
+    Along ``u`` a node's pixels are two equal halves at its mean plus and
+    minus ``sd`` (the standard deviation of their grey coordinate); across
+    it they spread normally, ``var_across_sum`` the two nodes' variances per
+    channel together. ``d2 = ||a - b||^2``, ``along = (a - b) . u``.
+
+    Why: a grey edge's anti-aliased pixels vary along ``u`` only, and in
+    the paper's filter they are a bridge (two small steps weigh far more
+    than one large one). A variance averaged over the channels understates
+    that spread about threefold, and the edge lets through several times
+    too little selection (``benchmarks/edge_leak.py``); a Gaussian along
+    ``u`` has tails no cell's pixels have, and lets through several times
+    too much. Two points keep the mean and the variance and stay within
+    the cell's own range of colours.
+    """
+    f32 = np.float32
+    shape = np.broadcast(d2, along, sd_a, sd_b, var_across_sum).shape
+    d2, along, sd_a, sd_b, var_across_sum = (
+        np.array(np.broadcast_to(np.asarray(x, f32), shape), ndmin=1)
+        for x in (d2, along, sd_a, sd_b, var_across_sum))
+    dc = f32(sigma_r) + f32(2.0) * var_across_sum
+    out = np.log(f32(sigma_r) / dc)
+    out *= f32(0.5 * (channels - 1))
+    across = d2 - along * along
+    np.maximum(across, f32(0.0), out=across)
+    across /= dc
+    out -= across
+    del across, dc
+    a = np.abs(along)
+    # the four grey differences: |along| +- (sd_a + sd_b), |along| +- |sd_a - sd_b|
+    terms = []
+    for x in (sd_a + sd_b, np.abs(sd_a - sd_b)):
+        for sign in (1.0, -1.0):
+            t = a + f32(sign) * x
+            t *= t
+            terms.append(t)
+    low = np.minimum(np.minimum(terms[0], terms[1]), np.minimum(terms[2], terms[3]))
+    acc = np.zeros_like(low)
+    inv = f32(-1.0 / sigma_r)
+    for t in terms:
+        t -= low
+        t *= inv
+        acc += np.exp(t, out=t)
+    acc *= f32(0.25)
+    out += np.log(acc, out=acc)
+    low *= inv
+    out += low
+    return out.reshape(shape)
+
+
 def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
     """Colour and texture of each work-grid cell's mode.
 
@@ -547,7 +656,8 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
     return np.asarray(gc, dtype=np.float64) + mean.reshape(-1, nch), var
 
 
-def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None):
+def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None,
+               mode_window=None, grey_axis=False):
     """Up to :data:`MAX_NODES_PER_CELL` nodes per work-grid cell: its
     sample's mode, then, one at a time, the pixels that resemble none of
     the nodes so far.
@@ -561,11 +671,22 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     its nodes so far, they become a further node, represented by the one of
     them nearest their mean (a colour that occurs, not a blend). Each pixel
     belongs to the nearest of its cell's samples; each node's mode (its
-    pixels within ``MODE_WINDOW * sigma_r`` of its sample) gives its mean
+    pixels within ``mode_window * sigma_r`` of its sample) gives its mean
     and variance as in :func:`cell_modes`, its mass is its share of the
     cell's pixels, and its held share (:func:`_coarse_samples`) counts the
     seeded pixels that belong to it. Pixels are strided to at most
     ``samples_per_cell`` a side per cell, as in :func:`cell_modes`.
+
+    Parameters
+    ----------
+    max_nodes : int, optional
+        Nodes a cell may have (default :data:`MAX_NODES_PER_CELL`).
+    mode_window : float, optional
+        Squared range distance, in units of ``sigma_r``, of a node's mode
+        (default :data:`MODE_WINDOW`).
+    grey_axis : bool
+        Return each node's variance along the grey axis and across it
+        (see :class:`NodeModel`) instead of one averaged over the channels.
 
     Returns
     -------
@@ -578,6 +699,9 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     node_rep : (N,) int
         Flat fine index of each node's sample.
     modes, variance, mass : (N, C), (N,), (N,) float64
+        ``variance`` is ``(N, 2)`` with ``grey_axis``: the variance of the
+        node's grey coordinate (along ``(1, ..., 1) / sqrt(C)``) and its
+        variance per channel across that axis.
     free, pinned : (N, K) float64
         The held share of each node and its value, per layer (see :func:`_iterate`).
     """
@@ -585,6 +709,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     k = S0.shape[0]
     n = hc * wc
     max_nodes = MAX_NODES_PER_CELL if max_nodes is None else int(max_nodes)
+    mode_window = MODE_WINDOW if mode_window is None else float(mode_window)
     flat_guide = guide.reshape(-1, nch)
     sr = max(1, (h // hc) // samples_per_cell)
     sc = max(1, (w // wc) // samples_per_cell)
@@ -595,7 +720,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     pix = (rows[:, None] * w + cols[None, :]).ravel()
     samp1 = flat_guide[rep].astype(np.float32)
     nearest = np.einsum("mc,mc->m", g - samp1[cell], g - samp1[cell])
-    window = np.float32(MODE_WINDOW * sigma_r)
+    window = np.float32(mode_window * sigma_r)
     cnt = np.bincount(cell, minlength=n).astype(np.float64)
     extra, reps = [], [rep]
     N = n
@@ -652,7 +777,15 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
                      for c in range(nch)], axis=1) / n_mode[:, None]
     sq = np.bincount(node_of, weights=np.einsum("mc,mc->m", dd, dd) * inmode,
                      minlength=N) / n_mode
-    variance = np.maximum(sq - (mean ** 2).sum(1), 0.0) / nch
+    total = np.maximum(sq - (mean ** 2).sum(1), 0.0)
+    if grey_axis and nch > 1:
+        grey = dd.sum(1) / np.sqrt(nch)
+        gm = np.bincount(node_of, weights=grey * inmode, minlength=N) / n_mode
+        gq = np.bincount(node_of, weights=grey * grey * inmode, minlength=N) / n_mode
+        v_grey = np.clip(gq - gm ** 2, 0.0, total)
+        variance = np.stack([v_grey, (total - v_grey) / (nch - 1)], axis=1)
+    else:
+        variance = total / nch
     modes = samp.astype(np.float64) + mean
     share = np.bincount(node_of, minlength=N) / cnt[node_cell]
     counts = cell_pixel_counts(h, w, hc, wc)
@@ -960,6 +1093,10 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
         rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices), rows, extra,
                                                     len(modes), cells_only=True)  # (no distances)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
+    if var.ndim == 2:
+        # (the pass's one-inner-product form takes one variance per node:
+        # the grey and the across variance averaged over the channels)
+        var = (var[:, 0] + (nch - 1) * var[:, 1]) / nch
     D = sigma_r + 2.0 * var
     mu = np.asarray(modes, dtype=np.float64)
     m = np.ones(len(mu)) if mass is None else np.asarray(mass, np.float64)
@@ -1057,7 +1194,7 @@ def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
               hold_seeds=True, work_height=None, progress=None, epsilon=None,
-              _binary=False):
+              nodes="fast", _binary=False):
     """Fast edit propagation (the default engine); same contract as
     :func:`propagate_exact`.
 
@@ -1073,6 +1210,10 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         at full resolution only where the nearest nodes lie on both sides
         of ``epsilon`` (see :func:`_fill_away_from_boundaries`); elsewhere a
         pixel's soft value is its cell's node's, on the same side.
+    nodes : {'fast', 'fine'} or NodeModel
+        How a work-grid cell stands for its pixels (:data:`NODE_MODELS`):
+        ``fine`` agrees better with the paper's filter at edges and costs
+        about 2.5x the time. No effect where the grid is the probe's own.
 
     Notes
     -----
@@ -1085,6 +1226,9 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     _check(guide, S0, sigma_r, sigma_s, iterations)
     k, h, w = S0.shape
     hc, wc = work_shape(h, w, sigma_s, work_height)
+    model = nodes if isinstance(nodes, NodeModel) else NODE_MODELS.get(nodes)
+    if model is None:
+        raise ValueError(f"unknown node model {nodes!r}; expected one of {', '.join(NODE_MODELS)}")
     if (hc, wc) == (h, w):
         gc = guide.reshape(h * w, -1).astype(np.float64)
         free, pinned = _pixel_holding(S0)
@@ -1093,7 +1237,8 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     else:
         rep = _representatives(S0, hc, wc)[0]
         extra, node_rep, modes, variance, mass, free, pinned = cell_nodes(
-            guide, S0, rep, hc, wc, sigma_r)
+            guide, S0, rep, hc, wc, sigma_r, max_nodes=model.max_nodes,
+            mode_window=model.mode_window, grey_axis=model.grey_axis)
     # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
     if not hold_seeds:
@@ -1101,7 +1246,8 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if variance is None:
         P = work_operator(gc, hc, wc, sigma_r, sigma_s)
     else:
-        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra)
+        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra,
+                          prune=model.prune)
     own = (hc, wc) == (h, w)
     # sub-sampled: the last pass is taken at full resolution (_final_pass)
     on_grid = iterations if own else max(iterations - 1, 0)
@@ -1184,13 +1330,15 @@ def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     The fast engine takes its full-resolution last pass only near the
     selections' boundaries (where the nearest nodes straddle ``epsilon``);
     the result is exactly ``propagate(..., epsilon=epsilon) > epsilon``
-    (tested).
+    (tested). ``fine`` is the fast engine with the ``fine`` node model
+    (:data:`NODE_MODELS`).
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
-    if engine == "fast":
+    if engine in NODE_MODELS:
         return propagate(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
-                         hold_seeds=hold_seeds, epsilon=epsilon, _binary=True, **kwargs)
+                         hold_seeds=hold_seeds, epsilon=epsilon, nodes=engine, _binary=True,
+                         **kwargs)
     soft = propagate_exact(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s,
                            iterations=iterations, hold_seeds=hold_seeds, **kwargs)
     return threshold(soft, epsilon)

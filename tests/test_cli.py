@@ -430,6 +430,20 @@ def test_extract_exact_selection_small_probe(capsys, tmp_path, room):
     assert out_stage.is_file() and (tmp_path / "small_residual.exr").is_file()
 
 
+def test_extract_fine_selection(capsys, tmp_path, room):
+    # a probe the engine sub-samples (128x256 onto its 48x96 grid), so the
+    # fine node model is what selects
+    write_exr(tmp_path / "p.exr", room.render(128, 256)[0])
+    _write_doc(tmp_path / "p.json", room_annotation(room, probe="p.exr", window_distance=3.0))
+    out_stage = tmp_path / "p.usdc"
+    rc = main(["-q", "extract", str(tmp_path / "p.json"), "-o", str(out_stage),
+               "--selection", "fine"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    assert "Traceback" not in err and "error:" not in err and "VPLs" in out
+    assert out_stage.is_file()
+
+
 def test_unknown_selection_engine_is_a_usage_error(capsys, ws):
     with pytest.raises(SystemExit) as exc:
         main(["extract", str(ws.ann), "-o", str(ws.stage), "--selection", "slow"])

@@ -1,5 +1,6 @@
 """Edit propagation (paper, section 4.1) against independent truth."""
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -585,6 +586,87 @@ def test_a_cell_of_three_colours_gets_three_nodes_when_allowed():
                                [[4.0] * wc, [12.0] * wc])
     one = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=1)
     assert one[0].shape == (0, n) and len(one[1]) == n
+
+
+def test_grey_two_point_weight_is_the_mean_over_pixel_pairs():
+    # Each node's pixels written out: along the grey axis two halves at its
+    # mean +- sd; across it, normal (sampled). The brute-force mean of the
+    # pair weights over them is the closed form.
+    rng = np.random.default_rng(11)
+    sr, C = 0.05, 3
+    u = np.ones(C) / np.sqrt(C)
+    basis = np.linalg.qr(np.c_[u, rng.normal(size=(C, C - 1))])[0][:, 1:]   # across u
+    for _ in range(6):
+        a, b = rng.normal(size=C) * 0.2, rng.normal(size=C) * 0.2
+        sa, sb = rng.uniform(0, 0.15, size=2)
+        va, vb = rng.uniform(0, 0.004, size=2)
+        m = 100_000
+        xa = a + np.where(rng.random(m) < 0.5, sa, -sa)[:, None] * u \
+            + (rng.normal(size=(m, C - 1)) * np.sqrt(va)) @ basis.T
+        xb = b + np.where(rng.random(m) < 0.5, sb, -sb)[:, None] * u \
+            + (rng.normal(size=(m, C - 1)) * np.sqrt(vb)) @ basis.T
+        truth = np.log(np.exp(-((xa - xb) ** 2).sum(1) / sr).mean())
+        got = sel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, sa, sb,
+                                            va + vb, sr, C)
+        assert abs(float(got) - truth) < 0.02 + 0.005 * abs(truth), (got, truth)
+    # no spread across: exactly the mean over the four pairs of grey points
+    a, b = np.array([0.1, 0.1, 0.1]), np.array([0.3, 0.3, 0.3])
+    pairs = [np.exp(-(((a + i * 0.05 * u) - (b + j * 0.02 * u)) ** 2).sum() / sr)
+             for i in (-1, 1) for j in (-1, 1)]
+    got = sel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, 0.05, 0.02, 0.0, sr, C)
+    np.testing.assert_allclose(float(got), np.log(np.mean(pairs)), rtol=1e-5)
+
+
+def test_node_variance_along_the_grey_axis():
+    # A cell whose pixels differ in brightness only: all their variance is
+    # along the grey axis (3 var(t) for g = base + t (1, 1, 1)); one whose
+    # pixels differ in hue only: none of it.
+    h, w, hc, wc = 64, 128, 16, 32
+    rng = np.random.default_rng(2)
+    g = np.zeros((h, w, 3), np.float32)
+    t = rng.uniform(-0.05, 0.05, size=(h, w // 2)).astype(np.float32)
+    g[:, : w // 2] = -0.5 + t[..., None]                                # brightness
+    hue = rng.uniform(-0.05, 0.05, size=(h, w // 2)).astype(np.float32)
+    g[:, w // 2:, 0] = hue; g[:, w // 2:, 1] = -hue                    # hue, same grey
+    seeds = np.zeros((1, h, w), np.float32)
+    seeds[0, 5, 5] = 1
+    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
+    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(
+        g, seeds, rep, hc, wc, 0.05, grey_axis=True)
+    assert var.shape == (hc * wc + (extra >= 0).sum(), 2)
+    left = (np.arange(hc * wc) % wc) < wc // 2
+    cells = np.arange(hc * wc)
+    np.testing.assert_allclose(var[cells[left], 1], 0.0, atol=1e-7)
+    np.testing.assert_allclose(np.median(var[cells[left], 0]), 3 * 0.1 ** 2 / 12, rtol=0.25)
+    np.testing.assert_allclose(var[cells[~left], 0], 0.0, atol=1e-7)
+    assert np.median(var[cells[~left], 1]) > 1e-4
+    # the same total as without the split
+    iso = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05)[3]
+    np.testing.assert_allclose(var[:, 0] + 2 * var[:, 1], 3 * iso, rtol=1e-6, atol=1e-9)
+
+
+def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
+    # benchmarks/edge_leak.py's hardest case: a band one grey step 0.6 away,
+    # its edges blurred 0.7 px, between an include and an exclude stroke.
+    # Through the blend the paper's filter leaks 7.5e-5 to the band's centre;
+    # the fast node model lets through an eighth of that and loses a third
+    # of the selection, the fine one agrees.
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from edge_leak import band_probe
+    guide, seeds = band_probe(0.7, 0.6)
+    exact = sel.propagate_exact(guide, seeds)[0]
+    fast = sel.propagate(guide, seeds, work_height=32)[0]
+    fine = sel.propagate(guide, seeds, work_height=32, nodes="fine")[0]
+
+    def iou(a, b):
+        return ((a > 1e-4) & (b > 1e-4)).sum() / ((a > 1e-4) | (b > 1e-4)).sum()
+    assert fast[32, 64] / exact[32, 64] < 0.2 and iou(fast, exact) < 0.7
+    assert 0.6 < fine[32, 64] / exact[32, 64] < 1.5 and iou(fine, exact) > 0.9
+    assert np.array_equal(sel.select(guide, seeds, engine="fine", work_height=32),
+                          sel.propagate(guide, seeds, work_height=32, nodes="fine",
+                                        epsilon=1e-4) > 1e-4)
+    with pytest.raises(ValueError, match="node model"):
+        sel.propagate(guide, seeds, work_height=32, nodes="coarse")
 
 
 def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
