@@ -7,8 +7,9 @@ The exact filter (full N x N kernel) stops at 128x64. Here the reference is
 the same filter with its kernel truncated at 3 sigma but iterated at the
 probe's full resolution (``propagate(..., work_height=H)``: no sub-sampling,
 no upsampling), at 384x192 by default: the fast engine then sub-samples by 4x
-as it does (more so) on production probes. Slow (2-3 minutes a probe, about
-4 GB of memory): a measurement, not a test.
+as it does (more so) on production probes; each of its node models
+(``selection.NODE_MODELS``) is compared with the one reference. Slow (2-3
+minutes a probe, about 4 GB of memory): a measurement, not a test.
 """
 
 import argparse
@@ -34,10 +35,12 @@ def main(argv=None):
         t0 = time.perf_counter()
         ref = sel.threshold(sel.propagate(g, seeds, work_height=h))
         t_ref = time.perf_counter() - t0
-        fast = sel.select(g, seeds)
-        ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
-        print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s): " +
-              ", ".join(f"{n} {x:.3f}" for n, x in zip(names, ious)), flush=True)
+        print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s):", flush=True)
+        for model in sel.NODE_MODELS:
+            fast = sel.select(g, seeds, engine=model)
+            ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
+            print(f"   {model}: " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, ious)) +
+                  f"; min {min(ious):.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -417,31 +417,20 @@ def test_info_not_a_stage(capsys, good):
     assert "ann.json" in err
 
 
-def test_extract_exact_selection_small_probe(capsys, tmp_path, room):
-    write_exr(tmp_path / "small.exr", room.render(32, 64)[0])
+@pytest.mark.parametrize("engine, height", [("exact", 32), ("fine", 128)])
+def test_extract_selection_engines(capsys, tmp_path, room, engine, height):
+    # exact: a probe small enough for the full kernel; fine: one the engine
+    # sub-samples (128x256 onto its 48x96 grid), so the fine node model selects
+    write_exr(tmp_path / "small.exr", room.render(height, 2 * height)[0])
     _write_doc(tmp_path / "small.json", room_annotation(room, probe="small.exr", window_distance=3.0))
     out_stage = tmp_path / "small.usdc"
     rc = main(["-q", "extract", str(tmp_path / "small.json"), "-o", str(out_stage),
-               "--selection", "exact"])
+               "--selection", engine])
     out, err = capsys.readouterr()
     assert rc == 0, err
     assert "Traceback" not in err and "error:" not in err
     assert len(out.splitlines()) == 1 and "VPLs" in out
     assert out_stage.is_file() and (tmp_path / "small_residual.exr").is_file()
-
-
-def test_extract_fine_selection(capsys, tmp_path, room):
-    # a probe the engine sub-samples (128x256 onto its 48x96 grid), so the
-    # fine node model is what selects
-    write_exr(tmp_path / "p.exr", room.render(128, 256)[0])
-    _write_doc(tmp_path / "p.json", room_annotation(room, probe="p.exr", window_distance=3.0))
-    out_stage = tmp_path / "p.usdc"
-    rc = main(["-q", "extract", str(tmp_path / "p.json"), "-o", str(out_stage),
-               "--selection", "fine"])
-    out, err = capsys.readouterr()
-    assert rc == 0, err
-    assert "Traceback" not in err and "error:" not in err and "VPLs" in out
-    assert out_stage.is_file()
 
 
 def test_unknown_selection_engine_is_a_usage_error(capsys, ws):

@@ -324,6 +324,40 @@ def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_
     assert len(q.doc.layers[0].strokes) == len(p.doc.layers[0].strokes) + 1
 
 
+def test_export_with_the_fine_selection_engine(qtbot, make_panel, room_probe, tmp_path):
+    # The export's engine box: what is written is extract(..., engine="fine"),
+    # which on this sub-sampled probe selects differently from "fast".
+    import warnings
+
+    from envydepth_usd import usd
+    from envydepth_usd.errors import EnvyDepthWarning
+    from envydepth_usd.pipeline import extract
+    from envydepth_usd.ui.engine import WARNINGS_LOCK
+    path, _ = room_probe
+    p = make_panel(path)
+    box = p.findChild(QtWidgets.QComboBox, "exportSelection")
+    assert [box.itemText(i) for i in range(box.count())] == ["fast", "fine"]
+    assert box.currentText() == "fast"
+    drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
+    box.setCurrentText("fine")
+    stage = tmp_path / "room.usda"
+    with qtbot.waitSignal(p.exported, timeout=60000):
+        worker = p.export_stage(stage)
+        assert worker is not None and worker.engine == "fine"
+    p.save(tmp_path / "room.json")
+    ann = load_annotations(tmp_path / "room.json")
+    got = usd.read_stage(stage).layers["floor"].positions
+    # (one rough stroke: part of it misses the floor; the panel's workers
+    # record warnings too, so the filters are changed under their lock)
+    with WARNINGS_LOCK, warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        recon = {e: extract(ann, engine=e) for e in ("fast", "fine")}
+    want = [lr for lr in recon["fine"].layers if lr.name == "floor"][0]
+    other = [lr for lr in recon["fast"].layers if lr.name == "floor"][0]
+    assert len(got) == int(want.local.sum())
+    assert (want.selection != other.selection).any()        # the box mattered
+
+
 def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, room_probe, tmp_path):
     path, _ = room_probe
     p = make_panel(path)

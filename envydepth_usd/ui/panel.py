@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .. import annotations as _ann
 from ..errors import AnnotationError, InputError
+from ..selection import ENGINES
 from . import files
 from . import model as m
 from .display import default_display, default_view, display_image, displays, views
@@ -153,6 +154,15 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.overlay_box.toggled.connect(self._overlay_toggled)
         bar.addWidget(self.overlay_box)
         bar.addStretch(1)
+        bar.addWidget(QtWidgets.QLabel("export"))
+        self.export_engine = QtWidgets.QComboBox()
+        self.export_engine.setObjectName("exportSelection")
+        self.export_engine.addItems([e for e in ENGINES if e != "exact"])
+        self.export_engine.setToolTip(
+            "Selection engine of Export (as envydepth extract --selection): fast, what the "
+            "preview's full result uses; fine, closer to the paper's filter where a selection "
+            "ends at an anti-aliased edge, about 2.5x the time")
+        bar.addWidget(self.export_engine)
         self.progress = QtWidgets.QProgressBar()
         self.progress.setMaximumWidth(160)
         self.progress.setRange(0, 100)
@@ -375,7 +385,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         except InputError as e:
             self.show_error(str(e))
             return None
-        self._export = ExportWorker(ann, self.probe, Path(path), self)
+        self._export = ExportWorker(ann, self.probe, Path(path), self,
+                                    engine=self.export_engine.currentText())
         self._export.progress.connect(lambda s, f: self._on_progress(-1, f"export {s}", f))
         self._export.done.connect(self._on_exported)
         self._export.failed.connect(self._on_export_failed)

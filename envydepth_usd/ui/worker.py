@@ -183,7 +183,7 @@ class ExportWorker(QtCore.QThread):
 
     Runs :func:`~envydepth_usd.pipeline.extract` and
     :func:`envydepth_usd.usd.write_stage`, the same calls as ``envydepth
-    extract``. Emits ``progress(str, float)``, then ``done(str)`` (the stage
+    extract`` (``engine`` as its ``--selection``). Emits ``progress(str, float)``, then ``done(str)`` (the stage
     path and a summary) or ``failed(str)`` (the message of an
     :class:`~envydepth_usd.errors.InputError`, or of a bug).
     """
@@ -192,9 +192,10 @@ class ExportWorker(QtCore.QThread):
     done = Signal(str, str)
     failed = Signal(str)
 
-    def __init__(self, annotations, probe, path, parent=None):
+    def __init__(self, annotations, probe, path, parent=None, engine="fast"):
         super().__init__(parent)
         self.annotations, self.probe, self.path = annotations, probe, path
+        self.engine = engine
         self.warnings: list[str] = []
 
     def run(self) -> None:
@@ -210,7 +211,7 @@ class ExportWorker(QtCore.QThread):
             with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", EnvyDepthWarning)
                 usd.author.stage_format(self.path)
-                recon = extract(self.annotations, probe=self.probe,
+                recon = extract(self.annotations, probe=self.probe, engine=self.engine,
                                 progress=lambda s, f, m="": self.progress.emit(s, f))
                 usd.write_stage(recon, self.path,
                                 progress=lambda f, m="": self.progress.emit("usd", f))
