@@ -564,8 +564,9 @@ def log_grey_two_point_weight(d2, along, sd_a, sd_b, var_across_sum, sigma_r, ch
     """
     f32 = np.float32
     shape = np.broadcast(d2, along, sd_a, sd_b, var_across_sum).shape
+    # (read-only views: the inputs are a million pairs and more, and are not written)
     d2, along, sd_a, sd_b, var_across_sum = (
-        np.array(np.broadcast_to(np.asarray(x, f32), shape), ndmin=1)
+        np.atleast_1d(np.broadcast_to(np.asarray(x, f32), shape))
         for x in (d2, along, sd_a, sd_b, var_across_sum))
     dc = f32(sigma_r) + f32(2.0) * var_across_sum
     out = np.log(f32(sigma_r) / dc)
