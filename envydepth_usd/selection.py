@@ -63,6 +63,7 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
+from . import kernels
 from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
@@ -174,34 +175,154 @@ def _check(guide, seeds, sigma_r, sigma_s, iterations):
         raise ValueError(f"iterations must be >= 0, got {iterations}")
 
 
-def _iterate(P, S, free, pinned, iterations):
+def _iterate(P, S, free, pinned, iterations, progress=None):
     """``iterations`` passes of ``S <- free * (P @ S) + pinned``.
 
     ``free`` is the share of each node not held at a seed and ``pinned`` the
     held share's value: 0 and the seed on a seeded pixel, 1 and 0 on an
     unseeded one, and the fractions in between on a work-grid cell that a
     stroke covers in part (see :func:`_coarse_samples`). ``free=None``: no
-    holding.
-
-    A large product is split into row blocks run on two threads (scipy's
-    sparse product releases the GIL; each row's arithmetic is unchanged, so
-    the result is identical).
+    holding. ``progress(fraction)`` is called every twentieth of the way.
     """
-    blocks = _row_blocks(P)
-    for _ in range(iterations):
-        if blocks is None:
-            S = P @ S
-        else:
-            out = np.empty((P.shape[0],) + S.shape[1:], dtype=np.result_type(P.dtype, S.dtype))
-            jobs = [_pool().submit(_block_product, b, lo, hi, S, out) for b, lo, hi in blocks[1:]]
-            _block_product(*blocks[0], S, out)
-            for j in jobs:
-                j.result()
-            S = out
+    step = max(1, iterations // 20)
+    for i in range(iterations):
+        S = _product(P, S)
         if free is not None:
             S *= free
             S += pinned
+        if progress is not None and ((i + 1) % step == 0 or i + 1 == iterations):
+            progress((i + 1) / iterations)
     return S
+
+
+def _product(P, S):
+    """``P @ S``. A large sparse product is split into row blocks run on two
+    threads (scipy's sparse product releases the GIL; each row's arithmetic
+    is unchanged, so the result is identical)."""
+    blocks = _row_blocks(P)
+    if blocks is None:
+        return P @ S
+    out = np.empty((P.shape[0],) + S.shape[1:], dtype=np.result_type(P.dtype, S.dtype))
+    jobs = [_pool().submit(_block_product, b, lo, hi, S, out) for b, lo, hi in blocks[1:]]
+    _block_product(*blocks[0], S, out)
+    for j in jobs:
+        j.result()
+    return out
+
+
+#: From this many passes on, :func:`_passes` uses its Krylov method.
+KRYLOV_MIN_PASSES = 40
+#: The Krylov method stops when its estimate of the result moved by less
+#: than this (absolute, per node, times the layer's largest seed) over the
+#: last KRYLOV_CHECK steps; the threshold it serves is 1e-4.
+KRYLOV_TOL = 1e-9
+KRYLOV_CHECK = 4
+
+
+def _passes(P, S, free, pinned, passes, measure=None, progress=None):
+    """The result of ``passes`` passes of :func:`_iterate` from ``S =
+    pinned``, in far fewer sparse products when ``measure`` is given.
+
+    After n passes from the seeds, ``S_n = sum_{j<=n} A^j p`` with ``A =
+    diag(free) P`` and ``p = pinned``: a fixed polynomial of ``A`` applied
+    to ``p``. ``measure`` (from :func:`work_operator`) makes ``P``
+    self-adjoint, so ``A`` is self-adjoint under the inner product weighted
+    by ``measure / free`` on the nodes not fully held (``A`` maps every
+    vector to zero on the others), and Lanczos's method evaluates the
+    polynomial on a Krylov space: for 199 passes it agrees to 1e-10 after
+    60-70 products on real probes instead of 199 (x^n is close to a
+    polynomial of degree ~sqrt(n) on [-1, 1]). Each layer is its own
+    Krylov space (its own ``free``), run side by side and stopped on its
+    own, so a layer's result does not depend on the others (beyond
+    rounding, 1e-14).
+
+    Without ``measure``, with ``free=None`` (no holding) or for fewer than
+    :data:`KRYLOV_MIN_PASSES` passes, the passes are run as they are.
+    """
+    if measure is None or free is None or passes < KRYLOV_MIN_PASSES:
+        return _iterate(P, S, free, pinned, passes, progress=progress)
+    pinned = np.asarray(pinned, dtype=np.float64)
+    free = np.asarray(free, dtype=np.float64)
+    k = pinned.shape[1]
+    with np.errstate(divide="ignore"):
+        G = np.where(free > 0, np.asarray(measure, dtype=np.float64)[:, None] / free, 0.0)
+    q = free * _product(P, pinned)                 # A p: zero on the held nodes
+    beta0 = np.sqrt(np.einsum("nk,nk->k", G, q * q))
+    tol = KRYLOV_TOL * np.maximum(np.abs(pinned).max(axis=0, initial=0.0), 1.0)
+    out = pinned.copy()
+    todo = beta0 > 0
+    budget = passes - 1          # one product went into q; never more than the passes
+    # The Lanczos vectors, layer by layer (pages are touched only as far as
+    # the method goes). No stopping test before 3 sqrt(passes) steps: the
+    # polynomial cannot be matched by a lower degree (measured: 65-75 steps
+    # for 199 passes).
+    V = np.empty((k, budget + 1, len(q)))
+    first_check = int(3 * np.sqrt(passes))
+    v = q / np.where(todo, beta0, 1.0)
+    v_prev = None
+    alpha, beta = [], []
+    last = np.zeros((0, k))                        # coefficients at the last check
+    # Every layer runs until all have stopped (one product serves them all);
+    # each keeps the coefficients of its own stopping step.
+    coeff = [None] * k
+    steps = 0
+    while todo.any():
+        V[:, steps] = v.T
+        w = free * _product(P, v)
+        if v_prev is not None:
+            w -= beta[-1] * v_prev
+        a = np.einsum("nk,nk->k", G, w * v)
+        w -= a * v
+        b = np.sqrt(np.einsum("nk,nk->k", G, w * w))
+        alpha.append(a)
+        beta.append(b)
+        steps += 1
+        if progress is not None:
+            progress(min(3.0 * steps / budget, 1.0))
+        # b ~ 0: the Krylov space is invariant, and the result exact
+        broke = todo & (b <= 1e-13 * beta0)
+        final = steps >= budget
+        if (steps >= first_check and steps % KRYLOV_CHECK == 0) or broke.any() or final:
+            c = np.zeros((steps, k))                                       # (steps, k)
+            c[:, todo] = _lanczos_sum(np.array(alpha)[:, todo], np.array(beta[:-1])[:, todo],
+                                      passes)
+            dc = c.copy()
+            dc[:last.shape[0]] -= last
+            # the largest change of a node since the last check
+            change = np.array([np.abs(dc[:, i] @ V[i, :steps]).max() if todo[i] else 0.0
+                               for i in range(k)]) * beta0
+            stop = todo & (broke | final | ((change <= tol) & (last.shape[0] > 0)))
+            for i in np.flatnonzero(stop):
+                coeff[i] = c[:, i]
+            todo &= ~stop
+            last = c
+        v_prev, v = v, w / np.where(b > 0, b, 1.0)
+    for i in range(k):
+        if coeff[i] is not None:
+            out[:, i] += beta0[i] * (coeff[i] @ V[i, :coeff[i].size])
+    return out
+
+
+def _lanczos_sum(alpha, beta, passes):
+    """``sum_{i<passes} T^i e_1`` for the tridiagonal ``T`` of ``alpha``
+    (diagonal, ``(m, k)``) and ``beta`` (off-diagonal, ``(m - 1, k)``), one
+    ``T`` per column, through the eigenvectors of ``T``. Returns ``(m,
+    k)``."""
+    m, k = alpha.shape
+    T = np.zeros((k, m, m))
+    i = np.arange(m)
+    T[:, i, i] = alpha.T
+    T[:, i[:-1], i[1:]] = beta.T
+    T[:, i[1:], i[:-1]] = beta.T
+    theta, Q = np.linalg.eigh(T)
+    # the passes' polynomial, sum_{i<n} t^i, without cancellation near t = 1
+    t = np.clip(theta, -1.0, 1.0)
+    g = np.full_like(t, float(passes))
+    pos = (t > 0) & (t < 1)
+    g[pos] = -np.expm1(passes * np.log(t[pos])) / (1.0 - t[pos])
+    neg = t <= 0
+    g[neg] = (1.0 - t[neg] ** passes) / (1.0 - t[neg])
+    return np.einsum("kij,kj->ik", Q, g * Q[:, 0, :])
 
 
 #: Non-zeros from which a pass is split over threads.
@@ -387,7 +508,7 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
 
 
 def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
-                  prune=PRUNE):
+                  prune=PRUNE, with_measure=False):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
@@ -413,125 +534,124 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
         row per node, cells first. Every node of a cell is linked to every
         node of each neighbouring cell (and to the other nodes of its own).
 
+    prune : float
+        Pairs whose two row-normalised weights have a geometric mean below
+        this are dropped (both directions, so the pattern stays symmetric).
+    with_measure : bool
+        Also return the measure under which the operator is self-adjoint.
+
     Returns
     -------
-    scipy.sparse.csr_matrix, shape (N, N)
-        N = hc * wc, plus the further nodes.
+    P : scipy.sparse.csr_matrix, shape (N, N)
+        N = hc * wc, plus the further nodes. ``P = D^-1 W M``: ``W`` the
+        symmetric pair weights, ``M`` the masses, ``D`` the row sums of
+        ``W M``.
+    measure : (N,) ndarray
+        Only with ``with_measure``: ``D M``, so that ``measure * P`` is
+        symmetric (see :func:`_passes`).
     """
     std = np.sqrt(sigma_s / 2.0)
     radius = float(TRUNCATION * std)
-    indptr, indices, dist = _neighbourhood(hc, wc, radius)
-    n = hc * wc
-    counts = np.diff(indptr)
-    rows = np.repeat(np.arange(n), counts)
-    if extra is not None:
-        rows, indices, dist, indptr, n = _expand_pairs(rows, np.asarray(indices),
-                                                       np.asarray(dist), extra, len(gc))
-        counts = np.diff(indptr)
-    # per-pair arithmetic in float32 (a million pairs and more; the weights
-    # need no more), the matrix in float64
-    g32 = np.asarray(gc, dtype=np.float32)
-    gdiff = g32[rows]
-    gdiff -= g32[indices]
+    cell_ptr, cell_idx, cell_dist = _neighbourhood(hc, wc, radius)
     s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
-    gd2 = np.einsum("ij,ij->i", gdiff, gdiff)
-    v = None if variance is None else np.asarray(variance, dtype=np.float32)
-    along = None
-    if v is not None and v.ndim == 2:
-        along = gdiff.sum(1)
-        along *= np.float32(1.0 / np.sqrt(gc.shape[1]))
-    del gdiff
-    if v is None:
-        log_range = gd2 * np.float32(-1.0 / sigma_r)
-    elif along is not None:
-        sd = np.sqrt(v[:, 0])
-        log_range = log_grey_two_point_weight(gd2, along, sd[rows], sd[indices],
-                                              v[rows, 1] + v[indices, 1], sigma_r, gc.shape[1])
-        del along
+    n_cells = hc * wc
+    g = np.ascontiguousarray(gc, dtype=np.float64)
+    n = len(g)
+    # nodes_of_cell[c, r]: the cell's node of rank r (rank 0: the cell)
+    ranks = [np.arange(n_cells)] + ([] if extra is None else list(np.atleast_2d(extra)))
+    nodes_of_cell = np.ascontiguousarray(np.stack(ranks, axis=1), dtype=np.int64)
+    cell_of_node = np.empty(n, dtype=np.int64)
+    for col in nodes_of_cell.T:
+        has = col >= 0
+        cell_of_node[col[has]] = np.flatnonzero(has)
+    # every node of a cell has its cell's row: all nodes of the neighbouring cells
+    per_cell = (nodes_of_cell >= 0).sum(axis=1)
+    cell_len = np.add.reduceat(per_cell[cell_idx], cell_ptr[:-1])
+    row_ptr = np.r_[0, np.cumsum(cell_len[cell_of_node])].astype(np.int64)
+    if variance is None:
+        kind, var = kernels.RANGE_PLAIN, np.zeros((n, 1))
     else:
-        log_range = log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r,
-                                              gc.shape[1]).astype(np.float32, copy=False)
-    d2 = np.asarray(dist, dtype=np.float32) ** 2
-    d2 *= np.float32(1.0 / s_eff)
-    log_range -= d2
-    wgt = np.exp(log_range).astype(np.float64)
-    if mass is not None:
-        wgt *= np.asarray(mass, dtype=np.float64)[indices]
-    rowsum = np.add.reduceat(wgt, indptr[:-1])
-    wgt /= np.repeat(rowsum, counts)
+        var = np.asarray(variance, dtype=np.float64)
+        kind = kernels.RANGE_GREY_TWO_POINT if var.ndim == 2 else kernels.RANGE_EXPECTED
+        var = var.reshape(n, -1)
+        if kind == kernels.RANGE_GREY_TWO_POINT:
+            var = np.c_[var, np.sqrt(var[:, 0])]            # the deviation along the axis
+        var = np.ascontiguousarray(var)
+    node_mass = np.ones(n) if mass is None else np.ascontiguousarray(mass, dtype=np.float64)
+    pairs = int(row_ptr[-1])
+    cols = np.empty(pairs, dtype=np.int32)
+    raw = np.empty(pairs)
+    rowsum = np.empty(n)
+    cell_row_ptr = np.r_[0, np.cumsum(cell_len)].astype(np.int64)
+    cell_cols = np.empty(int(cell_row_ptr[-1]), dtype=np.int32)
+    cell_spatial = np.empty(int(cell_row_ptr[-1]))
+    _run_parts(kernels.cell_rows, kernels.split_rows(cell_row_ptr, _workers()), nodes_of_cell,
+               cell_ptr, cell_idx, np.asarray(cell_dist, dtype=np.float64), float(s_eff),
+               cell_row_ptr, cell_cols, cell_spatial)
+    parts = kernels.split_rows(row_ptr, _workers())
+    _run_parts(_pair_weights, parts, cell_of_node, cell_row_ptr, cell_cols, cell_spatial,
+               row_ptr, kind, g, var, node_mass, float(sigma_r), cols, raw, rowsum)
     # Pairs across strong edges weigh next to nothing; 200 passes through a
     # weight under PRUNE carry less than 1e-6 of a seed, far below the
     # threshold's 1e-4, and dropping them saves a sixth to a quarter of every
     # pass on real probes. (Not higher: at 1e-4 the pairs that carry a
     # selection through an anti-aliased edge go too, benchmarks/edge_leak.py.)
-    keep = wgt >= prune
-    if not keep.all():
-        kept = np.add.reduceat(keep.astype(np.int64), indptr[:-1])
-        rows_k = np.repeat(np.arange(n), counts)[keep]
-        wgt, indices = wgt[keep], np.asarray(indices)[keep]
-        counts = kept
-        indptr = np.r_[0, np.cumsum(kept)]
-        wgt /= np.bincount(rows_k, weights=wgt, minlength=n)[rows_k]
-    return sp.csr_matrix((wgt, indices, indptr), shape=(n, n))
+    # The test is on the geometric mean of the pair's two row-normalised
+    # weights, the same both ways, so the kept weights stay symmetric and the
+    # operator self-adjoint (what _passes's Krylov method needs).
+    kept = np.empty(n, dtype=np.int64)
+    kept_sum = np.empty(n)
+    _run_parts(kernels.prune_counts, parts, row_ptr, cols, raw, node_mass, rowsum,
+               float(prune), kept, kept_sum)
+    indptr = np.r_[0, np.cumsum(kept)].astype(np.int32 if kept.sum() < 2**31 else np.int64)
+    indices = np.empty(int(indptr[-1]), dtype=np.int32)
+    data = np.empty(int(indptr[-1]))
+    _run_parts(kernels.prune_write, parts, row_ptr, cols, raw, node_mass, rowsum,
+               float(prune), kept_sum, indptr, indices, data)
+    P = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    if with_measure:
+        return P, kept_sum * node_mass
+    return P
 
 
-def _expand_pairs(rows, cols, dist, extra, n_nodes, cells_only=False):
-    """Cell pairs to node pairs (first node of a cell = the cell), sorted by
-    row as CSR wants: ``rows, cols, dist, indptr, n_nodes``.
+#: Node pairs evaluated at a time (their exponents stay in the cache).
+PAIR_CHUNK = 16384
 
-    ``rows`` must be sorted (a CSR pattern's rows); ``extra`` is the
-    further nodes of :func:`cell_nodes`, ``(R, n)`` (or ``(n,)`` for one).
-    A cell's row becomes its neighbours, then their second nodes, then
-    their third, and so on; a further node's row is a copy of its cell's
-    (every node of a cell links to the same nodes at the same distances).
-    Built by placing each part at its offset, not by sorting.
-    ``cells_only``: the cells' rows alone (``n_nodes`` rows are still
-    described by ``indptr``; the further nodes' are empty).
-    """
-    extra = np.atleast_2d(extra)
-    n = extra.shape[1]
-    cols = np.asarray(cols)
-    dist = np.asarray(dist)
-    base = np.bincount(rows, minlength=n)
-    parts = []
-    count = base.copy()
-    for x in extra:
-        cb = x[cols]
-        m = cb >= 0
-        rm = rows[m]
-        parts.append((rm, cb[m], dist[m], count.copy()))
-        count += np.bincount(rm, minlength=n)
-    indptr = np.r_[0, np.cumsum(count)]
-    first = np.r_[0, np.cumsum(base)][:-1]
-    out_c = np.empty(indptr[-1], dtype=cols.dtype)
-    out_d = np.empty(indptr[-1], dtype=dist.dtype)
-    pos = indptr[rows] + (np.arange(rows.size) - first[rows])
-    out_c[pos] = cols
-    out_d[pos] = dist
-    for rm, cb, dm, offset in parts:
-        rank = np.arange(rm.size) - np.searchsorted(rm, rm)
-        pos = indptr[rm] + offset[rm] + rank
-        out_c[pos] = cb
-        out_d[pos] = dm
-    out_r = np.repeat(np.arange(n), count)
-    tail = np.zeros(n_nodes - n, dtype=np.int64)
-    if not cells_only:
-        # the further nodes are numbered row by row, in cell order, so their
-        # rows follow in that order
-        cs, ls, rs = [out_c], [out_d], [out_r]
-        for x in extra:
-            sec_cells = np.flatnonzero(x >= 0)
-            length = count[sec_cells]
-            if not length.sum():
-                continue
-            starts = np.repeat(indptr[sec_cells], length)
-            idx = starts + np.arange(length.sum()) - np.repeat(np.cumsum(length) - length, length)
-            cs.append(out_c[idx]); ls.append(out_d[idx])
-            rs.append(np.repeat(x[sec_cells], length))
-            tail[x[sec_cells] - n] = length
-        out_c, out_d, out_r = np.concatenate(cs), np.concatenate(ls), np.concatenate(rs)
-    indptr = np.r_[indptr, indptr[-1] + np.cumsum(tail)]
-    return out_r, out_c, out_d, indptr, n_nodes
+
+def _pair_weights(lo, hi, cell_of_node, cell_row_ptr, cell_cols, cell_spatial, row_ptr, kind,
+                  g, var, mass, sigma_r, cols, raw, rowsum):
+    """Rows ``lo:hi`` of the operator's pair weights, a chunk of rows at a
+    time: the compiled loop writes the exponents, numpy exponentiates them."""
+    n_exp = kernels.EXPONENTS[kind]
+    buf = np.empty((PAIR_CHUNK, n_exp))
+    factor = np.empty(PAIR_CHUNK)
+    r0 = lo
+    while r0 < hi:
+        r1 = int(np.searchsorted(row_ptr, row_ptr[r0] + PAIR_CHUNK, side="right")) - 1
+        r1 = min(hi, max(r1, r0 + 1))
+        size = int(row_ptr[r1] - row_ptr[r0])
+        if size > len(buf):                        # (a row longer than a chunk)
+            buf = np.empty((size, n_exp))
+            factor = np.empty(size)
+        kernels.pair_exponents(r0, r1, cell_of_node, cell_row_ptr, cell_cols, cell_spatial,
+                               row_ptr, kind, g, var, sigma_r, cols, buf, factor)
+        np.exp(buf[:size], out=buf[:size])
+        kernels.pair_weights(r0, r1, row_ptr, cols, buf, factor, mass, raw, rowsum)
+        r0 = r1
+
+
+def _workers():
+    return min(2, os.cpu_count() or 1)
+
+
+def _run_parts(kernel, parts, *args):
+    """``kernel(lo, hi, *args)`` for each row range, the first on this
+    thread and the others on the pass pool (the kernels release the GIL and
+    write disjoint rows)."""
+    jobs = [_pool().submit(kernel, lo, hi, *args) for lo, hi in parts[1:]]
+    kernel(*parts[0], *args)
+    for j in jobs:
+        j.result()
 
 
 def log_expected_range_weight(d2, var_sum, sigma_r, channels):
@@ -1088,11 +1208,8 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     # every node within FINAL_PASS_REACH deviations of a pixel of the cell
     radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
     indptr, indices, _ = _neighbourhood(hc, wc, radius)
-    if extra is not None:
-        # every node of every cell within reach
-        rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
-        rows, indices, _, indptr, _ = _expand_pairs(rows, np.asarray(indices), rows, extra,
-                                                    len(modes), cells_only=True)  # (no distances)
+    # every node of every cell within reach: each cell's nodes by rank
+    ranks = np.stack([np.arange(hc * wc)] + ([] if extra is None else list(np.atleast_2d(extra))))
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
     if var.ndim == 2:
         # (the pass's one-inner-product form takes one variance per node:
@@ -1125,7 +1242,9 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     # (two threads measured no faster: the per-cell products are too small)
     for t in np.flatnonzero(np.diff(bounds)):
         lo, hi = bounds[t], bounds[t + 1]
-        nodes = indices[indptr[t]:indptr[t + 1]]
+        nodes = ranks[:, indices[indptr[t]:indptr[t + 1]]].ravel()
+        if extra is not None:
+            nodes = nodes[nodes >= 0]
         W = F[lo:hi] @ G[nodes].T                   # log weights, at most log(mass)
         np.maximum(W, np.float32(-80.0), out=W)     # no float32 subnormals
         np.exp(W, out=W)
@@ -1245,21 +1364,15 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if not hold_seeds:
         free, pinned = None, None
     if variance is None:
-        P = work_operator(gc, hc, wc, sigma_r, sigma_s)
+        P, measure = work_operator(gc, hc, wc, sigma_r, sigma_s, with_measure=True)
     else:
-        P = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra,
-                          prune=model.prune)
+        P, measure = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra,
+                                   prune=model.prune, with_measure=True)
     own = (hc, wc) == (h, w)
     # sub-sampled: the last pass is taken at full resolution (_final_pass)
     on_grid = iterations if own else max(iterations - 1, 0)
-    step = max(1, iterations // 20)
-    done = 0
-    while done < on_grid:
-        m = min(step, on_grid - done)
-        S = _iterate(P, S, free, pinned, m)
-        done += m
-        if progress is not None:
-            progress(0.9 * done / max(iterations, 1))
+    report = None if progress is None else (lambda f: progress(0.9 * f))
+    S = _passes(P, S, free, pinned, on_grid, measure, progress=report)
     if own:
         out = S.T.reshape(k, h, w)
         if _binary:

@@ -127,9 +127,9 @@ class SelectionSession:
             if (self.hc, self.wc) != (self.h, self.w):
                 modes, variance = sel.cell_modes(self.guide, self._gc, self.hc, self.wc,
                                                  self.params["sigma_r"])
-            self._P = sel.work_operator(modes, self.hc, self.wc,
-                                        self.params["sigma_r"], self.params["sigma_s"],
-                                        variance)
+            self._P, self._measure = sel.work_operator(
+                modes, self.hc, self.wc, self.params["sigma_r"], self.params["sigma_s"],
+                variance, with_measure=True)
             # The other layers' previews were made with the previous matrix,
             # which differs in a few cells; they are kept (full() is exact).
         return holding
@@ -139,8 +139,9 @@ class SelectionSession:
         layers = sorted(set(layers) | self._dirty)
         if not layers:
             return []
-        self._coarse[:, layers] = sel._iterate(self._P, pinned[:, layers].copy(), free[:, layers],
-                                               pinned[:, layers], int(self.params["iterations"]))
+        self._coarse[:, layers] = sel._passes(self._P, pinned[:, layers].copy(), free[:, layers],
+                                              pinned[:, layers], int(self.params["iterations"]),
+                                              self._measure)
         return layers
 
     def update(self) -> np.ndarray:

@@ -76,20 +76,26 @@ def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
     # 4096-wide probe touches a few dozen of its 2048 rows.
     rows = np.unique(ri)
     ri = np.searchsorted(rows, ri)
-    diff = np.zeros((rows.size, width + 1), dtype=np.int32)
     w_rows = ri[whole]
-    np.add.at(diff, (w_rows, np.zeros_like(w_rows)), 1)
-    np.add.at(diff, (w_rows, np.full_like(w_rows, width)), -1)
     keep = ~whole & (c_hi >= c_lo)
     r, lo, hi = ri[keep], c_lo[keep], c_hi[keep]
     # split intervals that wrap across the seam into two
     lo_m, hi_m = np.mod(lo, width), np.mod(hi, width)
     plain = lo_m <= hi_m
-    for rr, a, b in ((r[plain], lo_m[plain], hi_m[plain] + 1),
-                     (r[~plain], lo_m[~plain], np.full((~plain).sum(), width)),
-                     (r[~plain], np.zeros((~plain).sum(), np.int64), hi_m[~plain] + 1)):
-        np.add.at(diff, (rr, a), 1)
-        np.add.at(diff, (rr, b), -1)
+    wrap = ~plain
+    starts = [(w_rows, np.zeros_like(w_rows)), (r[plain], lo_m[plain]), (r[wrap], lo_m[wrap]),
+              (r[wrap], np.zeros(wrap.sum(), np.int64))]
+    ends = [(w_rows, np.full_like(w_rows, width)), (r[plain], hi_m[plain] + 1),
+            (r[wrap], np.full(wrap.sum(), width)), (r[wrap], hi_m[wrap] + 1)]
+    # the difference array, +1 where an interval starts and -1 past its end
+    # (bincount: np.add.at is several times slower)
+    size = rows.size * (width + 1)
+
+    def count(parts):
+        flat = np.concatenate([a * (width + 1) + b for a, b in parts])
+        return np.bincount(flat, minlength=size)
+
+    diff = (count(starts) - count(ends)).reshape(rows.size, width + 1)
     mask = np.zeros((height, width), dtype=bool)
     mask[rows] = np.cumsum(diff[:, :width], axis=1) > 0
     r, c = uv_to_pixel(samples[:, 0], samples[:, 1], height, width)

@@ -404,17 +404,9 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     assert out[guide[..., 0] == 0].max() < 1e-3
 
 
-@pytest.mark.parametrize("further", [1, 2])
-def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells(further):
-    # Brute force: for each pair of neighbouring cells, every node of one
-    # with every node of the other, at the cells' distance; rows in order.
-    # Further nodes numbered as cell_nodes numbers them: rank by rank, in
-    # cell order, a cell's third node only where it has a second.
-    rng = np.random.default_rng(5)
-    hc, wc = 6, 12
-    n = hc * wc
-    indptr, indices, dist = sel._neighbourhood(hc, wc, 0.9)
-    rows = np.repeat(np.arange(n), np.diff(indptr))
+def _random_further_nodes(rng, n, further):
+    """Further nodes numbered as cell_nodes numbers them: rank by rank, in
+    cell order, a cell's third node only where it has a second."""
     extra = np.full((further, n), -1)
     has = np.ones(n, bool)
     n_nodes = n
@@ -422,23 +414,45 @@ def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells(further):
         has &= rng.random(n) < 0.5
         x[has] = n_nodes + np.arange(has.sum())
         n_nodes += has.sum()
-    r, c, d, ptr, got_nodes = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
-                                                extra, n_nodes)
-    assert got_nodes == n_nodes and ptr[-1] == r.size
-    assert np.all(np.diff(r) >= 0) and np.array_equal(np.diff(ptr), np.bincount(r, minlength=n_nodes))
-    want = set()
+    return extra, n_nodes
+
+
+def brute_force_node_pairs(hc, wc, radius, extra):
+    """(row, col, cell distance) of every node pair of neighbouring cells."""
+    indptr, indices, dist = sel._neighbourhood(hc, wc, radius)
+    rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
+    pairs = []
     for a, b, dd in zip(rows, indices, dist):
         for x in (a, *extra[:, a]):
             for y in (b, *extra[:, b]):
                 if x >= 0 and y >= 0:
-                    want.add((int(x), int(y), float(dd)))
-    got = list(zip(r.tolist(), c.tolist(), d.tolist()))
-    assert len(got) == len(want) and set(got) == want
-    # cells_only: the cells' rows, the same as above
-    r2, c2, d2, ptr2, _ = sel._expand_pairs(rows, np.asarray(indices), np.asarray(dist),
-                                            extra, n_nodes, cells_only=True)
-    assert np.array_equal(ptr2[:n + 1], ptr[:n + 1]) and np.array_equal(c2, c[:ptr[n]])
-    assert ptr2[-1] == ptr2[n]
+                    pairs.append((int(x), int(y), float(dd)))
+    return pairs
+
+
+@pytest.mark.parametrize("further", [1, 2])
+def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells(further):
+    # Brute force: for each pair of neighbouring cells, every node of one
+    # with every node of the other, at the cells' distance; nothing pruned
+    # (prune=0), plain range weights, so each weight can be checked too.
+    rng = np.random.default_rng(5)
+    hc, wc = 6, 12
+    extra, n_nodes = _random_further_nodes(rng, hc * wc, further)
+    sigma_s = 2 * (0.9 / sel.TRUNCATION) ** 2                 # a 0.9 rad reach
+    g = rng.normal(size=(n_nodes, 3)) * 0.1
+    P = sel.work_operator(g, hc, wc, 0.05, sigma_s, extra=extra, prune=0.0)
+    want = brute_force_node_pairs(hc, wc, 0.9, extra)
+    P = P.tocoo()
+    assert P.shape == (n_nodes, n_nodes) and P.nnz == len(want)
+    assert set(zip(P.row.tolist(), P.col.tolist())) == {(x, y) for x, y, _ in want}
+    s_eff = sel._calibrated_sigma_s(hc, wc, 0.9, sigma_s)
+    z = {(x, y): np.exp(-((g[x] - g[y]) ** 2).sum() / 0.05 - dd ** 2 / s_eff)
+         for x, y, dd in want}
+    rowsum = np.zeros(n_nodes)
+    for (x, _), v in z.items():
+        rowsum[x] += v
+    for x, y, v in zip(P.row, P.col, P.data):
+        assert abs(v - z[x, y] / rowsum[x]) <= 1e-12
 
 
 def test_final_pass_is_the_brute_force_pixel_node_sum():
@@ -701,3 +715,153 @@ def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
     assert hit.any() and on_line[hit].all()
     np.testing.assert_allclose(pinned[hit, 0], 1.0)
     assert (pinned[:, 0] < 0).any() and not on_line[pinned[:, 0] < 0].any()
+
+
+def _fine_work_problem(probe_exr, k=3, h=200):
+    """A real probe's fine-model operator and holding on the default work
+    grid, with k layers of horizontal strokes."""
+    from envydepth_usd.probe import read_probe
+    from skimage.transform import resize
+    p = read_probe(probe_exr)
+    rad = resize(np.asarray(p.radiance), (h, 2 * h), anti_aliasing=True).astype(np.float32)
+    g = sel.range_guide(rad)
+    s0 = np.zeros((k, h, 2 * h), dtype=np.float32)
+    rows = np.linspace(0.15, 0.85, k + 1)
+    for i in range(k):
+        s0[i, int(rows[i] * h), 40:200] = 1
+        s0[i, int(rows[i + 1] * h), 200:360] = -1
+    hc, wc = sel.work_shape(h, 2 * h, 0.02)
+    rep = sel._representatives(s0, hc, wc)[0]
+    m = sel.NODE_MODELS["fine"]
+    extra, _, modes, var, mass, free, pinned = sel.cell_nodes(
+        g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
+        grey_axis=m.grey_axis)
+    P, measure = sel.work_operator(modes, hc, wc, 0.05, 0.02, var, mass, extra,
+                                   prune=m.prune, with_measure=True)
+    return P, measure, free, pinned
+
+
+def test_operator_is_self_adjoint_under_its_measure(courtyard_exr):
+    # What the Krylov passes rest on: diag(measure) P symmetric, rows
+    # stochastic, pruning symmetric (the pattern is its own transpose).
+    P, measure, _, _ = _fine_work_problem(courtyard_exr, k=1)
+    A = P.multiply(measure[:, None]).tocsr()
+    assert abs(A - A.T).max() <= 1e-12 * abs(A).max()
+    np.testing.assert_allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    pattern = (P != 0).astype(np.int8)
+    assert (pattern != pattern.T).nnz == 0
+    assert P.nnz < P.shape[0] * 400                  # the neighbourhood, not dense
+
+
+def test_krylov_passes_are_the_passes(courtyard_exr):
+    # Truth: the 199 passes themselves. Also: a layer's result does not
+    # depend on the layers run beside it (beyond rounding), a layer without seeds stays zero,
+    # and the Krylov method takes far fewer products than passes.
+    P, measure, free, pinned = _fine_work_problem(courtyard_exr, k=3)
+    free = np.c_[free, np.ones(len(free))]
+    pinned = np.c_[pinned, np.zeros(len(pinned))]      # a fourth layer, unseeded
+    ref = sel._iterate(P, pinned.copy(), free, pinned, 199)
+    products = []
+    product = sel._product
+
+    def counted(P_, S_):
+        products.append(1)
+        return product(P_, S_)
+
+    sel._product = counted
+    try:
+        got = sel._passes(P, pinned.copy(), free, pinned, 199, measure)
+    finally:
+        sel._product = product
+    assert np.abs(got - ref).max() < 1e-8
+    assert ((got > 1e-4) == (ref > 1e-4)).all()
+    assert (got[:, 3] == 0).all()
+    assert len(products) < 100, len(products)
+    alone = sel._passes(P, pinned[:, 1:2].copy(), free[:, 1:2], pinned[:, 1:2], 199, measure)
+    np.testing.assert_allclose(alone[:, 0], got[:, 1], rtol=0, atol=1e-12)   # to rounding
+    # few passes, or no measure: the passes are run as they are
+    np.testing.assert_array_equal(sel._passes(P, pinned.copy(), free, pinned, 10, measure),
+                                  sel._iterate(P, pinned.copy(), free, pinned, 10))
+
+
+def numpy_work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
+                        prune=sel.PRUNE):
+    """The work operator (eq. 7-8 on the nodes) in numpy, pair by pair,
+    from the cell pattern of _neighbourhood (tested against brute force)
+    and the range
+    weights of log_expected_range_weight / log_grey_two_point_weight (each
+    tested against brute force): the reference of the compiled one."""
+    radius = float(sel.TRUNCATION * np.sqrt(sigma_s / 2.0))
+    indptr, indices, dist = sel._neighbourhood(hc, wc, radius)
+    n = len(gc)
+    rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
+    indices, dist = np.asarray(indices), np.asarray(dist)
+    if extra is not None:
+        # every node of a cell with every node of each neighbouring cell
+        ranks = np.concatenate([np.arange(hc * wc)[None], np.atleast_2d(extra)])
+        r, c, d = [], [], []
+        for x in ranks:
+            for y in ranks:
+                ok = (x[rows] >= 0) & (y[indices] >= 0)
+                r.append(x[rows][ok]); c.append(y[indices][ok]); d.append(dist[ok])
+        rows, indices, dist = np.concatenate(r), np.concatenate(c), np.concatenate(d)
+    g = np.asarray(gc, dtype=np.float64)
+    diff = g[rows] - g[indices]
+    gd2 = (diff * diff).sum(1)
+    nch = g.shape[1]
+    if variance is None:
+        log_range = -gd2 / sigma_r
+    elif np.ndim(variance) == 2:
+        v = np.asarray(variance, dtype=np.float64)
+        sd = np.sqrt(v[:, 0])
+        log_range = sel.log_grey_two_point_weight(gd2, diff.sum(1) / np.sqrt(nch), sd[rows],
+                                                  sd[indices], v[rows, 1] + v[indices, 1],
+                                                  sigma_r, nch).astype(np.float64)
+    else:
+        v = np.asarray(variance, dtype=np.float64)
+        log_range = sel.log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, nch)
+    s_eff = sel._calibrated_sigma_s(hc, wc, radius, float(sigma_s))
+    raw = np.exp(log_range - dist ** 2 / s_eff)
+    m = np.ones(n) if mass is None else np.asarray(mass, dtype=np.float64)
+    d = np.bincount(rows, weights=raw * m[indices], minlength=n)
+    keep = raw * np.sqrt(m[rows] / d[rows]) * np.sqrt(m[indices] / d[indices]) >= prune
+    rows, indices, raw = rows[keep], indices[keep], raw[keep]
+    import scipy.sparse as sp
+    W = sp.csr_matrix((raw * m[indices], (rows, indices)), shape=(n, n))
+    d = np.asarray(W.sum(axis=1)).ravel()
+    return sp.diags(1.0 / d) @ W, d * m
+
+
+@pytest.mark.parametrize("model", ["plain", "fast", "fine"])
+def test_work_operator_is_the_numpy_statement(courtyard_exr, model):
+    # The compiled pair loop against the same weights written with numpy
+    # arrays (the two-point weight in float32 there: 1e-5 relative).
+    from envydepth_usd.probe import read_probe
+    from skimage.transform import resize
+    h = 120
+    p = read_probe(courtyard_exr)
+    rad = resize(np.asarray(p.radiance), (h, 2 * h), anti_aliasing=True).astype(np.float32)
+    g = sel.range_guide(rad)
+    s0 = np.zeros((1, h, 2 * h), np.float32)
+    s0[0, 100, :] = 1
+    hc, wc = 24, 48
+    if model == "plain":
+        gc = g[::5, ::5].reshape(-1, 3)
+        args = (gc, hc, wc, 0.05, 0.02)
+        kwargs = {}
+    else:
+        m = sel.NODE_MODELS[model]
+        rep = sel._representatives(s0, hc, wc)[0]
+        extra, _, modes, var, mass, _, _ = sel.cell_nodes(
+            g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
+            grey_axis=m.grey_axis)
+        assert (extra >= 0).sum() > 50                   # further nodes to link
+        args = (modes, hc, wc, 0.05, 0.02, var, mass, extra)
+        kwargs = {"prune": m.prune}
+    P, measure = sel.work_operator(*args, with_measure=True, **kwargs)
+    ref, ref_measure = numpy_work_operator(*args, **kwargs)
+    tol = 1e-5 if model == "fine" else 1e-12
+    diff = abs(P - ref)
+    assert diff.max() <= tol * abs(ref).max() + 1e-15
+    assert (P != 0).nnz == (ref != 0).nnz
+    np.testing.assert_allclose(measure, ref_measure, rtol=tol)

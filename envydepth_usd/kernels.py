@@ -1,0 +1,203 @@
+"""Compiled loops of the fast selection engine (numba).
+
+Only what measured to matter is here: the per-pair weights of the work
+operator (:func:`envydepth_usd.selection.work_operator`), a few million node
+pairs a probe, which numpy evaluates in some fifty passes over arrays of
+that size (0.9 s for the fine node model at 1600x800) and one compiled loop
+in one (benchmarks/README.md, "Session 6"). The maths is that of
+:func:`envydepth_usd.selection.log_expected_range_weight` and
+:func:`envydepth_usd.selection.log_grey_two_point_weight`, which stay the
+numpy statement of it and the tests' reference.
+
+The kernels are serial and release the GIL; the caller splits the rows over
+its own threads (so any numba threading layer will do, and the GUI's worker
+threads may call them concurrently). Compiled once per install
+(``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Range models of :func:`pair_weights`.
+RANGE_PLAIN, RANGE_EXPECTED, RANGE_GREY_TWO_POINT = 0, 1, 2
+
+
+#: Exponentials a pair needs, per range model (see :func:`pair_exponents`).
+EXPONENTS = (1, 1, 4)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _exponents(kind, g, var, i, j, sigma_r, spatial, out, q):
+    """The exponents of the weight of nodes ``i`` and ``j`` into ``out[q]``
+    (their exponentials summed, times the returned factor, are the range
+    weight times ``exp(spatial)``)."""
+    nch = g.shape[1]
+    d2 = 0.0
+    along = 0.0
+    for c in range(nch):
+        t = g[i, c] - g[j, c]
+        d2 += t * t
+        along += t
+    if kind == RANGE_PLAIN:
+        out[q, 0] = spatial - d2 / sigma_r
+        return 1.0
+    if kind == RANGE_EXPECTED:
+        den = sigma_r + 2.0 * (var[i, 0] + var[j, 0])
+        out[q, 0] = spatial - d2 / den
+        return math.pow(sigma_r / den, 0.5 * nch)
+    # grey axis: two points at mean +- sd along it (var[:, 2] holds the
+    # deviation), normal across it
+    along /= math.sqrt(nch)
+    dc = sigma_r + 2.0 * (var[i, 1] + var[j, 1])
+    e = spatial - max(d2 - along * along, 0.0) / dc
+    a = abs(along)
+    x1 = var[i, 2] + var[j, 2]
+    x2 = abs(var[i, 2] - var[j, 2])
+    inv = -1.0 / sigma_r
+    out[q, 0] = e + (a + x1) * (a + x1) * inv
+    out[q, 1] = e + (a - x1) * (a - x1) * inv
+    out[q, 2] = e + (a + x2) * (a + x2) * inv
+    out[q, 3] = e + (a - x2) * (a - x2) * inv
+    if nch == 3:
+        return 0.25 * (sigma_r / dc)
+    return 0.25 * math.pow(sigma_r / dc, 0.5 * (nch - 1))
+
+
+@numba.njit(cache=True, nogil=True)
+def cell_rows(lo, hi, nodes_of_cell, cell_ptr, cell_idx, cell_dist, s_eff, row_ptr, cols,
+              spatial):
+    """Cells ``lo:hi``: the row every node of the cell shares, every node of
+    each neighbouring cell (first nodes in the cells' pattern order, then
+    second nodes, and so on), from ``row_ptr[c]`` into ``cols``, with the
+    spatial exponent ``-Delta^2 / s_eff`` of the two cells."""
+    ranks = nodes_of_cell.shape[1]
+    for c in range(lo, hi):
+        pos = row_ptr[c]
+        for r in range(ranks):
+            for t in range(cell_ptr[c], cell_ptr[c + 1]):
+                j = nodes_of_cell[cell_idx[t], r]
+                if j >= 0:
+                    d = cell_dist[t]
+                    cols[pos] = j
+                    spatial[pos] = -d * d / s_eff
+                    pos += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def pair_exponents(lo, hi, cell_of_node, cell_row_ptr, cell_cols, cell_spatial, row_ptr,
+                   kind, g, var, sigma_r, cols, exponents, factor):
+    """Rows ``lo:hi`` of the node pairs (node ``i``'s row is its cell's,
+    :func:`cell_rows`), written from ``row_ptr[i]`` into ``cols``, and each
+    pair's exponents and factor (range times spatial weight = factor times
+    the sum of the exponentials) from ``exponents[0]`` on, for numpy to
+    exponentiate (its exponential is vectorised; a compiled loop's is
+    not)."""
+    base = row_ptr[lo]
+    if kind == RANGE_GREY_TWO_POINT and g.shape[1] == 3:
+        # the RGB guide's case, written out (a third of the general loop's time)
+        inv = -1.0 / sigma_r
+        root = 1.0 / math.sqrt(3.0)
+        for i in range(lo, hi):
+            c = cell_of_node[i]
+            q = row_ptr[i] - base
+            g0, g1, g2 = g[i, 0], g[i, 1], g[i, 2]
+            vi, si = var[i, 1], var[i, 2]
+            for p in range(cell_row_ptr[c], cell_row_ptr[c + 1]):
+                j = cell_cols[p]
+                t0 = g0 - g[j, 0]
+                t1 = g1 - g[j, 1]
+                t2 = g2 - g[j, 2]
+                d2 = t0 * t0 + t1 * t1 + t2 * t2
+                along = (t0 + t1 + t2) * root
+                dc = sigma_r + 2.0 * (vi + var[j, 1])
+                e = cell_spatial[p] - max(d2 - along * along, 0.0) / dc
+                a = abs(along)
+                sj = var[j, 2]
+                x1 = si + sj
+                x2 = abs(si - sj)
+                exponents[q, 0] = e + (a + x1) * (a + x1) * inv
+                exponents[q, 1] = e + (a - x1) * (a - x1) * inv
+                exponents[q, 2] = e + (a + x2) * (a + x2) * inv
+                exponents[q, 3] = e + (a - x2) * (a - x2) * inv
+                factor[q] = 0.25 * sigma_r / dc
+                cols[q + base] = j
+                q += 1
+        return
+    for i in range(lo, hi):
+        c = cell_of_node[i]
+        q = row_ptr[i] - base
+        for p in range(cell_row_ptr[c], cell_row_ptr[c + 1]):
+            j = cell_cols[p]
+            cols[q + base] = j
+            factor[q] = _exponents(kind, g, var, i, j, sigma_r, cell_spatial[p], exponents, q)
+            q += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def pair_weights(lo, hi, row_ptr, cols, exponentials, factor, mass, raw, rowsum):
+    """Rows ``lo:hi``: ``raw`` (the pair weights) from the exponentials of
+    :func:`pair_exponents`, and ``rowsum[i] = sum_j raw_ij mass_j``."""
+    base = row_ptr[lo]
+    m = exponentials.shape[1]
+    for i in range(lo, hi):
+        total = 0.0
+        for p in range(row_ptr[i], row_ptr[i + 1]):
+            s = 0.0
+            for e in range(m):
+                s += exponentials[p - base, e]
+            w = factor[p - base] * s
+            raw[p] = w
+            total += w * mass[cols[p]]
+        rowsum[i] = total
+
+
+@numba.njit(cache=True, nogil=True)
+def prune_counts(lo, hi, row_ptr, cols, raw, mass, rowsum, prune, kept, kept_sum):
+    """How many pairs of rows ``lo:hi`` survive pruning, and their weight.
+
+    A pair is kept when the geometric mean of its two row-normalised
+    weights, ``raw_ij sqrt(m_i m_j / (d_i d_j))``, is at least ``prune``:
+    the same test both ways, so the kept pattern stays symmetric."""
+    for i in range(lo, hi):
+        si = math.sqrt(mass[i] / rowsum[i])
+        n = 0
+        total = 0.0
+        for p in range(row_ptr[i], row_ptr[i + 1]):
+            j = cols[p]
+            if raw[p] * si * math.sqrt(mass[j] / rowsum[j]) >= prune:
+                n += 1
+                total += raw[p] * mass[j]
+        kept[i] = n
+        kept_sum[i] = total
+
+
+@numba.njit(cache=True, nogil=True)
+def prune_write(lo, hi, row_ptr, cols, raw, mass, rowsum, prune, kept_sum, indptr,
+                indices, data):
+    """Rows ``lo:hi`` of the pruned, row-normalised operator: ``data =
+    raw_ij m_j / kept_sum_i`` at ``indptr[i]`` on (the test of
+    :func:`prune_counts`)."""
+    for i in range(lo, hi):
+        si = math.sqrt(mass[i] / rowsum[i])
+        q = indptr[i]
+        inv = 1.0 / kept_sum[i]
+        for p in range(row_ptr[i], row_ptr[i + 1]):
+            j = cols[p]
+            if raw[p] * si * math.sqrt(mass[j] / rowsum[j]) >= prune:
+                indices[q] = j
+                data[q] = raw[p] * mass[j] * inv
+                q += 1
+
+
+def split_rows(row_ptr, parts):
+    """Row bounds that split ``row_ptr``'s entries into ``parts`` equal
+    shares (for threads)."""
+    total = row_ptr[-1]
+    cuts = [0] + [int(np.searchsorted(row_ptr, total * p // parts)) for p in range(1, parts)]
+    cuts.append(len(row_ptr) - 1)
+    return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+
