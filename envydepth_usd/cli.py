@@ -266,7 +266,7 @@ def _add_preview_parser(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .selection import ENGINES
+    from .selection import DEFAULT_ENGINE, ENGINES
 
     p = argparse.ArgumentParser(prog="envydepth", description=(
         "Local lighting from one HDR lat-long probe (EnvyDepth): strokes -> selections -> "
@@ -278,16 +278,17 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("extract", help="annotation document -> USD stage")
     e.add_argument("annotations", help="annotation document (JSON, format 1)")
     e.add_argument("-o", "--output", required=True, help="stage to write (.usda or .usdc)")
-    e.add_argument("--selection", choices=ENGINES, default="fast",
-                   help="selection engine (default: fast; fine: closer to the paper's filter "
-                        "at edges, about 2.5x the time; exact is for small probes)")
+    e.add_argument("--selection", choices=ENGINES, default=DEFAULT_ENGINE,
+                   help=f"selection engine (default: {DEFAULT_ENGINE}; fine: the closest to the "
+                        "paper's filter at edges; fast: about half fine's time; exact is for "
+                        "small probes)")
     _add_lights_option(e)
     e.set_defaults(func=cmd_extract)
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
     d.add_argument("-o", "--output", default="envydepth-demo", help="output folder (default: ./envydepth-demo)")
     d.add_argument("--sample", choices=sorted(SAMPLES), default="room")
-    d.add_argument("--selection", choices=ENGINES, default="fast")
+    d.add_argument("--selection", choices=ENGINES, default=DEFAULT_ENGINE)
     d.set_defaults(func=cmd_demo)
 
     i = sub.add_parser("info", help="what a stage holds")

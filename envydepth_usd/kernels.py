@@ -2,9 +2,10 @@
 
 Only what measured to matter is here: the per-pair weights of the work
 operator (:func:`envydepth_usd.selection.work_operator`), a few million node
-pairs a probe, which numpy evaluates in some fifty passes over arrays of
-that size (0.9 s for the fine node model at 1600x800) and one compiled loop
-in one (benchmarks/README.md, "Session 6"). The maths is that of
+pairs a probe, which numpy evaluated in some fifty passes over arrays of
+that size (0.93 s for the fine node model at 1600x800; these loops and
+numpy's exponential: 0.22 s; benchmarks/README.md, "Session 6"). The maths
+is that of
 :func:`envydepth_usd.selection.log_expected_range_weight` and
 :func:`envydepth_usd.selection.log_grey_two_point_weight`, which stay the
 numpy statement of it and the tests' reference.

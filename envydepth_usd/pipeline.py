@@ -20,7 +20,7 @@ from .annotations import Annotations
 from .errors import EnvyDepthWarning, InputError
 from .latlong import pixel_directions, pixel_solid_angles
 from .reconstruction import LayerResult, Reconstruction, VPLSet
-from .selection import (ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
+from .selection import (DEFAULT_ENGINE, ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
                         select, threshold)
 from .strokes import rasterize_strokes
 from .vpl import make_vpls
@@ -36,7 +36,7 @@ def _progress(progress, stage, fraction, message=""):
         progress(stage, float(fraction), message)
 
 
-def compute_selections(annotations: Annotations, radiance, *, engine="fast",
+def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENGINE,
                        progress=None, work_height=None):
     """Seeds and binary selections of every layer (before the partition).
 
@@ -83,7 +83,7 @@ def _layer_where(annotations, k, lay):
     return f"{annotations.source}: {where}" if annotations.source else where
 
 
-def extract(annotations: Annotations, *, probe=None, engine: str = "fast",
+def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGINE,
             progress=None, work_height=None) -> Reconstruction:
     """Run the whole extraction.
 

@@ -34,7 +34,7 @@ Two engines share this interface:
 ``propagate_exact``
     the filter as written, with the full N x N kernel; only for small maps
     (it is the reference the tests compare with).
-``propagate`` (the default, "fast")
+``propagate`` (engines "fine", the default, and "fast")
     the same filter on a sub-sampled grid whose pitch is two thirds of the spatial
     standard deviation (point sub-sampling, as in Banterle et al. 2012's
     subsampled bilateral filter, so no blended "bridge" pixels appear across
@@ -45,12 +45,15 @@ Two engines share this interface:
     all passes but the last; the last is taken at the probe's own pixels
     near the selections' boundaries, each blending the nodes with the
     filter's own weights (:func:`_final_pass`), and the full-resolution
-    seeds are held.
-``propagate(..., nodes="fine")`` (engine "fine")
+    seeds are held. The grid's passes are evaluated in a Krylov space
+    (:func:`_passes`: the same result in about a third of the sparse
+    products).
+``propagate(..., nodes="fine")`` (engine "fine", the default)
     the same, with up to four nodes a cell of narrower modes and their
     texture along the grey axis kept apart from across it
     (:data:`NODE_MODELS`): closer to the paper's filter where a selection
-    ends at an anti-aliased edge, at about 2.5x the time.
+    ends at an anti-aliased edge; "fast" (two nodes of wide modes) takes
+    about half its time.
 """
 
 from __future__ import annotations
@@ -67,11 +70,15 @@ from . import kernels
 from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
-           "select", "partition", "ENGINES", "work_shape", "work_operator",
+           "select", "partition", "ENGINES", "DEFAULT_ENGINE", "work_shape", "work_operator",
            "cell_modes", "cell_nodes", "cell_pixel_counts", "NodeModel", "NODE_MODELS",
            "log_grey_two_point_weight"]
 
 ENGINES = ("fast", "fine", "exact")
+#: What extract, the CLI and the panel's export use unless told otherwise
+#: (session 6: with the passes in a Krylov space, the fine node model meets
+#: the interactive targets; benchmarks/README.md).
+DEFAULT_ENGINE = "fine"
 
 #: Work-grid pitch of the fast engine is the spatial standard deviation
 #: divided by this; its kernel is truncated at TRUNCATION deviations.
@@ -120,11 +127,12 @@ class NodeModel:
     prune: float = PRUNE
 
 
-#: The fast engine's node models. ``fast``: two nodes a cell, wide modes
-#: (the interactive default). ``fine``: up to four nodes of narrow modes
-#: with their texture along the grey axis; against the paper's filter at
-#: 256x128 every benchmark layer but one reaches IoU 0.97 (the fast model:
-#: 14 of 18), at about 2.5x the time (benchmarks/README.md).
+#: The sub-sampled engine's node models. ``fast``: two nodes a cell, wide
+#: modes. ``fine`` (the default, :data:`DEFAULT_ENGINE`): up to four nodes
+#: of narrow modes with their texture along the grey axis; against the
+#: paper's filter at 256x128 every benchmark layer but one reaches IoU 0.97
+#: (the fast model: 14 of 18), at 1.1-1.6x the fast model's time
+#: (benchmarks/README.md).
 NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True)}
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
@@ -557,9 +565,7 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
     n_cells = hc * wc
     g = np.ascontiguousarray(gc, dtype=np.float64)
     n = len(g)
-    # nodes_of_cell[c, r]: the cell's node of rank r (rank 0: the cell)
-    ranks = [np.arange(n_cells)] + ([] if extra is None else list(np.atleast_2d(extra)))
-    nodes_of_cell = np.ascontiguousarray(np.stack(ranks, axis=1), dtype=np.int64)
+    nodes_of_cell = np.ascontiguousarray(_nodes_of_cell(n_cells, extra).T)
     cell_of_node = np.empty(n, dtype=np.int64)
     for col in nodes_of_cell.T:
         has = col >= 0
@@ -638,6 +644,13 @@ def _pair_weights(lo, hi, cell_of_node, cell_row_ptr, cell_cols, cell_spatial, r
         np.exp(buf[:size], out=buf[:size])
         kernels.pair_weights(r0, r1, row_ptr, cols, buf, factor, mass, raw, rowsum)
         r0 = r1
+
+
+def _nodes_of_cell(n_cells, extra):
+    """``(R + 1, n_cells)`` int64: row ``r`` holds each cell's node of rank
+    ``r`` (row 0: the cell itself, node ``c``), -1 where it has none."""
+    rows = [np.arange(n_cells)] + ([] if extra is None else list(np.atleast_2d(extra)))
+    return np.stack(rows).astype(np.int64, copy=False)
 
 
 def _workers():
@@ -876,21 +889,25 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
                       if len(extra) else np.zeros(0, np.int64)]
     samp = flat_guide[node_rep].astype(np.float32)
 
-    def nearer(values, cells):
-        """Node of each pixel: the nearest of its cell's samples."""
+    def nearer(values, cells, eligible=None):
+        """Node of each pixel: the nearest of its cell's samples (of the
+        ``eligible`` nodes only, the cell's first node always one), and
+        the squared range distance to it."""
         da = np.einsum("mc,mc->m", values - samp[cells], values - samp[cells])
         node = cells.copy()
         for x in extra:
             two = np.flatnonzero(x[cells] >= 0)
+            if eligible is not None:
+                two = two[eligible[x[cells[two]]]]
             if two.size:
                 other = x[cells[two]]
                 db = np.einsum("mc,mc->m", values[two] - samp[other], values[two] - samp[other])
                 closer = db < da[two]
                 node[two[closer]] = other[closer]
                 da[two[closer]] = db[closer]
-        return node
+        return node, da
 
-    node_of = nearer(g, cell)
+    node_of = nearer(g, cell)[0]
     dd = g - samp[node_of]
     inmode = np.einsum("mc,mc->m", dd, dd) <= window
     n_mode = np.maximum(np.bincount(node_of, weights=inmode, minlength=N), 1.0)
@@ -917,7 +934,18 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     seeded = np.nonzero((flat != 0).any(axis=0))[0]
     if seeded.size:
         r, c = np.divmod(seeded, w)
-        node = nearer(flat_guide[seeded].astype(np.float32), (r * hc // h) * wc + (c * wc // w))
+        values = flat_guide[seeded].astype(np.float32)
+        cells = (r * hc // h) * wc + (c * wc // w)
+        node, dist = nearer(values, cells)
+        # A seeded pixel unlike its nearest node (outside its mode) is held
+        # on the nearest node whose sample is itself painted (a seeded
+        # cell's first node always is): otherwise a lamp's painted pixel
+        # could hold the node of the unpainted halo beside it, which the
+        # paper's filter leaves almost untouched (the interior's lamps).
+        unlike = np.flatnonzero(dist > window)
+        if unlike.size and len(extra):
+            painted = (flat[:, node_rep] != 0).any(axis=0)
+            node[unlike] = nearer(values[unlike], cells[unlike], painted)[0]
         for j in range(k):
             v = flat[j, seeded].astype(np.float64)
             free[:, j] -= np.bincount(node, weights=v != 0, minlength=N) / mass
@@ -1209,7 +1237,7 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
     indptr, indices, _ = _neighbourhood(hc, wc, radius)
     # every node of every cell within reach: each cell's nodes by rank
-    ranks = np.stack([np.arange(hc * wc)] + ([] if extra is None else list(np.atleast_2d(extra))))
+    ranks = _nodes_of_cell(hc * wc, extra)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
     if var.ndim == 2:
         # (the pass's one-inner-product form takes one variance per node:
@@ -1314,7 +1342,7 @@ def _jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
               hold_seeds=True, work_height=None, progress=None, epsilon=None,
-              nodes="fast", _binary=False):
+              nodes=DEFAULT_ENGINE, _binary=False):
     """Fast edit propagation (the default engine); same contract as
     :func:`propagate_exact`.
 
@@ -1330,10 +1358,11 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         at full resolution only where the nearest nodes lie on both sides
         of ``epsilon`` (see :func:`_fill_away_from_boundaries`); elsewhere a
         pixel's soft value is its cell's node's, on the same side.
-    nodes : {'fast', 'fine'} or NodeModel
-        How a work-grid cell stands for its pixels (:data:`NODE_MODELS`):
-        ``fine`` agrees better with the paper's filter at edges and costs
-        about 2.5x the time. No effect where the grid is the probe's own.
+    nodes : {'fine', 'fast'} or NodeModel
+        How a work-grid cell stands for its pixels (:data:`NODE_MODELS`;
+        default :data:`DEFAULT_ENGINE`): ``fine`` agrees better with the
+        paper's filter at edges, ``fast`` takes about half its time. No
+        effect where the grid is the probe's own.
 
     Notes
     -----
@@ -1437,7 +1466,7 @@ def threshold(soft, epsilon=1e-4):
 
 
 def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
-           epsilon=1e-4, engine="fast", hold_seeds=True, **kwargs):
+           epsilon=1e-4, engine=DEFAULT_ENGINE, hold_seeds=True, **kwargs):
     """Propagate and threshold in one call; ``engine`` is one of
     :data:`ENGINES`. Returns bool selections shaped like ``seeds``.
 

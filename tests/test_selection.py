@@ -517,7 +517,8 @@ def test_a_pixel_unlike_every_node_stays_at_its_start():
     assert out[1, 0] == pytest.approx(1.0, abs=1e-6)      # an ordinary pixel: the blend
 
 
-def test_lamps_smaller_than_a_cell_agree_with_the_papers_filter(interior_exr):
+@pytest.mark.parametrize("engine", ["fast", "fine"])
+def test_lamps_smaller_than_a_cell_agree_with_the_papers_filter(interior_exr, engine):
     # The interior's ceiling spots are 1-3 px at 128x64; sub-sampled onto a
     # 32x64 grid, each cell holds a lamp pixel or two among the ceiling's.
     # Seeded on three lamps, the paper's filter selects those and the others
@@ -535,9 +536,9 @@ def test_lamps_smaller_than_a_cell_agree_with_the_papers_filter(interior_exr):
     seeds = rasterize_strokes(lamps.strokes, h, 2 * h)[None]
     g = sel.range_guide(rad)
     exact = sel.select(g, seeds, engine="exact")[0]
-    fast = sel.select(g, seeds, work_height=32)[0]
+    got = sel.select(g, seeds, work_height=32, engine=engine)[0]
     assert exact.sum() > (seeds > 0).sum()                # the filter found more lamp pixels
-    assert iou(exact, fast) >= 0.97, iou(exact, fast)
+    assert iou(exact, got) >= 0.97, iou(exact, got)
 
 
 def test_skipping_the_final_pass_away_from_boundaries(courtyard_exr):
@@ -669,7 +670,7 @@ def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
     from edge_leak import band_probe
     guide, seeds = band_probe(0.7, 0.6)
     exact = sel.propagate_exact(guide, seeds)[0]
-    fast = sel.propagate(guide, seeds, work_height=32)[0]
+    fast = sel.propagate(guide, seeds, work_height=32, nodes="fast")[0]
     fine = sel.propagate(guide, seeds, work_height=32, nodes="fine")[0]
 
     def iou(a, b):
@@ -865,3 +866,32 @@ def test_work_operator_is_the_numpy_statement(courtyard_exr, model):
     assert diff.max() <= tol * abs(ref).max() + 1e-15
     assert (P != 0).nnz == (ref != 0).nnz
     np.testing.assert_allclose(measure, ref_measure, rtol=tol)
+
+
+def test_a_painted_pixel_unlike_its_node_does_not_hold_the_halo_beside_it():
+    # A lamp of two painted pixels of different brightness (the dimmer one
+    # off the cell's centre) in a ring of unpainted halo pixels, on a 4x4
+    # cell: the dimmer painted pixel is nearer in colour to the halo's node
+    # than to the core's. The paper's filter leaves the halo below the
+    # threshold (4e-5); holding the halo's node with that painted pixel
+    # selected the whole halo (1.0) under the fine model.
+    h, w = 64, 128
+    rad = np.full((h, w, 3), 0.5, np.float32)
+    painted = [(21, 65), (20, 64)]
+    halo = [(20, 65), (21, 64), (22, 65), (21, 66), (22, 64)]
+    rad[21, 65], rad[20, 64] = 6000.0, 1800.0
+    for r, c in halo:
+        rad[r, c] = 600.0
+    g = sel.range_guide(rad)
+    s = np.zeros((h, w), np.float32)
+    for r, c in painted:
+        s[r, c] = 1
+    s[40, :] = -1
+    s[5, :] = -1
+    ex = sel.propagate_exact(g, s)
+    rows, cols = np.array(halo).T
+    assert (ex[rows, cols] < 1e-4).all() and (ex[rows, cols] > 1e-5).all()
+    for nodes in ("fast", "fine"):
+        got = sel.select(g, s, engine=nodes, work_height=16)
+        assert not got[rows, cols].any(), nodes
+        assert got[tuple(np.array(painted).T)].all()

@@ -324,9 +324,10 @@ def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_
     assert len(q.doc.layers[0].strokes) == len(p.doc.layers[0].strokes) + 1
 
 
-def test_export_with_the_fine_selection_engine(qtbot, make_panel, room_probe, tmp_path):
-    # The export's engine box: what is written is extract(..., engine="fine"),
-    # which on this sub-sampled probe selects differently from "fast".
+def test_export_with_the_fast_selection_engine(qtbot, make_panel, room_probe, tmp_path):
+    # The export's engine box starts at the default (fine); set to fast,
+    # what is written is extract(..., engine="fast"), which on this
+    # sub-sampled probe selects differently from "fine".
     import warnings
 
     from envydepth_usd import usd
@@ -337,13 +338,13 @@ def test_export_with_the_fine_selection_engine(qtbot, make_panel, room_probe, tm
     p = make_panel(path)
     box = p.findChild(QtWidgets.QComboBox, "exportSelection")
     assert [box.itemText(i) for i in range(box.count())] == ["fast", "fine"]
-    assert box.currentText() == "fast"
+    assert box.currentText() == "fine"
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
-    box.setCurrentText("fine")
+    box.setCurrentText("fast")
     stage = tmp_path / "room.usda"
     with qtbot.waitSignal(p.exported, timeout=60000):
         worker = p.export_stage(stage)
-        assert worker is not None and worker.engine == "fine"
+        assert worker is not None and worker.engine == "fast"
     p.save(tmp_path / "room.json")
     ann = load_annotations(tmp_path / "room.json")
     got = usd.read_stage(stage).layers["floor"].positions
@@ -352,8 +353,8 @@ def test_export_with_the_fine_selection_engine(qtbot, make_panel, room_probe, tm
     with WARNINGS_LOCK, warnings.catch_warnings():
         warnings.simplefilter("ignore", EnvyDepthWarning)
         recon = {e: extract(ann, engine=e) for e in ("fast", "fine")}
-    want = [lr for lr in recon["fine"].layers if lr.name == "floor"][0]
-    other = [lr for lr in recon["fast"].layers if lr.name == "floor"][0]
+    want = [lr for lr in recon["fast"].layers if lr.name == "floor"][0]
+    other = [lr for lr in recon["fine"].layers if lr.name == "floor"][0]
     assert len(got) == int(want.local.sum())
     assert (want.selection != other.selection).any()        # the box mattered
 

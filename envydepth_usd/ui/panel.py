@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .. import annotations as _ann
 from ..errors import AnnotationError, InputError
-from ..selection import ENGINES
+from ..selection import DEFAULT_ENGINE, ENGINES
 from . import files
 from . import model as m
 from .display import default_display, default_view, display_image, displays, views
@@ -158,10 +158,11 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.export_engine = QtWidgets.QComboBox()
         self.export_engine.setObjectName("exportSelection")
         self.export_engine.addItems([e for e in ENGINES if e != "exact"])
+        self.export_engine.setCurrentText(DEFAULT_ENGINE)
         self.export_engine.setToolTip(
-            "Selection engine of Export (as envydepth extract --selection): fast, what the "
-            "preview's full result uses; fine, closer to the paper's filter where a selection "
-            "ends at an anti-aliased edge, about 2.5x the time")
+            "Selection engine of Export (as envydepth extract --selection): fine (the "
+            "default), closer to the paper's filter where a selection ends at an anti-aliased "
+            "edge; fast, what the preview's full result uses, about half the time")
         bar.addWidget(self.export_engine)
         self.progress = QtWidgets.QProgressBar()
         self.progress.setMaximumWidth(160)

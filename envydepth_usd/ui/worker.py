@@ -27,6 +27,7 @@ import threading
 import traceback
 from dataclasses import dataclass
 
+from ..selection import DEFAULT_ENGINE
 from .engine import WARNINGS_LOCK, PropagationEngine
 from .probe_view import overlay_image
 from .qt import QtCore, Signal
@@ -192,10 +193,10 @@ class ExportWorker(QtCore.QThread):
     done = Signal(str, str)
     failed = Signal(str)
 
-    def __init__(self, annotations, probe, path, parent=None, engine="fast"):
+    def __init__(self, annotations, probe, path, parent=None, engine=None):
         super().__init__(parent)
         self.annotations, self.probe, self.path = annotations, probe, path
-        self.engine = engine
+        self.engine = DEFAULT_ENGINE if engine is None else engine
         self.warnings: list[str] = []
 
     def run(self) -> None:
