@@ -833,16 +833,20 @@ def numpy_work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, 
     return sp.diags(1.0 / d) @ W, d * m
 
 
-@pytest.mark.parametrize("model", ["plain", "fast", "fine"])
+@pytest.mark.parametrize("model", ["plain", "fast", "fine", "fine, four channels"])
 def test_work_operator_is_the_numpy_statement(courtyard_exr, model):
     # The compiled pair loop against the same weights written with numpy
-    # arrays (the two-point weight in float32 there: 1e-5 relative).
+    # arrays (the two-point weight in float32 there: 1e-5 relative); four
+    # channels take the loop's general branch, not its RGB one.
     from envydepth_usd.probe import read_probe
     from skimage.transform import resize
     h = 120
     p = read_probe(courtyard_exr)
     rad = resize(np.asarray(p.radiance), (h, 2 * h), anti_aliasing=True).astype(np.float32)
     g = sel.range_guide(rad)
+    if model.endswith("four channels"):
+        g = np.concatenate([g, g[..., :1] - g[..., 2:]], axis=2)
+        model = "fine"
     s0 = np.zeros((1, h, 2 * h), np.float32)
     s0[0, 100, :] = 1
     hc, wc = 24, 48
