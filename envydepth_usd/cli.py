@@ -2,7 +2,7 @@
 
 ::
 
-    envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fast|exact]
+    envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact]
     envydepth demo [-o FOLDER] [--sample room|courtyard]
     envydepth info STAGE
     envydepth gui [PROBE|ANNOTATIONS|STAGE]

@@ -338,8 +338,7 @@ THREADED_NNZ = 400_000
 
 
 def _row_blocks(P):
-    workers = min(2, os.cpu_count() or 1)
-    if workers < 2 or not sp.issparse(P) or P.nnz < THREADED_NNZ:
+    if _workers() < 2 or not sp.issparse(P) or P.nnz < THREADED_NNZ:
         return None
     blocks = getattr(P, "_envydepth_blocks", None)       # cut once per operator
     if blocks is None:
