@@ -202,3 +202,32 @@ def split_rows(row_ptr, parts):
     cuts.append(len(row_ptr) - 1)
     return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
 
+
+
+@numba.njit(cache=True, nogil=True)
+def blend_taps(S, rows_tab, cols_tab, r, c, px, weights, out):
+    """Joint bilateral blends of the work grid's selections ``S`` ``(N, K)``
+    float32 at the preview pixels of rows ``r``, columns ``c`` (flat index
+    ``px``): tap ``t = a * nx + b`` is cell ``rows_tab[a, r] + cols_tab[b,
+    c]``, of weight ``weights[px, t]``. Summed in tap order in float32, as
+    :func:`envydepth_usd.selection._jbu` does; ``out`` ``(n, K)``."""
+    k = S.shape[1]
+    ny, nx = rows_tab.shape[0], cols_tab.shape[0]
+    num = np.empty(k, np.float32)
+    for i in range(r.size):
+        for j in range(k):
+            num[j] = 0.0
+        den = np.float32(0.0)
+        t = 0
+        for a in range(ny):
+            ro = rows_tab[a, r[i]]
+            for b in range(nx):
+                cell = ro + cols_tab[b, c[i]]
+                wt = weights[px[i], t]
+                for j in range(k):
+                    num[j] += wt * S[cell, j]
+                den += wt
+                t += 1
+        d = max(den, np.float32(1e-30))
+        for j in range(k):
+            out[i, j] = num[j] / d

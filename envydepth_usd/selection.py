@@ -338,7 +338,7 @@ THREADED_NNZ = 400_000
 
 
 def _row_blocks(P):
-    if _workers() < 2 or not sp.issparse(P) or P.nnz < THREADED_NNZ:
+    if not sp.issparse(P) or P.nnz < THREADED_NNZ or _workers() < 2:
         return None
     blocks = getattr(P, "_envydepth_blocks", None)       # cut once per operator
     if blocks is None:
@@ -730,7 +730,7 @@ def log_grey_two_point_weight(d2, along, sd_a, sd_b, var_across_sum, sigma_r, ch
     return out.reshape(shape)
 
 
-def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
+def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8, cell_rows=None):
     """Colour and texture of each work-grid cell's mode.
 
     A cell's *mode* is the fine pixels of the cell that resemble the cell's
@@ -754,23 +754,29 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
         Full-resolution range encoding.
     gc : (hc * wc, C) ndarray
         Each cell's sample (see :func:`_coarse_samples`).
+    cell_rows : (int, int), optional
+        Only the cells of rows ``a <= row < b`` (what the whole grid gives
+        there, bit for bit: a cell's mode uses its own pixels only).
 
     Returns
     -------
     modes : (hc * wc, C) ndarray of float64
         Mean range encoding of each cell's mode.
     variance : (hc * wc,) ndarray of float64
-        Its variance per channel, averaged over the channels.
+        Its variance per channel, averaged over the channels. (With
+        ``cell_rows``, ``(b - a) * wc`` of each.)
     """
     h, w, nch = guide.shape
     sr = max(1, (h // hc) // samples_per_cell)
     sc = max(1, (w // wc) // samples_per_cell)
     rows = np.arange(0, h, sr)
+    a, b = (0, hc) if cell_rows is None else cell_rows
+    rows = rows[(rows * hc // h >= a) & (rows * hc // h < b)]
     cols = np.arange(0, w, sc)
     g = np.asarray(guide, dtype=np.float32)[rows][:, cols]
     rcell = rows * hc // h
     ccell = cols * wc // w
-    rstart = np.searchsorted(rcell, np.arange(hc))
+    rstart = np.searchsorted(rcell, np.arange(a, b))
     cstart = np.searchsorted(ccell, np.arange(wc))
     centre = np.asarray(gc, dtype=np.float32).reshape(hc, wc, nch)[rcell][:, ccell]
     d = g - centre
@@ -786,7 +792,7 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8):
     mean = cell_sums(dm).astype(np.float64) / n[..., None]
     sq = cell_sums(np.einsum("rwc,rwc->rw", dm, d)).astype(np.float64) / n
     var = (np.maximum(sq - (mean ** 2).sum(-1), 0.0) / nch).ravel()
-    return np.asarray(gc, dtype=np.float64) + mean.reshape(-1, nch), var
+    return np.asarray(gc, dtype=np.float64)[a * wc:b * wc] + mean.reshape(-1, nch), var
 
 
 def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None,
@@ -975,17 +981,44 @@ def _representatives(S0, hc, wc):
     rs, cs = _subsample_rows_cols(h, w, hc, wc)
     rep = (rs[:, None] * w + cs[None, :]).ravel()
     seeded = np.nonzero((S0.reshape(k, -1) != 0).any(axis=0))[0]
+    cells, nearest, _, cell = nearest_seeded(seeded, h, w, hc, wc)
+    rep[cells] = nearest
+    return rep, seeded, cell
+
+
+def nearest_seeded(seeded, h, w, hc, wc):
+    """The seeded pixel nearest the centre of each work-grid cell that holds
+    any (the first in raster order among equals).
+
+    Parameters
+    ----------
+    seeded : (n,) int ndarray
+        Flat indices of the seeded pixels of an ``(h, w)`` probe, ascending.
+
+    Returns
+    -------
+    cells, nearest : (m,) int ndarray
+        The cells holding a seeded pixel, and that pixel.
+    dist : (m,) float ndarray
+        Its squared distance from the cell's centre, in pixels.
+    cell : (n,) int ndarray
+        The cell of each seeded pixel.
+    """
     r, c = np.divmod(seeded, w)
     cell = (r * hc // h) * wc + (c * wc // w)
-    if seeded.size:
-        cr = (np.arange(hc) + 0.5) * h / hc
-        cc = (np.arange(wc) + 0.5) * w / wc
-        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
-        order = np.lexsort((dist, cell))
-        cell_sorted = cell[order]
-        first = np.r_[True, cell_sorted[1:] != cell_sorted[:-1]]
-        rep[cell_sorted[first]] = seeded[order][first]
-    return rep, seeded, cell
+    if not seeded.size:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), cell
+    cr = (np.arange(hc) + 0.5) * h / hc
+    cc = (np.arange(wc) + 0.5) * w / wc
+    dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
+    # minimum.at twice, (distance, then index): no sort of the seeded pixels
+    best = np.full(hc * wc, np.inf)
+    np.minimum.at(best, cell, dist)
+    near = dist == best[cell]
+    first = np.full(hc * wc, h * w, dtype=np.int64)
+    np.minimum.at(first, cell[near], seeded[near])
+    cells = np.flatnonzero(first < h * w)
+    return cells, first[cells], best[cells], cell
 
 
 def _coarse_samples(S0, hc, wc):

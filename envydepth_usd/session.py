@@ -9,6 +9,13 @@ only the layer that changed (the others keep their solution until
 :meth:`~SelectionSession.full`), and upsamples it to a *preview* resolution
 (what the panel shows).
 
+What the stroke does not change is kept, and the stroke visits only its own
+pixels: the held shares (each layer's seeded-pixel count and seed sum per
+cell), the representatives, the cell modes (recomputed only in the rows of
+the cells whose representative moved) and the upsampling weights
+(:mod:`~envydepth_usd.upsampling`). All of it is bit for bit what a fresh
+session computes from the same strokes (``tests/test_session.py``).
+
 The preview grid's pitch is one spatial standard deviation
 (:data:`PREVIEW_PITCH_RATIO`), coarser than the extraction's, so a stroke
 updates in well under 100 ms at 1600x800; its agreement with the full
@@ -25,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import selection as sel
+from . import upsampling
 from .annotations import SELECTION_DEFAULTS, Stroke
 from .strokes import stroke_mask
 
@@ -70,12 +78,30 @@ class SelectionSession:
         self.preview_shape = (pw // 2, pw)
         self._pr = _nearest_indices(self.h, pw // 2)
         self._pc = _nearest_indices(self.w, pw)
-        self._preview_guide = self.guide[self._pr][:, self._pc]
+        self._preview_guide = np.ascontiguousarray(self.guide[self._pr][:, self._pc])
         self.include = np.zeros((n_layers, self.h, self.w), dtype=bool)
         self.exclude = np.zeros((n_layers, self.h, self.w), dtype=bool)
         self._seeds = np.zeros((n_layers, self.h, self.w), dtype=np.float32)
+        self._seeded = np.zeros((self.h, self.w), dtype=bool)     # by any layer
         self._coarse = np.zeros((self.hc * self.wc, n_layers))
-        self._rep = None
+        # What _coarse_samples would give, kept up to date stroke by stroke
+        # (the pooled case, work grid coarser than the probe): each layer's
+        # seeded-pixel count and seed sum per cell, and each cell's
+        # representative with its distance from the cell's centre (inf: no
+        # seeded pixel, the centre pixel represents it).
+        n = self.hc * self.wc
+        self._pooled = (self.hc, self.wc) != (self.h, self.w)
+        self._count = sel.cell_pixel_counts(self.h, self.w, self.hc, self.wc)
+        self._n_held = np.zeros((n, n_layers), np.int64)
+        self._seed_sum = np.zeros((n, n_layers), np.int64)
+        rs, cs = sel._subsample_rows_cols(self.h, self.w, self.hc, self.wc)
+        self._centre_rep = (rs[:, None] * self.w + cs[None, :]).ravel()
+        self._rep = self._centre_rep.copy()
+        self._rep_dist = np.full(n, np.inf)
+        self._new_seeded = []                # newly seeded pixels not yet in _rep
+        self._rep_stale = False              # _rep needs a recount (a stroke was removed)
+        self._op_rep = None                  # the representatives of _P, _taps, _modes
+        self._taps = None
         self._gc = None
         self._P = None
         self._dirty = set(range(n_layers))
@@ -90,16 +116,31 @@ class SelectionSession:
         """Seeds (eq. 6) of layer ``k`` (or all layers): exclude wins."""
         return (self._seeds if k is None else self._seeds[k]).copy()
 
-    def _refresh_seeds(self, k):
-        s = self.include[k].astype(np.float32)
-        s[self.exclude[k]] = -1.0
-        self._seeds[k] = s
+    def _cells(self, flat):
+        r, c = np.divmod(flat, self.w)
+        return (r * self.hc // self.h) * self.wc + (c * self.wc // self.w)
 
     def add_stroke(self, k: int, stroke: Stroke) -> None:
-        """Paint one stroke on layer ``k`` (rasterised once, here)."""
-        m = stroke_mask(stroke, self.h, self.w)
-        (self.include if stroke.mode == "include" else self.exclude)[k] |= m
-        self._refresh_seeds(k)
+        """Paint one stroke on layer ``k`` (rasterised once, here). Only the
+        stroke's pixels are visited."""
+        idx = np.flatnonzero(stroke_mask(stroke, self.h, self.w))
+        inc, exc = self.include[k].reshape(-1), self.exclude[k].reshape(-1)
+        (inc if stroke.mode == "include" else exc)[idx] = True
+        seeds = self._seeds[k].reshape(-1)
+        old = seeds[idx]
+        new = np.where(exc[idx], -1.0, np.where(inc[idx], 1.0, 0.0)).astype(np.float32)
+        seeds[idx] = new
+        if self._pooled:
+            cells = self._cells(idx)
+            n = self.hc * self.wc
+            dn = (new != 0).astype(np.float64) - (old != 0)
+            self._n_held[:, k] += np.rint(np.bincount(cells, dn, n)).astype(np.int64)
+            self._seed_sum[:, k] += np.rint(
+                np.bincount(cells, (new - old).astype(np.float64), n)).astype(np.int64)
+        seeded = self._seeded.reshape(-1)
+        if self._pooled and not self._rep_stale:
+            self._new_seeded.append(idx[~seeded[idx]])
+        seeded[idx] = True
         self._dirty.add(k)
 
     def set_strokes(self, k: int, strokes) -> None:
@@ -109,30 +150,88 @@ class SelectionSession:
         for s in strokes:
             m = stroke_mask(s, self.h, self.w)
             (self.include if s.mode == "include" else self.exclude)[k] |= m
-        self._refresh_seeds(k)
+        s = self.include[k].astype(np.float32)
+        s[self.exclude[k]] = -1.0
+        self._seeds[k] = s
+        if self._pooled:
+            flat = s.ravel()
+            idx = np.flatnonzero(flat)
+            cells = self._cells(idx)
+            n = self.hc * self.wc
+            self._n_held[:, k] = np.bincount(cells, minlength=n)
+            self._seed_sum[:, k] = np.rint(np.bincount(cells, flat[idx].astype(np.float64), n))
+        self._seeded = (self.include | self.exclude).any(axis=0)
+        self._rep_stale = True
         self._dirty.add(k)
 
     # ------------------------------------------------------------ propagation
-    def _refresh_operator(self):
-        seeds = self._seeds
-        if (self.hc, self.wc) == (self.h, self.w):
-            rep = np.arange(self.h * self.w)
-            holding = sel._pixel_holding(seeds)
+    def _refresh_representatives(self):
+        """Bring :attr:`_rep` up to date: a full recount after a removal,
+        else only the cells of the pixels seeded since (a cell's nearest
+        seeded pixel can only move nearer as pixels are added)."""
+        if self._rep_stale:
+            self._rep = self._centre_rep.copy()
+            self._rep_dist = np.full(self.hc * self.wc, np.inf)
+            new = [np.flatnonzero(self._seeded)]
         else:
-            rep, *holding = sel._coarse_samples(seeds, self.hc, self.wc)
-        if self._rep is None or not np.array_equal(rep, self._rep):
-            self._rep = rep
-            self._gc = self.guide.reshape(self.h * self.w, -1)[rep].astype(np.float64)
-            modes, variance = self._gc, None
-            if (self.hc, self.wc) != (self.h, self.w):
+            new = self._new_seeded
+        self._rep_stale, self._new_seeded = False, []
+        for px in new:
+            cells, nearest, dist, _ = sel.nearest_seeded(px, self.h, self.w, self.hc, self.wc)
+            cur = self._rep_dist[cells]
+            take = (dist < cur) | ((dist == cur) & (nearest < self._rep[cells]))
+            self._rep[cells[take]] = nearest[take]
+            self._rep_dist[cells[take]] = dist[take]
+
+    def _refresh_operator(self):
+        """The work grid's representatives and the layers' held shares (what
+        :func:`~envydepth_usd.selection._coarse_samples` gives), and the
+        filter matrix and upsampling weights where a representative moved."""
+        if not self._pooled:
+            rep = np.arange(self.h * self.w)
+            holding = sel._pixel_holding(self._seeds)
+        else:
+            self._refresh_representatives()
+            rep = self._rep
+            count = self._count[:, None]
+            holding = 1.0 - self._n_held / count, self._seed_sum / count
+        if self._op_rep is not None and np.array_equal(rep, self._op_rep):
+            return holding
+        flat_guide = self.guide.reshape(self.h * self.w, -1)
+        sigma_r = self.params["sigma_r"]
+        if self._op_rep is None:
+            moved = None
+            self._gc = flat_guide[rep].astype(np.float64)
+            self._modes, self._variance = self._gc, None
+            if self._pooled:
+                self._modes, self._variance = sel.cell_modes(self.guide, self._gc, self.hc,
+                                                             self.wc, sigma_r)
+        else:
+            moved = np.flatnonzero(rep != self._op_rep)
+            self._gc[moved] = flat_guide[rep[moved]]
+            if self._pooled:
+                # a cell's mode depends on its own sample and pixels only
+                a, b = moved[0] // self.wc, moved[-1] // self.wc + 1
                 modes, variance = sel.cell_modes(self.guide, self._gc, self.hc, self.wc,
-                                                 self.params["sigma_r"])
-            self._P, self._measure = sel.work_operator(
-                modes, self.hc, self.wc, self.params["sigma_r"], self.params["sigma_s"],
-                variance, with_measure=True)
-            # The other layers' previews were made with the previous matrix,
-            # which differs in a few cells; they are kept (full() is exact).
+                                                 sigma_r, cell_rows=(a, b))
+                self._modes[a * self.wc:b * self.wc] = modes
+                self._variance[a * self.wc:b * self.wc] = variance
+        self._op_rep = rep.copy()
+        self._P, self._measure = sel.work_operator(
+            self._modes, self.hc, self.wc, sigma_r, self.params["sigma_s"], self._variance,
+            with_measure=True)
+        # The other layers' previews were made with the previous matrix,
+        # which differs in a few cells; they are kept (full() is exact).
+        if self._upsampled():
+            if self._taps is None or moved is None:
+                self._taps = upsampling.upsampling_taps(self._gc, self._preview_guide,
+                                                        self.hc, self.wc, sigma_r)
+            else:
+                upsampling.refresh_taps(self._taps, self._gc, self._preview_guide, moved)
         return holding
+
+    def _upsampled(self):
+        return self._pooled or self.preview_shape != (self.h, self.w)
 
     def _iterate(self, layers):
         free, pinned = self._refresh_operator()
@@ -152,12 +251,11 @@ class SelectionSession:
         self._dirty = set()
         if layers:
             eps = self.params["epsilon"]
-            if (self.hc, self.wc) == (self.h, self.w) and self.preview_shape == (self.h, self.w):
+            if not self._upsampled():
                 sel_ = self._coarse[:, layers].T.reshape(len(layers), self.h, self.w) > eps
             else:
-                sel_ = sel._jbu(self._coarse[:, layers], self._gc, self._preview_guide,
-                                self.hc, self.wc, self.params["sigma_r"], epsilon=eps,
-                                binary=True)
+                # bit for bit selection._jbu(..., binary=True), its weights kept
+                sel_ = upsampling.upsample_binary(self._taps, self._coarse[:, layers], eps)
             seeds = self._seeds[layers][:, self._pr][:, :, self._pc]
             self._preview[layers] = np.where(seeds != 0, seeds > 0, sel_)
         return self._preview.copy()

@@ -171,6 +171,27 @@ def test_held_share_of_each_cell_is_its_seeded_fraction():
     np.testing.assert_allclose(sel.cell_pixel_counts(h, w, hc, wc).reshape(hc, wc).sum(), h * w)
 
 
+def test_representative_is_the_seeded_pixel_nearest_the_cell_centre():
+    # Brute force per cell: the seeded pixel at the least squared distance
+    # from the cell's centre, the first in raster order among equals (an
+    # even cell size makes equal distances common).
+    rng = np.random.default_rng(4)
+    for h, hc, wc in ((32, 8, 16), (30, 8, 16)):
+        w = 2 * h
+        S0 = (rng.random((2, h, w)) < 0.2) * rng.choice([-1.0, 1.0], (2, h, w))
+        rep = sel._representatives(S0, hc, wc)[0]
+        rows, cols = np.arange(h) * hc // h, np.arange(w) * wc // w
+        seeded = (S0 != 0).any(axis=0)
+        for a in range(hc):
+            for b in range(wc):
+                r, c = np.nonzero((rows[:, None] == a) & (cols[None, :] == b) & seeded)
+                if not r.size:
+                    continue
+                d = (r + 0.5 - (a + 0.5) * h / hc) ** 2 + (c + 0.5 - (b + 0.5) * w / wc) ** 2
+                best = min(zip(d, r * w + c))[1]
+                assert rep[a * wc + b] == best, (h, a, b)
+
+
 def test_a_layer_keeps_a_stroke_that_shares_cells_with_another_layers():
     # A small include stroke of layer 1 inside the area layer 0's stroke
     # covers: before the held share was per layer, the cells' representative

@@ -74,3 +74,54 @@ def test_exclude_wins_and_deterministic():
     b.add_stroke(0, Stroke("include", 5.0, ((0.5, 0.5),)))
     b.add_stroke(0, Stroke("exclude", 2.0, ((0.5, 0.5),)))
     np.testing.assert_array_equal(a.update(), b.update())
+
+
+def test_stroke_by_stroke_state_is_what_a_fresh_session_computes():
+    """The kept representatives, held shares, cell modes, filter matrix and
+    upsampling weights, after strokes added one by one and one removed,
+    equal those computed from all the seeds at once, and so do the
+    previews, bit for bit."""
+    room = synthetic.box_room()
+    rad, _, _ = room.render(160, 320, supersample=1)
+    strokes = [[Stroke("include", 3.0, ((0.2, 0.85), (0.6, 0.85)))],
+               [Stroke("include", 2.0, ((0.3, 0.5),))]]
+    ses = SelectionSession(rad, 2, preview_width=160)
+    assert ses._pooled
+    for k, s in enumerate(strokes):
+        ses.set_strokes(k, s)
+    ses.update()
+    more = [(0, Stroke("exclude", 2.0, ((0.2, 0.5), (0.5, 0.52)))),
+            (1, Stroke("include", 4.0, ((0.99, 0.1), (0.02, 0.12)))),     # across the seam
+            (0, Stroke("include", 1.0, ((0.7, 0.95),))),
+            (1, Stroke("exclude", 2.0, ((0.3, 0.5),)))]                   # over an include
+    for k, st in more:
+        ses.add_stroke(k, st)
+        strokes[k].append(st)
+        ses.update()
+    ses.set_strokes(1, strokes[1][:2])                                    # undo two
+    strokes[1] = strokes[1][:2]
+    ses.update()
+    ses.add_stroke(0, Stroke("include", 2.0, ((0.4, 0.3),)))              # after the recount
+    strokes[0].append(Stroke("include", 2.0, ((0.4, 0.3),)))
+    ses.update()
+
+    fresh = SelectionSession(rad, 2, preview_width=160)
+    for k, s in enumerate(strokes):
+        fresh.set_strokes(k, s)
+    seeds = np.stack([rasterize_strokes(s, *rad.shape[:2]) for s in strokes])
+    np.testing.assert_array_equal(ses.seeds(), seeds)
+    rep, free, pinned = sel._coarse_samples(seeds, ses.hc, ses.wc)
+    f2, p2 = ses._refresh_operator()
+    np.testing.assert_array_equal(ses._rep, rep)
+    np.testing.assert_array_equal(f2, free)
+    np.testing.assert_array_equal(p2, pinned)
+    gc = sel.range_guide(rad).reshape(-1, 3)[rep].astype(np.float64)
+    modes, variance = sel.cell_modes(sel.range_guide(rad), gc, ses.hc, ses.wc, ses.params["sigma_r"])
+    np.testing.assert_array_equal(ses._modes, modes)
+    np.testing.assert_array_equal(ses._variance, variance)
+    fresh._refresh_operator()
+    assert (ses._P != fresh._P).nnz == 0
+    for name in ("narrow", "lost"):
+        np.testing.assert_array_equal(getattr(ses._taps, name), getattr(fresh._taps, name))
+    ses._dirty = {0, 1}
+    np.testing.assert_array_equal(ses.update(), fresh.update())

@@ -1,0 +1,224 @@
+"""The session preview's joint bilateral upsampling, with its weights kept.
+
+:func:`~envydepth_usd.selection._jbu` blends, for each preview pixel, the
+work-grid cells around it with weights that depend only on the guide and
+the cells' samples, never on the selections. A painting session changes
+the selections at every stroke but the samples only in the few cells a new
+stroke's representative pixel moved to, so the weights are computed once
+(:func:`upsampling_taps`), refreshed only around the cells whose sample
+changed (:func:`refresh_taps`), and each stroke costs a weighted sum at the
+pixels near a selection's boundary (:func:`upsample_binary`). The result is
+bit for bit the one ``_jbu(..., epsilon=, binary=True)`` gives: the same
+float32 weights, summed in the same order (``tests/test_upsampling.py``).
+
+numpy and one compiled loop (:func:`~envydepth_usd.kernels.blend_taps`); no Qt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels
+
+__all__ = ["UpsamplingTaps", "upsampling_taps", "refresh_taps", "upsample_binary"]
+
+
+def _offsets(n):
+    lo = -(n // 2 - 1) if n > 1 else 0
+    return tuple(range(lo, lo + n))
+
+
+@dataclass
+class UpsamplingTaps:
+    """Upsampling weights of every preview pixel (``P = h * w`` of them).
+
+    ``narrow``: ``(P, taps**2)`` float32, the weights of the cells at the
+    narrow offsets from the pixel's anchor cell (range times spatial,
+    floored at ``e^-80`` before the spatial part, as in ``_jbu``). ``lost``:
+    ``(P,)`` bool: the pixels no narrow cell resembles, which blend the wide
+    window instead, with ``wide``: ``(P, wide_taps**2)`` float32 (range
+    times spatial, or spatial alone where no wide cell resembles the pixel
+    either; meaningful only where ``lost``). ``y0``, ``x0``: each preview
+    row's and column's anchor cell (rows from -1, columns unwrapped)."""
+
+    hc: int
+    wc: int
+    sigma_r: float
+    resemble: float
+    narrow_offsets: tuple
+    wide_offsets: tuple
+    y0: np.ndarray
+    x0: np.ndarray
+    narrow: np.ndarray
+    wide: np.ndarray
+    lost: np.ndarray
+
+    @property
+    def shape(self):
+        return self.y0.size, self.x0.size
+
+    def tables(self, offsets):
+        """Cell row (times ``wc``) of each preview row and cell column of
+        each preview column, per offset: ``(n, h)`` and ``(n, w)``."""
+        rows = np.stack([np.clip(self.y0 + d, 0, self.hc - 1) * self.wc for d in offsets])
+        cols = np.stack([(self.x0 + d) % self.wc for d in offsets])
+        return rows, cols
+
+    def cells(self, r, c, offsets):
+        """Flat cell index of each tap of the pixels at rows ``r``, columns
+        ``c``: ``(n, len(offsets)**2)``."""
+        rows, cols = self.tables(offsets)
+        rows, cols = rows[:, r], cols[:, c]
+        return (rows[:, None, :] + cols[None, :, :]).reshape(-1, r.size).T
+
+
+def _coordinates(h, w, hc, wc):
+    y = (np.arange(h) + 0.5) * hc / h - 0.5
+    x = (np.arange(w) + 0.5) * wc / w - 0.5
+    return y, np.floor(y).astype(np.int64), x, np.floor(x).astype(np.int64)
+
+
+def _weights(taps, gc, guide, r, c, sigma_r, resemble):
+    """Fill the weights of the preview pixels at rows ``r``, columns ``c``
+    (in place)."""
+    h, w = taps.shape
+    y_all, _, x_all, _ = _coordinates(h, w, taps.hc, taps.wc)
+    pixels = r * w + c
+    y, x = y_all[r], x_all[c]
+    y0, x0 = taps.y0[r], taps.x0[c]
+    fg = np.ascontiguousarray(guide, dtype=np.float32).reshape(h * w, -1)[pixels]
+    gcf = np.asarray(gc, dtype=np.float32)[:taps.hc * taps.wc]
+    inv_r = np.float32(1.0 / sigma_r)
+    max_d2 = np.float32(-np.log(resemble) * sigma_r)
+    # The narrow window, as _jbu computes it: float32 spatial factors from
+    # float64 distances, the range exponent floored at -80.
+    cells = taps.cells(r, c, taps.narrow_offsets)
+    narrow = np.empty((pixels.size, cells.shape[1]), np.float32)
+    dmin = np.full(pixels.size, np.inf, np.float32)
+    t = 0
+    for dy in taps.narrow_offsets:
+        wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2).astype(np.float32)
+        for dx in taps.narrow_offsets:
+            wx = np.exp(-0.5 * (x - (x0 + dx)) ** 2).astype(np.float32)
+            diff = fg - gcf[cells[:, t]]
+            d2 = np.einsum("nc,nc->n", diff, diff)
+            np.minimum(dmin, d2, out=dmin)
+            d2 *= -inv_r
+            np.maximum(d2, np.float32(-80.0), out=d2)
+            wgt = np.exp(d2, out=d2)
+            wgt *= wy
+            wgt *= wx
+            narrow[:, t] = wgt
+            t += 1
+    lost = dmin > max_d2
+    taps.narrow[pixels] = narrow
+    taps.lost[pixels] = lost
+    # The wide window, as _jbu_wide computes it, only where it is used.
+    sel = np.flatnonzero(lost)
+    if not sel.size:
+        return
+    px, y, x, y0, x0, fg = pixels[sel], y[sel], x[sel], y0[sel], x0[sel], fg[sel]
+    cells = taps.cells(r[sel], c[sel], taps.wide_offsets)
+    ws_all = np.empty((px.size, cells.shape[1]), np.float32)
+    wide = np.empty_like(ws_all)
+    best = np.zeros(px.size, np.float32)
+    t = 0
+    for dy in taps.wide_offsets:
+        wy = np.exp(-0.5 * (y - (y0 + dy)) ** 2)
+        for dx in taps.wide_offsets:
+            ws = (wy * np.exp(-0.5 * (x - (x0 + dx)) ** 2)).astype(np.float32)
+            diff = fg - gcf[cells[:, t]]
+            wr = np.exp(-np.einsum("nc,nc->n", diff, diff) * inv_r)
+            np.maximum(best, wr, out=best)
+            ws_all[:, t] = ws
+            wide[:, t] = ws * wr
+            t += 1
+    alone = best < resemble
+    wide[alone] = ws_all[alone]
+    taps.wide[px] = wide
+
+
+def upsampling_taps(guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4,
+                    resemble=float(np.exp(-4.0))):
+    """The upsampling weights of every pixel of ``guide`` (the preview's
+    range encoding, ``(h, w, C)``) from the work grid's samples ``guide_c``
+    (``(hc * wc, C)``); parameters as :func:`~envydepth_usd.selection._jbu`."""
+    h, w = guide.shape[:2]
+    _, y0, _, x0 = _coordinates(h, w, hc, wc)
+    n, nw = len(_offsets(taps)) ** 2, len(_offsets(wide_taps)) ** 2
+    out = UpsamplingTaps(hc, wc, sigma_r, resemble, _offsets(taps), _offsets(wide_taps), y0, x0,
+                         np.empty((h * w, n), np.float32), np.zeros((h * w, nw), np.float32),
+                         np.zeros(h * w, bool))
+    r, c = np.divmod(np.arange(h * w), w)
+    _weights(out, guide_c, guide, r, c, sigma_r, resemble)
+    return out
+
+
+def _window_any(cells_mask, offsets):
+    """For each anchor (rows -1 .. hc-1, every column), whether any cell of
+    its window is set in ``cells_mask`` ``(hc, wc, K)``; ``(hc + 1, wc, K)``."""
+    hc = cells_mask.shape[0]
+    rows0 = np.arange(-1, hc)
+    out = np.zeros((hc + 1,) + cells_mask.shape[1:], bool)
+    for dy in offsets:
+        win = cells_mask[np.clip(rows0 + dy, 0, hc - 1)]
+        for dx in offsets:
+            out |= np.roll(win, -dx, axis=1)               # column b holds column b + dx
+    return out
+
+
+def _pixels_of_anchors(taps, anchors):
+    """Rows and columns of the preview pixels whose anchor is set in
+    ``anchors`` ``(hc + 1, wc)``."""
+    return np.nonzero(anchors[taps.y0 + 1][:, taps.x0 % taps.wc])
+
+
+def refresh_taps(taps, guide_c, guide, changed):
+    """Recompute, in place, the weights of the pixels whose wide window
+    holds a cell in ``changed`` (flat cell indices whose sample changed)."""
+    changed = np.asarray(changed, dtype=np.int64)
+    if not changed.size:
+        return taps
+    mask = np.zeros(taps.hc * taps.wc, bool)
+    mask[changed] = True
+    anchors = _window_any(mask.reshape(taps.hc, taps.wc, 1), taps.wide_offsets)[..., 0]
+    r, c = _pixels_of_anchors(taps, anchors)
+    if r.size:
+        _weights(taps, guide_c, guide, r, c, taps.sigma_r, taps.resemble)
+    return taps
+
+
+def upsample_binary(taps, S_c, epsilon):
+    """Binary selections ``S > epsilon`` at the preview's resolution,
+    ``(K, h, w)`` bool, from the work grid's soft selections ``S_c``
+    (``(hc * wc, K)``). Only the pixels whose wide window straddles
+    ``epsilon`` for some layer are blended (any blend of values on one side
+    stays on that side)."""
+    hc, wc = taps.hc, taps.wc
+    h, w = taps.shape
+    k = S_c.shape[1]
+    S = np.ascontiguousarray(S_c[:hc * wc], dtype=np.float32)
+    above = (S > epsilon).reshape(hc, wc, k)
+    any_above = _window_any(above, taps.wide_offsets)
+    any_below = _window_any(~above, taps.wide_offsets)
+    straddles = (any_above & any_below).any(axis=2)
+    side = any_above & ~any_below
+    xw = taps.x0 % wc
+    out = np.moveaxis(side[taps.y0 + 1][:, xw], 2, 0).copy()      # (K, h, w)
+    r, c = _pixels_of_anchors(taps, straddles)
+    if not r.size:
+        return out
+    px = r * w + c
+    res = np.empty((px.size, k), np.float32)
+    lost = taps.lost[px]
+    for use, offsets, weights in ((~lost, taps.narrow_offsets, taps.narrow),
+                                  (lost, taps.wide_offsets, taps.wide)):
+        if use.any():
+            part = np.empty((int(use.sum()), k), np.float32)
+            kernels.blend_taps(S, *taps.tables(offsets), r[use], c[use], px[use], weights, part)
+            res[use] = part
+    flat = out.reshape(k, -1)
+    flat[:, px] = (res > epsilon).T
+    return out
