@@ -231,3 +231,32 @@ def blend_taps(S, rows_tab, cols_tab, r, c, px, weights, out):
         d = max(den, np.float32(1e-30))
         for j in range(k):
             out[i, j] = num[j] / d
+
+
+@numba.njit(cache=True, nogil=True)
+def tridiagonal_power_sum(alpha, beta, passes, out):
+    """``out[:, j] = sum_{i<passes} T_j^i e_1``, ``T_j`` the symmetric
+    tridiagonal matrix of diagonal ``alpha[:, j]`` and off-diagonal
+    ``beta[:, j]`` (:func:`envydepth_usd.selection._lanczos_sum`)."""
+    m, k = alpha.shape
+    x = np.empty(m)
+    y = np.empty(m)
+    for j in range(k):
+        for r in range(m):
+            x[r] = 0.0
+            out[r, j] = 0.0
+        x[0] = 1.0
+        out[0, j] = 1.0
+        reach = 1                  # T^i e_1 is zero beyond its first i + 1 entries
+        for _ in range(1, passes):
+            reach = min(reach + 1, m)
+            for r in range(reach):
+                v = alpha[r, j] * x[r]
+                if r > 0:
+                    v += beta[r - 1, j] * x[r - 1]
+                if r + 1 < m:
+                    v += beta[r, j] * x[r + 1]
+                y[r] = v
+            for r in range(reach):
+                x[r] = y[r]
+                out[r, j] += y[r]

@@ -314,23 +314,18 @@ def _passes(P, S, free, pinned, passes, measure=None, progress=None):
 def _lanczos_sum(alpha, beta, passes):
     """``sum_{i<passes} T^i e_1`` for the tridiagonal ``T`` of ``alpha``
     (diagonal, ``(m, k)``) and ``beta`` (off-diagonal, ``(m - 1, k)``), one
-    ``T`` per column, through the eigenvectors of ``T``. Returns ``(m,
-    k)``."""
-    m, k = alpha.shape
-    T = np.zeros((k, m, m))
-    i = np.arange(m)
-    T[:, i, i] = alpha.T
-    T[:, i[:-1], i[1:]] = beta.T
-    T[:, i[1:], i[:-1]] = beta.T
-    theta, Q = np.linalg.eigh(T)
-    # the passes' polynomial, sum_{i<n} t^i, without cancellation near t = 1
-    t = np.clip(theta, -1.0, 1.0)
-    g = np.full_like(t, float(passes))
-    pos = (t > 0) & (t < 1)
-    g[pos] = -np.expm1(passes * np.log(t[pos])) / (1.0 - t[pos])
-    neg = t <= 0
-    g[neg] = (1.0 - t[neg] ** passes) / (1.0 - t[neg])
-    return np.einsum("kij,kj->ik", Q, g * Q[:, 0, :])
+    ``T`` per column. Returns ``(m, k)``.
+
+    The passes themselves, in the Krylov basis: ``passes`` products with an
+    ``m x m`` tridiagonal matrix are a few ten thousand multiply-adds, a
+    compiled loop's microseconds (a dense eigendecomposition took a
+    millisecond per check; ``T``'s spectrum lies in ``A``'s, ``[-1, 1]``, so
+    the powers stay bounded)."""
+    alpha = np.ascontiguousarray(alpha, dtype=np.float64)
+    beta = np.ascontiguousarray(beta, dtype=np.float64).reshape(-1, alpha.shape[1])
+    out = np.empty_like(alpha)
+    kernels.tridiagonal_power_sum(alpha, beta, int(passes), out)
+    return out
 
 
 #: Non-zeros from which a pass is split over threads.
@@ -557,12 +552,79 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
         Only with ``with_measure``: ``D M``, so that ``measure * P`` is
         symmetric (see :func:`_passes`).
     """
+    build = _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune)
+    _run_parts(_pair_weights, kernels.split_rows(build.row_ptr, _workers()), *build.pair_args())
+    return build.operator(with_measure)
+
+
+@dataclasses.dataclass
+class OperatorBuild:
+    """What :func:`work_operator` computes before pruning: every node pair's
+    weight and each row's sum, kept so that :func:`update_work_operator`
+    recomputes only the rows a changed node enters (the interactive
+    session's matrix after a stroke moved a few cells' samples)."""
+
+    n_cells: int
+    cell_ptr: np.ndarray
+    cell_idx: np.ndarray
+    cell_of_node: np.ndarray
+    nodes_of_cell: np.ndarray
+    cell_row_ptr: np.ndarray
+    cell_cols: np.ndarray
+    cell_spatial: np.ndarray
+    row_ptr: np.ndarray
+    kind: int
+    g: np.ndarray
+    var: np.ndarray
+    node_mass: np.ndarray
+    sigma_r: float
+    prune: float
+    cols: np.ndarray
+    raw: np.ndarray
+    rowsum: np.ndarray
+
+    def pair_args(self):
+        return (self.cell_of_node, self.cell_row_ptr, self.cell_cols, self.cell_spatial,
+                self.row_ptr, self.kind, self.g, self.var, self.node_mass, self.sigma_r,
+                self.cols, self.raw, self.rowsum)
+
+    def operator(self, with_measure=False):
+        """The pruned, row-normalised operator of the kept pair weights."""
+        # Pairs across strong edges weigh next to nothing; 200 passes through a
+        # weight under PRUNE carry less than 1e-6 of a seed, far below the
+        # threshold's 1e-4, and dropping them saves a sixth to a quarter of every
+        # pass on real probes. (Not higher: at 1e-4 the pairs that carry a
+        # selection through an anti-aliased edge go too, benchmarks/edge_leak.py.)
+        # The test is on the geometric mean of the pair's two row-normalised
+        # weights, the same both ways, so the kept weights stay symmetric and the
+        # operator self-adjoint (what _passes's Krylov method needs).
+        n = len(self.g)
+        parts = kernels.split_rows(self.row_ptr, _workers())
+        kept = np.empty(n, dtype=np.int64)
+        kept_sum = np.empty(n)
+        _run_parts(kernels.prune_counts, parts, self.row_ptr, self.cols, self.raw,
+                   self.node_mass, self.rowsum, float(self.prune), kept, kept_sum)
+        indptr = np.r_[0, np.cumsum(kept)].astype(np.int32 if kept.sum() < 2**31 else np.int64)
+        indices = np.empty(int(indptr[-1]), dtype=np.int32)
+        data = np.empty(int(indptr[-1]))
+        _run_parts(kernels.prune_write, parts, self.row_ptr, self.cols, self.raw,
+                   self.node_mass, self.rowsum, float(self.prune), kept_sum, indptr,
+                   indices, data)
+        P = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+        if with_measure:
+            return P, kept_sum * self.node_mass
+        return P
+
+
+def _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune):
+    """An :class:`OperatorBuild` with its pattern laid out, weights not yet
+    computed."""
     std = np.sqrt(sigma_s / 2.0)
     radius = float(TRUNCATION * std)
     cell_ptr, cell_idx, cell_dist = _neighbourhood(hc, wc, radius)
     s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
     n_cells = hc * wc
-    g = np.ascontiguousarray(gc, dtype=np.float64)
+    g = np.array(gc, dtype=np.float64)           # a copy: the build keeps it
     n = len(g)
     nodes_of_cell = np.ascontiguousarray(_nodes_of_cell(n_cells, extra).T)
     cell_of_node = np.empty(n, dtype=np.int64)
@@ -573,50 +635,67 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
     per_cell = (nodes_of_cell >= 0).sum(axis=1)
     cell_len = np.add.reduceat(per_cell[cell_idx], cell_ptr[:-1])
     row_ptr = np.r_[0, np.cumsum(cell_len[cell_of_node])].astype(np.int64)
-    if variance is None:
-        kind, var = kernels.RANGE_PLAIN, np.zeros((n, 1))
-    else:
-        var = np.asarray(variance, dtype=np.float64)
-        kind = kernels.RANGE_GREY_TWO_POINT if var.ndim == 2 else kernels.RANGE_EXPECTED
-        var = var.reshape(n, -1)
-        if kind == kernels.RANGE_GREY_TWO_POINT:
-            var = np.c_[var, np.sqrt(var[:, 0])]            # the deviation along the axis
-        var = np.ascontiguousarray(var)
+    kind, var = _range_model(variance, n)
     node_mass = np.ones(n) if mass is None else np.ascontiguousarray(mass, dtype=np.float64)
     pairs = int(row_ptr[-1])
-    cols = np.empty(pairs, dtype=np.int32)
-    raw = np.empty(pairs)
-    rowsum = np.empty(n)
     cell_row_ptr = np.r_[0, np.cumsum(cell_len)].astype(np.int64)
     cell_cols = np.empty(int(cell_row_ptr[-1]), dtype=np.int32)
     cell_spatial = np.empty(int(cell_row_ptr[-1]))
     _run_parts(kernels.cell_rows, kernels.split_rows(cell_row_ptr, _workers()), nodes_of_cell,
                cell_ptr, cell_idx, np.asarray(cell_dist, dtype=np.float64), float(s_eff),
                cell_row_ptr, cell_cols, cell_spatial)
-    parts = kernels.split_rows(row_ptr, _workers())
-    _run_parts(_pair_weights, parts, cell_of_node, cell_row_ptr, cell_cols, cell_spatial,
-               row_ptr, kind, g, var, node_mass, float(sigma_r), cols, raw, rowsum)
-    # Pairs across strong edges weigh next to nothing; 200 passes through a
-    # weight under PRUNE carry less than 1e-6 of a seed, far below the
-    # threshold's 1e-4, and dropping them saves a sixth to a quarter of every
-    # pass on real probes. (Not higher: at 1e-4 the pairs that carry a
-    # selection through an anti-aliased edge go too, benchmarks/edge_leak.py.)
-    # The test is on the geometric mean of the pair's two row-normalised
-    # weights, the same both ways, so the kept weights stay symmetric and the
-    # operator self-adjoint (what _passes's Krylov method needs).
-    kept = np.empty(n, dtype=np.int64)
-    kept_sum = np.empty(n)
-    _run_parts(kernels.prune_counts, parts, row_ptr, cols, raw, node_mass, rowsum,
-               float(prune), kept, kept_sum)
-    indptr = np.r_[0, np.cumsum(kept)].astype(np.int32 if kept.sum() < 2**31 else np.int64)
-    indices = np.empty(int(indptr[-1]), dtype=np.int32)
-    data = np.empty(int(indptr[-1]))
-    _run_parts(kernels.prune_write, parts, row_ptr, cols, raw, node_mass, rowsum,
-               float(prune), kept_sum, indptr, indices, data)
-    P = sp.csr_matrix((data, indices, indptr), shape=(n, n))
-    if with_measure:
-        return P, kept_sum * node_mass
-    return P
+    return OperatorBuild(n_cells, cell_ptr, cell_idx, cell_of_node, nodes_of_cell, cell_row_ptr,
+                         cell_cols, cell_spatial, row_ptr, kind, g, var, node_mass,
+                         float(sigma_r), float(prune), np.empty(pairs, dtype=np.int32),
+                         np.empty(pairs), np.empty(n))
+
+
+def _range_model(variance, n):
+    """The pair kernel's range model and its per-node variance columns."""
+    if variance is None:
+        return kernels.RANGE_PLAIN, np.zeros((n, 1))
+    var = np.asarray(variance, dtype=np.float64)
+    kind = kernels.RANGE_GREY_TWO_POINT if var.ndim == 2 else kernels.RANGE_EXPECTED
+    var = var.reshape(n, -1)
+    if kind == kernels.RANGE_GREY_TWO_POINT:
+        var = np.c_[var, np.sqrt(var[:, 0])]            # the deviation along the axis
+    return kind, np.array(var, order="C")                # a copy: a build keeps it
+
+
+def work_operator_build(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
+                        prune=PRUNE):
+    """:func:`work_operator`'s :class:`OperatorBuild`, weights computed (its
+    ``operator(with_measure)`` is ``work_operator``'s result)."""
+    build = _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune)
+    _run_parts(_pair_weights, kernels.split_rows(build.row_ptr, _workers()), *build.pair_args())
+    return build
+
+
+def update_work_operator(build, gc, variance=None):
+    """Bring ``build`` (in place) to new node samples ``gc`` and
+    ``variance`` (same nodes, masses and grid) and return its operator and
+    measure: bit for bit :func:`work_operator` on them, recomputing only
+    the rows of the nodes whose sample or variance changed and of their
+    neighbours (the pairs of the other rows are unchanged; the pruning,
+    which depends on both rows' sums, is redone everywhere)."""
+    g = np.array(gc, dtype=np.float64)
+    kind, var = _range_model(variance, len(g))
+    if kind != build.kind or g.shape != build.g.shape or var.shape != build.var.shape:
+        raise ValueError("update_work_operator needs the same nodes and range model")
+    changed = np.flatnonzero((g != build.g).any(axis=1) | (var != build.var).any(axis=1))
+    build.g, build.var = g, var
+    if changed.size:
+        cells = np.zeros(build.n_cells, bool)
+        for c in np.unique(build.cell_of_node[changed]):
+            cells[build.cell_idx[build.cell_ptr[c]:build.cell_ptr[c + 1]]] = True
+        nodes = build.nodes_of_cell[cells].ravel()
+        rows = np.zeros(len(g), bool)
+        rows[nodes[nodes >= 0]] = True
+        # runs of consecutive rows, each a range for the compiled loop
+        edges = np.flatnonzero(np.diff(np.r_[False, rows, False].astype(np.int8)))
+        for lo, hi in zip(edges[::2], edges[1::2]):
+            _pair_weights(int(lo), int(hi), *build.pair_args())
+    return build.operator(with_measure=True)
 
 
 #: Node pairs evaluated at a time (their exponents stay in the cache).

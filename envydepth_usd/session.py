@@ -217,9 +217,14 @@ class SelectionSession:
                 self._modes[a * self.wc:b * self.wc] = modes
                 self._variance[a * self.wc:b * self.wc] = variance
         self._op_rep = rep.copy()
-        self._P, self._measure = sel.work_operator(
-            self._modes, self.hc, self.wc, sigma_r, self.params["sigma_s"], self._variance,
-            with_measure=True)
+        if moved is None:
+            self._build = sel.work_operator_build(self._modes, self.hc, self.wc, sigma_r,
+                                                  self.params["sigma_s"], self._variance)
+            self._P, self._measure = self._build.operator(with_measure=True)
+        else:
+            # only the rows the moved cells enter are recomputed
+            self._P, self._measure = sel.update_work_operator(self._build, self._modes,
+                                                              self._variance)
         # The other layers' previews were made with the previous matrix,
         # which differs in a few cells; they are kept (full() is exact).
         if self._upsampled():

@@ -893,6 +893,41 @@ def test_work_operator_is_the_numpy_statement(courtyard_exr, model):
     np.testing.assert_allclose(measure, ref_measure, rtol=tol)
 
 
+@pytest.mark.parametrize("model", ["plain", "fast", "fine"])
+def test_updated_operator_is_a_fresh_one(model):
+    # A kept build brought to a few changed node samples (across the seam
+    # and at a pole among them) against work_operator on the new samples:
+    # identical, bit for bit, and the rows far from the change untouched.
+    rng = np.random.default_rng(5)
+    hc, wc = 16, 32
+    n = hc * wc
+    extra = mass = None
+    var = None if model == "plain" else rng.uniform(0, 0.01, n)
+    if model == "fine":
+        extra = np.where(rng.random((1, n)) < 0.3, 0, -1)
+        extra[extra == 0] = n + np.arange((extra == 0).sum())
+        n += int((extra >= 0).sum())
+        var = rng.uniform(0, 0.01, (n, 2))
+        mass = rng.uniform(1, 9, n)
+    g = rng.uniform(0, 0.5, (n, 3))
+    build = sel.work_operator_build(g, hc, wc, 0.05, 0.02, var, mass, extra)
+    P0 = build.operator()
+    g2 = g.copy()
+    changed = [0, 7 * wc + wc - 1, 8 * wc, 12 * wc + 5, n - 1]
+    g2[changed] += 0.2
+    var2 = None if var is None else var.copy()
+    if var2 is not None:
+        var2[3 * wc + 3] *= 2.0
+    P, measure = sel.update_work_operator(build, g2, var2)
+    ref, ref_measure = sel.work_operator(g2, hc, wc, 0.05, 0.02, var2, mass, extra,
+                                         with_measure=True)
+    assert (P != ref).nnz == 0
+    np.testing.assert_array_equal(measure, ref_measure)
+    assert (P != P0).nnz > 0                              # it did change
+    with pytest.raises(ValueError):
+        sel.update_work_operator(build, g2[:-1], None if var2 is None else var2[:-1])
+
+
 def test_a_painted_pixel_unlike_its_node_does_not_hold_the_halo_beside_it():
     # A lamp of two painted pixels of different brightness (the dimmer one
     # off the cell's centre) in a ring of unpainted halo pixels, on a 4x4

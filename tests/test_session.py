@@ -121,6 +121,7 @@ def test_stroke_by_stroke_state_is_what_a_fresh_session_computes():
     np.testing.assert_array_equal(ses._variance, variance)
     fresh._refresh_operator()
     assert (ses._P != fresh._P).nnz == 0
+    np.testing.assert_array_equal(ses._measure, fresh._measure)
     for name in ("narrow", "lost"):
         np.testing.assert_array_equal(getattr(ses._taps, name), getattr(fresh._taps, name))
     ses._dirty = {0, 1}
