@@ -260,3 +260,50 @@ def tridiagonal_power_sum(alpha, beta, passes, out):
             for r in range(reach):
                 x[r] = y[r]
                 out[r, j] += y[r]
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_node(values, cells, samp, extra, eligible, node, dist):
+    """Node of each pixel (:func:`envydepth_usd.selection.cell_nodes`): the
+    nearest, in float32 squared range distance, of its cell's samples (the
+    cell's first node ``cells[i]``, then its further nodes ``extra[r,
+    cell]`` that are ``eligible``, a later one only if strictly nearer),
+    written to ``node`` and ``dist``."""
+    m, nch = values.shape
+    for i in range(m):
+        c = cells[i]
+        best = c
+        d = np.float32(0.0)
+        for ch in range(nch):
+            t = values[i, ch] - samp[c, ch]
+            d += t * t
+        for r in range(extra.shape[0]):
+            j = extra[r, c]
+            if j < 0 or not eligible[j]:
+                continue
+            e = np.float32(0.0)
+            for ch in range(nch):
+                t = values[i, ch] - samp[j, ch]
+                e += t * t
+            if e < d:
+                best = j
+                d = e
+        node[i] = best
+        dist[i] = d
+
+
+@numba.njit(cache=True, nogil=True)
+def nearer_new_node(values, cells, index, samp, nearest):
+    """``nearest[i] = min(nearest[i], |values[i] - samp[index[cells[i]]]|^2)``
+    where the pixel's cell has a new node (``index >= 0``), float32."""
+    m, nch = values.shape
+    for i in range(m):
+        j = index[cells[i]]
+        if j < 0:
+            continue
+        e = np.float32(0.0)
+        for ch in range(nch):
+            t = values[i, ch] - samp[j, ch]
+            e += t * t
+        if e < nearest[i]:
+            nearest[i] = e

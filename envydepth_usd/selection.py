@@ -338,9 +338,22 @@ def _row_blocks(P):
     blocks = getattr(P, "_envydepth_blocks", None)       # cut once per operator
     if blocks is None:
         cut = int(np.searchsorted(P.indptr, P.nnz // 2))
-        blocks = [(P[:cut], 0, cut), (P[cut:], cut, P.shape[0])]
+        blocks = [(_row_view(P, 0, cut), 0, cut), (_row_view(P, cut, P.shape[0]), cut, P.shape[0])]
         P._envydepth_blocks = blocks
     return blocks
+
+
+def _row_view(P, lo, hi):
+    """Rows ``lo:hi`` of a CSR matrix sharing its data and indices (slicing
+    copies them: 25 ms for the fine model's operator at 1600x800)."""
+    a, b = int(P.indptr[lo]), int(P.indptr[hi])
+    # (set after construction: the constructor copies a view of less than
+    # half its base)
+    block = sp.csr_matrix((hi - lo, P.shape[1]), dtype=P.dtype)
+    block.indptr = P.indptr[lo:hi + 1] - P.indptr.dtype.type(a)
+    block.indices = P.indices[a:b]
+    block.data = P.data[a:b]
+    return block
 
 
 def _block_product(block, lo, hi, S, out):
@@ -476,11 +489,20 @@ def _neighbourhood(hc, wc, radius):
         per_row_b.append(b[keep]); per_row_off.append(off[keep]); per_row_d.append(ang[keep])
     counts = np.array([x.size for x in per_row_b])
     indptr = np.concatenate([[0], np.cumsum(np.repeat(counts, wc))])
-    cols = np.arange(wc)
-    indices = np.concatenate([
-        (b[None, :] * wc + (cols[:, None] + off[None, :]) % wc).ravel()
-        for b, off in zip(per_row_b, per_row_off)])
-    dist = np.concatenate([np.tile(d, wc) for d in per_row_d])
+    cols = np.arange(wc, dtype=np.int32)[:, None]
+    indices = np.empty(int(indptr[-1]), dtype=np.int32)
+    dist = np.empty(int(indptr[-1]))
+    pos = 0
+    for b, off, d in zip(per_row_b, per_row_off, per_row_d):
+        # column c of the row: (off + c) mod wc, with off reduced once
+        # (written in place, int32: np.tile and a modulo per pair were most
+        # of the time)
+        t = indices[pos:pos + wc * off.size].reshape(wc, off.size)
+        np.add(cols, np.mod(off, wc).astype(np.int32)[None, :], out=t)
+        t -= np.int32(wc) * (t >= wc)
+        t += (b * wc).astype(np.int32)[None, :]
+        dist[pos:pos + wc * off.size].reshape(wc, off.size)[:] = d
+        pos += wc * off.size
     for arr in (indptr, indices, dist):
         arr.setflags(write=False)
     return indptr, indices, dist
@@ -933,11 +955,13 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     sc = max(1, (w // wc) // samples_per_cell)
     rows = np.arange(0, h, sr)
     cols = np.arange(0, w, sc)
-    g = np.asarray(guide, dtype=np.float32)[rows][:, cols].reshape(-1, nch)
+    g = np.ascontiguousarray(np.asarray(guide, dtype=np.float32)[::sr, ::sc]).reshape(-1, nch)
     cell = ((rows * hc // h)[:, None] * wc + (cols * wc // w)[None, :]).ravel()
     pix = (rows[:, None] * w + cols[None, :]).ravel()
     samp1 = flat_guide[rep].astype(np.float32)
-    nearest = np.einsum("mc,mc->m", g - samp1[cell], g - samp1[cell])
+    d1 = g - samp1[cell]
+    nearest = np.einsum("mc,mc->m", d1, d1)
+    del d1
     window = np.float32(mode_window * sigma_r)
     cnt = np.bincount(cell, minlength=n).astype(np.float64)
     extra, reps = [], [rep]
@@ -954,19 +978,25 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
         mean_out = np.stack([np.bincount(cc, weights=g[cand, c], minlength=n)
                              for c in range(nch)], axis=1) / np.maximum(n_out, 1)[:, None]
         diff = g[cand] - mean_out[cc]
-        order = np.lexsort((np.einsum("mc,mc->m", diff, diff), cc))
-        first = np.r_[True, cc[order][1:] != cc[order][:-1]]
-        best = cand[order[first]]
+        d_mean = np.einsum("mc,mc->m", diff, diff)
+        # per cell the nearest, the first in raster order among equals
+        # (minimum.at twice, as nearest_seeded: no sort)
+        least = np.full(n, np.inf, dtype=d_mean.dtype)
+        np.minimum.at(least, cc, d_mean)
+        near = d_mean == least[cc]
+        first = np.full(n, len(pix), dtype=np.int64)
+        np.minimum.at(first, cc[near], cand[near])
+        best = first[first < len(pix)]
         new_cells = cell[best]
         idx = np.full(n, -1, dtype=np.int64)
         idx[new_cells] = N + np.arange(new_cells.size)
         N += new_cells.size
         extra.append(idx)
         reps.append(pix[best])
-        on = idx[cell] >= 0
-        s_new = flat_guide[pix[best]].astype(np.float32)
-        dn = g[on] - s_new[np.searchsorted(new_cells, cell[on])]
-        nearest[on] = np.minimum(nearest[on], np.einsum("mc,mc->m", dn, dn))
+        local = np.full(n, -1, dtype=np.int64)
+        local[new_cells] = np.arange(new_cells.size)
+        kernels.nearer_new_node(g, cell, local, flat_guide[pix[best]].astype(np.float32),
+                                nearest)
     extra = np.array(extra, dtype=np.int64).reshape(-1, n)
     node_rep = np.concatenate(reps)
     node_cell = np.r_[np.arange(n), np.concatenate([np.flatnonzero(x >= 0) for x in extra])
@@ -976,20 +1006,13 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     def nearer(values, cells, eligible=None):
         """Node of each pixel: the nearest of its cell's samples (of the
         ``eligible`` nodes only, the cell's first node always one), and
-        the squared range distance to it."""
-        da = np.einsum("mc,mc->m", values - samp[cells], values - samp[cells])
-        node = cells.copy()
-        for x in extra:
-            two = np.flatnonzero(x[cells] >= 0)
-            if eligible is not None:
-                two = two[eligible[x[cells[two]]]]
-            if two.size:
-                other = x[cells[two]]
-                db = np.einsum("mc,mc->m", values[two] - samp[other], values[two] - samp[other])
-                closer = db < da[two]
-                node[two[closer]] = other[closer]
-                da[two[closer]] = db[closer]
-        return node, da
+        the squared range distance to it (a compiled loop)."""
+        node = np.empty(len(cells), dtype=np.int64)
+        dist = np.empty(len(cells), dtype=np.float32)
+        kernels.nearest_node(np.ascontiguousarray(values, dtype=np.float32),
+                             np.ascontiguousarray(cells, dtype=np.int64), samp, extra,
+                             np.ones(N, bool) if eligible is None else eligible, node, dist)
+        return node, dist
 
     node_of = nearer(g, cell)[0]
     dd = g - samp[node_of]
