@@ -1,14 +1,24 @@
 """Compiled loops of the fast selection engine (numba).
 
-Only what measured to matter is here: the per-pair weights of the work
-operator (:func:`envydepth_usd.selection.work_operator`), a few million node
-pairs a probe, which numpy evaluated in some fifty passes over arrays of
-that size (0.93 s for the fine node model at 1600x800; these loops and
-numpy's exponential: 0.22 s; benchmarks/README.md, "Session 6"). The maths
-is that of
-:func:`envydepth_usd.selection.log_expected_range_weight` and
-:func:`envydepth_usd.selection.log_grey_two_point_weight`, which stay the
-numpy statement of it and the tests' reference.
+Only what measured to matter is here:
+
+* the per-pair weights of the work operator
+  (:func:`envydepth_usd.selection.work_operator`), a few million node pairs
+  a probe, which numpy evaluated in some fifty passes over arrays of that
+  size (0.93 s for the fine node model at 1600x800; these loops and numpy's
+  exponential: 0.22 s; benchmarks/README.md, "Session 6"). The maths is
+  that of :func:`envydepth_usd.selection.log_expected_range_weight` and
+  :func:`envydepth_usd.selection.log_grey_two_point_weight`, which stay the
+  numpy statement of it and the tests' reference;
+* the nearest-node searches of :func:`envydepth_usd.selection.cell_nodes`
+  (a pixel against its cell's few samples: numpy's per-node passes over
+  every pixel took 85 of its 230 ms at 1600x800);
+* the Krylov passes' tridiagonal power sum
+  (:func:`envydepth_usd.selection._lanczos_sum`: microseconds, where a
+  dense eigendecomposition took a millisecond a check);
+* the session preview's upsampling
+  (:func:`envydepth_usd.upsampling.upsample_binary`), bit for bit numpy's
+  float32 sums ("Session 7").
 
 The kernels are serial and release the GIL; the caller splits the rows over
 its own threads (so any numba threading layer will do, and the GUI's worker
@@ -204,33 +214,60 @@ def split_rows(row_ptr, parts):
 
 
 
-@numba.njit(cache=True, nogil=True)
-def blend_taps(S, rows_tab, cols_tab, r, c, px, weights, out):
-    """Joint bilateral blends of the work grid's selections ``S`` ``(N, K)``
-    float32 at the preview pixels of rows ``r``, columns ``c`` (flat index
-    ``px``): tap ``t = a * nx + b`` is cell ``rows_tab[a, r] + cols_tab[b,
-    c]``, of weight ``weights[px, t]``. Summed in tap order in float32, as
-    :func:`envydepth_usd.selection._jbu` does; ``out`` ``(n, K)``."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def _blend(S, rows_tab, cols_tab, r, c, weights, p, num):
+    """One pixel's joint bilateral blend into ``num`` (float32, ``K``): tap
+    ``t = a * nx + b`` is cell ``rows_tab[a, r] + cols_tab[b, c]`` of
+    weight ``weights[p, t]``, summed in tap order in float32 as
+    :func:`envydepth_usd.selection._jbu` does; returns the clamped
+    normaliser."""
     k = S.shape[1]
-    ny, nx = rows_tab.shape[0], cols_tab.shape[0]
+    for j in range(k):
+        num[j] = 0.0
+    den = np.float32(0.0)
+    t = 0
+    for a in range(rows_tab.shape[0]):
+        ro = rows_tab[a, r]
+        for b in range(cols_tab.shape[0]):
+            cell = ro + cols_tab[b, c]
+            wt = weights[p, t]
+            for j in range(k):
+                num[j] += wt * S[cell, j]
+            den += wt
+            t += 1
+    return max(den, np.float32(1e-30))
+
+
+@numba.njit(cache=True, nogil=True)
+def upsample_binary(S, straddles, side, row_runs, col_runs, narrow_rows, narrow_cols,
+                    narrow, wide_rows, wide_cols, wide, lost, epsilon, out):
+    """The preview's binary selections (:func:`envydepth_usd.upsampling.upsample_binary`)
+    into ``out`` ``(K, h, w)``, anchor block by anchor block: ``row_runs``
+    ``(n, 3)`` holds each run of preview rows of one anchor row (first row,
+    end, anchor row), ``col_runs`` likewise for columns. A block whose
+    anchor's window does not straddle ``epsilon`` takes its side; in the
+    others each pixel takes its blend (the wide window where ``lost``)
+    against ``epsilon`` (float32)."""
+    k = S.shape[1]
+    w = out.shape[2]
     num = np.empty(k, np.float32)
-    for i in range(r.size):
-        for j in range(k):
-            num[j] = 0.0
-        den = np.float32(0.0)
-        t = 0
-        for a in range(ny):
-            ro = rows_tab[a, r[i]]
-            for b in range(nx):
-                cell = ro + cols_tab[b, c[i]]
-                wt = weights[px[i], t]
+    for i in range(row_runs.shape[0]):
+        r0, r1, ar = row_runs[i, 0], row_runs[i, 1], row_runs[i, 2]
+        for q in range(col_runs.shape[0]):
+            c0, c1, ac = col_runs[q, 0], col_runs[q, 1], col_runs[q, 2]
+            if not straddles[ar, ac]:
                 for j in range(k):
-                    num[j] += wt * S[cell, j]
-                den += wt
-                t += 1
-        d = max(den, np.float32(1e-30))
-        for j in range(k):
-            out[i, j] = num[j] / d
+                    out[j, r0:r1, c0:c1] = side[ar, ac, j]
+                continue
+            for r in range(r0, r1):
+                for c in range(c0, c1):
+                    p = r * w + c
+                    if lost[p]:
+                        d = _blend(S, wide_rows, wide_cols, r, c, wide, p, num)
+                    else:
+                        d = _blend(S, narrow_rows, narrow_cols, r, c, narrow, p, num)
+                    for j in range(k):
+                        out[j, r, c] = num[j] / d > epsilon
 
 
 @numba.njit(cache=True, nogil=True)

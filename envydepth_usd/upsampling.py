@@ -11,7 +11,7 @@ pixels near a selection's boundary (:func:`upsample_binary`). The result is
 bit for bit the one ``_jbu(..., epsilon=, binary=True)`` gives: the same
 float32 weights, summed in the same order (``tests/test_upsampling.py``).
 
-numpy and one compiled loop (:func:`~envydepth_usd.kernels.blend_taps`); no Qt.
+numpy and one compiled loop (:func:`~envydepth_usd.kernels.upsample_binary`); no Qt.
 """
 
 from __future__ import annotations
@@ -161,11 +161,13 @@ def _window_any(cells_mask, offsets):
     its window is set in ``cells_mask`` ``(hc, wc, K)``; ``(hc + 1, wc, K)``."""
     hc = cells_mask.shape[0]
     rows0 = np.arange(-1, hc)
-    out = np.zeros((hc + 1,) + cells_mask.shape[1:], bool)
+    # separable: the window's rows (clamped), then its columns (wrapped)
+    rows = np.zeros((hc + 1,) + cells_mask.shape[1:], bool)
     for dy in offsets:
-        win = cells_mask[np.clip(rows0 + dy, 0, hc - 1)]
-        for dx in offsets:
-            out |= np.roll(win, -dx, axis=1)               # column b holds column b + dx
+        rows |= cells_mask[np.clip(rows0 + dy, 0, hc - 1)]
+    out = np.zeros_like(rows)
+    for dx in offsets:
+        out |= np.roll(rows, -dx, axis=1)                  # column b holds column b + dx
     return out
 
 
@@ -190,6 +192,16 @@ def refresh_taps(taps, guide_c, guide, changed):
     return taps
 
 
+def _runs(anchor, wrap=None):
+    """Runs of equal anchor in a monotonic anchor array: ``(n, 3)`` int64
+    rows of (first index, end, anchor, wrapped by ``wrap`` if given)."""
+    edges = np.r_[0, np.flatnonzero(np.diff(anchor)) + 1, anchor.size]
+    a = anchor[edges[:-1]]
+    if wrap is not None:
+        a = a % wrap
+    return np.stack([edges[:-1], edges[1:], a], axis=1).astype(np.int64)
+
+
 def upsample_binary(taps, S_c, epsilon):
     """Binary selections ``S > epsilon`` at the preview's resolution,
     ``(K, h, w)`` bool, from the work grid's soft selections ``S_c``
@@ -205,20 +217,9 @@ def upsample_binary(taps, S_c, epsilon):
     any_below = _window_any(~above, taps.wide_offsets)
     straddles = (any_above & any_below).any(axis=2)
     side = any_above & ~any_below
-    xw = taps.x0 % wc
-    out = np.moveaxis(side[taps.y0 + 1][:, xw], 2, 0).copy()      # (K, h, w)
-    r, c = _pixels_of_anchors(taps, straddles)
-    if not r.size:
-        return out
-    px = r * w + c
-    res = np.empty((px.size, k), np.float32)
-    lost = taps.lost[px]
-    for use, offsets, weights in ((~lost, taps.narrow_offsets, taps.narrow),
-                                  (lost, taps.wide_offsets, taps.wide)):
-        if use.any():
-            part = np.empty((int(use.sum()), k), np.float32)
-            kernels.blend_taps(S, *taps.tables(offsets), r[use], c[use], px[use], weights, part)
-            res[use] = part
-    flat = out.reshape(k, -1)
-    flat[:, px] = (res > epsilon).T
+    out = np.empty((k, h, w), dtype=bool)
+    kernels.upsample_binary(S, straddles, side, _runs(taps.y0 + 1), _runs(taps.x0, wc),
+                            *taps.tables(taps.narrow_offsets), taps.narrow,
+                            *taps.tables(taps.wide_offsets), taps.wide, taps.lost,
+                            np.float32(epsilon), out)
     return out
