@@ -89,7 +89,7 @@ def stages(guide, seeds, soft_ref, epsilon=1e-4, nodes="fast"):
     m = sel.NODE_MODELS[nodes]
     extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
         g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
-        grey_axis=m.grey_axis)
+        grey_axis=m.grey_axis, texture_window=m.texture_window)
     P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra, prune=m.prune)
     coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
     at_nodes = soft_ref.reshape(k, -1).T[node_rep]

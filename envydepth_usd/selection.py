@@ -119,12 +119,19 @@ class NodeModel:
         instead of one variance averaged over the channels.
     prune : float
         Row-normalised weights below this are dropped (:func:`work_operator`).
+    texture_window : float, optional
+        Squared range distance, in units of sigma_r, within which a node's
+        pixels give its mean and variance (default: ``mode_window``). A
+        pixel beyond the mode but within this window is the node's texture,
+        not another mode; beyond it (a cell that ran out of nodes) it is
+        left out, so an edge is not mistaken for texture.
     """
 
     max_nodes: int = MAX_NODES_PER_CELL
     mode_window: float = MODE_WINDOW
     grey_axis: bool = False
     prune: float = PRUNE
+    texture_window: float | None = None
 
 
 #: The sub-sampled engine's node models. ``fast``: two nodes a cell, wide
@@ -132,8 +139,9 @@ class NodeModel:
 #: of narrow modes with their texture along the grey axis; against the
 #: paper's filter at 256x128 every benchmark layer but one reaches IoU 0.97
 #: (the fast model: 14 of 18), at 1.1-1.6x the fast model's time
-#: (benchmarks/README.md).
-NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True)}
+#: (benchmarks/README.md). Its nodes' texture is read over the fast model's
+#: wider window (session 7: the interior's 12-pixel lamps 0.692 -> 0.923).
+NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True, texture_window=MODE_WINDOW)}
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -897,7 +905,7 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8, cell_rows=None):
 
 
 def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None,
-               mode_window=None, grey_axis=False):
+               mode_window=None, grey_axis=False, texture_window=None):
     """Up to :data:`MAX_NODES_PER_CELL` nodes per work-grid cell: its
     sample's mode, then, one at a time, the pixels that resemble none of
     the nodes so far.
@@ -910,9 +918,10 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     :data:`SECOND_NODE_SHARE` of a cell's pixels lie outside the modes of
     its nodes so far, they become a further node, represented by the one of
     them nearest their mean (a colour that occurs, not a blend). Each pixel
-    belongs to the nearest of its cell's samples; each node's mode (its
-    pixels within ``mode_window * sigma_r`` of its sample) gives its mean
-    and variance as in :func:`cell_modes`, its mass is its share of the
+    belongs to the nearest of its cell's samples; each node's pixels within
+    ``texture_window * sigma_r`` of its sample (by default its mode, those
+    within ``mode_window * sigma_r``) give its mean and variance as in
+    :func:`cell_modes`, its mass is its share of the
     cell's pixels, and its held share (:func:`_coarse_samples`) counts the
     seeded pixels that belong to it. Pixels are strided to at most
     ``samples_per_cell`` a side per cell, as in :func:`cell_modes`.
@@ -927,6 +936,10 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     grey_axis : bool
         Return each node's variance along the grey axis and across it
         (see :class:`NodeModel`) instead of one averaged over the channels.
+    texture_window : float, optional
+        Squared range distance, in units of ``sigma_r``, of the pixels that
+        give a node's mean and variance (default ``mode_window``; see
+        :class:`NodeModel`).
 
     Returns
     -------
@@ -963,6 +976,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     nearest = np.einsum("mc,mc->m", d1, d1)
     del d1
     window = np.float32(mode_window * sigma_r)
+    texture = window if texture_window is None else np.float32(float(texture_window) * sigma_r)
     cnt = np.bincount(cell, minlength=n).astype(np.float64)
     extra, reps = [], [rep]
     N = n
@@ -1016,7 +1030,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
 
     node_of = nearer(g, cell)[0]
     dd = g - samp[node_of]
-    inmode = np.einsum("mc,mc->m", dd, dd) <= window
+    inmode = np.einsum("mc,mc->m", dd, dd) <= texture
     n_mode = np.maximum(np.bincount(node_of, weights=inmode, minlength=N), 1.0)
     mean = np.stack([np.bincount(node_of, weights=dd[:, c] * inmode, minlength=N)
                      for c in range(nch)], axis=1) / n_mode[:, None]
@@ -1521,7 +1535,8 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         rep = _representatives(S0, hc, wc)[0]
         extra, node_rep, modes, variance, mass, free, pinned = cell_nodes(
             guide, S0, rep, hc, wc, sigma_r, max_nodes=model.max_nodes,
-            mode_window=model.mode_window, grey_axis=model.grey_axis)
+            mode_window=model.mode_window, grey_axis=model.grey_axis,
+            texture_window=model.texture_window)
     # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
     if not hold_seeds:

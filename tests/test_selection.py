@@ -681,6 +681,30 @@ def test_node_variance_along_the_grey_axis():
     np.testing.assert_allclose(var[:, 0] + 2 * var[:, 1], 3 * iso, rtol=1e-6, atol=1e-9)
 
 
+def test_a_nodes_texture_is_read_over_its_texture_window():
+    # One node a cell (max_nodes=1), every cell the same four grey levels
+    # about its sample: 0 (the sample), 0.1 (in the 1 sigma_r mode: 3 *
+    # 0.01 <= 0.05), 0.2 (outside it but within 3 sigma_r: 0.12 <= 0.15) and
+    # 0.5 (beyond both: 0.75). The node's mean and variance are those of the
+    # levels within the window; its mass counts all four.
+    h, w, hc, wc = 16, 32, 4, 8
+    levels = np.array([0.0, 0.1, 0.2, 0.5], np.float32)
+    g = np.zeros((h, w, 3), np.float32)
+    g[...] = levels[(np.arange(h)[:, None] + 2 * np.arange(w)[None, :] + 2) % 4][..., None]
+    seeds = np.zeros((1, h, w), np.float32)
+    rs, cs = sel._subsample_rows_cols(h, w, hc, wc)
+    assert (g[rs][:, cs, 0] == 0.0).all()                     # every sample at level 0
+    rep = (rs[:, None] * w + cs[None, :]).ravel()
+    for window, inside in ((None, [0.0, 0.1]), (3.0, [0.0, 0.1, 0.2])):
+        _, _, modes, var, mass, _, _ = sel.cell_nodes(
+            g, seeds, rep, hc, wc, 0.05, samples_per_cell=4, max_nodes=1, mode_window=1.0,
+            texture_window=window)
+        np.testing.assert_allclose(modes[:, 0], np.mean(inside), atol=1e-6)
+        np.testing.assert_allclose(var, np.var(inside), atol=1e-7)   # per channel
+        np.testing.assert_allclose(mass, 16.0)
+    assert sel.NODE_MODELS["fine"].texture_window == sel.MODE_WINDOW
+
+
 def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
     # benchmarks/edge_leak.py's hardest case: a band one grey step 0.6 away,
     # its edges blurred 0.7 px, between an include and an exclude stroke.
