@@ -18,8 +18,9 @@ session computes from the same strokes (``tests/test_session.py``).
 
 The preview grid's pitch is one spatial standard deviation
 (:data:`PREVIEW_PITCH_RATIO`), coarser than the extraction's, so a stroke
-updates in well under 100 ms at 1600x800; its agreement with the full
-result is measured (``tests/test_session.py``, ``benchmarks/bench_selection.py``).
+updates in under 100 ms at 1600x800 on two cores (66-104 ms on session 7's
+VM, which is 2-3x slower than session 3's; benchmarks/README.md); its
+agreement with the full result is measured (``tests/test_session.py``, ``benchmarks/bench_selection.py``).
 :meth:`SelectionSession.full` gives the full-resolution selections, the same
 as :func:`~envydepth_usd.selection.propagate` (what ``envydepth extract``
 computes).
