@@ -582,9 +582,8 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
         Only with ``with_measure``: ``D M``, so that ``measure * P`` is
         symmetric (see :func:`_passes`).
     """
-    build = _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune)
-    _run_parts(_pair_weights, kernels.split_rows(build.row_ptr, _workers()), *build.pair_args())
-    return build.operator(with_measure)
+    return work_operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra,
+                               prune).operator(with_measure)
 
 
 @dataclasses.dataclass
