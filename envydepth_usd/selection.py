@@ -1235,10 +1235,7 @@ def _jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
     x0 = np.floor(x).astype(np.int64)
     inv_r = np.float32(1.0 / sigma_r)
 
-    def offsets(n):
-        lo = -(n // 2 - 1) if n > 1 else 0
-        return range(lo, lo + n)
-
+    offsets = _tap_offsets
     offs = offsets(taps)
     straddles = side = None
     if epsilon is not None:
@@ -1436,6 +1433,28 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     return out
 
 
+def _tap_offsets(n):
+    """Offsets from a pixel's anchor cell of an ``n``-tap upsampling window."""
+    lo = -(n // 2 - 1) if n > 1 else 0
+    return tuple(range(lo, lo + n))
+
+
+def _window_any(mask, offs):
+    """For each upsampling anchor cell (rows -1 .. hc-1, every column):
+    whether any cell of its window (rows clamped, columns wrapped) is set
+    in ``mask`` ``(hc, wc, K)``; row ``a + 1`` is anchor row ``a``:
+    ``(hc + 1, wc, K)``. Separable: the rows, then the columns."""
+    hc = mask.shape[0]
+    rows0 = np.arange(-1, hc)
+    rows = np.zeros((hc + 1,) + mask.shape[1:], bool)
+    for dy in offs:
+        rows |= mask[np.clip(rows0 + dy, 0, hc - 1)]
+    out = np.zeros_like(rows)
+    for dx in offs:
+        out |= np.roll(rows, -dx, axis=1)                  # column b holds column b + dx
+    return out
+
+
 def _straddles(above, below, offs):
     """For each upsampling anchor cell (rows -1 .. hc-1, every column):
     whether, for some layer, the window's cells have nodes on both sides of
@@ -1444,16 +1463,8 @@ def _straddles(above, below, offs):
     some node of each cell lies above epsilon, and whether some lies at or
     below it. Row ``a + 1`` of the results is anchor row ``a``:
     ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``."""
-    hc = above.shape[0]
-    rows0 = np.arange(-1, hc)
-    any_above = np.zeros((hc + 1,) + above.shape[1:], bool)
-    any_below = np.zeros_like(any_above)
-    for dy in offs:
-        r = np.clip(rows0 + dy, 0, hc - 1)
-        win, win_below = above[r], below[r]
-        for dx in offs:
-            any_above |= np.roll(win, -dx, axis=1)        # column b holds column b + dx
-            any_below |= np.roll(win_below, -dx, axis=1)
+    any_above = _window_any(above, offs)
+    any_below = _window_any(below, offs)
     return (any_above & any_below).any(axis=2), any_above & ~any_below
 
 

@@ -21,13 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
+from .selection import _straddles, _tap_offsets, _window_any
 
 __all__ = ["UpsamplingTaps", "upsampling_taps", "refresh_taps", "upsample_binary"]
-
-
-def _offsets(n):
-    lo = -(n // 2 - 1) if n > 1 else 0
-    return tuple(range(lo, lo + n))
 
 
 @dataclass
@@ -147,27 +143,13 @@ def upsampling_taps(guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4,
     (``(hc * wc, C)``); parameters as :func:`~envydepth_usd.selection._jbu`."""
     h, w = guide.shape[:2]
     _, y0, _, x0 = _coordinates(h, w, hc, wc)
-    n, nw = len(_offsets(taps)) ** 2, len(_offsets(wide_taps)) ** 2
-    out = UpsamplingTaps(hc, wc, sigma_r, resemble, _offsets(taps), _offsets(wide_taps), y0, x0,
+    n, nw = len(_tap_offsets(taps)) ** 2, len(_tap_offsets(wide_taps)) ** 2
+    out = UpsamplingTaps(hc, wc, sigma_r, resemble, _tap_offsets(taps),
+                         _tap_offsets(wide_taps), y0, x0,
                          np.empty((h * w, n), np.float32), np.zeros((h * w, nw), np.float32),
                          np.zeros(h * w, bool))
     r, c = np.divmod(np.arange(h * w), w)
     _weights(out, guide_c, guide, r, c, sigma_r, resemble)
-    return out
-
-
-def _window_any(cells_mask, offsets):
-    """For each anchor (rows -1 .. hc-1, every column), whether any cell of
-    its window is set in ``cells_mask`` ``(hc, wc, K)``; ``(hc + 1, wc, K)``."""
-    hc = cells_mask.shape[0]
-    rows0 = np.arange(-1, hc)
-    # separable: the window's rows (clamped), then its columns (wrapped)
-    rows = np.zeros((hc + 1,) + cells_mask.shape[1:], bool)
-    for dy in offsets:
-        rows |= cells_mask[np.clip(rows0 + dy, 0, hc - 1)]
-    out = np.zeros_like(rows)
-    for dx in offsets:
-        out |= np.roll(rows, -dx, axis=1)                  # column b holds column b + dx
     return out
 
 
@@ -213,10 +195,7 @@ def upsample_binary(taps, S_c, epsilon):
     k = S_c.shape[1]
     S = np.ascontiguousarray(S_c[:hc * wc], dtype=np.float32)
     above = (S > epsilon).reshape(hc, wc, k)
-    any_above = _window_any(above, taps.wide_offsets)
-    any_below = _window_any(~above, taps.wide_offsets)
-    straddles = (any_above & any_below).any(axis=2)
-    side = any_above & ~any_below
+    straddles, side = _straddles(above, ~above, taps.wide_offsets)
     out = np.empty((k, h, w), dtype=bool)
     kernels.upsample_binary(S, straddles, side, _runs(taps.y0 + 1), _runs(taps.x0, wc),
                             *taps.tables(taps.narrow_offsets), taps.narrow,
