@@ -1646,13 +1646,15 @@ def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     return threshold(soft, epsilon)
 
 
-def partition(selections) -> np.ndarray:
+def partition(selections, dtype=np.int64) -> np.ndarray:
     """The partition rule: layers in order, no pixel in two layers.
 
     Parameters
     ----------
     selections : (K, H, W) bool ndarray
         Binary selection of each layer, in document order.
+    dtype : numpy dtype, optional
+        Of the result (the panel's preview takes int16).
 
     Returns
     -------
@@ -1660,8 +1662,9 @@ def partition(selections) -> np.ndarray:
         Index of the first layer that selected the pixel, -1 where none did.
     """
     sel = np.asarray(selections, dtype=bool)
-    if sel.shape[0] == 0:
-        return np.full(sel.shape[1:], -1, dtype=np.int64)
-    any_ = sel.any(axis=0)
-    first = np.argmax(sel, axis=0)
-    return np.where(any_, first, -1).astype(np.int64)
+    owner = np.full(sel.shape[1:], -1, dtype=dtype)
+    # the last layer first, so each earlier one overwrites it (an argmax over
+    # the layer axis took 11 ms of a 100 ms stroke at 800x400)
+    for k in range(sel.shape[0] - 1, -1, -1):
+        np.copyto(owner, k, where=sel[k], casting="unsafe")
+    return owner

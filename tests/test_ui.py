@@ -24,7 +24,7 @@ from envydepth_usd.ui import files                                    # noqa: E4
 from envydepth_usd.ui import model as m                               # noqa: E402
 from envydepth_usd.ui.app import MainWindow                           # noqa: E402
 from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E402
-from envydepth_usd.ui.qt import QtCore, QtWidgets, Qt                 # noqa: E402
+from envydepth_usd.ui.qt import QtCore, QtGui, QtWidgets, Qt          # noqa: E402
 
 H, W = 128, 256
 
@@ -583,3 +583,54 @@ def test_recovery_after_a_real_crash_of_another_process(qtbot, make_panel, room_
     assert q.is_dirty()
     assert q.save(path.parent / "recovered.json")
     assert files.find_recovery(path) is None                # a save clears it
+
+
+def _grab(view):
+    img = view.grab().toImage().convertToFormat(QtGui.QImage.Format_RGB32)
+    a = np.frombuffer(img.constBits(), np.uint8, count=img.sizeInBytes())
+    return a.reshape(img.height(), img.bytesPerLine() // 4, 4)[:, :img.width(), :3].astype(int)
+
+
+@pytest.mark.parametrize("zoom", [1.0, 1.7])
+def test_strokes_drawn_once_per_change_are_the_strokes_drawn_live(
+        qtbot, make_panel, room_probe, monkeypatch, zoom):
+    """The view draws the strokes into a tile once per change; on screen
+    they must be where the live drawing puts them, across the seam too."""
+    path, _ = room_probe
+    p = make_panel(path)
+    view = p.view
+    drag(qtbot, view, line(0.93, 1.07, 0.8, 8))          # across the seam
+    drag(qtbot, view, line(0.3, 0.45, 0.3, 8))
+    wait_preview(qtbot, p)
+    view.zoom_at(QtCore.QPointF(300.0, 200.0), zoom)
+    cached = _grab(view)
+    assert view._stroke_tile is not None
+    with monkeypatch.context() as mp:
+        mp.setattr(view, "_strokes_tile", lambda su, sv: None)
+        live = _grab(view)
+        mp.setattr(view, "_stroke_paths", lambda: [])
+        bare = _grab(view)
+    on_cached = np.abs(cached - bare).max(axis=2) > 40
+    on_live = np.abs(live - bare).max(axis=2) > 40
+    assert on_live.sum() > 200
+    # within a pixel of each other (the tile is blitted at the fractional
+    # screen scale and offset: anti-aliased edges shift by a sub-pixel)
+    from scipy.ndimage import binary_dilation
+    near = np.ones((3, 3), bool)
+    assert (on_cached & ~binary_dilation(on_live, near)).sum() <= 0.02 * on_cached.sum()
+    assert (on_live & ~binary_dilation(on_cached, near)).sum() <= 0.02 * on_live.sum()
+    if zoom == 1.0:      # the seam stroke: both ends of the image hold a part of it
+        _both_ends_hold(view, on_cached)
+    # a new stroke redraws the tile
+    before = view._stroke_tile
+    drag(qtbot, view, line(0.6, 0.7, 0.5, 6))
+    _grab(view)
+    assert view._stroke_tile is not before
+
+
+def _both_ends_hold(view, on):
+    u0 = view.pos_at(0.0, 0.8).x()
+    u1 = view.pos_at(1.0, 0.8).x()
+    y = int(view.pos_at(0.0, 0.8).y())
+    band = on[y - 3:y + 4]
+    assert band[:, int(u0):int(u0) + 10].any() and band[:, int(u1) - 10:int(u1)].any()

@@ -165,7 +165,7 @@ class PropagationEngine:
             h = self.preview_width // 2
             return np.full((h, self.preview_width), -1, dtype=np.int16)
         ses = self._sync(strokes_per_layer)
-        return partition(ses.update()).astype(np.int16)
+        return partition(ses.update(), dtype=np.int16)
 
     def small_probe(self):
         if self._small is None:

@@ -503,8 +503,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
     # -------------------------------------------------------------- refresh
     def _on_doc_changed(self, label):
         self.current_layer = min(self.current_layer, max(len(self.doc.layers) - 1, 0))
+        self._request_preview()          # first: the worker starts while the lists refresh
         self._refresh_layers()
-        self._request_preview()
         self._update_title()
 
     def _refresh_layers(self):
@@ -566,8 +566,10 @@ class EnvyDepthPanel(QtWidgets.QWidget):
                              tuple(l.strokes for l in self.doc.layers), ann,
                              tuple(l.colour for l in self.doc.layers))
         gen = self.generations.next()
-        self.progress.setValue(5)
         self.worker.submit(gen, req)
+        # after the submit: setValue repaints the window synchronously (the
+        # probe view's strokes included), 15-20 ms the worker need not wait
+        self.progress.setValue(5)
 
     def _on_progress(self, gen, step, fraction):
         if gen == -1 or gen == self.generations.latest:

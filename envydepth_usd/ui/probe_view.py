@@ -37,11 +37,20 @@ def qimage_from_rgb(rgb: np.ndarray) -> QtGui.QImage:
 def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
     """The partition as an RGBA image: each pixel in its owner's colour."""
     h, w = owner.shape
-    lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # last row: no owner
+    lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # row 0: no owner
     for k, c in enumerate(colours):
-        lut[k] = (*c, alpha)
-    rgba = np.ascontiguousarray(lut[np.where(owner < 0, len(colours), owner)])
-    return QtGui.QImage(rgba.tobytes(), w, h, 4 * w, QtGui.QImage.Format_RGBA8888).copy()
+        lut[k + 1] = (*c, alpha)
+    # one 4-byte gather per pixel into the image's own buffer (a gather of
+    # RGBA rows and two copies took 14 ms at 800x400)
+    img = QtGui.QImage(w, h, QtGui.QImage.Format_RGBA8888)
+    out = np.frombuffer(img.bits(), dtype=np.uint32, count=w * h).reshape(h, w) \
+        if img.bytesPerLine() == 4 * w else None
+    idx = owner.astype(np.intp) + 1
+    if out is None:
+        rgba = np.ascontiguousarray(lut.view(np.uint32)[:, 0][idx])
+        return QtGui.QImage(rgba.tobytes(), w, h, 4 * w, QtGui.QImage.Format_RGBA8888).copy()
+    np.take(lut.view(np.uint32)[:, 0], idx, out=out)
+    return img
 
 
 class ProbeView(QtWidgets.QWidget):
@@ -80,6 +89,7 @@ class ProbeView(QtWidgets.QWidget):
         self._panning: QtCore.QPointF | None = None
         self._base = None               # (key, QPixmap): the probe at the screen scale
         self._composite = None          # (key, QPixmap): the same with the overlay
+        self._stroke_tile = None        # (key, QPixmap): the strokes, transparent around them
 
     # ----------------------------------------------------------- content
     def set_image(self, rgb: np.ndarray | None) -> None:
@@ -136,14 +146,50 @@ class ProbeView(QtWidgets.QWidget):
         p.fillRect(self.rect(), QtGui.QColor(40, 40, 44))
         su, sv, ox, oy = self._frame()
         tile = self._tile(su, sv)
+        strokes = self._strokes_tile(su, sv)
         if tile is not None:
             for k in self._copies():
                 p.drawPixmap(QtCore.QRectF(ox + k * su, oy, su, sv), tile,
                              QtCore.QRectF(tile.rect()))
+        if strokes is not None:
+            for k in self._copies():
+                p.drawPixmap(QtCore.QRectF(ox + k * su, oy, su, sv), strokes,
+                             QtCore.QRectF(strokes.rect()))
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
-        self._paint_strokes(p, su, sv, ox, oy)
+        if strokes is None:
+            self._paint_strokes(p, su, sv, ox, oy)
+        self._paint_drawing(p, su, sv, ox, oy)
         self._paint_cursor(p, su, sv, ox, oy)
         p.end()
+
+    def _tile_size(self, su, sv):
+        cap = 4096                       # beyond that, let drawPixmap scale
+        return max(int(min(round(su), cap)), 1), max(int(min(round(sv), cap // 2)), 1)
+
+    def _strokes_tile(self, su, sv):
+        """The painted strokes over one copy of the image at the screen
+        scale, drawn once per change of the strokes or of the scale: a
+        repaint (every mouse move while painting) is then a blit, not two
+        anti-aliased paths per stroke and copy (15 ms for 33 strokes).
+        None when the tile would be scaled on screen (zoomed past its cap)
+        or there are no strokes: the strokes are then drawn as they are."""
+        w, h = self._tile_size(su, sv)
+        paths = self._stroke_paths()
+        if not paths or w != round(su) or h != round(sv):
+            return None
+        key = (w, h, self._paths_key)
+        old = self._stroke_tile
+        if old is None or old[0][:2] != key[:2] or old[0][2][0] is not key[2][0] \
+                or old[0][2][1] != key[2][1]:
+            pm = QtGui.QPixmap(w, h)
+            pm.fill(Qt.transparent)
+            q = QtGui.QPainter(pm)
+            q.setRenderHint(QtGui.QPainter.Antialiasing, True)
+            # a stroke unwrapped past u = 0 or 1 shows in part on this copy
+            self._paint_strokes(q, w, h, 0.0, 0.0, copies=(-1, 0, 1))
+            q.end()
+            self._stroke_tile = (key, pm)
+        return self._stroke_tile[1]
 
     def _tile(self, su, sv):
         """The image with the overlay at the screen scale, rebuilt only when
@@ -152,8 +198,7 @@ class ProbeView(QtWidgets.QWidget):
         repaint is a few blits."""
         if self._image is None:
             return None
-        cap = 4096                       # beyond that, let drawPixmap scale
-        w, h = max(int(min(round(su), cap)), 1), max(int(min(round(sv), cap // 2)), 1)
+        w, h = self._tile_size(su, sv)
         base_key = (w, h, id(self._image))
         if self._base is None or self._base[0] != base_key:
             img = self._image.scaled(w, h, Qt.IgnoreAspectRatio,
@@ -185,8 +230,10 @@ class ProbeView(QtWidgets.QWidget):
     def _stroke_paths(self):
         """Per stroke, its pen and polyline as a path in (u, v), built once
         per change of the layers (drawing is then one transform per copy)."""
-        key = (id(self.layers), self.current_layer)
-        if getattr(self, "_paths_key", None) != key:
+        # (the key holds the layers themselves: an id alone can be reused)
+        key = (self.layers, self.current_layer)
+        old = getattr(self, "_paths_key", None)
+        if old is None or old[0] is not key[0] or old[1] != key[1]:
             out = []
             for k, lay in enumerate(self.layers):
                 current = k == self.current_layer
@@ -207,21 +254,25 @@ class ProbeView(QtWidgets.QWidget):
             self._paths, self._paths_key = out, key
         return self._paths
 
-    def _paint_strokes(self, p, su, sv, ox, oy):
+    def _paint_strokes(self, p, su, sv, ox, oy, copies=None):
         paths = self._stroke_paths()
-        if paths:
-            p.save()
-            for k in self._copies():
-                p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
-                for pen, path in paths:
-                    under = QtGui.QPen(pen)          # dark edge: a stroke shows on its own colour
-                    under.setColor(QtGui.QColor(0, 0, 0, pen.color().alpha() * 2 // 3))
-                    under.setWidthF(pen.widthF() + 2.0)
-                    p.setPen(under)
-                    p.drawPath(path)
-                    p.setPen(pen)
-                    p.drawPath(path)
-            p.restore()
+        if not paths:
+            return
+        p.save()
+        for k in self._copies() if copies is None else copies:
+            p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
+            for pen, path in paths:
+                under = QtGui.QPen(pen)          # dark edge: a stroke shows on its own colour
+                under.setColor(QtGui.QColor(0, 0, 0, pen.color().alpha() * 2 // 3))
+                under.setWidthF(pen.widthF() + 2.0)
+                p.setPen(under)
+                p.drawPath(path)
+                p.setPen(pen)
+                p.drawPath(path)
+        p.restore()
+
+    def _paint_drawing(self, p, su, sv, ox, oy):
+        """The stroke being painted."""
         if self._drawing:
             colour = self.layers[self.current_layer].colour if self.layers else (255, 255, 255)
             pen = QtGui.QPen(QtGui.QColor(*colour), 2.5)
