@@ -63,6 +63,9 @@ def main(argv=None):
                 for label, mod, engine in variants:
                     mod._neighbourhood.cache_clear()
                     mod._calibrated_sigma_s.cache_clear()
+                    grid = getattr(mod, "grid_neighbourhood", None)        # session 8 on
+                    if grid is not None:
+                        sys.modules[grid.__module__]._grid_neighbourhood.cache_clear()
                     t0 = time.perf_counter()
                     g = mod.range_guide(rad)
                     seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:k]])

@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd import workgrid  # noqa: E402
 from envydepth_usd import synthetic  # noqa: E402
 from envydepth_usd.annotations import Stroke, load_annotations, parse_annotations  # noqa: E402
 from envydepth_usd.session import SelectionSession  # noqa: E402
@@ -99,6 +100,7 @@ def agreement_case(full, layers, h):
 def clear_caches():
     sel._neighbourhood.cache_clear()
     sel._calibrated_sigma_s.cache_clear()
+    workgrid._grid_neighbourhood.cache_clear()
 
 
 def from_scratch(rad, layers, engine="fast"):

@@ -68,6 +68,7 @@ import scipy.sparse as sp
 
 from . import kernels
 from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
+from .workgrid import WorkGrid, grid_neighbourhood, work_grid
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "DEFAULT_ENGINE", "work_shape", "work_operator",
@@ -142,6 +143,11 @@ class NodeModel:
 #: (benchmarks/README.md). Its nodes' texture is read over the fast model's
 #: wider window (session 7: the interior's 12-pixel lamps 0.692 -> 0.923).
 NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True, texture_window=MODE_WINDOW)}
+
+#: The sub-sampled engine's cells: fewer toward the poles (a reduced grid,
+#: :mod:`~envydepth_usd.workgrid`), so a polar cell has about the equator's
+#: neighbours instead of up to six times as many.
+REDUCED_GRID = True
 
 #: Largest map the exact engine accepts (its kernel is N x N float64).
 EXACT_MAX_PIXELS = 8192
@@ -528,7 +534,27 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
     """
     indptr, _, dist = _neighbourhood(hc, wc, radius)
     a = (hc // 2) * wc
-    d2 = np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2
+    return _calibrate(np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2, sigma_s)
+
+
+def _grid_sigma_s(grid, radius, sigma_s):
+    """:func:`_calibrated_sigma_s` for any :class:`~.workgrid.WorkGrid` (its
+    equator row is the regular grid's)."""
+    if grid.regular:
+        return _calibrated_sigma_s(grid.hc, grid.wc, radius, sigma_s)
+    indptr, _, dist = grid_neighbourhood(grid, radius)
+    a = int(grid.offsets[grid.hc // 2])
+    return _calibrate(np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2, sigma_s)
+
+
+def _cell_neighbourhood(grid, radius):
+    """The cells within ``radius`` of each cell of ``grid`` (CSR with distances)."""
+    if grid.regular:
+        return _neighbourhood(grid.hc, grid.wc, radius)
+    return grid_neighbourhood(grid, radius)
+
+
+def _calibrate(d2, sigma_s):
     s = sigma_s
     for _ in range(50):
         w = np.exp(-d2 / s)
@@ -540,7 +566,7 @@ def _calibrated_sigma_s(hc, wc, radius, sigma_s):
 
 
 def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
-                  prune=PRUNE, with_measure=False):
+                  prune=PRUNE, with_measure=False, grid=None):
     """Row-normalised sparse filter matrix of eq. 7-8 on the work grid.
 
     Parameters
@@ -571,6 +597,9 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
         this are dropped (both directions, so the pattern stays symmetric).
     with_measure : bool
         Also return the measure under which the operator is self-adjoint.
+    grid : WorkGrid, optional
+        The cells (default: the regular ``hc x wc`` grid; a reduced one has
+        fewer cells toward the poles, :mod:`~envydepth_usd.workgrid`).
 
     Returns
     -------
@@ -583,7 +612,7 @@ def work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=
         symmetric (see :func:`_passes`).
     """
     return work_operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra,
-                               prune).operator(with_measure)
+                               prune, grid).operator(with_measure)
 
 
 @dataclasses.dataclass
@@ -645,14 +674,19 @@ class OperatorBuild:
         return P
 
 
-def _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune):
+def _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune, grid=None):
     """An :class:`OperatorBuild` with its pattern laid out, weights not yet
     computed."""
     std = np.sqrt(sigma_s / 2.0)
     radius = float(TRUNCATION * std)
-    cell_ptr, cell_idx, cell_dist = _neighbourhood(hc, wc, radius)
-    s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
-    n_cells = hc * wc
+    if grid is None:
+        cell_ptr, cell_idx, cell_dist = _neighbourhood(hc, wc, radius)
+        s_eff = _calibrated_sigma_s(hc, wc, radius, float(sigma_s))
+        n_cells = hc * wc
+    else:
+        cell_ptr, cell_idx, cell_dist = _cell_neighbourhood(grid, radius)
+        s_eff = _grid_sigma_s(grid, radius, float(sigma_s))
+        n_cells = grid.n
     g = np.array(gc, dtype=np.float64)           # a copy: the build keeps it
     n = len(g)
     nodes_of_cell = np.ascontiguousarray(_nodes_of_cell(n_cells, extra).T)
@@ -692,10 +726,10 @@ def _range_model(variance, n):
 
 
 def work_operator_build(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
-                        prune=PRUNE):
+                        prune=PRUNE, grid=None):
     """:func:`work_operator`'s :class:`OperatorBuild`, weights computed (its
     ``operator(with_measure)`` is ``work_operator``'s result)."""
-    build = _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune)
+    build = _operator_build(gc, hc, wc, sigma_r, sigma_s, variance, mass, extra, prune, grid)
     _run_parts(_pair_weights, kernels.split_rows(build.row_ptr, _workers()), *build.pair_args())
     return build
 
@@ -904,7 +938,7 @@ def cell_modes(guide, gc, hc, wc, sigma_r, samples_per_cell=8, cell_rows=None):
 
 
 def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=None,
-               mode_window=None, grey_axis=False, texture_window=None):
+               mode_window=None, grey_axis=False, texture_window=None, grid=None):
     """Up to :data:`MAX_NODES_PER_CELL` nodes per work-grid cell: its
     sample's mode, then, one at a time, the pixels that resemble none of
     the nodes so far.
@@ -939,6 +973,9 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
         Squared range distance, in units of ``sigma_r``, of the pixels that
         give a node's mean and variance (default ``mode_window``; see
         :class:`NodeModel`).
+    grid : WorkGrid, optional
+        The cells (default: the regular ``hc x wc`` grid); ``hc * wc``
+        below is then its number of cells.
 
     Returns
     -------
@@ -959,7 +996,8 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     """
     h, w, nch = guide.shape
     k = S0.shape[0]
-    n = hc * wc
+    grid = work_grid(h, w, hc, wc, reduced=False) if grid is None else grid
+    n = grid.n
     max_nodes = MAX_NODES_PER_CELL if max_nodes is None else int(max_nodes)
     mode_window = MODE_WINDOW if mode_window is None else float(mode_window)
     flat_guide = guide.reshape(-1, nch)
@@ -968,7 +1006,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     rows = np.arange(0, h, sr)
     cols = np.arange(0, w, sc)
     g = np.ascontiguousarray(np.asarray(guide, dtype=np.float32)[::sr, ::sc]).reshape(-1, nch)
-    cell = ((rows * hc // h)[:, None] * wc + (cols * wc // w)[None, :]).ravel()
+    cell = grid.cell_of(rows[:, None], cols[None, :]).ravel()
     pix = (rows[:, None] * w + cols[None, :]).ravel()
     samp1 = flat_guide[rep].astype(np.float32)
     d1 = g - samp1[cell]
@@ -1046,7 +1084,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
         variance = total / nch
     modes = samp.astype(np.float64) + mean
     share = np.bincount(node_of, minlength=N) / cnt[node_cell]
-    counts = cell_pixel_counts(h, w, hc, wc)
+    counts = grid.pixel_counts()
     mass = np.maximum(share * counts[node_cell], 1.0)
     free = np.ones((N, k))
     pinned = np.zeros((N, k))
@@ -1055,7 +1093,7 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     if seeded.size:
         r, c = np.divmod(seeded, w)
         values = flat_guide[seeded].astype(np.float32)
-        cells = (r * hc // h) * wc + (c * wc // w)
+        cells = grid.cell_of(r, c)
         node, dist = nearer(values, cells)
         # A seeded pixel unlike its nearest node (outside its mode) is held
         # on the nearest node whose sample is itself painted (a seeded
@@ -1089,21 +1127,27 @@ def cell_pixel_counts(h, w, hc, wc):
     return np.outer(rows_per, cols_per).ravel().astype(np.float64)
 
 
-def _representatives(S0, hc, wc):
+def _representatives(S0, hc, wc, grid=None):
     """Each work-grid cell's representative pixel (see :func:`_coarse_samples`),
-    with the flat indices of the seeded pixels (of any layer) and their cells."""
+    with the flat indices of the seeded pixels (of any layer) and their cells.
+    ``grid``: the cells (default: the regular ``hc x wc`` grid)."""
     k, h, w = S0.shape
-    rs, cs = _subsample_rows_cols(h, w, hc, wc)
-    rep = (rs[:, None] * w + cs[None, :]).ravel()
+    if grid is None:
+        rs, cs = _subsample_rows_cols(h, w, hc, wc)
+        rep = (rs[:, None] * w + cs[None, :]).ravel()
+    else:
+        rs, cs = grid.centre_pixels()
+        rep = rs * w + cs
     seeded = np.nonzero((S0.reshape(k, -1) != 0).any(axis=0))[0]
-    cells, nearest, _, cell = nearest_seeded(seeded, h, w, hc, wc)
+    cells, nearest, _, cell = nearest_seeded(seeded, h, w, hc, wc, grid)
     rep[cells] = nearest
     return rep, seeded, cell
 
 
-def nearest_seeded(seeded, h, w, hc, wc):
+def nearest_seeded(seeded, h, w, hc, wc, grid=None):
     """The seeded pixel nearest the centre of each work-grid cell that holds
-    any (the first in raster order among equals).
+    any (the first in raster order among equals); ``grid``: the cells
+    (default: the regular ``hc x wc`` grid).
 
     Parameters
     ----------
@@ -1120,17 +1164,25 @@ def nearest_seeded(seeded, h, w, hc, wc):
         The cell of each seeded pixel.
     """
     r, c = np.divmod(seeded, w)
-    cell = (r * hc // h) * wc + (c * wc // w)
+    n = hc * wc if grid is None else grid.n
+    if grid is None:
+        cell = (r * hc // h) * wc + (c * wc // w)
+    else:
+        cell = grid.cell_of(r, c)
     if not seeded.size:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), cell
-    cr = (np.arange(hc) + 0.5) * h / hc
-    cc = (np.arange(wc) + 0.5) * w / wc
-    dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
+    if grid is None:
+        cr = (np.arange(hc) + 0.5) * h / hc
+        cc = (np.arange(wc) + 0.5) * w / wc
+        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
+    else:
+        cr, cc = grid.centres()
+        dist = (r + 0.5 - cr[cell]) ** 2 + (c + 0.5 - cc[cell]) ** 2
     # minimum.at twice, (distance, then index): no sort of the seeded pixels
-    best = np.full(hc * wc, np.inf)
+    best = np.full(n, np.inf)
     np.minimum.at(best, cell, dist)
     near = dist == best[cell]
-    first = np.full(hc * wc, h * w, dtype=np.int64)
+    first = np.full(n, h * w, dtype=np.int64)
     np.minimum.at(first, cell[near], seeded[near])
     cells = np.flatnonzero(first < h * w)
     return cells, first[cells], best[cells], cell
@@ -1331,7 +1383,7 @@ FINAL_PASS_MARGIN = 0.5
 
 
 def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
-                sigma_r, sigma_s, pixels, iterations, start=None):
+                sigma_r, sigma_s, pixels, iterations, start=None, grid=None):
     """The last pass of the filter (eq. 7), evaluated at fine pixels from the
     nodes' selections after the other passes.
 
@@ -1366,6 +1418,8 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     start : (K, M) ndarray, optional
         The pixels' values before the first pass (their seeds); zero if
         not given.
+    grid : WorkGrid, optional
+        The cells (default: the regular ``hc x wc`` grid).
 
     Returns
     -------
@@ -1379,9 +1433,10 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     std = np.sqrt(sigma_s / 2.0)
     # every node within FINAL_PASS_REACH deviations of a pixel of the cell
     radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
-    indptr, indices, _ = _neighbourhood(hc, wc, radius)
+    grid = work_grid(h, w, hc, wc, reduced=False) if grid is None else grid
+    indptr, indices, _ = _cell_neighbourhood(grid, radius)
     # every node of every cell within reach: each cell's nodes by rank
-    ranks = _nodes_of_cell(hc * wc, extra)
+    ranks = _nodes_of_cell(grid.n, extra)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)
     if var.ndim == 2:
         # (the pass's one-inner-product form takes one variance per node:
@@ -1399,9 +1454,9 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     S1 = np.ones((len(S), k + 1), np.float32)       # the last column sums the weights
     S1[:, :k] = S
     r, c = np.divmod(pixels, w)
-    cell = (r * hc // h) * wc + c * wc // w
+    cell = grid.cell_of(r, c)
     order = np.argsort(cell, kind="stable")
-    bounds = np.r_[0, np.cumsum(np.bincount(cell, minlength=hc * wc))]
+    bounds = np.r_[0, np.cumsum(np.bincount(cell, minlength=grid.n))]
     r, c = r[order], c[order]
     # per pixel, in cell order: [|g|^2, g, direction, 1]
     g = guide.reshape(-1, nch)[pixels[order]].astype(np.float32)
@@ -1542,11 +1597,12 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         variance = None
         extra = None
     else:
-        rep = _representatives(S0, hc, wc)[0]
+        grid = work_grid(h, w, hc, wc, reduced=REDUCED_GRID)
+        rep = _representatives(S0, hc, wc, grid)[0]
         extra, node_rep, modes, variance, mass, free, pinned = cell_nodes(
             guide, S0, rep, hc, wc, sigma_r, max_nodes=model.max_nodes,
             mode_window=model.mode_window, grey_axis=model.grey_axis,
-            texture_window=model.texture_window)
+            texture_window=model.texture_window, grid=grid)
     # start from the seeds (each node: the mean over its pixels)
     S = pinned.copy()
     if not hold_seeds:
@@ -1555,7 +1611,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         P, measure = work_operator(gc, hc, wc, sigma_r, sigma_s, with_measure=True)
     else:
         P, measure = work_operator(modes, hc, wc, sigma_r, sigma_s, variance, mass, extra,
-                                   prune=model.prune, with_measure=True)
+                                   prune=model.prune, with_measure=True, grid=grid)
     own = (hc, wc) == (h, w)
     # sub-sampled: the last pass is taken at full resolution (_final_pass)
     on_grid = iterations if own else max(iterations - 1, 0)
@@ -1566,11 +1622,12 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         if _binary:
             out = out > epsilon
     else:
-        out, pixels = _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, _binary)
+        out, pixels = _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, _binary,
+                                                 grid)
         if pixels.size:
             start = S0.reshape(k, -1)[:, pixels]
             vals = _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
-                               sigma_r, sigma_s, pixels, iterations, start)
+                               sigma_r, sigma_s, pixels, iterations, start, grid)
             out.reshape(k, -1)[:, pixels] = (vals > epsilon).T if _binary else vals.T
         if hold_seeds:
             seeded = S0 != 0
@@ -1580,7 +1637,7 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     return out[0] if single else out
 
 
-def _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary):
+def _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary, grid=None):
     """Where the last pass need not be taken at full resolution.
 
     Without ``epsilon``: nowhere (every pixel is evaluated). With it, a
@@ -1590,22 +1647,31 @@ def _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary):
     for :func:`_final_pass`. (The 4 x 4 cells around it select the same
     pixels, measured, at twice the cost.)
 
+    On a reduced ``grid`` each cell of the regular ``hc x wc`` grid reads
+    the cell that holds its centre (a pixel's own cell is always among
+    those of its 2 x 2 regular cells: a reduced cell is at least as wide
+    as a regular one).
+
     Returns the filled ``(K, H, W)`` output (bool if ``binary``) and the
     flat indices of the pixels still to evaluate.
     """
     k = S.shape[1]
-    n = hc * wc
+    n = hc * wc if grid is None else grid.n
     dtype = bool if binary else np.float32
     if epsilon is None:
         return np.empty((k, h, w), dtype), np.arange(h * w)
-    Sc = S[:n].reshape(hc, wc, k).astype(np.float32)
-    above = (Sc > epsilon).reshape(n, k)
+    Sc = S[:n].astype(np.float32)
+    above = Sc > epsilon
     below = ~above
     for x in ([] if extra is None else extra):
         has = np.flatnonzero(x >= 0)
         up = S[x[has]] > epsilon
         above[has] |= up
         below[has] |= ~up
+    cells = Sc
+    if grid is not None and not grid.regular:
+        at = grid.of_regular_cell
+        above, below = above[at], below[at]
     straddles, side = _straddles(above.reshape(hc, wc, k), below.reshape(hc, wc, k),
                                  FINAL_PASS_WINDOW)
     ay = np.floor((np.arange(h) + 0.5) * hc / h - 0.5).astype(np.int64) + 1
@@ -1613,9 +1679,12 @@ def _fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary):
     todo = straddles[ay][:, ax]
     if binary:
         out = np.ascontiguousarray(np.moveaxis(side[ay][:, ax], 2, 0))
-    else:
+    elif grid is None or grid.regular:
         cy, cx = np.arange(h) * hc // h, np.arange(w) * wc // w
-        out = np.ascontiguousarray(np.moveaxis(Sc[cy][:, cx], 2, 0))
+        out = np.ascontiguousarray(np.moveaxis(cells.reshape(hc, wc, k)[cy][:, cx], 2, 0))
+    else:
+        own = grid.cell_of(np.arange(h)[:, None], np.arange(w)[None, :])
+        out = np.ascontiguousarray(np.moveaxis(cells[own], 2, 0))
     return out, np.flatnonzero(todo)
 
 
