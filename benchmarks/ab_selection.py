@@ -37,7 +37,8 @@ def load_engine(commit):
     src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:envydepth_usd/selection.py"],
                          capture_output=True, text=True, check=True).stdout
     src = (src.replace("from .latlong import", "from envydepth_usd.latlong import")
-              .replace("from . import kernels", "from envydepth_usd import kernels"))
+              .replace("from . import kernels", "from envydepth_usd import kernels")
+              .replace("from .workgrid import", "from envydepth_usd.workgrid import"))
     mod = types.ModuleType("selection_at_" + commit)
     sys.modules[mod.__name__] = mod              # (dataclasses look their module up)
     exec(compile(src, mod.__name__, "exec"), mod.__dict__)

@@ -547,11 +547,13 @@ def _grid_sigma_s(grid, radius, sigma_s):
     return _calibrate(np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2, sigma_s)
 
 
-def _cell_neighbourhood(grid, radius):
-    """The cells within ``radius`` of each cell of ``grid`` (CSR with distances)."""
+def _cell_neighbourhood(grid, radius, within=None):
+    """The cells within ``radius`` of each cell of ``grid`` (CSR with
+    distances); on a reduced grid taken from the pattern of the larger
+    radius ``within`` when given (:func:`~.workgrid.grid_neighbourhood`)."""
     if grid.regular:
         return _neighbourhood(grid.hc, grid.wc, radius)
-    return grid_neighbourhood(grid, radius)
+    return grid_neighbourhood(grid, radius, within)
 
 
 def _calibrate(d2, sigma_s):
@@ -1434,7 +1436,7 @@ def _final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     # every node within FINAL_PASS_REACH deviations of a pixel of the cell
     radius = float(FINAL_PASS_REACH * std + FINAL_PASS_MARGIN * np.pi / hc)
     grid = work_grid(h, w, hc, wc, reduced=False) if grid is None else grid
-    indptr, indices, _ = _cell_neighbourhood(grid, radius)
+    indptr, indices, _ = _cell_neighbourhood(grid, radius, within=float(TRUNCATION * std))
     # every node of every cell within reach: each cell's nodes by rank
     ranks = _nodes_of_cell(grid.n, extra)
     var = np.zeros(len(modes)) if variance is None else np.asarray(variance, np.float64)

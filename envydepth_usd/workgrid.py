@@ -142,12 +142,20 @@ def work_grid(h: int, w: int, hc: int, wc: int, reduced: bool = True) -> WorkGri
     return WorkGrid(h, w, hc, wc, tuple(int(x) for x in widths))
 
 
-def grid_neighbourhood(grid: WorkGrid, radius: float):
+def grid_neighbourhood(grid: WorkGrid, radius: float, within: float | None = None):
     """Sparsity pattern of the truncated spatial kernel on ``grid``: CSR
     ``indptr``, ``indices`` and the great-circle distance of each pair of
     cells whose centres are within ``radius`` radians (the cell itself
-    included)."""
-    return _grid_neighbourhood(grid.hc, grid.widths, float(radius))
+    included). With ``within`` (at least ``radius``), the pairs are taken
+    from that radius's pattern (cached once for both: the filter's
+    pattern serves the last pass's narrower one)."""
+    if within is None or within <= radius:
+        return _grid_neighbourhood(grid.hc, grid.widths, float(radius))
+    indptr, indices, dist = _grid_neighbourhood(grid.hc, grid.widths, float(within))
+    keep = dist <= radius
+    counts = np.add.reduceat(keep, indptr[:-1]) if len(keep) else np.zeros(grid.n, np.int64)
+    counts[np.diff(indptr) == 0] = 0                  # (reduceat of an empty row)
+    return np.r_[0, np.cumsum(counts)].astype(np.int64), indices[keep], dist[keep]
 
 
 @functools.lru_cache(maxsize=8)

@@ -124,3 +124,16 @@ def test_propagate_on_the_reduced_grid_agrees_with_the_regular_grid(monkeypatch)
     for s in got.values():
         assert (s == cap).mean() > 0.999
     assert (got[True] != got[False]).sum() <= 0.001 * h * w
+
+
+def test_a_narrower_pattern_taken_from_a_wider_one_is_the_narrower_pattern():
+    grid = wg.work_grid(400, 800, 24, 48)
+    a = wg.grid_neighbourhood(grid, 0.25, within=0.45)
+    b = wg._grid_neighbourhood.__wrapped__(grid.hc, grid.widths, 0.25)
+    np.testing.assert_array_equal(a[0], b[0])
+    # the same pairs and distances in each row (in the wider pattern's order)
+    for i in range(grid.n):
+        lo, hi = a[0][i], a[0][i + 1]
+        oa, ob = np.argsort(a[1][lo:hi]), np.argsort(b[1][lo:hi])
+        np.testing.assert_array_equal(a[1][lo:hi][oa], b[1][lo:hi][ob])
+        np.testing.assert_array_equal(a[2][lo:hi][oa], b[2][lo:hi][ob])
