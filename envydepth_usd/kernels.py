@@ -23,7 +23,8 @@ Only what measured to matter is here:
 The kernels are serial and release the GIL; the caller splits the rows over
 its own threads (so any numba threading layer will do, and the GUI's worker
 threads may call them concurrently). Compiled once per install
-(``cache=True``).
+(``cache=True``): the set-up runs :func:`warm_up` (``python -m
+envydepth_usd.kernels``), so that the first selection does not wait for it.
 """
 
 from __future__ import annotations
@@ -344,3 +345,36 @@ def nearer_new_node(values, cells, index, samp, nearest):
             e += t * t
         if e < nearest[i]:
             nearest[i] = e
+
+
+def warm_up() -> float:
+    """Compile every kernel into numba's cache (about 8 s once per
+    install; the set-up runs it, so that neither the first selection of
+    ``envydepth extract`` nor the panel's first stroke waits for it).
+    Runs the engines on a small synthetic probe: the fine and fast node
+    models, a session stroke and its preview. Returns the seconds it took."""
+    import time
+
+    from . import synthetic
+    from .annotations import Stroke
+    from .selection import range_guide, select
+    from .session import SelectionSession
+    from .strokes import rasterize_strokes
+
+    t0 = time.perf_counter()
+    rad = synthetic.box_room().render(128, 256)[0]
+    strokes = [Stroke("include", 4.0, ((0.2, 0.85), (0.3, 0.85))),
+               Stroke("exclude", 4.0, ((0.2, 0.5), (0.3, 0.5)))]
+    seeds = rasterize_strokes(strokes, 128, 256)
+    for engine in ("fine", "fast"):
+        select(range_guide(rad), seeds, engine=engine)
+    session = SelectionSession(rad, 1, preview_width=128)
+    session.add_stroke(0, strokes[0])
+    session.update()
+    session.add_stroke(0, strokes[1])
+    session.update()
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    print(f"envydepth: selection kernels compiled and cached in {warm_up():.1f} s")

@@ -36,7 +36,8 @@ Two engines share this interface:
     (it is the reference the tests compare with).
 ``propagate`` (engines "fine", the default, and "fast")
     the same filter on a sub-sampled grid whose pitch is two thirds of the spatial
-    standard deviation (point sub-sampling, as in Banterle et al. 2012's
+    standard deviation, with fewer cells toward the poles (a reduced grid,
+    :mod:`~envydepth_usd.workgrid`; point sub-sampling, as in Banterle et al. 2012's
     subsampled bilateral filter, so no blended "bridge" pixels appear across
     edges), with a second node in each cell whose pixels do not all
     resemble its sample (:func:`cell_nodes`), each cell held per layer in

@@ -137,3 +137,21 @@ def test_a_narrower_pattern_taken_from_a_wider_one_is_the_narrower_pattern():
         oa, ob = np.argsort(a[1][lo:hi]), np.argsort(b[1][lo:hi])
         np.testing.assert_array_equal(a[1][lo:hi][oa], b[1][lo:hi][ob])
         np.testing.assert_array_equal(a[2][lo:hi][oa], b[2][lo:hi][ob])
+
+
+def test_the_set_up_compiles_the_kernels_into_the_cache(tmp_path):
+    # scripts/setup.sh runs this, so that the first selection finds every
+    # kernel compiled
+    import os
+    import subprocess
+    import sys
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    r = subprocess.run([sys.executable, "-m", "envydepth_usd.kernels"], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "selection kernels compiled and cached" in r.stdout
+    from envydepth_usd import kernels
+    compiled = {n for n in dir(kernels) if hasattr(getattr(kernels, n), "signatures")
+                and not n.startswith("_")}              # (helpers inlined into the kernels)
+    indexed = {p.name.split(".")[1].split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
+    assert len(compiled) >= 9 and compiled <= indexed, compiled - indexed
