@@ -69,7 +69,7 @@ import scipy.sparse as sp
 
 from . import kernels
 from .latlong import pixel_directions, pixel_directions_at, row_solid_angles
-from .workgrid import WorkGrid, grid_neighbourhood, work_grid
+from .workgrid import grid_neighbourhood, work_grid
 
 __all__ = ["range_guide", "propagate", "propagate_exact", "threshold",
            "select", "partition", "ENGINES", "DEFAULT_ENGINE", "work_shape", "work_operator",
