@@ -634,3 +634,20 @@ def _both_ends_hold(view, on):
     y = int(view.pos_at(0.0, 0.8).y())
     band = on[y - 3:y + 4]
     assert band[:, int(u0):int(u0) + 10].any() and band[:, int(u1) - 10:int(u1)].any()
+
+
+def test_the_panel_imports_pxr_before_its_threads_run():
+    # Importing pxr in one thread while the propagation thread ran the 3D
+    # preview hung both (the first export of a session); a fresh process
+    # shows pxr loaded once a panel exists, before any of its threads started.
+    import subprocess
+    import sys
+    code = ("import sys; from envydepth_usd.ui.qt import QtWidgets; "
+            "app = QtWidgets.QApplication([]); "
+            "assert 'pxr.Tf' not in sys.modules; "
+            "from envydepth_usd.ui.panel import EnvyDepthPanel; p = EnvyDepthPanel(); "
+            "assert 'pxr.Tf' in sys.modules; "
+            "assert not p.worker.isRunning() and not p.display_worker.isRunning(); print('ok')")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr

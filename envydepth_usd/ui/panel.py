@@ -70,6 +70,15 @@ class EnvyDepthPanel(QtWidgets.QWidget):
 
     def __init__(self, parent=None, preview_width: int = 800, autosave_ms: int = AUTOSAVE_MS):
         super().__init__(parent)
+        # pxr is imported now, before any of the panel's threads runs:
+        # imported by the export thread (or on the UI thread) while the
+        # propagation thread ran the 3D preview, the import of pxr.Tf hung
+        # both threads (1 run in 4 of tests/test_ui.py alone, session 8).
+        # The export reports a failed import.
+        try:
+            from .. import usd  # noqa: F401
+        except ImportError:
+            pass
         self.doc: m.Document | None = None
         self.probe = None
         self.current_layer = 0

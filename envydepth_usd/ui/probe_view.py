@@ -41,15 +41,11 @@ def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
     for k, c in enumerate(colours):
         lut[k + 1] = (*c, alpha)
     # one 4-byte gather per pixel into the image's own buffer (a gather of
-    # RGBA rows and two copies took 14 ms at 800x400)
+    # RGBA rows and two copies took 14 ms at 800x400); a 32-bit format's
+    # rows are never padded
     img = QtGui.QImage(w, h, QtGui.QImage.Format_RGBA8888)
-    out = np.frombuffer(img.bits(), dtype=np.uint32, count=w * h).reshape(h, w) \
-        if img.bytesPerLine() == 4 * w else None
-    idx = owner.astype(np.intp) + 1
-    if out is None:
-        rgba = np.ascontiguousarray(lut.view(np.uint32)[:, 0][idx])
-        return QtGui.QImage(rgba.tobytes(), w, h, 4 * w, QtGui.QImage.Format_RGBA8888).copy()
-    np.take(lut.view(np.uint32)[:, 0], idx, out=out)
+    out = np.frombuffer(img.bits(), dtype=np.uint32, count=w * h).reshape(h, w)
+    np.take(lut.view(np.uint32)[:, 0], owner.astype(np.intp) + 1, out=out)
     return img
 
 
@@ -89,7 +85,7 @@ class ProbeView(QtWidgets.QWidget):
         self._panning: QtCore.QPointF | None = None
         self._base = None               # (key, QPixmap): the probe at the screen scale
         self._composite = None          # (key, QPixmap): the same with the overlay
-        self._stroke_tile = None        # (key, QPixmap): the strokes, transparent around them
+        self._stroke_tile = None        # (w, h, paths, QPixmap): the strokes, transparent around them
 
     # ----------------------------------------------------------- content
     def set_image(self, rgb: np.ndarray | None) -> None:
@@ -174,13 +170,11 @@ class ProbeView(QtWidgets.QWidget):
         None when the tile would be scaled on screen (zoomed past its cap)
         or there are no strokes: the strokes are then drawn as they are."""
         w, h = self._tile_size(su, sv)
-        paths = self._stroke_paths()
+        paths = self._stroke_paths()          # a new list whenever the strokes change
         if not paths or w != round(su) or h != round(sv):
             return None
-        key = (w, h, self._paths_key)
         old = self._stroke_tile
-        if old is None or old[0][:2] != key[:2] or old[0][2][0] is not key[2][0] \
-                or old[0][2][1] != key[2][1]:
+        if old is None or old[:2] != (w, h) or old[2] is not paths:
             pm = QtGui.QPixmap(w, h)
             pm.fill(Qt.transparent)
             q = QtGui.QPainter(pm)
@@ -188,8 +182,8 @@ class ProbeView(QtWidgets.QWidget):
             # a stroke unwrapped past u = 0 or 1 shows in part on this copy
             self._paint_strokes(q, w, h, 0.0, 0.0, copies=(-1, 0, 1))
             q.end()
-            self._stroke_tile = (key, pm)
-        return self._stroke_tile[1]
+            self._stroke_tile = (w, h, paths, pm)
+        return self._stroke_tile[3]
 
     def _tile(self, su, sv):
         """The image with the overlay at the screen scale, rebuilt only when
