@@ -1135,12 +1135,9 @@ def _representatives(S0, hc, wc, grid=None):
     with the flat indices of the seeded pixels (of any layer) and their cells.
     ``grid``: the cells (default: the regular ``hc x wc`` grid)."""
     k, h, w = S0.shape
-    if grid is None:
-        rs, cs = _subsample_rows_cols(h, w, hc, wc)
-        rep = (rs[:, None] * w + cs[None, :]).ravel()
-    else:
-        rs, cs = grid.centre_pixels()
-        rep = rs * w + cs
+    grid = work_grid(h, w, hc, wc, reduced=False) if grid is None else grid
+    rs, cs = grid.centre_pixels()
+    rep = rs * w + cs
     seeded = np.nonzero((S0.reshape(k, -1) != 0).any(axis=0))[0]
     cells, nearest, _, cell = nearest_seeded(seeded, h, w, hc, wc, grid)
     rep[cells] = nearest
@@ -1167,20 +1164,13 @@ def nearest_seeded(seeded, h, w, hc, wc, grid=None):
         The cell of each seeded pixel.
     """
     r, c = np.divmod(seeded, w)
-    n = hc * wc if grid is None else grid.n
-    if grid is None:
-        cell = (r * hc // h) * wc + (c * wc // w)
-    else:
-        cell = grid.cell_of(r, c)
+    grid = work_grid(h, w, hc, wc, reduced=False) if grid is None else grid
+    n = grid.n
+    cell = grid.cell_of(r, c)
     if not seeded.size:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), cell
-    if grid is None:
-        cr = (np.arange(hc) + 0.5) * h / hc
-        cc = (np.arange(wc) + 0.5) * w / wc
-        dist = (r + 0.5 - cr[r * hc // h]) ** 2 + (c + 0.5 - cc[c * wc // w]) ** 2
-    else:
-        cr, cc = grid.centres()
-        dist = (r + 0.5 - cr[cell]) ** 2 + (c + 0.5 - cc[cell]) ** 2
+    cr, cc = grid.centres()
+    dist = (r + 0.5 - cr[cell]) ** 2 + (c + 0.5 - cc[cell]) ** 2
     # minimum.at twice, (distance, then index): no sort of the seeded pixels
     best = np.full(n, np.inf)
     np.minimum.at(best, cell, dist)
