@@ -49,6 +49,31 @@ def test_exact_engine_is_the_papers_filter(hold):
     np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
 
 
+def test_the_benchmarks_sparse_reference_is_the_papers_filter():
+    # benchmarks/agreement_exact.py measures the engines at 512x256 against
+    # the filter with its negligible kernel weights dropped (the dense kernel
+    # would take 68 GB). With every weight kept it is propagate_exact, across
+    # the seam and at the poles; at its cutoff no binary pixel moves.
+    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+    from agreement_exact import exact_sparse
+    rng = np.random.default_rng(3)
+    guide = (rng.normal(size=(24, 48, 3)) * 0.1).astype(np.float32)
+    guide[:, 20:28] += 0.4                           # an edge the range term sees
+    seeds = np.zeros((3, 24, 48), np.float32)
+    seeds[0, 5, 5] = 1; seeds[0, 18, 30] = -1
+    seeds[1, 0, :] = 1; seeds[1, 12, :] = -1         # a polar row
+    seeds[2, 10, 47] = 1; seeds[2, 10, 24] = -1      # beside the seam
+    ref = sel.propagate_exact(guide, seeds)
+    kept = exact_sparse(guide, seeds, cutoff=1e-300)
+    np.testing.assert_allclose(kept, ref, rtol=0, atol=2e-6)     # float32 weights
+    assert (kept[2][:, 0] > 1e-4).any()                            # reached across the seam
+    pruned = exact_sparse(guide, seeds)
+    assert 0 < np.abs(pruned - ref).max() < 1e-5
+    assert np.array_equal(pruned > 1e-4, ref > 1e-4)
+    with pytest.raises(ValueError, match="at most 8 layers"):
+        exact_sparse(guide, np.zeros((9, 24, 48), np.float32))
+
+
 def test_holding_seeds_keeps_a_thin_include_stroke():
     # Uniform probe: only the seeds decide. A thin include line beside a broad
     # exclude band: without holding, the include pixels are averaged away.
