@@ -4,6 +4,7 @@ and with only its negligible weights dropped at 512x256 (5.3x).
 
     .venv/bin/python benchmarks/agreement_exact.py [--height 128] [--cache DIR]
     .venv/bin/python benchmarks/agreement_exact.py --height 256 --probes 2
+    .venv/bin/python benchmarks/agreement_exact.py --height 256 --kept --pictures out/
 
 ``selection.propagate_exact`` holds its N x N kernel in float64 and stops at
 8192 pixels (128x64), a size the fast engine iterates at its own resolution.
@@ -16,7 +17,8 @@ with the inputs it was computed from) and reuses it while the inputs match.
 ``--save-references`` keeps the binary selections of the probes it runs in
 ``benchmarks/references/filter_<W>x<H>.npz`` (a few kB, with a
 fingerprint of their inputs), which ``tests/test_agreement.py`` checks the
-engine against.
+engine against; ``--kept`` compares with those instead of computing the
+filter, and ``--pictures DIR`` draws each probe's agreement, layer by layer.
 
 Beyond 256x128 the dense kernel does not fit in memory (68 GB at 512x256),
 so ``--height 256`` runs ``exact_sparse``: the same filter with every
@@ -334,6 +336,27 @@ def load_reference(h, i, g, seeds):
     return bits.reshape(shape), [str(x) for x in z[f"p{i}_names"]]
 
 
+def agreement_picture(path, g, seeds, names, ref, got):
+    """One row a layer: the probe (its range guide, darkened), both selected
+    light, the filter's pixels only red, the engine's only green, include
+    strokes blue, exclude strokes yellow; the layer's name on each row."""
+    from envydepth_usd.imagefile import draw_text, write_png
+    lum = np.asarray(g, np.float64).mean(axis=-1)
+    lo, hi = np.percentile(lum, [1, 99])
+    base = np.clip((lum - lo) / max(hi - lo, 1e-6), 0, 1)[..., None] * np.ones(3)
+    rows = []
+    for n, s, r, f in zip(names, seeds, ref, got):
+        im = 0.45 * base
+        im[r & f] = 0.35 + 0.65 * base[r & f]
+        im[r & ~f] = (1, 0, 0)
+        im[f & ~r] = (0, 1, 0)
+        im[s > 0] = (0.2, 0.4, 1)
+        im[s < 0] = (1, 0.9, 0)
+        row = (im * 255).astype(np.uint8)
+        rows.append(draw_text(row, f"{n}: IoU {(r & f).sum() / max((r | f).sum(), 1):.3f}", 6, 16))
+    write_png(path, np.concatenate(rows, axis=0))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=128)
@@ -350,6 +373,11 @@ def main(argv=None):
     ap.add_argument("--save-references", action="store_true",
                     help=f"keep the filter's binary selections in {REFERENCES.name}/ "
                          "(with --cache, computed ones are reused)")
+    ap.add_argument("--kept", action="store_true",
+                    help=f"compare with the selections kept in {REFERENCES.name}/ instead of "
+                         "computing the filter (seconds; no per-stage figures)")
+    ap.add_argument("--pictures", metavar="DIR",
+                    help="write each probe's agreement picture there (<probe>_<W>x<H>.png)")
     args = ap.parse_args(argv)
     h = args.height
     kind = args.reference or ("dense" if h <= 128 else "sparse")
@@ -359,7 +387,8 @@ def main(argv=None):
         def reference(g, seeds):
             return exact_sparse(g, seeds, cutoff=args.cutoff, verbose=True)
         stem = f"sparse{args.cutoff:g}_"
-    check()
+    if not args.kept:
+        check()
     chosen = None if args.probes is None else {int(x) for x in args.probes.split(",")}
     kept = []
     for i, (name, full, layers) in enumerate(probes()):
@@ -367,22 +396,40 @@ def main(argv=None):
             continue
         g, seeds, names = agreement_case(full, layers, h)
         t0 = time.perf_counter()
-        soft, cached = cached_exact(g, seeds, args.cache, f"{stem}{h}_{i}.npz", reference)
-        kept.append((i, name, names, g, seeds, soft))
-        ref = soft > 1e-4
+        if args.kept:
+            try:
+                ref, kept_names = load_reference(h, i, g, seeds)
+            except ValueError as e:
+                print(f"{name}: {e}")
+                continue
+            assert kept_names == names, (kept_names, names)
+            soft, cached = None, True
+        else:
+            soft, cached = cached_exact(g, seeds, args.cache, f"{stem}{h}_{i}.npz", reference)
+            kept.append((i, name, names, g, seeds, soft))
+            ref = soft > 1e-4
         t_ref = time.perf_counter() - t0
         fast = sel.select(g, seeds, engine=args.engine)
         ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
-        how = (f"{kind} filter: cached" if cached else f"{kind} filter {t_ref:.0f} s")
+        if args.kept:
+            how = f"kept {REFERENCES.name}/{reference_path(h).name}"
+        else:
+            how = (f"{kind} filter: cached" if cached else f"{kind} filter {t_ref:.0f} s")
         print(f"{name} at {2 * h}x{h} ({how}): " +
               ", ".join(f"{n} {x:.3f} ({int(f.sum()) - int(r.sum()):+d} of {int(r.sum())} px)"
                         for n, x, r, f in zip(names, ious, ref, fast)) +
               f"; min {min(ious):.3f}", flush=True)
+        if args.pictures:
+            Path(args.pictures).mkdir(parents=True, exist_ok=True)
+            agreement_picture(Path(args.pictures) / f"{name.split()[0]}_{2 * h}x{h}.png",
+                              g, seeds, names, ref, fast)
+        if soft is None:
+            continue
         solve, upsample = stages(g, seeds, soft, nodes=args.engine)
         print("   work-grid solve alone:  " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, solve)))
         print("   final pass alone:       " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, upsample)),
               flush=True)
-    if args.save_references:
+    if args.save_references and kept:
         print(f"kept in {save_references(h, kept, kind, None if kind == 'dense' else args.cutoff)}")
 
 
