@@ -320,20 +320,20 @@ def load_reference(h, i, g, seeds):
     if not path.is_file():
         raise ValueError(f"{path} missing: run benchmarks/agreement_exact.py --height {h} "
                          f"--save-references")
-    z = np.load(path)
-    if f"p{i}_bits" not in z:
-        raise ValueError(f"{path} holds no reference for probe {i}")
-    sha, mean, std = _fingerprint(g, seeds)
-    if str(z[f"p{i}_seeds_sha256"]) != sha:
-        raise ValueError(f"{path}: probe {i}'s seeds differ from those its reference was "
-                         f"computed from (strokes or rasterisation changed): recompute it")
-    if not (np.allclose(z[f"p{i}_guide_mean"], mean, rtol=1e-4, atol=1e-5)
-            and np.allclose(z[f"p{i}_guide_std"], std, rtol=1e-4, atol=1e-5)):
-        raise ValueError(f"{path}: probe {i}'s range guide differs from the one its reference "
-                         f"was computed from (probe or resampling changed): recompute it")
-    shape = tuple(int(x) for x in z[f"p{i}_shape"])
-    bits = np.unpackbits(z[f"p{i}_bits"], count=int(np.prod(shape))).astype(bool)
-    return bits.reshape(shape), [str(x) for x in z[f"p{i}_names"]]
+    with np.load(path) as z:
+        if f"p{i}_bits" not in z:
+            raise ValueError(f"{path} holds no reference for probe {i}")
+        sha, mean, std = _fingerprint(g, seeds)
+        if str(z[f"p{i}_seeds_sha256"]) != sha:
+            raise ValueError(f"{path}: probe {i}'s seeds differ from those its reference was "
+                             f"computed from (strokes or rasterisation changed): recompute it")
+        if not (np.allclose(z[f"p{i}_guide_mean"], mean, rtol=1e-4, atol=1e-5)
+                and np.allclose(z[f"p{i}_guide_std"], std, rtol=1e-4, atol=1e-5)):
+            raise ValueError(f"{path}: probe {i}'s range guide differs from the one its reference "
+                             f"was computed from (probe or resampling changed): recompute it")
+        shape = tuple(int(x) for x in z[f"p{i}_shape"])
+        bits = np.unpackbits(z[f"p{i}_bits"], count=int(np.prod(shape))).astype(bool)
+        return bits.reshape(shape), [str(x) for x in z[f"p{i}_names"]]
 
 
 def agreement_picture(path, g, seeds, names, ref, got):

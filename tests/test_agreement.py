@@ -67,3 +67,30 @@ def test_default_engine_agrees_with_the_papers_filter(benchmark_probes, h, probe
     floors = FLOORS[(h, probe)]
     for n, r, f in zip(names, ref, got):
         assert iou(r, f) >= floors.get(n, 0.97), (probe, h, n, iou(r, f))
+
+
+def test_kept_references_round_trip_and_refuse_other_inputs(tmp_path, monkeypatch):
+    import agreement_exact as ae
+    monkeypatch.setattr(ae, "REFERENCES", tmp_path)
+    rng = np.random.default_rng(5)
+    g = rng.random((8, 16, 3)).astype(np.float32)
+    seeds = np.zeros((2, 8, 16), np.float32)
+    seeds[0, 2, 3] = 1
+    soft = rng.random((2, 8, 16)) * 2e-4                    # about half above 1e-4
+    ae.save_references(8, [(0, "a", ["x", "y"], g, seeds, soft)], "dense")
+    ae.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "dense")   # kept beside
+    got, names = ae.load_reference(8, 0, g, seeds)
+    assert names == ["x", "y"] and np.array_equal(got, soft > 1e-4)
+    assert np.array_equal(ae.load_reference(8, 1, g, seeds[:1])[0], soft[:1] > 1e-4)
+    with pytest.raises(ValueError, match="seeds differ"):
+        ae.load_reference(8, 0, g, seeds[::-1])
+    with pytest.raises(ValueError, match="range guide differs"):
+        ae.load_reference(8, 0, g + 0.01, seeds)
+    with pytest.raises(ValueError, match="holds no reference for probe 2"):
+        ae.load_reference(8, 2, g, seeds)
+    with pytest.raises(ValueError, match="filter_32x16.npz missing"):
+        ae.load_reference(16, 0, g, seeds)
+    # made another way (sparse): the other probes are not kept beside it
+    ae.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "sparse", 1e-9)
+    with pytest.raises(ValueError, match="holds no reference for probe 0"):
+        ae.load_reference(8, 0, g, seeds)
