@@ -33,7 +33,6 @@ dense filter's own float32 rounding). At 512x256 it holds 1.4-2.0 G weights
 import argparse
 import hashlib
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -161,11 +160,10 @@ def _sparse_pass(lo, hi, indptr, indices, weights, S, out):
 
 
 def _on_two_threads(kernel, lo, hi, *args, split=None):
+    """``kernel`` on ``lo:split`` here and ``split:hi`` on the engine's pass
+    pool (``selection._run_parts``; the kernels release the GIL)."""
     mid = (lo + hi) // 2 if split is None else split
-    t = threading.Thread(target=kernel, args=(mid, hi) + args)
-    t.start()
-    kernel(lo, mid, *args)
-    t.join()
+    sel._run_parts(kernel, [(lo, mid), (mid, hi)], *args)
 
 
 def exact_sparse(guide, seeds, sigma_r=0.05, sigma_s=0.02, iterations=200, cutoff=1e-9,
