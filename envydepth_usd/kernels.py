@@ -19,6 +19,11 @@ Only what measured to matter is here:
 * the session preview's upsampling
   (:func:`envydepth_usd.upsampling.upsample_binary`), bit for bit numpy's
   float32 sums ("Session 7").
+* filling a stroke's caps row interval by row interval
+  (:func:`envydepth_usd.strokes.stroke_mask`): numpy's difference array
+  over every row the stroke reaches, and a full-size mask per stroke, were
+  half of rasterising six layers at 1600x800 (95-129 ms; 42-58 ms with
+  this loop, the same pixels; "Session 10").
 
 The kernels are serial and release the GIL; the caller splits the rows over
 its own threads (so any numba threading layer will do, and the GUI's worker
@@ -269,6 +274,16 @@ def upsample_binary(S, straddles, side, row_runs, col_runs, narrow_rows, narrow_
                         d = _blend(S, narrow_rows, narrow_cols, r, c, narrow, p, num)
                     for j in range(k):
                         out[j, r, c] = num[j] / d > epsilon
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_row_intervals(mask, rows, starts, ends):
+    """``mask[rows[i], starts[i]:ends[i]] = True`` for every ``i`` (a
+    stroke's caps, :func:`envydepth_usd.strokes.stroke_mask`)."""
+    for i in range(rows.size):
+        r = rows[i]
+        for c in range(starts[i], ends[i]):
+            mask[r, c] = True
 
 
 @numba.njit(cache=True, nogil=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .annotations import Stroke
 from .latlong import uv_to_pixel
 
@@ -42,25 +43,41 @@ def sample_polyline(points, radius: float) -> np.ndarray:
     return s
 
 
-def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
+def stroke_mask(stroke: Stroke, height: int, width: int, out=None) -> np.ndarray:
     """Pixels whose centre lies within the stroke's angular radius of its
     polyline, as an ``(H, W)`` bool array.
 
     Each sample of the polyline covers a spherical cap; in every row the
     cap is one interval of longitude, ``|lon - lon_s| <= acos((cos r -
     sin lat sin lat_s) / (cos lat cos lat_s))``, so the mask is filled
-    interval by interval (a difference array summed along the rows) rather
-    than by testing every pixel against every sample. A brush smaller than a
-    pixel still marks the pixel under each sample, so a stroke never
-    vanishes at low resolution.
+    interval by interval (a compiled loop, :func:`~.kernels.fill_row_intervals`)
+    rather than by testing every pixel against every sample. A brush
+    smaller than a pixel still marks the pixel under each sample, so a
+    stroke never vanishes at low resolution.
+
+    Parameters
+    ----------
+    out : (H, W) bool ndarray, optional
+        Mark the stroke's pixels in this array (those already set stay
+        set) and return it, instead of a new one: a layer's strokes are
+        painted into one mask without a full-size array per stroke.
     """
     radius = float(np.deg2rad(stroke.radius_deg))
     samples = sample_polyline(stroke.points, radius)
     lat_s = 0.5 * np.pi - np.pi * samples[:, 1]
     u_s = samples[:, 0]
     row_lat = 0.5 * np.pi - np.pi * (np.arange(height) + 0.5) / height
-    # (sample, row) pairs whose rows the cap reaches
-    si, ri = np.nonzero(np.abs(row_lat[None, :] - lat_s[:, None]) <= radius)
+    # (sample, row) pairs whose rows the cap reaches: each sample's band of
+    # rows, a row wider on each side, then the exact test
+    first = np.floor((0.5 * np.pi - lat_s - radius) * height / np.pi - 0.5).astype(np.int64) - 1
+    last = np.ceil((0.5 * np.pi - lat_s + radius) * height / np.pi - 0.5).astype(np.int64) + 1
+    first = np.clip(first, 0, height - 1)
+    last = np.clip(last, 0, height - 1)
+    count = last - first + 1
+    si = np.repeat(np.arange(samples.shape[0]), count)
+    ri = first[si] + (np.arange(si.size) - np.repeat(np.cumsum(count) - count, count))
+    near = np.abs(row_lat[ri] - lat_s[si]) <= radius
+    si, ri = si[near], ri[near]
     la, lb = lat_s[si], row_lat[ri]
     den = np.cos(la) * np.cos(lb)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -72,32 +89,18 @@ def stroke_mask(stroke: Stroke, height: int, width: int) -> np.ndarray:
     c_lo = np.ceil((u_s[si] - du) * width - 0.5).astype(np.int64)
     c_hi = np.floor((u_s[si] + du) * width - 0.5).astype(np.int64)
     whole |= (c_hi - c_lo + 1) >= width
-    # Only the rows the stroke reaches are filled: a stroke across a
-    # 4096-wide probe touches a few dozen of its 2048 rows.
-    rows = np.unique(ri)
-    ri = np.searchsorted(rows, ri)
-    w_rows = ri[whole]
     keep = ~whole & (c_hi >= c_lo)
     r, lo, hi = ri[keep], c_lo[keep], c_hi[keep]
-    # split intervals that wrap across the seam into two
+    # intervals [start, end) per row; one that wraps across the seam is two
     lo_m, hi_m = np.mod(lo, width), np.mod(hi, width)
-    plain = lo_m <= hi_m
-    wrap = ~plain
-    starts = [(w_rows, np.zeros_like(w_rows)), (r[plain], lo_m[plain]), (r[wrap], lo_m[wrap]),
-              (r[wrap], np.zeros(wrap.sum(), np.int64))]
-    ends = [(w_rows, np.full_like(w_rows, width)), (r[plain], hi_m[plain] + 1),
-            (r[wrap], np.full(wrap.sum(), width)), (r[wrap], hi_m[wrap] + 1)]
-    # the difference array, +1 where an interval starts and -1 past its end
-    # (bincount: np.add.at is several times slower)
-    size = rows.size * (width + 1)
-
-    def count(parts):
-        flat = np.concatenate([a * (width + 1) + b for a, b in parts])
-        return np.bincount(flat, minlength=size)
-
-    diff = (count(starts) - count(ends)).reshape(rows.size, width + 1)
-    mask = np.zeros((height, width), dtype=bool)
-    mask[rows] = np.cumsum(diff[:, :width], axis=1) > 0
+    wrap = lo_m > hi_m
+    w_rows = ri[whole]
+    rows = np.concatenate([w_rows, r, r[wrap]])
+    starts = np.concatenate([np.zeros_like(w_rows), lo_m, np.zeros(wrap.sum(), np.int64)])
+    ends = np.concatenate([np.full_like(w_rows, width), np.where(wrap, width, hi_m + 1),
+                           hi_m[wrap] + 1])
+    mask = np.zeros((height, width), dtype=bool) if out is None else out
+    kernels.fill_row_intervals(mask, rows, starts, ends)
     r, c = uv_to_pixel(samples[:, 0], samples[:, 1], height, width)
     mask[r, c] = True
     return mask
@@ -109,11 +112,7 @@ def rasterize_strokes(strokes, height: int, width: int) -> np.ndarray:
     inc = np.zeros((height, width), dtype=bool)
     exc = np.zeros((height, width), dtype=bool)
     for s in strokes:
-        m = stroke_mask(s, height, width)
-        if s.mode == "include":
-            inc |= m
-        else:
-            exc |= m
+        stroke_mask(s, height, width, out=inc if s.mode == "include" else exc)
     seeds = np.zeros((height, width), dtype=np.float32)
     seeds[inc] = 1.0
     seeds[exc] = -1.0

@@ -97,6 +97,39 @@ def test_polyline_covers_union_of_dense_caps_core():
     assert not m[~outer].any()
 
 
+
+@pytest.mark.parametrize("pts, r, h", [(((0.95, 0.08), (0.05, 0.03), (0.2, 0.1)), 2.5, 128),
+                                       (((0.4, 0.7), (0.45, 0.99)), 1.0, 200),
+                                       (((0.1, 0.5), (0.3, 0.52)), 0.2, 64)])
+def test_polyline_is_exactly_the_union_of_its_samples_caps(pts, r, h):
+    # Each sample's cap found row band by row band, across the seam and
+    # into the polar rows, is the brute-force cap; plus the pixel under each
+    # sample (a brush under a pixel still marks it).
+    from envydepth_usd.strokes import sample_polyline
+    w = 2 * h
+    dirs = pixel_directions(h, w)
+    want = np.zeros((h, w), bool)
+    margin = np.inf
+    for u, v in sample_polyline(pts, math.radians(r)):
+        cap, m = _cap(u, v, r, h, w, dirs)
+        want |= cap
+        margin = min(margin, m)
+        want[uv_to_pixel(u, v, h, w)] = True
+    assert margin > 1e-9                                    # no rounding ties
+    np.testing.assert_array_equal(stroke_mask(Stroke("include", r, pts), h, w), want)
+
+
+def test_stroke_mask_paints_into_a_given_mask():
+    a = Stroke("include", 3.0, ((0.2, 0.3), (0.3, 0.35)))
+    b = Stroke("include", 2.0, ((0.98, 0.6), (0.03, 0.6)))
+    out = np.zeros((H, W), bool)
+    out[0, 0] = True                                        # kept
+    got = stroke_mask(b, H, W, out=stroke_mask(a, H, W, out=out))
+    assert got is out
+    want = stroke_mask(a, H, W) | stroke_mask(b, H, W)
+    want[0, 0] = True
+    np.testing.assert_array_equal(out, want)
+
 # ---------------------------------------------------------------- poles
 
 def test_near_pole_footprint_is_a_spherical_cap():
