@@ -94,3 +94,17 @@ def test_kept_references_round_trip_and_refuse_other_inputs(tmp_path, monkeypatc
     ae.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "sparse", 1e-9)
     with pytest.raises(ValueError, match="holds no reference for probe 0"):
         ae.load_reference(8, 0, g, seeds)
+
+
+def test_node_models_benchmark_reads_its_models():
+    # benchmarks/node_models.py: a named model, or the fine model with other
+    # nodes and modes; anything else is refused with the accepted forms.
+    from node_models import node_model
+    assert node_model("fast") is sel.NODE_MODELS["fast"]
+    m = node_model("8,0.5")
+    fine = sel.NODE_MODELS["fine"]
+    assert (m.max_nodes, m.mode_window) == (8, 0.5)
+    assert (m.grey_axis, m.prune, m.texture_window) == (fine.grey_axis, fine.prune,
+                                                        fine.texture_window)
+    with pytest.raises(SystemExit, match="'eight' is neither one of fast, fine"):
+        node_model("eight")
