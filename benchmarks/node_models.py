@@ -26,6 +26,7 @@ this script is that trade-off measured in one place (benchmarks/README.md,
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -52,8 +53,8 @@ def node_model(spec):
         return sel.NODE_MODELS[spec]
     try:
         n, mode = spec.split(",")
-        fine = sel.NODE_MODELS["fine"]
-        return sel.NodeModel(int(n), float(mode), fine.grey_axis, fine.prune, fine.texture_window)
+        return dataclasses.replace(sel.NODE_MODELS["fine"], max_nodes=int(n),
+                                   mode_window=float(mode))
     except ValueError:
         raise SystemExit(f"node_models.py: model {spec!r} is neither one of "
                          f"{', '.join(sel.NODE_MODELS)} nor 'max_nodes,mode_window'") from None

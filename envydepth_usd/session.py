@@ -149,8 +149,8 @@ class SelectionSession:
         self.include[k] = False
         self.exclude[k] = False
         for s in strokes:
-            m = stroke_mask(s, self.h, self.w)
-            (self.include if s.mode == "include" else self.exclude)[k] |= m
+            stroke_mask(s, self.h, self.w, out=(self.include if s.mode == "include"
+                                                else self.exclude)[k])
         s = self.include[k].astype(np.float32)
         s[self.exclude[k]] = -1.0
         self._seeds[k] = s
