@@ -6,7 +6,7 @@ Cases (each printed as median and spread of ``--runs`` runs):
 
 1. 1600x800, one layer, from scratch (range encoding, stroke rasterisation,
    propagation, threshold; the engine's caches are cleared before each run);
-2. 1600x800, six layers at once, from scratch;
+2. 1600x800, six layers at once, from scratch (and, apart, its strokes' rasterisation);
 3. one new stroke on an existing SelectionSession (the preview a panel shows);
 4. 4096x2048, one layer, full resolution, from scratch;
 5. peak extra memory of case 4 (tracemalloc: numpy allocations included).
@@ -156,6 +156,14 @@ def main(argv=None):
         six = list(layers[:6])
         t6 = [from_scratch(r1600, six, engine)[0] for _ in range(runs)]
         print(f"  1600x800 six layers, from scratch:  {stats(t6)}")
+        tr = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            for lay in six:
+                rasterize_strokes(lay.strokes, 800, 1600)
+            tr.append(time.perf_counter() - t0)
+        print(f"    of which the strokes' rasterisation: {statistics.median(tr) * 1e3:.1f} ms "
+              f"(spread {(max(tr) - min(tr)) * 1e3:.1f})")
 
         ses = SelectionSession(r1600, len(six))
         for k, lay in enumerate(six):
