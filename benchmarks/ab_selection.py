@@ -2,14 +2,15 @@
 
     .venv/bin/python benchmarks/ab_selection.py [COMMIT] [--runs 5] [--cases 1600x1,1600x6,4096x1]
 
-A VM's speed varies from session to session (up to 3x), so a change's cost is
-measured against an older engine run alternately in the same process: that
-commit's ``envydepth_usd/selection.py`` is loaded from git as a module and
+A shared machine's speed varies from run to run (up to 3x), so a change's cost
+is measured against an older engine run alternately in the same process: that
+commit's ``envydepth_usd/selection.py`` (an engine of one module, before the
+selection package) is loaded from git as a module and
 timed ("old fast") beside this tree's fast and fine engines on the benchmark
 probes (``bench_selection.probes``). Each run: range encoding, stroke
 rasterisation (this tree's, for all three) and ``select``, caches cleared.
 Prints medians and the ratio to the old engine. Default commit: d89321e, the
-session-3 engine whose figures met the interactive targets.
+first engine whose figures met the interactive targets.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_selection import probes, resample  # noqa: E402
+from bench_selection import clear_caches, probes, resample  # noqa: E402
 from envydepth_usd import selection as new  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 
@@ -36,9 +37,11 @@ from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 def load_engine(commit):
     src = subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:envydepth_usd/selection.py"],
                          capture_output=True, text=True, check=True).stdout
+    # (an engine of one module, before the selection package: its imports
+    # point at the package's kernels and work grid)
     src = (src.replace("from .latlong import", "from envydepth_usd.latlong import")
-              .replace("from . import kernels", "from envydepth_usd import kernels")
-              .replace("from .workgrid import", "from envydepth_usd.workgrid import"))
+              .replace("from . import kernels", "from envydepth_usd.selection import kernels")
+              .replace("from .workgrid import", "from envydepth_usd.selection.workgrid import"))
     mod = types.ModuleType("selection_at_" + commit)
     sys.modules[mod.__name__] = mod              # (dataclasses look their module up)
     exec(compile(src, mod.__name__, "exec"), mod.__dict__)
@@ -62,11 +65,11 @@ def main(argv=None):
             t = {v[0]: [] for v in variants}
             for _ in range(args.runs if h < 2000 else min(args.runs, 3)):
                 for label, mod, engine in variants:
-                    mod._neighbourhood.cache_clear()
-                    mod._calibrated_sigma_s.cache_clear()
-                    grid = getattr(mod, "grid_neighbourhood", None)        # session 8 on
-                    if grid is not None:
-                        sys.modules[grid.__module__]._grid_neighbourhood.cache_clear()
+                    clear_caches()
+                    if mod is old:
+                        # the old engine's own caches (a copy of its module's internals)
+                        mod._neighbourhood.cache_clear()
+                        mod._calibrated_sigma_s.cache_clear()
                     t0 = time.perf_counter()
                     g = mod.range_guide(rad)
                     seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:k]])

@@ -44,6 +44,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_selection import agreement_case, probes  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.selection import engine as eng  # noqa: E402
+from envydepth_usd.selection import final_pass as fp  # noqa: E402
+from envydepth_usd.selection import nodes as nd  # noqa: E402
+from envydepth_usd.selection import operator as op  # noqa: E402
+from envydepth_usd.selection import passes as ps  # noqa: E402
 from envydepth_usd.latlong import pixel_directions  # noqa: E402
 
 
@@ -161,9 +166,9 @@ def _sparse_pass(lo, hi, indptr, indices, weights, S, out):
 
 def _on_two_threads(kernel, lo, hi, *args, split=None):
     """``kernel`` on ``lo:split`` here and ``split:hi`` on the engine's pass
-    pool (``selection._run_parts``; the kernels release the GIL)."""
+    pool (``selection.passes.run_parts``; the kernels release the GIL)."""
     mid = (lo + hi) // 2 if split is None else split
-    sel._run_parts(kernel, [(lo, mid), (mid, hi)], *args)
+    ps.run_parts(kernel, [(lo, mid), (mid, hi)], *args)
 
 
 def exact_sparse(guide, seeds, sigma_r=0.05, sigma_s=0.02, iterations=200, cutoff=1e-9,
@@ -230,17 +235,17 @@ def stages(guide, seeds, soft_ref, epsilon=1e-4, nodes="fast"):
     g = guide.astype(np.float32)
     s0 = seeds.astype(np.float32)
     k, h, w = s0.shape
-    hc, wc = sel.work_shape(h, w, 0.02)
-    rep = sel._representatives(s0, hc, wc)[0]
-    m = sel.NODE_MODELS[nodes]
-    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+    hc, wc = eng.work_shape(h, w, 0.02)
+    rep = nd.representatives(s0, hc, wc)[0]
+    m = nd.NODE_MODELS[nodes]
+    extra, node_rep, modes, variance, mass, free, pinned = nd.cell_nodes(
         g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
         grey_axis=m.grey_axis, texture_window=m.texture_window)
-    P = sel.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra, prune=m.prune)
-    coarse = sel._iterate(P, pinned.copy(), free, pinned, 200) > epsilon
+    P = op.work_operator(modes, hc, wc, 0.05, 0.02, variance, mass, extra, prune=m.prune)
+    coarse = ps.iterate(P, pinned.copy(), free, pinned, 200) > epsilon
     at_nodes = soft_ref.reshape(k, -1).T[node_rep]
     pixels = np.arange(h * w)
-    up = sel._final_pass(at_nodes, node_rep, modes, variance, mass, extra, g, hc, wc, 0.05, 0.02,
+    up = fp.final_pass(at_nodes, node_rep, modes, variance, mass, extra, g, hc, wc, 0.05, 0.02,
                          pixels, 200, s0.reshape(k, -1)).T.reshape(k, h, w)
     up[s0 != 0] = s0[s0 != 0]
     up = up > epsilon
@@ -359,7 +364,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--cache", help="folder to keep the exact results in")
-    ap.add_argument("--engine", choices=sorted(sel.NODE_MODELS), default="fast",
+    ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default="fast",
                     help="the fast engine's node model (selection.NODE_MODELS)")
     ap.add_argument("--reference", choices=("dense", "sparse"),
                     help="the filter's kernel: dense (the default up to 256x128) or sparse "

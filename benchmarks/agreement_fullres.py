@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_selection import agreement_case, probes  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.selection import nodes as nd  # noqa: E402
 
 
 def main(argv=None):
@@ -36,7 +37,7 @@ def main(argv=None):
         ref = sel.threshold(sel.propagate(g, seeds, work_height=h))
         t_ref = time.perf_counter() - t0
         print(f"{name} at {2 * h}x{h} (reference {t_ref:.0f} s):", flush=True)
-        for model in sel.NODE_MODELS:
+        for model in nd.NODE_MODELS:
             fast = sel.select(g, seeds, engine=model)
             ious = [(r & f).sum() / max((r | f).sum(), 1) for r, f in zip(ref, fast)]
             print(f"   {model}: " + ", ".join(f"{n} {x:.3f}" for n, x in zip(names, ious)) +

@@ -39,10 +39,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from envydepth_usd import selection as sel  # noqa: E402
-from envydepth_usd import workgrid  # noqa: E402
+from envydepth_usd.selection import nodes as nd  # noqa: E402
+from envydepth_usd.selection import operator as op  # noqa: E402
+from envydepth_usd.selection import workgrid as wg  # noqa: E402
 from envydepth_usd import synthetic  # noqa: E402
 from envydepth_usd.annotations import Stroke, load_annotations, parse_annotations  # noqa: E402
-from envydepth_usd.session import SelectionSession  # noqa: E402
+from envydepth_usd.selection import SelectionSession  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 
 WORLDS = Path("/usr/share/blender/datafiles/studiolights/world")
@@ -98,9 +100,8 @@ def agreement_case(full, layers, h):
 
 
 def clear_caches():
-    sel._neighbourhood.cache_clear()
-    sel._calibrated_sigma_s.cache_clear()
-    workgrid._grid_neighbourhood.cache_clear()
+    wg.clear_caches()
+    op.calibrated_sigma_s.cache_clear()
 
 
 def from_scratch(rad, layers, engine="fast"):
@@ -120,7 +121,7 @@ def stats(xs):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--engine", choices=sorted(sel.NODE_MODELS), default="fast",
+    ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default="fast",
                     help="the fast engine's node model (selection.NODE_MODELS); the session's "
                          "preview does not depend on it")
     args = ap.parse_args(argv)

@@ -28,6 +28,7 @@ from scipy.ndimage import gaussian_filter1d
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.selection import nodes as nd  # noqa: E402
 
 CASES = [(0.0, 0.3), (0.7, 0.3), (0.7, 0.6), (1.5, 0.6), (1.5, 1.0)]
 
@@ -56,7 +57,7 @@ def main(argv=None):
         exact = sel.propagate_exact(guide, seeds)[0]
         e = exact[32, 64]
         cells = []
-        for name in sel.NODE_MODELS:
+        for name in nd.NODE_MODELS:
             got = sel.propagate(guide, seeds, work_height=32, nodes=name)[0]
             a, b = exact > 1e-4, got > 1e-4
             iou = (a & b).sum() / max((a | b).sum(), 1)

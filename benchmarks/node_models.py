@@ -41,6 +41,7 @@ sys.path.insert(0, str(HERE))
 from agreement_exact import load_reference  # noqa: E402
 from bench_selection import agreement_case, clear_caches, probes, resample  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
+from envydepth_usd.selection import nodes as nd  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 
 BAR = 0.97
@@ -49,15 +50,15 @@ BAR = 0.97
 def node_model(spec):
     """A named model, or ``"max_nodes,mode_window"`` (the fine model's
     other settings)."""
-    if spec in sel.NODE_MODELS:
-        return sel.NODE_MODELS[spec]
+    if spec in nd.NODE_MODELS:
+        return nd.NODE_MODELS[spec]
     try:
         n, mode = spec.split(",")
-        return dataclasses.replace(sel.NODE_MODELS["fine"], max_nodes=int(n),
+        return dataclasses.replace(nd.NODE_MODELS["fine"], max_nodes=int(n),
                                    mode_window=float(mode))
     except ValueError:
         raise SystemExit(f"node_models.py: model {spec!r} is neither one of "
-                         f"{', '.join(sel.NODE_MODELS)} nor 'max_nodes,mode_window'") from None
+                         f"{', '.join(nd.NODE_MODELS)} nor 'max_nodes,mode_window'") from None
 
 
 def agreement(model, cases):

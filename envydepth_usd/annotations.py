@@ -40,7 +40,7 @@ PRIMITIVE_TYPES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 
 #: The project's documented defaults (paper, section 4.1). ``sigma_r`` divides
-#: the squared range distance (log10 radiance, see selection.py) and
+#: the squared range distance (log10 radiance, see selection/exact.py) and
 #: ``sigma_s`` the squared great-circle distance in radians, as in eq. 8.
 SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
                       "epsilon": 1e-4}

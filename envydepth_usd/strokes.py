@@ -15,13 +15,13 @@ this".
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from . import kernels
 from .annotations import Stroke
 from .latlong import uv_to_pixel
 
-__all__ = ["sample_polyline", "stroke_mask", "rasterize_strokes", "layer_seeds"]
+__all__ = ["sample_polyline", "stroke_mask", "fill_row_intervals", "rasterize_strokes", "layer_seeds"]
 
 
 def sample_polyline(points, radius: float) -> np.ndarray:
@@ -50,7 +50,7 @@ def stroke_mask(stroke: Stroke, height: int, width: int, out=None) -> np.ndarray
     Each sample of the polyline covers a spherical cap; in every row the
     cap is one interval of longitude, ``|lon - lon_s| <= acos((cos r -
     sin lat sin lat_s) / (cos lat cos lat_s))``, so the mask is filled
-    interval by interval (a compiled loop, :func:`~.kernels.fill_row_intervals`)
+    interval by interval (a compiled loop, :func:`fill_row_intervals`)
     rather than by testing every pixel against every sample. A brush
     smaller than a pixel still marks the pixel under each sample, so a
     stroke never vanishes at low resolution.
@@ -100,10 +100,22 @@ def stroke_mask(stroke: Stroke, height: int, width: int, out=None) -> np.ndarray
     ends = np.concatenate([np.full_like(w_rows, width), np.where(wrap, width, hi_m + 1),
                            hi_m[wrap] + 1])
     mask = np.zeros((height, width), dtype=bool) if out is None else out
-    kernels.fill_row_intervals(mask, rows, starts, ends)
+    fill_row_intervals(mask, rows, starts, ends)
     r, c = uv_to_pixel(samples[:, 0], samples[:, 1], height, width)
     mask[r, c] = True
     return mask
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_row_intervals(mask, rows, starts, ends):
+    """``mask[rows[i], starts[i]:ends[i]] = True`` for every ``i`` (a
+    stroke's caps, :func:`stroke_mask`): a compiled loop, since numpy's
+    difference array over every row the stroke reaches, and a full-size mask
+    per stroke, were half of rasterising six layers at 1600x800."""
+    for i in range(rows.size):
+        r = rows[i]
+        for c in range(starts[i], ends[i]):
+            mask[r, c] = True
 
 
 def rasterize_strokes(strokes, height: int, width: int) -> np.ndarray:

@@ -39,6 +39,6 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install -q -e ".[dev]"
     # numba's kernels compile once into its cache (about 8 s): here, not on
     # the first selection
-    .venv/bin/python -m envydepth_usd.kernels >&2
+    .venv/bin/python -m envydepth_usd.selection.warmup >&2
     touch "$stamp"
 fi

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from envydepth_usd import selection as sel
+from envydepth_usd.selection import nodes as nd
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
@@ -100,9 +101,9 @@ def test_node_models_benchmark_reads_its_models():
     # benchmarks/node_models.py: a named model, or the fine model with other
     # nodes and modes; anything else is refused with the accepted forms.
     from node_models import node_model
-    assert node_model("fast") is sel.NODE_MODELS["fast"]
+    assert node_model("fast") is nd.NODE_MODELS["fast"]
     m = node_model("8,0.5")
-    fine = sel.NODE_MODELS["fine"]
+    fine = nd.NODE_MODELS["fine"]
     assert (m.max_nodes, m.mode_window) == (8, 0.5)
     assert (m.grey_axis, m.prune, m.texture_window) == (fine.grey_axis, fine.prune,
                                                         fine.texture_window)

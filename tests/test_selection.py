@@ -7,6 +7,13 @@ import numpy as np
 import pytest
 
 from envydepth_usd import selection as sel
+from envydepth_usd.selection import engine as eng
+from envydepth_usd.selection import final_pass as fp
+from envydepth_usd.selection import nodes as nd
+from envydepth_usd.selection import operator as op
+from envydepth_usd.selection import passes as ps
+import reference_selection as refsel
+from envydepth_usd.selection import workgrid as wg
 from envydepth_usd.latlong import pixel_directions, great_circle_distance
 from envydepth_usd.synthetic import box_room
 
@@ -180,7 +187,7 @@ def test_held_share_of_each_cell_is_its_seeded_fraction():
     k, h, w, hc, wc = 2, 30, 60, 8, 16                 # non-integer factors: 3.75
     S0 = rng.choice([-1.0, 0.0, 0.0, 0.0, 1.0], size=(k, h, w)).astype(np.float32)
     S0[1, :15] = 0
-    rep, free, pinned = sel._coarse_samples(S0, hc, wc)
+    rep, free, pinned = refsel.coarse_samples(S0, hc, wc)
     rows = np.arange(h) * hc // h
     cols = np.arange(w) * wc // w
     for a in range(hc):
@@ -193,7 +200,7 @@ def test_held_share_of_each_cell_is_its_seeded_fraction():
             assert rows[r] == a and cols[col] == b          # its own cell's pixel
             if (block != 0).any():
                 assert (S0[:, r, col] != 0).any()           # a painted pixel
-    np.testing.assert_allclose(sel.cell_pixel_counts(h, w, hc, wc).reshape(hc, wc).sum(), h * w)
+    np.testing.assert_allclose(refsel.cell_pixel_counts(h, w, hc, wc).reshape(hc, wc).sum(), h * w)
 
 
 def test_representative_is_the_seeded_pixel_nearest_the_cell_centre():
@@ -204,7 +211,7 @@ def test_representative_is_the_seeded_pixel_nearest_the_cell_centre():
     for h, hc, wc in ((32, 8, 16), (30, 8, 16)):
         w = 2 * h
         S0 = (rng.random((2, h, w)) < 0.2) * rng.choice([-1.0, 1.0], (2, h, w))
-        rep = sel._representatives(S0, hc, wc)[0]
+        rep = nd.representatives(S0, hc, wc)[0]
         rows, cols = np.arange(h) * hc // h, np.arange(w) * wc // w
         seeded = (S0 != 0).any(axis=0)
         for a in range(hc):
@@ -283,7 +290,7 @@ def test_partition_rule():
 def test_neighbourhood_pattern_is_the_brute_force_one():
     from envydepth_usd.latlong import pixel_directions
     hc, wc, radius = 12, 24, 0.6
-    indptr, indices, dist = sel._neighbourhood(hc, wc, radius)
+    indptr, indices, dist = wg.regular_neighbourhood(hc, wc, radius)
     d = pixel_directions(hc, wc).reshape(-1, 3)
     ang = np.arctan2(np.linalg.norm(np.cross(d[:, None], d[None]), axis=-1), d @ d.T)
     for i in range(hc * wc):
@@ -362,7 +369,7 @@ def test_spatial_kernel_is_great_circle_near_the_pole():
     one = sel.propagate(guide, seeds, iterations=1, hold_seeds=False)
     d = pixel_directions(h, w)
     ang = great_circle_distance(d, d[1, 10])
-    radius = sel.TRUNCATION * np.sqrt(0.02 / 2)
+    radius = op.TRUNCATION * np.sqrt(0.02 / 2)
     reached = one > 0
     np.testing.assert_array_equal(reached, ang <= radius + 1e-9)
     assert reached[0, 10 + w // 2]                 # across the pole
@@ -377,7 +384,7 @@ def test_expected_range_weight_is_the_monte_carlo_mean():
         x = a + np.sqrt(va) * rng.standard_normal((400_000, 3))
         y = b + np.sqrt(vb) * rng.standard_normal((400_000, 3))
         mc = np.exp(-((x - y) ** 2).sum(1) / 0.05).mean()
-        got = np.exp(sel.log_expected_range_weight(((a - b) ** 2).sum(), va + vb, 0.05, 3))
+        got = np.exp(refsel.log_expected_range_weight(((a - b) ** 2).sum(), va + vb, 0.05, 3))
         assert got == pytest.approx(mc, rel=0.01), (va, vb)
 
 
@@ -394,11 +401,11 @@ def test_cell_modes_are_the_brute_force_ones():
     r, c = np.divmod(np.arange(hc * wc), wc)
     rep = (r * (h // hc) + rng.integers(0, h // hc, hc * wc)) * w + c * (w // wc) + rng.integers(0, w // wc, hc * wc)
     gc = g.reshape(-1, 3)[rep]
-    modes, got = sel.cell_modes(g, gc, hc, wc, sr)
+    modes, got = nd.cell_modes(g, gc, hc, wc, sr)
     for cell in range(hc * wc):
         a, b = divmod(cell, wc)
         px = g[a * h // hc:(a + 1) * h // hc, b * w // wc:(b + 1) * w // wc].reshape(-1, 3)
-        same = px[((px - gc[cell]) ** 2).sum(1) <= sel.MODE_WINDOW * sr]
+        same = px[((px - gc[cell]) ** 2).sum(1) <= nd.MODE_WINDOW * sr]
         assert got[cell] == pytest.approx(same.var(axis=0).mean(), rel=1e-4, abs=1e-7), cell
         np.testing.assert_allclose(modes[cell], same.mean(axis=0), atol=1e-5)
     # cells straddling the edge are not counted as textured by it
@@ -417,7 +424,7 @@ def test_texture_aware_cell_weights_are_the_pixel_pair_average():
     r, c = np.divmod(np.arange(hc * wc), wc)
     rep = (r * 4 + 2) * w + c * 4 + 2
     gc = g.reshape(-1, 3)[rep].astype(np.float64)
-    modes, v = sel.cell_modes(g, gc, hc, wc, sr)
+    modes, v = nd.cell_modes(g, gc, hc, wc, sr)
     err_plain, err_tex = [], []
     for a in range(hc):
         for b in range(wc - 1):
@@ -428,7 +435,7 @@ def test_texture_aware_cell_weights_are_the_pixel_pair_average():
             d2 = ((gc[i] - gc[j]) ** 2).sum()
             err_plain.append(abs(-d2 / sr - truth))
             dm = ((modes[i] - modes[j]) ** 2).sum()
-            err_tex.append(abs(sel.log_expected_range_weight(dm, v[i] + v[j], sr, 3) - truth))
+            err_tex.append(abs(refsel.log_expected_range_weight(dm, v[i] + v[j], sr, 3) - truth))
     # measured: median |log error| 0.047 against 0.49 for the samples alone
     assert np.median(err_tex) < 0.15 * np.median(err_plain), (np.median(err_tex), np.median(err_plain))
 
@@ -445,7 +452,7 @@ def test_upsampling_finds_a_feature_smaller_than_a_cell():
     gc[cell] = 2.0
     S[cell] = 1.0
     guide[28:31, 44:47] = 2.0                       # cell (3, 5) spans rows 24-31, cols 40-47
-    out = sel._jbu(S, gc, guide, hc, wc, 0.05)[0]
+    out = refsel.jbu(S, gc, guide, hc, wc, 0.05)[0]
     np.testing.assert_allclose(out[28:31, 44:47], 1.0, atol=1e-3)
     assert out[guide[..., 0] == 0].max() < 1e-3
 
@@ -465,7 +472,7 @@ def _random_further_nodes(rng, n, further):
 
 def brute_force_node_pairs(hc, wc, radius, extra):
     """(row, col, cell distance) of every node pair of neighbouring cells."""
-    indptr, indices, dist = sel._neighbourhood(hc, wc, radius)
+    indptr, indices, dist = wg.regular_neighbourhood(hc, wc, radius)
     rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
     pairs = []
     for a, b, dd in zip(rows, indices, dist):
@@ -484,14 +491,14 @@ def test_node_pairs_are_every_pair_of_nodes_of_neighbouring_cells(further):
     rng = np.random.default_rng(5)
     hc, wc = 6, 12
     extra, n_nodes = _random_further_nodes(rng, hc * wc, further)
-    sigma_s = 2 * (0.9 / sel.TRUNCATION) ** 2                 # a 0.9 rad reach
+    sigma_s = 2 * (0.9 / op.TRUNCATION) ** 2                 # a 0.9 rad reach
     g = rng.normal(size=(n_nodes, 3)) * 0.1
-    P = sel.work_operator(g, hc, wc, 0.05, sigma_s, extra=extra, prune=0.0)
+    P = op.work_operator(g, hc, wc, 0.05, sigma_s, extra=extra, prune=0.0)
     want = brute_force_node_pairs(hc, wc, 0.9, extra)
     P = P.tocoo()
     assert P.shape == (n_nodes, n_nodes) and P.nnz == len(want)
     assert set(zip(P.row.tolist(), P.col.tolist())) == {(x, y) for x, y, _ in want}
-    s_eff = sel._calibrated_sigma_s(hc, wc, 0.9, sigma_s)
+    s_eff = op.calibrated_sigma_s(hc, wc, 0.9, sigma_s)
     z = {(x, y): np.exp(-((g[x] - g[y]) ** 2).sum() / 0.05 - dd ** 2 / s_eff)
          for x, y, dd in want}
     rowsum = np.zeros(n_nodes)
@@ -515,18 +522,18 @@ def test_final_pass_is_the_brute_force_pixel_node_sum():
     g = sel.range_guide(rad)
     seeds = np.zeros((2, h, w), np.float32)
     seeds[0, 30, 62:70] = 1; seeds[0, 75, :] = -1; seeds[1, 9, :] = 1
-    rep = sel._representatives(seeds, hc, wc)[0]
-    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, sr)
+    rep = nd.representatives(seeds, hc, wc)[0]
+    extra, node_rep, modes, var, mass, free, pinned = nd.cell_nodes(g, seeds, rep, hc, wc, sr)
     second = extra[0]
     assert (second >= 0).sum() > wc / 2                   # second nodes on the feature
     S = rng.uniform(-1, 1, size=(len(modes), 2))
     pixels = np.r_[rng.choice(h * w, 150, replace=False), 30 * w + np.arange(60, 90)]
     start = seeds.reshape(2, -1)[:, pixels]
-    got = sel._final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, sr, ss,
+    got = fp.final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, sr, ss,
                           pixels, T, start)
     d = pixel_directions(h, w).reshape(-1, 3)
     centre = pixel_directions(hc, wc).reshape(-1, 3)
-    reach = sel.FINAL_PASS_REACH * np.sqrt(ss / 2) + sel.FINAL_PASS_MARGIN * np.pi / hc
+    reach = fp.FINAL_PASS_REACH * np.sqrt(ss / 2) + fp.FINAL_PASS_MARGIN * np.pi / hc
     node_cell = np.r_[np.arange(hc * wc), np.flatnonzero(second >= 0)]
     assert len(extra) == 1                                # (two nodes a cell at most)
     flat = g.reshape(-1, 3)
@@ -554,10 +561,10 @@ def test_a_pixel_unlike_every_node_stays_at_its_start():
     g = sel.range_guide(rad)
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 20, :] = 1
-    rep = sel._representatives(seeds, hc, wc)[0]
-    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05)
+    rep = nd.representatives(seeds, hc, wc)[0]
+    extra, node_rep, modes, var, mass, free, pinned = nd.cell_nodes(g, seeds, rep, hc, wc, 0.05)
     S = np.ones((len(modes), 1))
-    out = sel._final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, 0.05, 0.02,
+    out = fp.final_pass(S, node_rep, modes, var, mass, extra, g, hc, wc, 0.05, 0.02,
                           np.array([5 * w + 5, 5 * w + 30]), 200)
     assert abs(out[0, 0]) < 1e-6                          # stays at 0
     assert out[1, 0] == pytest.approx(1.0, abs=1e-6)      # an ordinary pixel: the blend
@@ -626,9 +633,9 @@ def test_a_cell_of_three_colours_gets_three_nodes_when_allowed():
     g = sel.range_guide(rad)
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 10, 10:14] = 1
-    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
+    rep, _, _ = refsel.coarse_samples(seeds, hc, wc)
     n = hc * wc
-    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+    extra, node_rep, modes, variance, mass, free, pinned = nd.cell_nodes(
         g, seeds, rep, hc, wc, 0.05, max_nodes=3)
     assert extra.shape == (2, n)
     line = np.arange(n) // wc == 29 // 4
@@ -641,11 +648,11 @@ def test_a_cell_of_three_colours_gets_three_nodes_when_allowed():
     np.testing.assert_allclose(np.sort(mass[nodes], axis=0), [[4.0] * wc, [4.0] * wc, [8.0] * wc])
     np.testing.assert_allclose(mass.sum(), h * w)
     np.testing.assert_allclose(variance[nodes], 0.0, atol=1e-9)  # each node is one colour
-    two = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=2)
+    two = nd.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=2)
     assert two[0].shape == (1, n) and np.array_equal(two[0][0] >= 0, line)
     np.testing.assert_allclose(np.sort(two[4][np.stack([cells, two[0][0, cells]])], axis=0),
                                [[4.0] * wc, [12.0] * wc])
-    one = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=1)
+    one = nd.cell_nodes(g, seeds, rep, hc, wc, 0.05, max_nodes=1)
     assert one[0].shape == (0, n) and len(one[1]) == n
 
 
@@ -667,14 +674,14 @@ def test_grey_two_point_weight_is_the_mean_over_pixel_pairs():
         xb = b + np.where(rng.random(m) < 0.5, sb, -sb)[:, None] * u \
             + (rng.normal(size=(m, C - 1)) * np.sqrt(vb)) @ basis.T
         truth = np.log(np.exp(-((xa - xb) ** 2).sum(1) / sr).mean())
-        got = sel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, sa, sb,
+        got = refsel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, sa, sb,
                                             va + vb, sr, C)
         assert abs(float(got) - truth) < 0.02 + 0.005 * abs(truth), (got, truth)
     # no spread across: exactly the mean over the four pairs of grey points
     a, b = np.array([0.1, 0.1, 0.1]), np.array([0.3, 0.3, 0.3])
     pairs = [np.exp(-(((a + i * 0.05 * u) - (b + j * 0.02 * u)) ** 2).sum() / sr)
              for i in (-1, 1) for j in (-1, 1)]
-    got = sel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, 0.05, 0.02, 0.0, sr, C)
+    got = refsel.log_grey_two_point_weight(((a - b) ** 2).sum(), (a - b) @ u, 0.05, 0.02, 0.0, sr, C)
     np.testing.assert_allclose(float(got), np.log(np.mean(pairs)), rtol=1e-5)
 
 
@@ -691,8 +698,8 @@ def test_node_variance_along_the_grey_axis():
     g[:, w // 2:, 0] = hue; g[:, w // 2:, 1] = -hue                    # hue, same grey
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 5, 5] = 1
-    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
-    extra, node_rep, modes, var, mass, free, pinned = sel.cell_nodes(
+    rep, _, _ = refsel.coarse_samples(seeds, hc, wc)
+    extra, node_rep, modes, var, mass, free, pinned = nd.cell_nodes(
         g, seeds, rep, hc, wc, 0.05, grey_axis=True)
     assert var.shape == (hc * wc + (extra >= 0).sum(), 2)
     left = (np.arange(hc * wc) % wc) < wc // 2
@@ -702,7 +709,7 @@ def test_node_variance_along_the_grey_axis():
     np.testing.assert_allclose(var[cells[~left], 0], 0.0, atol=1e-7)
     assert np.median(var[cells[~left], 1]) > 1e-4
     # the same total as without the split
-    iso = sel.cell_nodes(g, seeds, rep, hc, wc, 0.05)[3]
+    iso = nd.cell_nodes(g, seeds, rep, hc, wc, 0.05)[3]
     np.testing.assert_allclose(var[:, 0] + 2 * var[:, 1], 3 * iso, rtol=1e-6, atol=1e-9)
 
 
@@ -717,17 +724,17 @@ def test_a_nodes_texture_is_read_over_its_texture_window():
     g = np.zeros((h, w, 3), np.float32)
     g[...] = levels[(np.arange(h)[:, None] + 2 * np.arange(w)[None, :] + 2) % 4][..., None]
     seeds = np.zeros((1, h, w), np.float32)
-    rs, cs = sel._subsample_rows_cols(h, w, hc, wc)
+    rs, cs = refsel.subsample_rows_cols(h, w, hc, wc)
     assert (g[rs][:, cs, 0] == 0.0).all()                     # every sample at level 0
     rep = (rs[:, None] * w + cs[None, :]).ravel()
     for window, inside in ((None, [0.0, 0.1]), (3.0, [0.0, 0.1, 0.2])):
-        _, _, modes, var, mass, _, _ = sel.cell_nodes(
+        _, _, modes, var, mass, _, _ = nd.cell_nodes(
             g, seeds, rep, hc, wc, 0.05, samples_per_cell=4, max_nodes=1, mode_window=1.0,
             texture_window=window)
         np.testing.assert_allclose(modes[:, 0], np.mean(inside), atol=1e-6)
         np.testing.assert_allclose(var, np.var(inside), atol=1e-7)   # per channel
         np.testing.assert_allclose(mass, 16.0)
-    assert sel.NODE_MODELS["fine"].texture_window == sel.MODE_WINDOW
+    assert nd.NODE_MODELS["fine"].texture_window == nd.MODE_WINDOW
 
 
 def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
@@ -765,8 +772,8 @@ def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 30, 8:16] = 1                       # on the line, two whole cells
     seeds[0, 10, 10:14] = -1                     # on the background
-    rep, _, _ = sel._coarse_samples(seeds, hc, wc)
-    extra, node_rep, modes, variance, mass, free, pinned = sel.cell_nodes(
+    rep, _, _ = refsel.coarse_samples(seeds, hc, wc)
+    extra, node_rep, modes, variance, mass, free, pinned = nd.cell_nodes(
         g, seeds, rep, hc, wc, 0.05)
     assert extra.shape == (1, hc * wc)
     second = extra[0]
@@ -801,13 +808,13 @@ def _fine_work_problem(probe_exr, k=3, h=200):
     for i in range(k):
         s0[i, int(rows[i] * h), 40:200] = 1
         s0[i, int(rows[i + 1] * h), 200:360] = -1
-    hc, wc = sel.work_shape(h, 2 * h, 0.02)
-    rep = sel._representatives(s0, hc, wc)[0]
-    m = sel.NODE_MODELS["fine"]
-    extra, _, modes, var, mass, free, pinned = sel.cell_nodes(
+    hc, wc = eng.work_shape(h, 2 * h, 0.02)
+    rep = nd.representatives(s0, hc, wc)[0]
+    m = nd.NODE_MODELS["fine"]
+    extra, _, modes, var, mass, free, pinned = nd.cell_nodes(
         g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
         grey_axis=m.grey_axis)
-    P, measure = sel.work_operator(modes, hc, wc, 0.05, 0.02, var, mass, extra,
+    P, measure = op.work_operator(modes, hc, wc, 0.05, 0.02, var, mass, extra,
                                    prune=m.prune, with_measure=True)
     return P, measure, free, pinned
 
@@ -831,39 +838,39 @@ def test_krylov_passes_are_the_passes(courtyard_exr):
     P, measure, free, pinned = _fine_work_problem(courtyard_exr, k=3)
     free = np.c_[free, np.ones(len(free))]
     pinned = np.c_[pinned, np.zeros(len(pinned))]      # a fourth layer, unseeded
-    ref = sel._iterate(P, pinned.copy(), free, pinned, 199)
+    ref = ps.iterate(P, pinned.copy(), free, pinned, 199)
     products = []
-    product = sel._product
+    product = ps.product
 
-    def counted(P_, S_):
+    def counted(P_, S_, blocks=None):
         products.append(1)
-        return product(P_, S_)
+        return product(P_, S_, blocks)
 
-    sel._product = counted
+    ps.product = counted
     try:
-        got = sel._passes(P, pinned.copy(), free, pinned, 199, measure)
+        got = ps.run_passes(P, pinned.copy(), free, pinned, 199, measure)
     finally:
-        sel._product = product
+        ps.product = product
     assert np.abs(got - ref).max() < 1e-8
     assert ((got > 1e-4) == (ref > 1e-4)).all()
     assert (got[:, 3] == 0).all()
     assert len(products) < 100, len(products)
-    alone = sel._passes(P, pinned[:, 1:2].copy(), free[:, 1:2], pinned[:, 1:2], 199, measure)
+    alone = ps.run_passes(P, pinned[:, 1:2].copy(), free[:, 1:2], pinned[:, 1:2], 199, measure)
     np.testing.assert_allclose(alone[:, 0], got[:, 1], rtol=0, atol=1e-12)   # to rounding
     # few passes, or no measure: the passes are run as they are
-    np.testing.assert_array_equal(sel._passes(P, pinned.copy(), free, pinned, 10, measure),
-                                  sel._iterate(P, pinned.copy(), free, pinned, 10))
+    np.testing.assert_array_equal(ps.run_passes(P, pinned.copy(), free, pinned, 10, measure),
+                                  ps.iterate(P, pinned.copy(), free, pinned, 10))
 
 
 def numpy_work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, extra=None,
-                        prune=sel.PRUNE):
+                        prune=op.PRUNE):
     """The work operator (eq. 7-8 on the nodes) in numpy, pair by pair,
-    from the cell pattern of _neighbourhood (tested against brute force)
+    from the cell pattern of regular_neighbourhood (tested against brute force)
     and the range
     weights of log_expected_range_weight / log_grey_two_point_weight (each
     tested against brute force): the reference of the compiled one."""
-    radius = float(sel.TRUNCATION * np.sqrt(sigma_s / 2.0))
-    indptr, indices, dist = sel._neighbourhood(hc, wc, radius)
+    radius = float(op.TRUNCATION * np.sqrt(sigma_s / 2.0))
+    indptr, indices, dist = wg.regular_neighbourhood(hc, wc, radius)
     n = len(gc)
     rows = np.repeat(np.arange(hc * wc), np.diff(indptr))
     indices, dist = np.asarray(indices), np.asarray(dist)
@@ -885,13 +892,13 @@ def numpy_work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, 
     elif np.ndim(variance) == 2:
         v = np.asarray(variance, dtype=np.float64)
         sd = np.sqrt(v[:, 0])
-        log_range = sel.log_grey_two_point_weight(gd2, diff.sum(1) / np.sqrt(nch), sd[rows],
+        log_range = refsel.log_grey_two_point_weight(gd2, diff.sum(1) / np.sqrt(nch), sd[rows],
                                                   sd[indices], v[rows, 1] + v[indices, 1],
                                                   sigma_r, nch).astype(np.float64)
     else:
         v = np.asarray(variance, dtype=np.float64)
-        log_range = sel.log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, nch)
-    s_eff = sel._calibrated_sigma_s(hc, wc, radius, float(sigma_s))
+        log_range = refsel.log_expected_range_weight(gd2, v[rows] + v[indices], sigma_r, nch)
+    s_eff = op.calibrated_sigma_s(hc, wc, radius, float(sigma_s))
     raw = np.exp(log_range - dist ** 2 / s_eff)
     m = np.ones(n) if mass is None else np.asarray(mass, dtype=np.float64)
     d = np.bincount(rows, weights=raw * m[indices], minlength=n)
@@ -925,15 +932,15 @@ def test_work_operator_is_the_numpy_statement(courtyard_exr, model):
         args = (gc, hc, wc, 0.05, 0.02)
         kwargs = {}
     else:
-        m = sel.NODE_MODELS[model]
-        rep = sel._representatives(s0, hc, wc)[0]
-        extra, _, modes, var, mass, _, _ = sel.cell_nodes(
+        m = nd.NODE_MODELS[model]
+        rep = nd.representatives(s0, hc, wc)[0]
+        extra, _, modes, var, mass, _, _ = nd.cell_nodes(
             g, s0, rep, hc, wc, 0.05, max_nodes=m.max_nodes, mode_window=m.mode_window,
             grey_axis=m.grey_axis)
         assert (extra >= 0).sum() > 50                   # further nodes to link
         args = (modes, hc, wc, 0.05, 0.02, var, mass, extra)
         kwargs = {"prune": m.prune}
-    P, measure = sel.work_operator(*args, with_measure=True, **kwargs)
+    P, measure = op.work_operator(*args, with_measure=True, **kwargs)
     ref, ref_measure = numpy_work_operator(*args, **kwargs)
     tol = 1e-5 if model == "fine" else 1e-12
     diff = abs(P - ref)
@@ -959,7 +966,7 @@ def test_updated_operator_is_a_fresh_one(model):
         var = rng.uniform(0, 0.01, (n, 2))
         mass = rng.uniform(1, 9, n)
     g = rng.uniform(0, 0.5, (n, 3))
-    build = sel.work_operator_build(g, hc, wc, 0.05, 0.02, var, mass, extra)
+    build = op.work_operator_build(g, hc, wc, 0.05, 0.02, var, mass, extra)
     P0 = build.operator()
     g2 = g.copy()
     changed = [0, 7 * wc + wc - 1, 8 * wc, 12 * wc + 5, n - 1]
@@ -967,14 +974,14 @@ def test_updated_operator_is_a_fresh_one(model):
     var2 = None if var is None else var.copy()
     if var2 is not None:
         var2[3 * wc + 3] *= 2.0
-    P, measure = sel.update_work_operator(build, g2, var2)
-    ref, ref_measure = sel.work_operator(g2, hc, wc, 0.05, 0.02, var2, mass, extra,
+    P, measure = op.update_work_operator(build, g2, var2)
+    ref, ref_measure = op.work_operator(g2, hc, wc, 0.05, 0.02, var2, mass, extra,
                                          with_measure=True)
     assert (P != ref).nnz == 0
     np.testing.assert_array_equal(measure, ref_measure)
     assert (P != P0).nnz > 0                              # it did change
     with pytest.raises(ValueError):
-        sel.update_work_operator(build, g2[:-1], None if var2 is None else var2[:-1])
+        op.update_work_operator(build, g2[:-1], None if var2 is None else var2[:-1])
 
 
 def test_a_painted_pixel_unlike_its_node_does_not_hold_the_halo_beside_it():

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from envydepth_usd import selection as sel
+from envydepth_usd.selection import nodes as nd
+import reference_selection as refsel
 from envydepth_usd import synthetic
 from envydepth_usd.annotations import Stroke, parse_annotations
-from envydepth_usd.session import SelectionSession
+from envydepth_usd.selection import SelectionSession
 from envydepth_usd.strokes import rasterize_strokes
 
 
@@ -110,13 +112,13 @@ def test_stroke_by_stroke_state_is_what_a_fresh_session_computes():
         fresh.set_strokes(k, s)
     seeds = np.stack([rasterize_strokes(s, *rad.shape[:2]) for s in strokes])
     np.testing.assert_array_equal(ses.seeds(), seeds)
-    rep, free, pinned = sel._coarse_samples(seeds, ses.hc, ses.wc)
+    rep, free, pinned = refsel.coarse_samples(seeds, ses.hc, ses.wc)
     f2, p2 = ses._refresh_operator()
     np.testing.assert_array_equal(ses._rep, rep)
     np.testing.assert_array_equal(f2, free)
     np.testing.assert_array_equal(p2, pinned)
     gc = sel.range_guide(rad).reshape(-1, 3)[rep].astype(np.float64)
-    modes, variance = sel.cell_modes(sel.range_guide(rad), gc, ses.hc, ses.wc, ses.params["sigma_r"])
+    modes, variance = nd.cell_modes(sel.range_guide(rad), gc, ses.hc, ses.wc, ses.params["sigma_r"])
     np.testing.assert_array_equal(ses._modes, modes)
     np.testing.assert_array_equal(ses._variance, variance)
     fresh._refresh_operator()

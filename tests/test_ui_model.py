@@ -14,7 +14,7 @@ from envydepth_usd.errors import AnnotationError, InputError
 from envydepth_usd.latlong import pixel_solid_angles
 from envydepth_usd.probe import write_probe_exr
 from envydepth_usd.selection import partition
-from envydepth_usd.session import SelectionSession
+from envydepth_usd.selection import SelectionSession
 from envydepth_usd.ui import display, files
 from envydepth_usd.ui import model as m
 from envydepth_usd.ui.engine import PropagationEngine

@@ -1,10 +1,12 @@
-"""The session's kept upsampling weights against selection._jbu itself."""
+"""The session's kept upsampling weights against the plain joint bilateral
+upsampling (``reference_selection.jbu``)."""
 
 import numpy as np
 import pytest
 
 from envydepth_usd import selection as sel
-from envydepth_usd import upsampling as up
+import reference_selection as refsel
+from envydepth_usd.selection import upsampling as up
 
 
 def _case(rad, hc, wc, layers, seed):
@@ -36,12 +38,12 @@ def test_binary_upsampling_is_jbu_bit_for_bit(interior_guide):
     guide, gc, S = _case(interior_guide, hc, wc, 3, 0)
     taps = up.upsampling_taps(gc, guide, hc, wc, 0.05)
     assert taps.lost.any() and (~taps.lost).any()           # both windows exercised
-    ref = sel._jbu(S, gc, guide, hc, wc, 0.05, epsilon=1e-4, binary=True)
+    ref = refsel.jbu(S, gc, guide, hc, wc, 0.05, epsilon=1e-4, binary=True)
     out = up.upsample_binary(taps, S, 1e-4)
     assert 0 < ref.sum() < ref.size
     np.testing.assert_array_equal(out, ref)
     # and against the soft upsampling thresholded, which blends every pixel
-    soft = sel._jbu(S, gc, guide, hc, wc, 0.05)
+    soft = refsel.jbu(S, gc, guide, hc, wc, 0.05)
     np.testing.assert_array_equal(out, soft > 1e-4)
 
 
@@ -58,7 +60,7 @@ def test_refreshed_weights_equal_fresh_ones(interior_guide):
     np.testing.assert_array_equal(taps.lost, fresh.lost)
     np.testing.assert_array_equal(taps.wide[taps.lost], fresh.wide[fresh.lost])
     np.testing.assert_array_equal(up.upsample_binary(taps, S, 1e-4),
-                                  sel._jbu(S, gc2, guide, hc, wc, 0.05, epsilon=1e-4, binary=True))
+                                  refsel.jbu(S, gc2, guide, hc, wc, 0.05, epsilon=1e-4, binary=True))
 
 
 def test_a_selection_on_one_side_of_epsilon_needs_no_blend():

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from envydepth_usd import selection as sel
-from envydepth_usd import workgrid as wg
+from envydepth_usd.selection import engine as eng
+from envydepth_usd.selection import workgrid as wg
 
 
 def _centre_directions(grid):
@@ -41,7 +42,7 @@ def test_regular_grid_neighbourhood_is_the_regular_one():
     grid = wg.work_grid(96, 192, hc, wc, reduced=False)
     assert grid.regular and grid.n == hc * wc
     a = wg.grid_neighbourhood(grid, radius)
-    b = sel._neighbourhood(hc, wc, radius)
+    b = wg.regular_neighbourhood(hc, wc, radius)
     np.testing.assert_array_equal(a[0], b[0])
     for i in range(grid.n):
         lo, hi = a[0][i], a[0][i + 1]
@@ -68,7 +69,7 @@ def test_reduced_rows_have_cells_of_the_reduced_width():
     assert (width[~full] > m * (widths[~full] - 1) / widths[~full]).all()
     assert widths[hc // 2] == wc and widths[0] < wc // 4
     # fewer pairs than the regular grid by about 2x at this size
-    regular = sel._neighbourhood(hc, wc, 0.3)[0][-1]
+    regular = wg.regular_neighbourhood(hc, wc, 0.3)[0][-1]
     reduced = wg.grid_neighbourhood(grid, 0.3)[0][-1]
     assert 1.8 < regular / reduced < 2.5
 
@@ -117,7 +118,7 @@ def test_propagate_on_the_reduced_grid_agrees_with_the_regular_grid(monkeypatch)
     g = sel.range_guide(rad)
     got = {}
     for reduced in (False, True):
-        monkeypatch.setattr(sel, "REDUCED_GRID", reduced)
+        monkeypatch.setattr(eng, "REDUCED_GRID", reduced)
         got[reduced] = sel.select(g, seeds, engine="fine")
     cap = np.zeros((h, w), bool)
     cap[:40] = True
@@ -146,12 +147,14 @@ def test_the_set_up_compiles_the_kernels_into_the_cache(tmp_path):
     import subprocess
     import sys
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    r = subprocess.run([sys.executable, "-m", "envydepth_usd.kernels"], env=env,
+    r = subprocess.run([sys.executable, "-m", "envydepth_usd.selection.warmup"], env=env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "selection kernels compiled and cached" in r.stdout
-    from envydepth_usd import kernels
-    compiled = {n for n in dir(kernels) if hasattr(getattr(kernels, n), "signatures")
+    from envydepth_usd import strokes
+    from envydepth_usd.selection import kernels
+    compiled = {n for m in (kernels, strokes) for n in dir(m)
+                if hasattr(getattr(m, n), "signatures")
                 and not n.startswith("_")}              # (helpers inlined into the kernels)
     indexed = {p.name.split(".")[1].split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
     assert len(compiled) >= 9 and compiled <= indexed, compiled - indexed

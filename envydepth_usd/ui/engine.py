@@ -1,7 +1,7 @@
 """What the panel recomputes after each edit; pure numpy, no Qt.
 
 :class:`PropagationEngine` is the one interface the panel propagates
-through. It keeps a :class:`~envydepth_usd.session.SelectionSession` in step
+through. It keeps a :class:`~envydepth_usd.selection.SelectionSession` in step
 with the layers' strokes (an appended stroke is added, anything else - undo,
 erase, reorder - resets that layer's strokes; a change in the number of
 layers starts a new session) and returns the preview partition. For the 3D
@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import EnvyDepthWarning, InputError
 from ..selection import partition
-from ..session import SelectionSession
+from ..selection import SelectionSession
 
 __all__ = ["PropagationEngine", "PreviewResult", "Outline", "layer_outlines",
            "PREVIEW3D_WIDTH", "WARNINGS_LOCK"]

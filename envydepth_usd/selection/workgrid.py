@@ -34,7 +34,8 @@ import functools
 
 import numpy as np
 
-__all__ = ["WorkGrid", "work_grid", "grid_neighbourhood", "MIN_ROW_CELLS", "REDUCED_CELL_WIDTH"]
+__all__ = ["WorkGrid", "work_grid", "grid_neighbourhood", "regular_neighbourhood",
+           "cell_neighbourhood", "clear_caches", "MIN_ROW_CELLS", "REDUCED_CELL_WIDTH"]
 
 #: Fewest cells a reduced row has (the rows at the poles).
 MIN_ROW_CELLS = 4
@@ -210,3 +211,78 @@ def _grid_neighbourhood(hc, widths, radius):
     for arr in (indptr, indices, dist):
         arr.setflags(write=False)
     return indptr, indices, dist
+
+
+@functools.lru_cache(maxsize=8)
+def regular_neighbourhood(hc, wc, radius):
+    """Sparsity pattern of the truncated spatial kernel on an hc x wc
+    lat-long grid, in CSR form: ``indptr``, ``indices`` and the great-circle
+    distance of each pair, for all pixel pairs whose centres are within
+    ``radius`` radians.
+
+    Depends only on the grid (not on the probe), so it is cached. Because
+    the grid is symmetric under rotation in longitude, the neighbours of
+    pixel (a, c) are those of (a, 0) shifted by c columns: the distances are
+    computed once per row, not once per pixel.
+    """
+    lat = 0.5 * np.pi - np.pi * (np.arange(hc) + 0.5) / hc
+    dlon = 2.0 * np.pi / wc
+    sa, ca = np.sin(lat), np.cos(lat)
+    per_row_b, per_row_off, per_row_d = [], [], []
+    for a in range(hc):
+        bs = np.nonzero(np.abs(lat - lat[a]) <= radius + 1e-12)[0]
+        # longitude half-width of the cap at each other row
+        den = ca[a] * ca[bs]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cphi = (np.cos(radius) - sa[a] * sa[bs]) / den
+        half = np.where(den < 1e-12, np.pi, np.arccos(np.clip(cphi, -1.0, 1.0)))
+        m = np.minimum(wc // 2, np.floor(half / dlon).astype(np.int64) + 1)
+        cnt = 2 * m + 1
+        full = cnt > wc
+        cnt = np.where(full, wc, cnt)
+        rep = np.repeat(np.arange(bs.size), cnt)
+        first = np.cumsum(cnt) - cnt
+        off = np.arange(rep.size) - first[rep] - np.where(full, wc // 2, m)[rep]
+        b = bs[rep]
+        cosd = sa[a] * sa[b] + ca[a] * ca[b] * np.cos(off * dlon)
+        # chord-based angle: accurate for the small distances that matter
+        chord = np.sqrt(np.maximum(2.0 - 2.0 * cosd, 0.0))
+        ang = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
+        keep = ang <= radius
+        per_row_b.append(b[keep]); per_row_off.append(off[keep]); per_row_d.append(ang[keep])
+    counts = np.array([x.size for x in per_row_b])
+    indptr = np.concatenate([[0], np.cumsum(np.repeat(counts, wc))])
+    cols = np.arange(wc, dtype=np.int32)[:, None]
+    indices = np.empty(int(indptr[-1]), dtype=np.int32)
+    dist = np.empty(int(indptr[-1]))
+    pos = 0
+    for b, off, d in zip(per_row_b, per_row_off, per_row_d):
+        # column c of the row: (off + c) mod wc, with off reduced once
+        # (written in place, int32: np.tile and a modulo per pair were most
+        # of the time)
+        t = indices[pos:pos + wc * off.size].reshape(wc, off.size)
+        np.add(cols, np.mod(off, wc).astype(np.int32)[None, :], out=t)
+        t -= np.int32(wc) * (t >= wc)
+        t += (b * wc).astype(np.int32)[None, :]
+        dist[pos:pos + wc * off.size].reshape(wc, off.size)[:] = d
+        pos += wc * off.size
+    for arr in (indptr, indices, dist):
+        arr.setflags(write=False)
+    return indptr, indices, dist
+
+
+
+def cell_neighbourhood(grid, radius, within=None):
+    """The cells within ``radius`` of each cell of ``grid`` (CSR with
+    distances); on a reduced grid taken from the pattern of the larger
+    radius ``within`` when given (:func:`grid_neighbourhood`)."""
+    if grid.regular:
+        return regular_neighbourhood(grid.hc, grid.wc, radius)
+    return grid_neighbourhood(grid, radius, within)
+
+
+
+def clear_caches():
+    """Forget the cached neighbourhoods (a benchmark's cold start)."""
+    regular_neighbourhood.cache_clear()
+    _grid_neighbourhood.cache_clear()

@@ -4,7 +4,7 @@ A :class:`SelectionSession` keeps everything about one probe that does not
 change while the artist paints: the range encoding, a preview work grid, its
 filter matrix and each layer's solution. A new stroke re-rasterises only
 that stroke, rebuilds the filter matrix only if the stroke moved a work-grid
-cell's representative pixel (see :func:`selection._coarse_samples`), iterates
+cell's representative pixel (:func:`.nodes.representatives`), iterates
 only the layer that changed (the others keep their solution until
 :meth:`~SelectionSession.full`), and upsamples it to a *preview* resolution
 (what the panel shows).
@@ -13,17 +13,16 @@ What the stroke does not change is kept, and the stroke visits only its own
 pixels: the held shares (each layer's seeded-pixel count and seed sum per
 cell), the representatives, the cell modes (recomputed only in the rows of
 the cells whose representative moved) and the upsampling weights
-(:mod:`~envydepth_usd.upsampling`). All of it is bit for bit what a fresh
-session computes from the same strokes (``tests/test_session.py``).
+(:mod:`.upsampling`). All of it is bit for bit what a fresh session
+computes from the same strokes (``tests/test_session.py``).
 
-The preview grid's pitch is one spatial standard deviation
-(:data:`PREVIEW_PITCH_RATIO`), coarser than the extraction's, so a stroke
-updates in under 100 ms at 1600x800 on two cores (66-104 ms on session 7's
-VM, which is 2-3x slower than session 3's; benchmarks/README.md); its
-agreement with the full result is measured (``tests/test_session.py``, ``benchmarks/bench_selection.py``).
-:meth:`SelectionSession.full` gives the full-resolution selections, the same
-as :func:`~envydepth_usd.selection.propagate` (what ``envydepth extract``
-computes).
+The preview grid is regular (``wc`` cells in every row), and its pitch is one spatial standard deviation
+(:data:`PREVIEW_PITCH_RATIO`), coarser than the extraction's, so that a
+stroke updates in about 100 ms at 1600x800 on two cores
+(``benchmarks/bench_selection.py``); its agreement with the full result is
+measured (``tests/test_session.py``). :meth:`SelectionSession.full` gives
+the full-resolution selections, the same as :func:`.engine.select` (what
+``envydepth extract`` computes).
 
 Pure numpy/scipy; no Qt.
 """
@@ -32,10 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import selection as sel
+from ..annotations import SELECTION_DEFAULTS, Stroke
+from ..strokes import stroke_mask
 from . import upsampling
-from .annotations import SELECTION_DEFAULTS, Stroke
-from .strokes import stroke_mask
+from .engine import select, work_shape
+from .exact import range_guide
+from .nodes import cell_modes, nearest_seeded
+from .operator import update_work_operator, work_operator_build
+from .passes import pixel_holding, run_passes
+from .workgrid import work_grid
 
 __all__ = ["SelectionSession", "PREVIEW_PITCH_RATIO"]
 
@@ -69,10 +73,10 @@ class SelectionSession:
         p = dict(SELECTION_DEFAULTS)
         p.update(params or {})
         self.params = p
-        self.guide = sel.range_guide(radiance)
+        self.guide = range_guide(radiance)
         self.h, self.w = self.guide.shape[:2]
         std = np.sqrt(p["sigma_s"] / 2.0)
-        self.hc, self.wc = sel.work_shape(self.h, self.w, p["sigma_s"],
+        self.hc, self.wc = work_shape(self.h, self.w, p["sigma_s"],
                                           int(np.ceil(PREVIEW_PITCH_RATIO * np.pi / std)))
         pw = min(self.w, preview_width or 800)
         pw -= pw % 2
@@ -85,18 +89,19 @@ class SelectionSession:
         self._seeds = np.zeros((n_layers, self.h, self.w), dtype=np.float32)
         self._seeded = np.zeros((self.h, self.w), dtype=bool)     # by any layer
         self._coarse = np.zeros((self.hc * self.wc, n_layers))
-        # What _coarse_samples would give, kept up to date stroke by stroke
-        # (the pooled case, work grid coarser than the probe): each layer's
+        # The point sub-sampling's held shares, kept up to date stroke by
+        # stroke (the pooled case, work grid coarser than the probe): each layer's
         # seeded-pixel count and seed sum per cell, and each cell's
         # representative with its distance from the cell's centre (inf: no
         # seeded pixel, the centre pixel represents it).
         n = self.hc * self.wc
         self._pooled = (self.hc, self.wc) != (self.h, self.w)
-        self._count = sel.cell_pixel_counts(self.h, self.w, self.hc, self.wc)
+        grid = work_grid(self.h, self.w, self.hc, self.wc, reduced=False)
+        self._count = grid.pixel_counts()
         self._n_held = np.zeros((n, n_layers), np.int64)
         self._seed_sum = np.zeros((n, n_layers), np.int64)
-        rs, cs = sel._subsample_rows_cols(self.h, self.w, self.hc, self.wc)
-        self._centre_rep = (rs[:, None] * self.w + cs[None, :]).ravel()
+        rs, cs = grid.centre_pixels()
+        self._centre_rep = rs * self.w + cs
         self._rep = self._centre_rep.copy()
         self._rep_dist = np.full(n, np.inf)
         self._new_seeded = []                # newly seeded pixels not yet in _rep
@@ -178,19 +183,20 @@ class SelectionSession:
             new = self._new_seeded
         self._rep_stale, self._new_seeded = False, []
         for px in new:
-            cells, nearest, dist, _ = sel.nearest_seeded(px, self.h, self.w, self.hc, self.wc)
+            cells, nearest, dist, _ = nearest_seeded(px, self.h, self.w, self.hc, self.wc)
             cur = self._rep_dist[cells]
             take = (dist < cur) | ((dist == cur) & (nearest < self._rep[cells]))
             self._rep[cells[take]] = nearest[take]
             self._rep_dist[cells[take]] = dist[take]
 
     def _refresh_operator(self):
-        """The work grid's representatives and the layers' held shares (what
-        :func:`~envydepth_usd.selection._coarse_samples` gives), and the
+        """The work grid's representatives and the layers' held shares (each
+        cell's unseeded share of pixels, and its seed sum over its pixel
+        count, per layer), and the
         filter matrix and upsampling weights where a representative moved."""
         if not self._pooled:
             rep = np.arange(self.h * self.w)
-            holding = sel._pixel_holding(self._seeds)
+            holding = pixel_holding(self._seeds)
         else:
             self._refresh_representatives()
             rep = self._rep
@@ -205,7 +211,7 @@ class SelectionSession:
             self._gc = flat_guide[rep].astype(np.float64)
             self._modes, self._variance = self._gc, None
             if self._pooled:
-                self._modes, self._variance = sel.cell_modes(self.guide, self._gc, self.hc,
+                self._modes, self._variance = cell_modes(self.guide, self._gc, self.hc,
                                                              self.wc, sigma_r)
         else:
             moved = np.flatnonzero(rep != self._op_rep)
@@ -213,18 +219,18 @@ class SelectionSession:
             if self._pooled:
                 # a cell's mode depends on its own sample and pixels only
                 a, b = moved[0] // self.wc, moved[-1] // self.wc + 1
-                modes, variance = sel.cell_modes(self.guide, self._gc, self.hc, self.wc,
+                modes, variance = cell_modes(self.guide, self._gc, self.hc, self.wc,
                                                  sigma_r, cell_rows=(a, b))
                 self._modes[a * self.wc:b * self.wc] = modes
                 self._variance[a * self.wc:b * self.wc] = variance
         self._op_rep = rep.copy()
         if moved is None:
-            self._build = sel.work_operator_build(self._modes, self.hc, self.wc, sigma_r,
+            self._build = work_operator_build(self._modes, self.hc, self.wc, sigma_r,
                                                   self.params["sigma_s"], self._variance)
             self._P, self._measure = self._build.operator(with_measure=True)
         else:
             # only the rows the moved cells enter are recomputed
-            self._P, self._measure = sel.update_work_operator(self._build, self._modes,
+            self._P, self._measure = update_work_operator(self._build, self._modes,
                                                               self._variance)
         # The other layers' previews were made with the previous matrix,
         # which differs in a few cells; they are kept (full() is exact).
@@ -244,7 +250,7 @@ class SelectionSession:
         layers = sorted(set(layers) | self._dirty)
         if not layers:
             return []
-        self._coarse[:, layers] = sel._passes(self._P, pinned[:, layers].copy(), free[:, layers],
+        self._coarse[:, layers] = run_passes(self._P, pinned[:, layers].copy(), free[:, layers],
                                               pinned[:, layers], int(self.params["iterations"]),
                                               self._measure)
         return layers
@@ -260,7 +266,7 @@ class SelectionSession:
             if not self._upsampled():
                 sel_ = self._coarse[:, layers].T.reshape(len(layers), self.h, self.w) > eps
             else:
-                # bit for bit selection._jbu(..., binary=True), its weights kept
+                # bit for bit a joint bilateral upsampling, its weights kept
                 sel_ = upsampling.upsample_binary(self._taps, self._coarse[:, layers], eps)
             seeds = self._seeds[layers][:, self._pr][:, :, self._pc]
             self._preview[layers] = np.where(seeds != 0, seeds > 0, sel_)
@@ -268,9 +274,8 @@ class SelectionSession:
 
     def full(self) -> np.ndarray:
         """Binary selections of all layers at the probe's resolution, with
-        the extraction's engine (:func:`~envydepth_usd.selection.propagate`
+        the extraction's engine (:func:`.engine.select`
         on the current seeds): what ``envydepth extract`` would select."""
-        return sel.select(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
-                          sigma_s=self.params["sigma_s"],
-                          iterations=int(self.params["iterations"]),
-                          epsilon=self.params["epsilon"])
+        return select(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
+                      sigma_s=self.params["sigma_s"], iterations=int(self.params["iterations"]),
+                      epsilon=self.params["epsilon"])

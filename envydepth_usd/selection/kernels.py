@@ -1,35 +1,28 @@
-"""Compiled loops of the fast selection engine (numba).
+"""Compiled loops of the selection engine (numba).
 
-Only what measured to matter is here:
+Only what measured to matter is here (benchmarks/README.md):
 
 * the per-pair weights of the work operator
-  (:func:`envydepth_usd.selection.work_operator`), a few million node pairs
-  a probe, which numpy evaluated in some fifty passes over arrays of that
-  size (0.93 s for the fine node model at 1600x800; these loops and numpy's
-  exponential: 0.22 s; benchmarks/README.md, "Session 6"). The maths is
-  that of :func:`envydepth_usd.selection.log_expected_range_weight` and
-  :func:`envydepth_usd.selection.log_grey_two_point_weight`, which stay the
-  numpy statement of it and the tests' reference;
-* the nearest-node searches of :func:`envydepth_usd.selection.cell_nodes`
-  (a pixel against its cell's few samples: numpy's per-node passes over
-  every pixel took 85 of its 230 ms at 1600x800);
-* the Krylov passes' tridiagonal power sum
-  (:func:`envydepth_usd.selection._lanczos_sum`: microseconds, where a
-  dense eigendecomposition took a millisecond a check);
-* the session preview's upsampling
-  (:func:`envydepth_usd.upsampling.upsample_binary`), bit for bit numpy's
-  float32 sums ("Session 7").
-* filling a stroke's caps row interval by row interval
-  (:func:`envydepth_usd.strokes.stroke_mask`): numpy's difference array
-  over every row the stroke reaches, and a full-size mask per stroke, were
-  half of rasterising six layers at 1600x800 (95-129 ms; 42-58 ms with
-  this loop, the same pixels; "Session 10").
+  (:func:`.operator.work_operator`), a few million node pairs a probe,
+  which numpy evaluated in some fifty passes over arrays of that size
+  (0.93 s for the fine node model at 1600x800; these loops and numpy's
+  exponential: 0.22 s). The numpy statement of the maths is the tests'
+  reference (``tests/reference_selection.py``);
+* the nearest-node searches of :func:`.nodes.cell_nodes` (a pixel against
+  its cell's few samples: numpy's per-node passes over every pixel took 85
+  of its 230 ms at 1600x800);
+* the Krylov passes' tridiagonal power sum (:func:`.passes.lanczos_sum`:
+  microseconds, where a dense eigendecomposition took a millisecond a
+  check);
+* the session preview's upsampling (:func:`.upsampling.upsample_binary`),
+  bit for bit numpy's float32 sums.
 
 The kernels are serial and release the GIL; the caller splits the rows over
 its own threads (so any numba threading layer will do, and the GUI's worker
 threads may call them concurrently). Compiled once per install
-(``cache=True``): the set-up runs :func:`warm_up` (``python -m
-envydepth_usd.kernels``), so that the first selection does not wait for it.
+(``cache=True``): the set-up runs :func:`.warmup.warm_up` (``python -m
+envydepth_usd.selection.warmup``), so that the first selection does not
+wait for it.
 """
 
 from __future__ import annotations
@@ -225,7 +218,7 @@ def _blend(S, rows_tab, cols_tab, r, c, weights, p, num):
     """One pixel's joint bilateral blend into ``num`` (float32, ``K``): tap
     ``t = a * nx + b`` is cell ``rows_tab[a, r] + cols_tab[b, c]`` of
     weight ``weights[p, t]``, summed in tap order in float32 as
-    :func:`envydepth_usd.selection._jbu` does; returns the clamped
+    the preview's joint bilateral upsampling does; returns the clamped
     normaliser."""
     k = S.shape[1]
     for j in range(k):
@@ -247,7 +240,7 @@ def _blend(S, rows_tab, cols_tab, r, c, weights, p, num):
 @numba.njit(cache=True, nogil=True)
 def upsample_binary(S, straddles, side, row_runs, col_runs, narrow_rows, narrow_cols,
                     narrow, wide_rows, wide_cols, wide, lost, epsilon, out):
-    """The preview's binary selections (:func:`envydepth_usd.upsampling.upsample_binary`)
+    """The preview's binary selections (:func:`.upsampling.upsample_binary`)
     into ``out`` ``(K, h, w)``, anchor block by anchor block: ``row_runs``
     ``(n, 3)`` holds each run of preview rows of one anchor row (first row,
     end, anchor row), ``col_runs`` likewise for columns. A block whose
@@ -277,20 +270,10 @@ def upsample_binary(S, straddles, side, row_runs, col_runs, narrow_rows, narrow_
 
 
 @numba.njit(cache=True, nogil=True)
-def fill_row_intervals(mask, rows, starts, ends):
-    """``mask[rows[i], starts[i]:ends[i]] = True`` for every ``i`` (a
-    stroke's caps, :func:`envydepth_usd.strokes.stroke_mask`)."""
-    for i in range(rows.size):
-        r = rows[i]
-        for c in range(starts[i], ends[i]):
-            mask[r, c] = True
-
-
-@numba.njit(cache=True, nogil=True)
 def tridiagonal_power_sum(alpha, beta, passes, out):
     """``out[:, j] = sum_{i<passes} T_j^i e_1``, ``T_j`` the symmetric
     tridiagonal matrix of diagonal ``alpha[:, j]`` and off-diagonal
-    ``beta[:, j]`` (:func:`envydepth_usd.selection._lanczos_sum`)."""
+    ``beta[:, j]`` (:func:`.passes.lanczos_sum`)."""
     m, k = alpha.shape
     x = np.empty(m)
     y = np.empty(m)
@@ -317,7 +300,7 @@ def tridiagonal_power_sum(alpha, beta, passes, out):
 
 @numba.njit(cache=True, nogil=True)
 def nearest_node(values, cells, samp, extra, eligible, node, dist):
-    """Node of each pixel (:func:`envydepth_usd.selection.cell_nodes`): the
+    """Node of each pixel (:func:`.nodes.cell_nodes`): the
     nearest, in float32 squared range distance, of its cell's samples (the
     cell's first node ``cells[i]``, then its further nodes ``extra[r,
     cell]`` that are ``eligible``, a later one only if strictly nearer),
@@ -360,36 +343,3 @@ def nearer_new_node(values, cells, index, samp, nearest):
             e += t * t
         if e < nearest[i]:
             nearest[i] = e
-
-
-def warm_up() -> float:
-    """Compile every kernel into numba's cache (about 8 s once per
-    install; the set-up runs it, so that neither the first selection of
-    ``envydepth extract`` nor the panel's first stroke waits for it).
-    Runs the engines on a small synthetic probe: the fine and fast node
-    models, a session stroke and its preview. Returns the seconds it took."""
-    import time
-
-    from . import synthetic
-    from .annotations import Stroke
-    from .selection import range_guide, select
-    from .session import SelectionSession
-    from .strokes import rasterize_strokes
-
-    t0 = time.perf_counter()
-    rad = synthetic.box_room().render(128, 256)[0]
-    strokes = [Stroke("include", 4.0, ((0.2, 0.85), (0.3, 0.85))),
-               Stroke("exclude", 4.0, ((0.2, 0.5), (0.3, 0.5)))]
-    seeds = rasterize_strokes(strokes, 128, 256)
-    for engine in ("fine", "fast"):
-        select(range_guide(rad), seeds, engine=engine)
-    session = SelectionSession(rad, 1, preview_width=128)
-    session.add_stroke(0, strokes[0])
-    session.update()
-    session.add_stroke(0, strokes[1])
-    session.update()
-    return time.perf_counter() - t0
-
-
-if __name__ == "__main__":
-    print(f"envydepth: selection kernels compiled and cached in {warm_up():.1f} s")

@@ -1,17 +1,25 @@
-"""The session preview's joint bilateral upsampling, with its weights kept.
+"""The session preview's joint bilateral upsampling, with its weights kept,
+and the anchor-window tests it shares with the engine's last pass.
 
-:func:`~envydepth_usd.selection._jbu` blends, for each preview pixel, the
-work-grid cells around it with weights that depend only on the guide and
-the cells' samples, never on the selections. A painting session changes
-the selections at every stroke but the samples only in the few cells a new
+A joint bilateral upsampling blends, for each preview pixel, the work-grid
+cells around it with weights that depend only on the guide and the cells'
+samples, never on the selections. A painting session changes the
+selections at every stroke but the samples only in the few cells a new
 stroke's representative pixel moved to, so the weights are computed once
 (:func:`upsampling_taps`), refreshed only around the cells whose sample
 changed (:func:`refresh_taps`), and each stroke costs a weighted sum at the
 pixels near a selection's boundary (:func:`upsample_binary`). The result is
-bit for bit the one ``_jbu(..., epsilon=, binary=True)`` gives: the same
-float32 weights, summed in the same order (``tests/test_upsampling.py``).
+bit for bit the plain upsampling's (``tests/reference_selection.py``'s
+``jbu(..., epsilon=, binary=True)``): the same float32 weights, summed in
+the same order (``tests/test_upsampling.py``).
 
-numpy and one compiled loop (:func:`~envydepth_usd.kernels.upsample_binary`); no Qt.
+Each pixel's *anchor* is the cell whose centre is up-left of it;
+:func:`window_any` and :func:`straddles` say which anchors' windows hold a
+cell, or nodes on both sides of the threshold: a pixel whose window lies on
+one side keeps that side whatever the blend, so only the pixels near a
+boundary are blended (here and in :mod:`.final_pass`).
+
+numpy and one compiled loop (:func:`.kernels.upsample_binary`); no Qt.
 """
 
 from __future__ import annotations
@@ -21,9 +29,45 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .selection import _straddles, _tap_offsets, _window_any
 
-__all__ = ["UpsamplingTaps", "upsampling_taps", "refresh_taps", "upsample_binary"]
+__all__ = ["UpsamplingTaps", "upsampling_taps", "refresh_taps", "upsample_binary", "tap_offsets",
+           "window_any", "straddles"]
+
+
+def tap_offsets(n):
+    """Offsets from a pixel's anchor cell of an ``n``-tap upsampling window."""
+    lo = -(n // 2 - 1) if n > 1 else 0
+    return tuple(range(lo, lo + n))
+
+
+def window_any(mask, offs):
+    """For each upsampling anchor cell (rows -1 .. hc-1, every column):
+    whether any cell of its window (rows clamped, columns wrapped) is set
+    in ``mask`` ``(hc, wc, K)``; row ``a + 1`` is anchor row ``a``:
+    ``(hc + 1, wc, K)``. Separable: the rows, then the columns."""
+    hc = mask.shape[0]
+    rows0 = np.arange(-1, hc)
+    rows = np.zeros((hc + 1,) + mask.shape[1:], bool)
+    for dy in offs:
+        rows |= mask[np.clip(rows0 + dy, 0, hc - 1)]
+    out = np.zeros_like(rows)
+    for dx in offs:
+        out |= np.roll(rows, -dx, axis=1)                  # column b holds column b + dx
+    return out
+
+
+def straddles(above, below, offs):
+    """For each upsampling anchor cell (rows -1 .. hc-1, every column):
+    whether, for some layer, the window's cells have nodes on both sides of
+    epsilon; and, per layer, whether they lie above it (meaningful where
+    they do not straddle it). ``above``, ``below``: ``(hc, wc, K)``, whether
+    some node of each cell lies above epsilon, and whether some lies at or
+    below it. Row ``a + 1`` of the results is anchor row ``a``:
+    ``(hc + 1, wc)`` and ``(hc + 1, wc, K)``."""
+    any_above = window_any(above, offs)
+    any_below = window_any(below, offs)
+    return (any_above & any_below).any(axis=2), any_above & ~any_below
+
 
 
 @dataclass
@@ -32,7 +76,7 @@ class UpsamplingTaps:
 
     ``narrow``: ``(P, taps**2)`` float32, the weights of the cells at the
     narrow offsets from the pixel's anchor cell (range times spatial,
-    floored at ``e^-80`` before the spatial part, as in ``_jbu``). ``lost``:
+    floored at ``e^-80`` before the spatial part). ``lost``:
     ``(P,)`` bool: the pixels no narrow cell resembles, which blend the wide
     window instead, with ``wide``: ``(P, wide_taps**2)`` float32 (range
     times spatial, or spatial alone where no wide cell resembles the pixel
@@ -88,7 +132,7 @@ def _weights(taps, gc, guide, r, c, sigma_r, resemble):
     gcf = np.asarray(gc, dtype=np.float32)[:taps.hc * taps.wc]
     inv_r = np.float32(1.0 / sigma_r)
     max_d2 = np.float32(-np.log(resemble) * sigma_r)
-    # The narrow window, as _jbu computes it: float32 spatial factors from
+    # The narrow window, as the plain upsampling computes it: float32 spatial factors from
     # float64 distances, the range exponent floored at -80.
     cells = taps.cells(r, c, taps.narrow_offsets)
     narrow = np.empty((pixels.size, cells.shape[1]), np.float32)
@@ -111,7 +155,7 @@ def _weights(taps, gc, guide, r, c, sigma_r, resemble):
     lost = dmin > max_d2
     taps.narrow[pixels] = narrow
     taps.lost[pixels] = lost
-    # The wide window, as _jbu_wide computes it, only where it is used.
+    # The wide window, as the plain upsampling computes it, only where it is used.
     sel = np.flatnonzero(lost)
     if not sel.size:
         return
@@ -140,12 +184,14 @@ def upsampling_taps(guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4,
                     resemble=float(np.exp(-4.0))):
     """The upsampling weights of every pixel of ``guide`` (the preview's
     range encoding, ``(h, w, C)``) from the work grid's samples ``guide_c``
-    (``(hc * wc, C)``); parameters as :func:`~envydepth_usd.selection._jbu`."""
+    (``(hc * wc, C)``): ``taps`` and ``wide_taps`` a side of the narrow and
+    wide windows, ``resemble`` the range weight below which a pixel resembles
+    no cell of the narrow window and blends the wide one."""
     h, w = guide.shape[:2]
     _, y0, _, x0 = _coordinates(h, w, hc, wc)
-    n, nw = len(_tap_offsets(taps)) ** 2, len(_tap_offsets(wide_taps)) ** 2
-    out = UpsamplingTaps(hc, wc, sigma_r, resemble, _tap_offsets(taps),
-                         _tap_offsets(wide_taps), y0, x0,
+    n, nw = len(tap_offsets(taps)) ** 2, len(tap_offsets(wide_taps)) ** 2
+    out = UpsamplingTaps(hc, wc, sigma_r, resemble, tap_offsets(taps),
+                         tap_offsets(wide_taps), y0, x0,
                          np.empty((h * w, n), np.float32), np.zeros((h * w, nw), np.float32),
                          np.zeros(h * w, bool))
     r, c = np.divmod(np.arange(h * w), w)
@@ -167,7 +213,7 @@ def refresh_taps(taps, guide_c, guide, changed):
         return taps
     mask = np.zeros(taps.hc * taps.wc, bool)
     mask[changed] = True
-    anchors = _window_any(mask.reshape(taps.hc, taps.wc, 1), taps.wide_offsets)[..., 0]
+    anchors = window_any(mask.reshape(taps.hc, taps.wc, 1), taps.wide_offsets)[..., 0]
     r, c = _pixels_of_anchors(taps, anchors)
     if r.size:
         _weights(taps, guide_c, guide, r, c, taps.sigma_r, taps.resemble)
@@ -195,9 +241,9 @@ def upsample_binary(taps, S_c, epsilon):
     k = S_c.shape[1]
     S = np.ascontiguousarray(S_c[:hc * wc], dtype=np.float32)
     above = (S > epsilon).reshape(hc, wc, k)
-    straddles, side = _straddles(above, ~above, taps.wide_offsets)
+    straddle, side = straddles(above, ~above, taps.wide_offsets)
     out = np.empty((k, h, w), dtype=bool)
-    kernels.upsample_binary(S, straddles, side, _runs(taps.y0 + 1), _runs(taps.x0, wc),
+    kernels.upsample_binary(S, straddle, side, _runs(taps.y0 + 1), _runs(taps.x0, wc),
                             *taps.tables(taps.narrow_offsets), taps.narrow,
                             *taps.tables(taps.wide_offsets), taps.wide, taps.lost,
                             np.float32(epsilon), out)

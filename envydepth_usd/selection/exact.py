@@ -1,0 +1,152 @@
+"""The paper's filter as written (section 4.1), and the contract both
+engines share.
+
+The soft selection starts from the seeds (eq. 6: +1 include, -1 exclude, 0
+elsewhere) and is filtered repeatedly with the joint bilateral filter of eq. 7
+
+    S_i^k = sum_j S_j^(k-1) z_ij / sum_j z_ij,
+    z_ij  = exp(-||L_i - L_j||^2 / sigma_r) * exp(-Delta(w_i, w_j)^2 / sigma_s)   (eq. 8)
+
+with Delta the great-circle distance in radians; the binary selection is
+``S > epsilon``. ``sigma_r`` and ``sigma_s`` divide the squared distances
+exactly as eq. 8 writes them, so the spatial kernel is a Gaussian of standard
+deviation ``sqrt(sigma_s / 2)`` radians (0.1 rad, about 5.7 degrees, for the
+default 0.02).
+
+Decisions the paper leaves open (documented in ARCHITECTURE.md):
+
+* **Range encoding.** ``L`` is the per-channel log10 of the linear radiance,
+  ``log10(rgb + delta)`` with ``delta`` = 1e-3 of the probe's mean radiance:
+  equal ratios are equal steps (Weber's law), so a dim floor/wall edge
+  separates as well as a bright one, and the selection does not change with
+  exposure. A tone-mapped encoding squeezes dark interiors to a few code
+  values and loses those edges.
+* **Seeds are held fixed** after every iteration (Dirichlet constraints). A
+  painted include pixel is always selected and an exclude pixel never is;
+  without holding, a thin include stroke beside a broad exclude stroke is
+  averaged away in a few iterations (``tests/test_selection.py`` shows both).
+* **The area equalisation** of the paper (pre-multiplying by the vertical
+  cosine) is done where energy is concerned, with exact pixel solid angles
+  in :mod:`envydepth_usd.vpl`; the guide is the unweighted radiance, since
+  the cosine ramp would itself look like an edge toward the poles.
+
+:func:`propagate_exact` builds the full N x N kernel, so it is only for small
+maps: it is the reference the tests compare the sub-sampled engine
+(:mod:`.engine`) with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..latlong import pixel_directions, row_solid_angles
+from .passes import iterate, pixel_holding
+
+__all__ = ["range_guide", "propagate_exact", "as_stack", "check_inputs", "EXACT_MAX_PIXELS"]
+
+#: Largest map the exact engine accepts (its kernel is N x N float64).
+EXACT_MAX_PIXELS = 8192
+
+
+def range_guide(radiance: np.ndarray) -> np.ndarray:
+    """Range encoding ``L`` of eq. 8: per-channel log10 of the radiance.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+        Linear radiance.
+
+    Returns
+    -------
+    (H, W, 3) ndarray of float32
+        ``log10(rgb + delta)``, ``delta`` = 1e-3 of the solid-angle weighted
+        mean radiance (channel average), so a change of exposure only shifts
+        the encoding and leaves its differences alone.
+    """
+    rgb = np.asarray(radiance, dtype=np.float32)
+    h, w = rgb.shape[:2]
+    wts = row_solid_angles(h, w)
+    # float32 pixels, float64 sums: fast on 8 Mpx probes, exact enough for delta
+    row_sums = rgb.sum(axis=(1, 2), dtype=np.float64)
+    mean_y = float(np.dot(row_sums, wts) / (3.0 * wts.sum() * w))
+    delta = np.float32(max(1e-3 * max(mean_y, 0.0), 1e-12))
+    out = np.maximum(rgb, 0.0)
+    out += delta
+    return np.log10(out, out=out)
+
+
+def as_stack(seeds, dtype=np.float32):
+    """``seeds`` as a ``(K, H, W)`` stack of ``dtype``, and whether it was a
+    single ``(H, W)`` map."""
+    s = np.asarray(seeds, dtype=dtype)
+    single = s.ndim == 2
+    return (s[None] if single else s), single
+
+
+def check_inputs(guide, seeds, sigma_r, sigma_s, iterations):
+    """Raise ``ValueError`` unless the arguments make a filter: a ``(H, W, C)``
+    guide, ``(K, H, W)`` seeds of its size, positive bandwidths and a
+    non-negative number of passes."""
+    if guide.ndim != 3 or guide.shape[2] < 1:
+        raise ValueError(f"guide must be (H, W, C), got shape {guide.shape}")
+    if seeds.shape[1:] != guide.shape[:2]:
+        raise ValueError(f"seeds shape {seeds.shape[1:]} does not match guide {guide.shape[:2]}")
+    if not (sigma_r > 0 and sigma_s > 0):
+        raise ValueError(f"sigma_r and sigma_s must be > 0, got {sigma_r}, {sigma_s}")
+    if iterations < 0:
+        raise ValueError(f"iterations must be >= 0, got {iterations}")
+
+
+def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
+                    hold_seeds=True):
+    """The paper's iterative joint bilateral filter with the full kernel.
+
+    Parameters
+    ----------
+    guide : (H, W, C) ndarray
+        Range encoding (see :func:`range_guide`).
+    seeds : (H, W) or (K, H, W) ndarray
+        Seeds per selection: +1 include, -1 exclude, 0 unknown.
+    sigma_r, sigma_s : float
+        Bandwidths of eq. 8 (dividing the squared distances).
+    iterations : int
+        Number of filter passes (the paper uses 200).
+    hold_seeds : bool
+        Reset seeded pixels to their seed after every pass (the project's
+        choice, see the module docstring).
+
+    Returns
+    -------
+    ndarray
+        Soft selection(s), the shape of ``seeds``.
+    """
+    guide = np.asarray(guide, dtype=np.float64)
+    S0, single = as_stack(seeds, np.float64)
+    check_inputs(guide, S0, sigma_r, sigma_s, iterations)
+    k, h, w = S0.shape
+    n = h * w
+    if n > EXACT_MAX_PIXELS:
+        raise ValueError(f"the exact engine is for small maps (at most {EXACT_MAX_PIXELS} "
+                         f"pixels); got {w}x{h}. Use the fast engine or downsample.")
+    g = guide.reshape(n, -1)
+    d = pixel_directions(h, w).reshape(n, 3)
+    # Squared distances through Gram matrices (no N x N x C temporaries);
+    # the chord-based angle stays accurate at the small distances that
+    # dominate the kernel.
+    chord = np.sqrt(np.maximum(2.0 - 2.0 * (d @ d.T), 0.0))
+    logw = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0), out=chord)
+    logw **= 2
+    logw /= -sigma_s
+    gg = (g * g).sum(1)
+    rng = gg[:, None] + gg[None, :] - 2.0 * (g @ g.T)
+    np.maximum(rng, 0.0, out=rng)
+    logw -= rng / sigma_r
+    del rng
+    P = np.exp(logw, out=logw)
+    P /= P.sum(axis=1, keepdims=True)
+    S = S0.reshape(k, n).T.copy()
+    free, pinned = pixel_holding(S0) if hold_seeds else (None, None)
+    S = iterate(P, S, free, pinned, iterations)
+    out = S.T.reshape(k, h, w)
+    return out[0] if single else out
+

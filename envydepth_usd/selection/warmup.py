@@ -1,0 +1,44 @@
+"""Compile every numba kernel into numba's cache once per install.
+
+``python -m envydepth_usd.selection.warmup`` (the set-up runs it) takes
+about 8 s, so that neither the first selection of ``envydepth extract`` nor
+the panel's first stroke waits for the compiler. It lives apart from
+:mod:`.kernels` because it runs the engine, which imports the kernels.
+"""
+
+from __future__ import annotations
+
+import time
+
+from .. import synthetic
+from ..annotations import Stroke
+from ..strokes import rasterize_strokes
+from .engine import select
+from .exact import range_guide
+from .session import SelectionSession
+
+__all__ = ["warm_up"]
+
+
+def warm_up() -> float:
+    """Run the engines on a small synthetic probe (the fine and fast node
+    models, a session stroke and its preview, the strokes' rasterisation)
+    so that every kernel is compiled into the cache. Returns the seconds it
+    took."""
+    t0 = time.perf_counter()
+    rad = synthetic.box_room().render(128, 256)[0]
+    strokes = [Stroke("include", 4.0, ((0.2, 0.85), (0.3, 0.85))),
+               Stroke("exclude", 4.0, ((0.2, 0.5), (0.3, 0.5)))]
+    seeds = rasterize_strokes(strokes, 128, 256)
+    for engine in ("fine", "fast"):
+        select(range_guide(rad), seeds, engine=engine)
+    session = SelectionSession(rad, 1, preview_width=128)
+    session.add_stroke(0, strokes[0])
+    session.update()
+    session.add_stroke(0, strokes[1])
+    session.update()
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    print(f"envydepth: selection kernels compiled and cached in {warm_up():.1f} s")
