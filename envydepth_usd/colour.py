@@ -23,7 +23,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["WORKING_SPACE", "DEFAULT_SOURCE_SPACE", "DISPLAY_SPACE", "XYZ_SPACE",
-           "REC709_LUMINANCE", "get_config", "resolve_colorspace", "to_working",
+           "REC709_LUMINANCE", "get_config", "resolve_colorspace", "to_working", "working_space_name",
            "convert", "luminance_weights", "luminance", "log_average_luminance",
            "reinhard_tonemap", "display_encode", "tonemapped_preview"]
 
@@ -139,7 +139,7 @@ def _examples(config) -> str:
     return ", ".join(repr(n) for n in chosen)
 
 
-def _working(config=None) -> str:
+def working_space_name(config=None) -> str:
     """:data:`WORKING_SPACE` as the config spells it (a custom ``$OCIO`` config
     may know it only by an alias)."""
     config = config or get_config()
@@ -204,7 +204,7 @@ def to_working(rgb, source_space: str) -> np.ndarray:
     (..., 3) ndarray of float32
         A new array (a plain copy when the space already is the working space).
     """
-    return convert(rgb, source_space, _working())
+    return convert(rgb, source_space, working_space_name())
 
 
 @functools.lru_cache(maxsize=16)
@@ -218,7 +218,7 @@ def _luminance_weights(ocio_env: str | None, space: str) -> tuple:
     else:
         # No XYZ in a custom config: Rec.709 weights applied after converting the
         # primaries to the working space (exact for the working space itself).
-        primaries = convert(np.eye(3), space, _working(config)).astype(np.float64)
+        primaries = convert(np.eye(3), space, working_space_name(config)).astype(np.float64)
         w = primaries @ REC709_LUMINANCE
     # Normalise so that the space's white (1, 1, 1) has luminance exactly 1.
     return tuple(w / w.sum())
@@ -354,7 +354,7 @@ def display_encode(rgb_display_linear) -> np.ndarray:
     config = get_config()
     target = DISPLAY_SPACE if config.getColorSpace(DISPLAY_SPACE) is not None else None
     if target is not None:
-        encoded = convert(linear, _working(config), target)
+        encoded = convert(linear, working_space_name(config), target)
     else:  # custom config without it: the IEC 61966-2-1 curve by hand
         encoded = np.where(linear <= 0.0031308, 12.92 * linear,
                            1.055 * np.power(linear, 1.0 / 2.4) - 0.055)

@@ -35,7 +35,7 @@ from .errors import InputError
 from .latlong import row_solid_angles
 
 __all__ = ["Hits", "intersect_horizontal_plane", "intersect_vertical_plane",
-           "extrusion_foot", "intersect_extrusion", "PRIMITIVES"]
+           "extrusion_foot", "intersect_extrusion"]
 
 #: Rays this close to grazing the surface (cosine between ray and normal)
 #: count as misses: their VPLs would sit absurdly far with huge intensity.
@@ -315,4 +315,3 @@ def intersect_extrusion(directions, columns, selection, reference, height,
                        "foot_distances": full[have].astype(np.float32)})
 
 
-PRIMITIVES = ("horizontal_plane", "vertical_plane", "extrusion", "distant")

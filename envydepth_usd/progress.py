@@ -38,7 +38,3 @@ class StderrProgress:
         el = time.perf_counter() - self._t0
         self.stream.write(f"[{el:6.1f}s] {stage}: {pct}% {message}".rstrip() + "\n")
         self.stream.flush()
-
-    def stage_fraction(self, stage):
-        """Adapter for writers that call ``progress(fraction, message)``."""
-        return lambda f, msg="": self(stage, f, msg)

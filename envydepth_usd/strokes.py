@@ -21,7 +21,7 @@ import numpy as np
 from .annotations import Stroke
 from .latlong import uv_to_pixel
 
-__all__ = ["sample_polyline", "stroke_mask", "fill_row_intervals", "rasterize_strokes", "layer_seeds"]
+__all__ = ["sample_polyline", "stroke_mask", "fill_row_intervals", "rasterize_strokes"]
 
 
 def sample_polyline(points, radius: float) -> np.ndarray:
@@ -129,12 +129,3 @@ def rasterize_strokes(strokes, height: int, width: int) -> np.ndarray:
     seeds[inc] = 1.0
     seeds[exc] = -1.0
     return seeds
-
-
-def layer_seeds(layers, height: int, width: int) -> np.ndarray:
-    """Seeds of every layer, ``(K, H, W)`` float32."""
-    out = np.zeros((len(layers), height, width), dtype=np.float32)
-    for k, lay in enumerate(layers):
-        if lay.strokes:
-            out[k] = rasterize_strokes(lay.strokes, height, width)
-    return out

@@ -195,9 +195,6 @@ def room_annotation(room: Room, probe: str = "room.exr", window_distance: float 
     middle, and exclude bands on its neighbours."""
     from .latlong import direction_to_uv
 
-    def v_of(y, rho):
-        return float(0.5 - np.degrees(np.arctan2(y, rho)) / 180.0)
-
     layers = []
     if room.windows and window_distance is not None:
         win = room.windows[0]

@@ -11,7 +11,7 @@ import pytest
 from envydepth_usd.annotations import Stroke
 from envydepth_usd.latlong import (pixel_directions, pixel_solid_angles, uv_to_direction,
                                    uv_to_pixel)
-from envydepth_usd.strokes import layer_seeds, rasterize_strokes, stroke_mask
+from envydepth_usd.strokes import rasterize_strokes, stroke_mask
 
 H, W = 256, 512
 
@@ -212,27 +212,6 @@ def test_no_strokes_give_zero_seeds():
     s = rasterize_strokes([], 8, 16)
     assert s.shape == (8, 16) and not s.any()
 
-
-def test_layer_seeds_stacks_layers():
-    from envydepth_usd.annotations import parse_annotations
-    doc = {"format": "envydepth-annotations", "version": 1, "probe": "p.exr", "layers": [
-        {"name": "a", "primitive": {"type": "distant"},
-         "strokes": [{"mode": "include", "radius_deg": 5.0, "points": [[0.25, 0.5]]}]},
-        {"name": "b", "primitive": {"type": "distant"}, "strokes": []},
-        {"name": "c", "primitive": {"type": "distant"},
-         "strokes": [{"mode": "exclude", "radius_deg": 5.0, "points": [[0.75, 0.5]]}]},
-    ]}
-    layers = parse_annotations(doc).layers
-    s = layer_seeds(layers, 64, 128)
-    assert s.shape == (3, 64, 128) and s.dtype == np.float32
-    A, _ = _cap(0.25, 0.5, 5.0, 64, 128)
-    C, _ = _cap(0.75, 0.5, 5.0, 64, 128)
-    np.testing.assert_array_equal(s[0], np.where(A, 1.0, 0.0))
-    assert not s[1].any()
-    np.testing.assert_array_equal(s[2], np.where(C, -1.0, 0.0))
-
-
-# ---------------------------------------------------------------- resolution independence
 
 def test_single_cap_solid_angle_matches_analytic_at_two_resolutions():
     r = 5.0

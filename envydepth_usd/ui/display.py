@@ -94,7 +94,7 @@ def display_image(radiance, exposure: float = 0.0, display: str | None = None,
     display = display or default_display()
     view = view or default_view(display, reinhard)
     config = colour.get_config()
-    t = ocio.DisplayViewTransform(src=colour._working(config), display=display, view=view)
+    t = ocio.DisplayViewTransform(src=colour.working_space_name(config), display=display, view=view)
     out = np.ascontiguousarray(lin, dtype=np.float32)
     config.getProcessor(t).getDefaultCPUProcessor().applyRGB(out)
     return np.ascontiguousarray(np.rint(np.clip(out, 0.0, 1.0) * 255.0).astype(np.uint8))

@@ -99,7 +99,7 @@ from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
 
 __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
-           "SCHEMA_ATTRIBUTES", "write_stage", "residual_path_for", "proxy_faces"]
+           "SCHEMA_ATTRIBUTES", "write_stage", "residual_path_for", "proxy_faces", "tf_message"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 1
@@ -241,12 +241,12 @@ def _export_layer(layer: Sdf.Layer, tmp: Path, fmt: str, final: Path) -> None:
     try:
         ok = layer.Export(str(tmp), comment="", args=args)
     except Tf.ErrorException as e:
-        raise InputError(f"cannot write the stage ({_tf_message(e)})", str(final)) from None
+        raise InputError(f"cannot write the stage ({tf_message(e)})", str(final)) from None
     if not ok:
         raise InputError("cannot write the stage (USD reported a failure)", str(final))
 
 
-def _tf_message(e: Exception) -> str:
+def tf_message(e: Exception) -> str:
     """The first quoted message of a Tf error, without the C++ location."""
     text = str(e).strip()
     for line in text.splitlines():

@@ -38,8 +38,7 @@ from ..errors import AnnotationError, InputError
 from ..reconstruction import VPLSet
 from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE,
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
-                     VARIANTS,
-                     _tf_message)
+                     VARIANTS, tf_message)
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
 
@@ -150,7 +149,7 @@ def _open(path):
             open_layer.Reload()
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as e:
-        raise InputError(f"not a USD file USD can open ({_tf_message(e)})", str(path)) from None
+        raise InputError(f"not a USD file USD can open ({tf_message(e)})", str(path)) from None
     if stage is None:
         raise InputError("not a USD file USD can open", str(path))
     return stage, path
