@@ -30,7 +30,46 @@ import numpy as np
 
 __all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions", "pixel_directions_at",
            "pixel_solid_angles", "row_solid_angles", "great_circle_distance",
-           "uv_to_pixel", "pixel_uv"]
+           "uv_to_pixel", "pixel_uv", "v_to_latitude", "row_latitudes", "column_longitudes",
+           "cap_half_width"]
+
+
+def v_to_latitude(v):
+    """Latitude ``theta = pi/2 - pi v`` of the texture coordinate ``v``
+    (from the top row), in radians."""
+    return 0.5 * np.pi - np.pi * np.asarray(v, dtype=np.float64)
+
+
+def row_latitudes(height: int) -> np.ndarray:
+    """Latitude of each row's centre of a ``height``-row lat-long grid,
+    ``(H,)``: ``pi/2 - pi (row + 0.5) / H``."""
+    return 0.5 * np.pi - np.pi * (np.arange(height) + 0.5) / height
+
+
+def column_longitudes(width: int) -> np.ndarray:
+    """Longitude of each column's centre of a ``width``-column lat-long grid,
+    ``(W,)``: ``pi - 2 pi (column + 0.5) / W``."""
+    return np.pi - 2.0 * np.pi * (np.arange(width) + 0.5) / width
+
+
+def cap_half_width(lat_centre, lat, radius):
+    """Half-width in longitude (radians) of the spherical cap of angular
+    ``radius`` centred at latitude ``lat_centre``, at latitude ``lat``
+    (broadcast together).
+
+    A point of latitude ``lat`` lies within the cap where its longitude is
+    within ``arccos((cos r - sin a sin b) / (cos a cos b))`` of the centre's
+    (the spherical law of cosines): 0 where the row lies beyond the cap's
+    reach, ``pi`` where the cap spans every longitude of the row. A centre
+    or row within about 1e-8 rad of a pole spans every longitude of the rows
+    it reaches (``pi``; the quotient is not computable there).
+    """
+    lat_centre = np.asarray(lat_centre, dtype=np.float64)
+    lat = np.asarray(lat, dtype=np.float64)
+    den = np.cos(lat_centre) * np.cos(lat)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = (np.cos(radius) - np.sin(lat_centre) * np.sin(lat)) / den
+    return np.where(den < 1e-12, np.pi, np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 def uv_to_direction(u, v):
@@ -51,7 +90,7 @@ def uv_to_direction(u, v):
     v = np.asarray(v, dtype=np.float64)
     u, v = np.broadcast_arrays(u, v)
     phi = np.pi - 2.0 * np.pi * u
-    theta = 0.5 * np.pi - np.pi * v
+    theta = v_to_latitude(v)
     c = np.cos(theta)
     return np.stack([c * np.sin(phi), np.sin(theta), c * np.cos(phi)], axis=-1)
 
@@ -107,7 +146,7 @@ def _pixel_angles(height, width):
     column's longitude angle, as :func:`uv_to_direction` uses them."""
     u = (np.arange(width) + 0.5) / width
     v = (np.arange(height) + 0.5) / height
-    theta = 0.5 * np.pi - np.pi * v
+    theta = v_to_latitude(v)
     phi = np.pi - 2.0 * np.pi * u
     return (np.cos(theta), np.sin(theta)), (np.sin(phi), np.cos(phi))
 

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .reconstruction import VPLSet
-from .vpl import receivers
+from .vpl import point_light_factors, receivers
 
 __all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
            "allocate_budget", "light_irradiance", "fibonacci_directions",
@@ -332,22 +332,13 @@ def light_irradiance(lights: LightSet, points, normals, *, lobe: str = "cosine",
     -------
     (M, 3) ndarray
     """
+    if lobe not in ("cosine", "hemisphere"):
+        raise ValueError(f"unknown lobe {lobe!r}")
     x, nx, out = receivers(points, normals)
     for s in range(0, len(lights), chunk):
-        y = lights.positions[s:s + chunk]
-        a = lights.axes[s:s + chunk]
-        v = y[None, :, :] - x[:, None, :]
-        d2 = (v * v).sum(-1)
-        inv = 1.0 / np.sqrt(d2)
-        cos_x = np.maximum((v * nx[:, None, :]).sum(-1) * inv, 0.0)
-        cos_y = -(v * a[None, :, :]).sum(-1) * inv
-        if lobe == "cosine":
-            emit = np.maximum(cos_y, 0.0)
-        elif lobe == "hemisphere":
-            emit = (cos_y > 0).astype(np.float64)
-        else:
-            raise ValueError(f"unknown lobe {lobe!r}")
-        out += (cos_x * emit / d2) @ lights.intensity[s:s + chunk]
+        g = point_light_factors(x, nx, lights.positions[s:s + chunk], lights.axes[s:s + chunk],
+                                lobe)
+        out += g @ lights.intensity[s:s + chunk]
     return out
 
 

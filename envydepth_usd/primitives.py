@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .latlong import row_solid_angles
+from .latlong import column_longitudes, row_solid_angles, v_to_latitude
 
 __all__ = ["Hits", "intersect_horizontal_plane", "intersect_vertical_plane",
            "extrusion_foot", "intersect_extrusion"]
@@ -175,7 +175,7 @@ def extrusion_foot(selection, reference, height, max_gap=None):
     if not floor:
         v = 1.0 - v
         contact = np.where(best >= 0, h - best, -1)
-    lat = 0.5 * np.pi - np.pi * v
+    lat = v_to_latitude(v)
     with np.errstate(divide="ignore", invalid="ignore"):
         rho = height / np.tan(lat)
     valid = (best >= 0) & (rho > 0) & np.isfinite(rho)
@@ -206,7 +206,7 @@ def _despeckle(rho, half):
 def _bridge_outline(rho, width):
     """Fill columns without contact by straight segments (in the XZ plane)
     between the nearest contact columns on either side, cyclically."""
-    phi = np.pi - 2.0 * np.pi * (np.arange(width) + 0.5) / width
+    phi = column_longitudes(width)
     ax = np.sin(phi)
     az = np.cos(phi)
     have = np.nonzero(np.isfinite(rho))[0]
@@ -239,7 +239,7 @@ def _bridge_outline(rho, width):
 def _outline_normals(rho, width):
     """Horizontal unit normals of the outline polygon at each column,
     facing the probe (central differences, wrapping)."""
-    phi = np.pi - 2.0 * np.pi * (np.arange(width) + 0.5) / width
+    phi = column_longitudes(width)
     p = np.stack([rho * np.sin(phi), rho * np.cos(phi)], axis=1)
     prev = np.roll(p, 1, axis=0)
     nxt = np.roll(p, -1, axis=0)
@@ -307,7 +307,7 @@ def intersect_extrusion(directions, columns, selection, reference, height,
     ok = np.isfinite(t) & (dxz > 1e-9) & (cos >= MIN_COSINE) & ~beyond
     t = np.where(ok, t, np.nan)
     t = _apply_max_distance(t, max_distance)
-    azimuths = np.pi - 2.0 * np.pi * (np.arange(w) + 0.5) / w
+    azimuths = column_longitudes(w)
     have = np.isfinite(full)
     return Hits(t, n, {"reference_height": float(height),
                        "contact_columns": n_contact,

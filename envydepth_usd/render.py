@@ -35,6 +35,7 @@ import numpy as np
 
 from .latlong import direction_to_uv, pixel_directions, pixel_solid_angles
 from .lights import LUMINANCE, LightSet
+from .vpl import lobe_emission
 
 __all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "irradiance",
            "shade", "render", "default_scene", "default_camera"]
@@ -220,13 +221,8 @@ def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
                 dist = np.sqrt(d2)
                 nu = (ns @ y.T - nx) / dist
                 cos_x = np.maximum(nu, 0)
-                if lighting.lobe == "cosine":
-                    emit = np.maximum((xs @ a.T - (a * y).sum(1)[None]) / dist, 0)
-                    g = cos_x * emit / d2
-                elif lighting.lobe == "hemisphere":
-                    g = cos_x * ((xs @ a.T - (a * y).sum(1)[None]) > 0) / d2
-                else:
-                    g = cos_x / d2
+                cos_y = (xs @ a.T - (a * y).sum(1)[None]) / dist
+                g = cos_x * lobe_emission(cos_y, lighting.lobe) / d2
                 vis = np.ones(g.shape, dtype=bool)
                 for i in range(len(spheres)):
                     c = centres[i]

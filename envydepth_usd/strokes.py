@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from .annotations import Stroke
-from .latlong import uv_to_pixel
+from .latlong import cap_half_width, row_latitudes, uv_to_pixel, v_to_latitude
 
 __all__ = ["sample_polyline", "stroke_mask", "fill_row_intervals", "rasterize_strokes"]
 
@@ -64,9 +64,9 @@ def stroke_mask(stroke: Stroke, height: int, width: int, out=None) -> np.ndarray
     """
     radius = float(np.deg2rad(stroke.radius_deg))
     samples = sample_polyline(stroke.points, radius)
-    lat_s = 0.5 * np.pi - np.pi * samples[:, 1]
+    lat_s = v_to_latitude(samples[:, 1])
     u_s = samples[:, 0]
-    row_lat = 0.5 * np.pi - np.pi * (np.arange(height) + 0.5) / height
+    row_lat = row_latitudes(height)
     # (sample, row) pairs whose rows the cap reaches: each sample's band of
     # rows, a row wider on each side, then the exact test
     first = np.floor((0.5 * np.pi - lat_s - radius) * height / np.pi - 0.5).astype(np.int64) - 1
@@ -78,12 +78,8 @@ def stroke_mask(stroke: Stroke, height: int, width: int, out=None) -> np.ndarray
     ri = first[si] + (np.arange(si.size) - np.repeat(np.cumsum(count) - count, count))
     near = np.abs(row_lat[ri] - lat_s[si]) <= radius
     si, ri = si[near], ri[near]
-    la, lb = lat_s[si], row_lat[ri]
-    den = np.cos(la) * np.cos(lb)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cphi = (np.cos(radius) - np.sin(la) * np.sin(lb)) / den
-    half = np.where(den < 1e-15, np.pi, np.arccos(np.clip(cphi, -1.0, 1.0)))
-    whole = (half >= np.pi) | (cphi <= -1.0)
+    half = cap_half_width(lat_s[si], row_lat[ri], radius)
+    whole = half >= np.pi
     # columns whose centre u = (c + 0.5) / W lies in [u_s - du, u_s + du]
     du = half / (2.0 * np.pi)
     c_lo = np.ceil((u_s[si] - du) * width - 0.5).astype(np.int64)

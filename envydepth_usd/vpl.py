@@ -40,7 +40,11 @@ import numpy as np
 
 from .reconstruction import VPLSet
 
-__all__ = ["make_vpls", "vpl_irradiance", "envmap_irradiance", "receivers"]
+__all__ = ["make_vpls", "vpl_irradiance", "envmap_irradiance", "receivers", "point_light_factors",
+           "lobe_emission", "LOBES"]
+
+#: Emission lobes of a point light (:func:`lobe_emission`).
+LOBES = ("cosine", "hemisphere", "isotropic")
 
 
 def make_vpls(directions, t, normals, radiance, solid_angle, pixels) -> VPLSet:
@@ -101,15 +105,43 @@ def vpl_irradiance(vpls: VPLSet, points, normals, chunk: int = 2048) -> np.ndarr
     ny = vpls.normals
     I = vpls.intensity
     for s in range(0, len(y), chunk):
-        ys, ns, Is = y[s:s + chunk], ny[s:s + chunk], I[s:s + chunk]
-        v = ys[None, :, :] - x[:, None, :]                # receiver -> VPL
-        d2 = (v * v).sum(-1)
-        inv = 1.0 / np.sqrt(d2)
-        cos_x = np.maximum((v * nx[:, None, :]).sum(-1) * inv, 0.0)
-        cos_y = np.maximum(-(v * ns[None, :, :]).sum(-1) * inv, 0.0)
-        g = cos_x * cos_y / d2
-        out += g @ Is
+        out += point_light_factors(x, nx, y[s:s + chunk], ny[s:s + chunk]) @ I[s:s + chunk]
     return out
+
+
+def lobe_emission(cos_emit, lobe: str = "cosine"):
+    """What a point light emits toward a direction at cosine ``cos_emit``
+    from its axis, per unit intensity: ``cosine``, ``max(0, cos)`` (a
+    one-sided Lambertian emitter, the VPLs' and the stage's lights' model);
+    ``hemisphere``, 1 in front and 0 behind (a SphereLight whose ShapingAPI
+    focus a renderer ignores); ``isotropic``, 1 everywhere. The result has
+    ``cos_emit``'s dtype."""
+    cos_emit = np.asarray(cos_emit)
+    if lobe == "cosine":
+        return np.maximum(cos_emit, 0.0)
+    if lobe == "hemisphere":
+        return (cos_emit > 0).astype(cos_emit.dtype)
+    if lobe == "isotropic":
+        return np.ones_like(cos_emit)
+    raise ValueError(f"unknown lobe {lobe!r}; expected one of {', '.join(LOBES)}")
+
+
+def point_light_factors(x, nx, y, axes, lobe: str = "cosine") -> np.ndarray:
+    """Irradiance per unit intensity from point lights at receivers (no
+    occlusion): ``(M, S)`` ``g``, so that ``E = g @ I``.
+
+    ``g = max(0, cos theta_x) lobe(cos theta_y) / d^2``, with ``d`` the
+    distance from receiver ``x`` (normal ``nx``, ``(M, 3)``) to light ``y``
+    (axis ``axes``, ``(S, 3)``), ``theta_x`` the angle at the receiver
+    between its normal and the light, ``theta_y`` the angle at the light
+    between its axis and the receiver (:func:`lobe_emission`).
+    """
+    v = y[None, :, :] - x[:, None, :]                    # receiver -> light
+    d2 = (v * v).sum(-1)
+    inv = 1.0 / np.sqrt(d2)
+    cos_x = np.maximum((v * nx[:, None, :]).sum(-1) * inv, 0.0)
+    cos_y = -(v * axes[None, :, :]).sum(-1) * inv
+    return cos_x * lobe_emission(cos_y, lobe) / d2
 
 
 def envmap_irradiance(radiance, normals, solid_angle=None, directions=None) -> np.ndarray:

@@ -238,3 +238,44 @@ def test_pixel_directions_at_are_those_of_the_whole_map():
     rows, cols = rng.integers(0, h, 500), rng.integers(0, w, 500)
     np.testing.assert_allclose(ll.pixel_directions_at(h, w, rows, cols),
                                ll.pixel_directions(h, w)[rows, cols], atol=1e-15)
+
+
+# ------------------------------------------------------- the sphere's formulas
+
+def test_latitudes_and_longitudes_are_those_of_the_pixel_directions():
+    h, w = 7, 12
+    d = ll.pixel_directions(h, w)
+    # latitude: asin of the up component; longitude: atan2(x, z)
+    np.testing.assert_allclose(ll.row_latitudes(h), np.arcsin(d[:, 0, 1]), atol=1e-12)
+    lon = np.arctan2(d[0, :, 0], d[0, :, 2])
+    np.testing.assert_allclose(np.mod(ll.column_longitudes(w) - lon + np.pi, 2 * np.pi) - np.pi,
+                               0.0, atol=1e-12)
+    assert ll.v_to_latitude(0.0) == pytest.approx(math.pi / 2)
+    assert ll.v_to_latitude(0.5) == pytest.approx(0.0)
+    assert ll.v_to_latitude(1.0) == pytest.approx(-math.pi / 2)
+    np.testing.assert_allclose(ll.v_to_latitude((np.arange(h) + 0.5) / h), ll.row_latitudes(h),
+                               rtol=0, atol=1e-15)
+
+
+def _direction(lat, lon):
+    return np.stack([np.cos(lat) * np.sin(lon), np.sin(lat), np.cos(lat) * np.cos(lon)], -1)
+
+
+@pytest.mark.parametrize("lat_c", [0.0, 0.4, -1.1, 1.45])
+def test_cap_half_width_reaches_the_caps_rim(lat_c):
+    # The point at the half-width's longitude lies on the cap's rim (at
+    # great-circle distance exactly r from the centre); rows out of reach
+    # give 0, and a row the cap wraps around gives pi.
+    r = 0.3
+    lat = np.linspace(lat_c - r + 1e-6, lat_c + r - 1e-6, 41)
+    lat = lat[np.abs(lat) < np.pi / 2]
+    half = ll.cap_half_width(lat_c, lat, r)
+    inside = half < np.pi
+    rim = ll.great_circle_distance(_direction(lat_c, 0.0), _direction(lat, half))
+    np.testing.assert_allclose(rim[inside], r, atol=1e-9)
+    if (~inside).any():          # wraps the pole: the far side is still within reach
+        far = ll.great_circle_distance(_direction(lat_c, 0.0), _direction(lat[~inside], np.pi))
+        assert (far <= r + 1e-12).all()
+    beyond = lat_c - r - 0.05 if lat_c > 0 else lat_c + r + 0.05       # toward the equator
+    assert ll.cap_half_width(lat_c, beyond, r) == 0.0
+    assert ll.cap_half_width(np.pi / 2, 1.4, 0.3) == np.pi       # centred on the pole

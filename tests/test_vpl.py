@@ -1,6 +1,7 @@
 """VPL radiometry (output-stage.md) against closed forms."""
 
 import numpy as np
+import pytest
 
 from envydepth_usd.reconstruction import VPLSet
 from envydepth_usd.vpl import envmap_irradiance, make_vpls, vpl_irradiance
@@ -39,3 +40,30 @@ def test_uniform_dome_irradiance_is_pi_L():
     rad = np.full((64, 128, 3), 2.0)
     E = envmap_irradiance(rad, [[0, 1, 0], [1, 0, 0]])
     np.testing.assert_allclose(E, np.pi * 2.0, rtol=1e-3)
+
+
+def test_point_light_factors_are_the_inverse_square_law():
+    from envydepth_usd.vpl import point_light_factors
+    x = np.zeros((1, 3))
+    nx = np.array([[0.0, 1.0, 0.0]])
+    d, tilt = 2.5, 0.6
+    # a light straight above, facing down: 1 / d^2
+    y = np.array([[0.0, d, 0.0]])
+    down = np.array([[0.0, -1.0, 0.0]])
+    assert point_light_factors(x, nx, y, down)[0, 0] == pytest.approx(1 / d ** 2)
+    # off the normal by tilt, its axis tilted by tilt again from the receiver
+    y = np.array([[d * np.sin(tilt), d * np.cos(tilt), 0.0]])
+    axis = np.array([[-np.sin(2 * tilt), -np.cos(2 * tilt), 0.0]])
+    want = np.cos(tilt) * np.cos(tilt) / d ** 2
+    assert point_light_factors(x, nx, y, axis)[0, 0] == pytest.approx(want)
+    assert point_light_factors(x, nx, y, axis, "hemisphere")[0, 0] == pytest.approx(
+        np.cos(tilt) / d ** 2)
+    # facing away: nothing from the one-sided lobes, 1 / d^2 cos from the isotropic one
+    assert point_light_factors(x, nx, y, -axis)[0, 0] == 0.0
+    assert point_light_factors(x, nx, y, -axis, "hemisphere")[0, 0] == 0.0
+    assert point_light_factors(x, nx, y, -axis, "isotropic")[0, 0] == pytest.approx(
+        np.cos(tilt) / d ** 2)
+    # below the receiver's horizon: nothing
+    assert point_light_factors(x, nx, -y, axis, "isotropic")[0, 0] == 0.0
+    with pytest.raises(ValueError, match="unknown lobe"):
+        point_light_factors(x, nx, y, axis, "spot")

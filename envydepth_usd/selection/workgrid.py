@@ -34,6 +34,8 @@ import functools
 
 import numpy as np
 
+from ..latlong import cap_half_width, row_latitudes
+
 __all__ = ["WorkGrid", "work_grid", "grid_neighbourhood", "regular_neighbourhood",
            "cell_neighbourhood", "clear_caches", "MIN_ROW_CELLS", "REDUCED_CELL_WIDTH"]
 
@@ -163,7 +165,7 @@ def grid_neighbourhood(grid: WorkGrid, radius: float, within: float | None = Non
 def _grid_neighbourhood(hc, widths, radius):
     widths = np.asarray(widths, dtype=np.int64)
     offsets = np.r_[0, np.cumsum(widths)]
-    lat = 0.5 * np.pi - np.pi * (np.arange(hc) + 0.5) / hc
+    lat = row_latitudes(hc)
     sa, ca = np.sin(lat), np.cos(lat)
     counts, parts_b, parts_j, parts_d = [], [], [], []
     top = (hc + 1) // 2
@@ -173,10 +175,7 @@ def _grid_neighbourhood(hc, widths, radius):
         bs = np.nonzero(np.abs(lat - lat[a]) <= radius + 1e-12)[0]
         nb = widths[bs]
         step = 2.0 * np.pi / nb
-        den = ca[a] * ca[bs]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            half = np.where(den < 1e-12, np.pi, np.arccos(np.clip(
-                (np.cos(radius) - sa[a] * sa[bs]) / den, -1.0, 1.0)))
+        half = cap_half_width(lat[a], lat[bs], radius)
         # candidate cells of each row b (axis 0) for each cell of row a
         # (axis 1): centres within the cap's half-width, one more each side
         # for rounding (the distance test below decides)
@@ -225,17 +224,13 @@ def regular_neighbourhood(hc, wc, radius):
     pixel (a, c) are those of (a, 0) shifted by c columns: the distances are
     computed once per row, not once per pixel.
     """
-    lat = 0.5 * np.pi - np.pi * (np.arange(hc) + 0.5) / hc
+    lat = row_latitudes(hc)
     dlon = 2.0 * np.pi / wc
     sa, ca = np.sin(lat), np.cos(lat)
     per_row_b, per_row_off, per_row_d = [], [], []
     for a in range(hc):
         bs = np.nonzero(np.abs(lat - lat[a]) <= radius + 1e-12)[0]
-        # longitude half-width of the cap at each other row
-        den = ca[a] * ca[bs]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cphi = (np.cos(radius) - sa[a] * sa[bs]) / den
-        half = np.where(den < 1e-12, np.pi, np.arccos(np.clip(cphi, -1.0, 1.0)))
+        half = cap_half_width(lat[a], lat[bs], radius)      # at each row it reaches
         m = np.minimum(wc // 2, np.floor(half / dlon).astype(np.int64) + 1)
         cnt = 2 * m + 1
         full = cnt > wc

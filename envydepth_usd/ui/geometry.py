@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..latlong import cap_half_width, v_to_latitude
+
 __all__ = ["footprint_outline", "unwrap_u", "footprint_half_width"]
 
 
@@ -20,14 +22,10 @@ def footprint_half_width(v_centre: float, radius_deg: float, v):
     """Half-width in u of the cap at rows ``v`` (NaN outside the cap, 0.5
     where it spans all longitudes)."""
     r = np.deg2rad(radius_deg)
-    lat_c = 0.5 * np.pi - np.pi * v_centre
-    lat = 0.5 * np.pi - np.pi * np.asarray(v, dtype=np.float64)
-    den = np.cos(lat_c) * np.cos(lat)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        c = (np.cos(r) - np.sin(lat_c) * np.sin(lat)) / den
-    half = np.where(c <= -1.0, np.pi, np.arccos(np.clip(c, -1.0, 1.0)))
+    lat_c = v_to_latitude(v_centre)
+    lat = v_to_latitude(v)
+    half = cap_half_width(lat_c, lat, r)
     half = np.where(np.abs(lat - lat_c) > r + 1e-12, np.nan, half)
-    half = np.where((den < 1e-15) & np.isfinite(half), np.pi, half)
     return half / (2.0 * np.pi)
 
 
@@ -39,7 +37,7 @@ def footprint_outline(u: float, v: float, radius_deg: float, n: int = 48):
     (v = 0 or 1) across all longitudes, ``u - 0.5 .. u + 0.5``.
     """
     r = np.deg2rad(radius_deg)
-    lat_c = 0.5 * np.pi - np.pi * v
+    lat_c = float(v_to_latitude(v))
     lat_top = min(lat_c + r, 0.5 * np.pi)
     lat_bot = max(lat_c - r, -0.5 * np.pi)
     vs = np.linspace((0.5 * np.pi - lat_top) / np.pi, (0.5 * np.pi - lat_bot) / np.pi, n)
