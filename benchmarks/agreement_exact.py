@@ -1,5 +1,5 @@
-"""Agreement of the fast engine with the paper's filter itself: untruncated
-at 256x128, where the fast engine sub-samples 2.67x (onto its 48x96 grid),
+"""Agreement of the sub-sampled engine with the paper's filter itself: untruncated
+at 256x128, where the sub-sampled engine sub-samples 2.67x (onto its 48x96 grid),
 and with only its negligible weights dropped at 512x256 (5.3x).
 
     .venv/bin/python benchmarks/agreement_exact.py [--height 128] [--cache DIR]
@@ -7,7 +7,7 @@ and with only its negligible weights dropped at 512x256 (5.3x).
     .venv/bin/python benchmarks/agreement_exact.py --height 256 --kept --pictures out/
 
 ``selection.propagate_exact`` holds its N x N kernel in float64 and stops at
-8192 pixels (128x64), a size the fast engine iterates at its own resolution.
+8192 pixels (128x64), a size the sub-sampled engine iterates at its own resolution.
 This script runs the same filter (eq. 7-8, full kernel, 200 passes, seeds
 held) with the kernel in float32, built in blocks of rows: 4.3 GB at 256x128,
 about 3-4 minutes a probe on 2 cores. A measurement, not a test; the float32
@@ -227,7 +227,7 @@ def check():
 
 
 def stages(guide, seeds, soft_ref, epsilon=1e-4, nodes="fast"):
-    """Which stage of the fast engine loses agreement: the work-grid solve
+    """Which stage of the sub-sampled engine loses agreement: the work-grid solve
     (its ``S > epsilon`` at each node's sample against the exact filter's
     there) and the final pass (taken at every pixel from the exact filter's
     values at the node samples, against the exact filter everywhere). The
@@ -365,7 +365,7 @@ def main(argv=None):
     ap.add_argument("--height", type=int, default=128)
     ap.add_argument("--cache", help="folder to keep the exact results in")
     ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default="fast",
-                    help="the fast engine's node model (selection.NODE_MODELS)")
+                    help="the sub-sampled engine's node model (selection.NODE_MODELS)")
     ap.add_argument("--reference", choices=("dense", "sparse"),
                     help="the filter's kernel: dense (the default up to 256x128) or sparse "
                          "(its weights under --cutoff dropped; the default beyond)")

@@ -1,4 +1,4 @@
-"""Agreement of the fast engine with the paper's filter at a realistic
+"""Agreement of the sub-sampled engine with the paper's filter at a realistic
 sub-sampling factor.
 
     .venv/bin/python benchmarks/agreement_fullres.py [--height 192]
@@ -6,7 +6,7 @@ sub-sampling factor.
 The exact filter (full N x N kernel) stops at 128x64. Here the reference is
 the same filter with its kernel truncated at 3 sigma but iterated at the
 probe's full resolution (``propagate(..., work_height=H)``: no sub-sampling,
-no upsampling), at 384x192 by default: the fast engine then sub-samples by 4x
+no upsampling), at 384x192 by default: the sub-sampled engine then sub-samples by 4x
 as it does (more so) on production probes; each of its node models
 (``selection.NODE_MODELS``) is compared with the one reference. Slow (2-3
 minutes a probe, about 4 GB of memory): a measurement, not a test.

@@ -6,7 +6,7 @@ Probes: the synthetic box room (6 layers: window, lamp, floor, ceiling, walls,
 and a distant catch-all) and Debian blender-data's CC0 courtyard (4 layers),
 resampled to each size; and a fully local 1024x512 case (every pixel a VPL on
 a floor or a ceiling, 524,288 VPLs, built without the pipeline) for the USD
-write alone. Stages: strokes + selection (fast engine), primitives
+write alone. Stages: strokes + selection (sub-sampled engine), primitives
 and VPLs, residual, USD write (.usdc). The baseline printed beside the fast
 selection is the paper's straightforward filter (same kernel and iteration
 count, vectorised numpy, full resolution) timed on a 64x32 probe, where it
@@ -153,7 +153,7 @@ def main(argv=None):
             est = per_n2 * n * n
             sel_t = statistics.median(stages["selection"])
             print(f"  baseline selection estimate at this size: {est:,.0f} s "
-                  f"-> fast engine speed-up about {est / sel_t:,.0f}x (estimated)")
+                  f"-> sub-sampled engine speed-up about {est / sel_t:,.0f}x (estimated)")
 
 
 if __name__ == "__main__":

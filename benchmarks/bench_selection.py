@@ -18,10 +18,10 @@ resampled to each size. The
 baseline is the paper's straightforward filter (propagate_exact: the same
 kernel, 200 passes, vectorised numpy). Its N x N kernel makes it infeasible
 beyond a few thousand pixels, so it is run in this process at 128x64 (the largest
-size it takes; the fast engine sub-samples that to its 48x96 work grid), next
-to the fast engine at the same size (a measured ratio), and extrapolated to
+size it takes; the sub-sampled engine sub-samples that to its 48x96 work grid), next
+to the sub-sampled engine at the same size (a measured ratio), and extrapolated to
 the benchmark sizes by its O(N^2) cost (labelled as an estimate). The
-agreement column is the binary IoU of the fast engine against it at 128x64.
+agreement column is the binary IoU of the sub-sampled engine against it at 128x64.
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default="fast",
-                    help="the fast engine's node model (selection.NODE_MODELS); the session's "
+                    help="the sub-sampled engine's node model (selection.NODE_MODELS); the session's "
                          "preview does not depend on it")
     args = ap.parse_args(argv)
     runs = args.runs
@@ -143,7 +143,7 @@ def main(argv=None):
             fa = sel.select(g, seeds, engine=engine)
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
-        print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; fast engine "
+        print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; sub-sampled engine "
               f"{statistics.median(fast_t) * 1e3:.1f} ms -> {t_base / statistics.median(fast_t):,.0f}x; "
               f"IoU vs baseline: min {min(ious):.3f} ({', '.join(f'{x:.3f}' for x in ious)})")
         per_pair = t_base / (len(seeds) * (64 * 128) ** 2)

@@ -1,4 +1,4 @@
-"""How much selection the fast engine lets through an anti-aliased edge,
+"""How much selection the sub-sampled engine lets through an anti-aliased edge,
 against the paper's filter itself (a synthetic probe with known geometry).
 
     .venv/bin/python benchmarks/edge_leak.py
@@ -7,7 +7,7 @@ The probe is 128x64, the largest the exact engine takes, flat grey with a
 band 48 pixels wide of another grey, its edges blurred by a Gaussian of
 ``blur`` pixels (0: hard edges; 0.7 is about what resampling a photograph
 leaves). An include stroke lies left of the band and an exclude stroke right
-of it, both on the background. The fast engine is forced to sub-sample 2x
+of it, both on the background. The sub-sampled engine is forced to sub-sample 2x
 (``work_height=32``), as it does (more so) on every production probe, with
 each of its node models (``selection.NODE_MODELS``).
 
@@ -15,7 +15,7 @@ Printed per case: the soft selection at the band's centre from the exact
 engine, and per node model its ratio to it (the model's *leak* through the
 edge relative to the filter's) and the binary IoU. A measurement, not a test
 (the test suite checks the hardest case): it is where the fast model's
-remaining loss on real probes was traced to (benchmarks/README.md, session 5).
+remaining loss on real probes was traced to (benchmarks/README.md).
 """
 
 import argparse

@@ -19,8 +19,7 @@ for the fine model with other nodes and modes) it prints
 Why: more nodes a work-grid cell, with narrower modes, follow the filter
 more closely where 512x256 resolves textures (the interior's rug and
 curtains), at a cost in time roughly proportional to the operator's pairs;
-this script is that trade-off measured in one place (benchmarks/README.md,
-"Session 10").
+this script is that trade-off measured in one place (benchmarks/README.md).
 """
 
 from __future__ import annotations

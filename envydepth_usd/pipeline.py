@@ -51,8 +51,8 @@ def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENG
     h, w = radiance.shape[:2]
     if engine == "exact" and h * w > EXACT_MAX_PIXELS:
         raise InputError(f"the exact engine builds an N x N kernel and is for probes of at most "
-                         f"{EXACT_MAX_PIXELS} pixels; this one is {w}x{h}. Use the fast engine "
-                         "(the default) or a downsampled probe", "--selection exact")
+                         f"{EXACT_MAX_PIXELS} pixels; this one is {w}x{h}. Use the sub-sampled "
+                         "engine (fine, the default, or fast) or a downsampled probe", "--selection exact")
     layers = annotations.layers
     params = annotations.selection.resolved()
     seeds = np.zeros((len(layers), h, w), dtype=np.float32)
@@ -95,8 +95,8 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
         The probe, if already loaded; else it is read from
         ``annotations.probe_path()`` in ``annotations.probe_colorspace``.
     engine : {'fast', 'fine', 'exact'}
-        Selection engine (see :mod:`.selection`; ``fine``: the fast engine
-        with its fine node model).
+        Selection engine (see :mod:`.selection`; ``fine`` and ``fast``: the
+        sub-sampled engine with that node model).
     progress : callable, optional
         ``progress(stage, fraction, message)``; ``stage`` is one of :data:`STAGES`.
 

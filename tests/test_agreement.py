@@ -27,7 +27,7 @@ from bench_selection import agreement_case, probes  # noqa: E402
 #: interior's 12-pixel lamps (one pixel the filter leaves at 8e-5 is
 #: selected). At 512x256, where the engine does not reach 0.97 on the
 #: courtyard's sky and band0 and on most of the interior, the measured
-#: figures (benchmarks/README.md, session 9) less 0.01: these floors only
+#: figures (benchmarks/README.md) less 0.01: these floors only
 #: stop it from falling further unseen.
 FLOORS = {
     (128, "room (synthetic)"): {},

@@ -219,7 +219,7 @@ def test_exact_engine_on_a_large_probe_is_a_clear_input_error():
     rad = np.full((128, 256, 3), 0.5, np.float32)
     ann = annotated([{"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1},
                       "strokes": [{"mode": "include", "radius_deg": 3, "points": [[0.5, 0.9]]}]}])
-    with pytest.raises(InputError, match=r"--selection exact.*256x128.*fast engine"):
+    with pytest.raises(InputError, match=r"--selection exact.*256x128.*sub-sampled"):
         extract(ann, probe=probe_from_array(rad), engine="exact")
 
 

@@ -140,7 +140,7 @@ def cases(h, w):
     return out
 
 
-def test_fast_engine_front_in_a_flat_region():
+def test_subsampled_engine_front_in_a_flat_region():
     # Where no image edge bounds a selection, its extent is where the include
     # and exclude influences balance at the 1e-4 level: a front in a flat
     # region that any approximation moves by a fraction of its grid pitch.
@@ -164,7 +164,7 @@ def test_seam_and_pole_regions_select_as_one():
 
 @pytest.mark.parametrize("sigma_s,work_height", [(0.02, None), (0.02, 32), (0.02, 24),
                                                  (0.08, None)])
-def test_fast_engine_agrees_with_exact(sigma_s, work_height):
+def test_subsampled_engine_agrees_with_exact(sigma_s, work_height):
     # (0.02, None) iterates at full resolution (truncated sparse kernel); the
     # others sub-sample and upsample. work_height=32 on 48 rows is a 1.5x
     # factor (cells of one and two rows alternate, and the kernel's deviation
@@ -245,7 +245,7 @@ def test_a_layer_keeps_a_stroke_that_shares_cells_with_another_layers():
     assert iou(both[1], alone) > 0.97
 
 
-def test_fast_engine_on_a_real_probe_agrees_with_exact(courtyard_exr):
+def test_subsampled_engine_on_a_real_probe_agrees_with_exact(courtyard_exr):
     # The largest size the exact engine takes (64x128); work grids of 48 rows
     # (the default for sigma_s = 0.02) and 32 rows (a 2x sub-sampling).
     from envydepth_usd.probe import read_probe
@@ -350,7 +350,7 @@ def synthetic_room_doc(room):
     return room_annotation(room, window_distance=3.0)
 
 
-def test_fast_engine_seam_and_pole_at_full_resolution():
+def test_subsampled_engine_seam_and_pole_at_full_resolution():
     _, g, s, patch, cap = cases(256, 512)[1]
     got = sel.select(g, s, engine="fast")
     assert iou(got[0], patch) > 0.97

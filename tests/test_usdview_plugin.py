@@ -143,14 +143,14 @@ def test_container_registers_the_menu_and_its_commands():
     assert ui.menus[MENU].items == [COMMAND_ANNOTATE, "---", COMMAND_LIGHT_LIMIT]
     calls = []
 
-    class Session:
+    class Annotator:
         def annotate(self):
             calls.append("annotate")
 
         def explain_light_limit(self):
             calls.append("limit")
 
-    logic._session = Session()
+    logic._annotator = Annotator()
     reg.commands[COMMAND_ANNOTATE].run(api)
     reg.commands[COMMAND_LIGHT_LIMIT].run(api)
     assert calls == ["annotate", "limit"]
@@ -243,7 +243,7 @@ def test_author_the_reconstruction_into_the_open_stage(scene, tmp_path, target):
         assert not stage.GetRootLayer().dirty
 
 
-# --------------------------------------------- the session with the panel
+# ------------------------------------------- the annotator with the panel
 
 class FakeDataModel:
     """Stand-in for usdview's root data model: ``stage`` and signalStageReplaced."""
@@ -276,11 +276,11 @@ class FakeUsdviewApi:
         self.status.append(msg)
 
 
-def test_usdview_session_docks_the_panel_writes_the_stage_and_follows_replacement(
+def test_usdview_annotator_docks_the_panel_writes_the_stage_and_follows_replacement(
         qtbot, scene, tmp_path, monkeypatch):
     pytest.importorskip("pytestqt")
     from envydepth_usd.ui.qt import QtWidgets
-    from usdview_plugin.adapter import UsdviewSession
+    from usdview_plugin.adapter import UsdviewAnnotator
 
     monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "rec"))
     stage_path = tmp_path / "shot.usda"
@@ -291,25 +291,25 @@ def test_usdview_session_docks_the_panel_writes_the_stage_and_follows_replacemen
     qtbot.addWidget(win)
     win.show()
     api = FakeUsdviewApi(None, win)
-    session = UsdviewSession(api)
-    assert not session.annotate()
-    assert "Open a stage first" in session.last_message
+    annotator = UsdviewAnnotator(api)
+    assert not annotator.annotate()
+    assert "Open a stage first" in annotator.last_message
     api.dataModel.stage = Usd.Stage.Open(str(stage_path))
-    assert session.annotate()
+    assert annotator.annotate()
     try:
-        assert win.dockWidgetArea(session.dock) != 0 and session.dock.isVisible()
-        panel = session.panel
+        assert win.dockWidgetArea(annotator.dock) != 0 and annotator.dock.isVisible()
+        panel = annotator.panel
         assert panel.doc.probe == (scene.parent / "tex" / "room.exr").resolve()
         from envydepth_usd.ui import model as m
         panel.edit(m.add_stroke, 0, Stroke("include", 4.0, ((0.1, 0.85), (0.4, 0.85))))
         panel.edit(m.add_stroke, 0, Stroke("exclude", 4.0, ((0.1, 0.55), (0.4, 0.55))))
         with qtbot.waitSignal(panel.exported, timeout=30000):
-            assert session.write() is not None
+            assert annotator.write() is not None
         stage = api.stage
         assert stage.GetPrimAtPath("/EnvyDepth/Layers/floor/VPLs")
-        assert session.output_path() == tmp_path / "shot_envydepth.usdc"
+        assert annotator.output_path() == tmp_path / "shot_envydepth.usdc"
         assert stage.GetRootLayer().subLayerPaths[0] == "./shot_envydepth_overlay.usda"
-        assert "added to the stage as a new sublayer" in session.last_message
+        assert "added to the stage as a new sublayer" in annotator.last_message
         # usdview opens another stage whose dome has another texture
         rad, _, _ = synthetic.outdoor_scene().render(32, 64)
         write_probe_exr(tmp_path / "sky.exr", rad)
@@ -317,19 +317,19 @@ def test_usdview_session_docks_the_panel_writes_the_stage_and_follows_replacemen
         d = UsdLux.DomeLight.Define(other, "/Env")
         d.CreateTextureFileAttr(Sdf.AssetPath(str(tmp_path / "sky.exr")))
         panel.ask = lambda kind, text: "discard"
-        session.last_message = ""
+        annotator.last_message = ""
         api.dataModel.stage = other
         api.dataModel.signalStageReplaced.emit()
         assert panel.doc.probe == (tmp_path / "sky.exr").resolve()
-        assert session.dome_path == "/Env"
+        assert annotator.dome_path == "/Env"
         # reopening the first stage continues from the output stage's strokes
         api.dataModel.stage = Usd.Stage.Open(str(stage_path))
         api.dataModel.signalStageReplaced.emit()
-        assert session.last_message == "", session.last_message
-        assert len(panel.doc.layers[0].strokes) == 2, (panel.status.text(), panel.doc.probe, session.texture)
+        assert annotator.last_message == "", annotator.last_message
+        assert len(panel.doc.layers[0].strokes) == 2, (panel.status.text(), panel.doc.probe, annotator.texture)
     finally:
-        if session.panel is not None:
-            session.panel.shutdown()
+        if annotator.panel is not None:
+            annotator.panel.shutdown()
 
 
 # --------------------------------------------------------------- launcher

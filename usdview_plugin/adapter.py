@@ -1,6 +1,6 @@
-"""The panel inside usdview: one annotation session per usdview window.
+"""The panel inside usdview: one annotator per usdview window.
 
-:class:`UsdviewSession` needs only what usdview's ``UsdviewApi`` offers
+:class:`UsdviewAnnotator` needs only what usdview's ``UsdviewApi`` offers
 (``stage``, ``selectedPrims``, ``qMainWindow``, ``PrintStatus`` and
 ``dataModel.signalStageReplaced``). *Annotate Dome Light…* finds the dome
 (:func:`envydepth_usd.usd.dome.find_dome_light`), resolves its texture
@@ -11,7 +11,7 @@ stage beside the open stage (``<stem>_envydepth.usdc``, the writer of
 ``envydepth extract``) and adds it to the open stage as a new sublayer or
 through the session layer (:func:`~envydepth_usd.usd.dome.author_reconstruction`);
 usdview's data model sees the layer change and Hydra redraws. When usdview
-opens another stage the session follows it (the dock rebinds to the new
+opens another stage the annotator follows it (the dock rebinds to the new
 stage's dome; unsaved strokes are asked about first).
 """
 
@@ -26,12 +26,12 @@ from envydepth_usd.ui.panel import EnvyDepthPanel
 from envydepth_usd.ui.qt import QtWidgets, Qt
 from envydepth_usd.usd import dome as dome_mod
 
-__all__ = ["UsdviewSession", "TARGET_LABELS"]
+__all__ = ["UsdviewAnnotator", "TARGET_LABELS"]
 
 TARGET_LABELS = {"sublayer": "a new sublayer of the stage", "session": "the session layer"}
 
 
-class UsdviewSession:
+class UsdviewAnnotator:
     """See the module docstring. ``api`` is usdview's ``UsdviewApi``."""
 
     def __init__(self, api):

@@ -18,7 +18,7 @@ COMMAND_LIGHT_LIMIT = "EnvyDepth.StormLightLimit"
 class EnvyDepthPluginLogic:
     """Mixed into usdview's PluginContainer by :mod:`usdview_plugin`."""
 
-    _session = None
+    _annotator = None
 
     def registerPlugins(self, plugRegistry, usdviewApi):
         # The stage is not open yet here (plugins load first): keep the API.
@@ -37,15 +37,15 @@ class EnvyDepthPluginLogic:
         menu.addSeparator()
         menu.addItem(self._light_limit)
 
-    def session(self, usdviewApi):
-        """The one :class:`~.adapter.UsdviewSession` (created on first use)."""
-        if self._session is None:
-            from .adapter import UsdviewSession
-            self._session = UsdviewSession(usdviewApi)
-        return self._session
+    def annotator(self, usdviewApi):
+        """The one :class:`~.adapter.UsdviewAnnotator` (created on first use)."""
+        if self._annotator is None:
+            from .adapter import UsdviewAnnotator
+            self._annotator = UsdviewAnnotator(usdviewApi)
+        return self._annotator
 
     def annotate(self, usdviewApi):
-        return self.session(usdviewApi).annotate()
+        return self.annotator(usdviewApi).annotate()
 
     def light_limit(self, usdviewApi):
-        return self.session(usdviewApi).explain_light_limit()
+        return self.annotator(usdviewApi).explain_light_limit()

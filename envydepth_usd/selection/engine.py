@@ -52,7 +52,7 @@ REDUCED_GRID = True
 
 
 def work_shape(height: int, width: int, sigma_s: float, work_height: int | None = None):
-    """Grid the fast engine iterates on: pitch the spatial standard
+    """Grid the sub-sampled engine iterates on: pitch the spatial standard
     deviation over :data:`PITCH_RATIO`, never finer than the probe, at least
     16 rows.
 
@@ -76,7 +76,7 @@ def work_shape(height: int, width: int, sigma_s: float, work_height: int | None 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
               hold_seeds=True, work_height=None, progress=None, epsilon=None,
               nodes=DEFAULT_ENGINE, _binary=False):
-    """Fast edit propagation (the default engine); same contract as
+    """Edit propagation on the sub-sampled grid (the default engine); same contract as
     :func:`propagate_exact`.
 
     Parameters
@@ -168,11 +168,11 @@ def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     """Propagate and threshold in one call; ``engine`` is one of
     :data:`ENGINES`. Returns bool selections shaped like ``seeds``.
 
-    The fast engine takes its full-resolution last pass only near the
+    The sub-sampled engine takes its full-resolution last pass only near the
     selections' boundaries (where the nearest nodes straddle ``epsilon``);
     the result is exactly ``propagate(..., epsilon=epsilon) > epsilon``
-    (tested). ``fine`` is the fast engine with the ``fine`` node model
-    (:data:`NODE_MODELS`).
+    (tested). ``fine`` and ``fast`` are the sub-sampled engine with that
+    node model (:data:`.nodes.NODE_MODELS`).
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")

@@ -66,7 +66,7 @@ def range_guide(radiance: np.ndarray) -> np.ndarray:
     rgb = np.asarray(radiance, dtype=np.float32)
     h, w = rgb.shape[:2]
     wts = row_solid_angles(h, w)
-    # float32 pixels, float64 sums: fast on 8 Mpx probes, exact enough for delta
+    # float32 pixels, float64 sums: quick on 8 Mpx probes, exact enough for delta
     row_sums = rgb.sum(axis=(1, 2), dtype=np.float64)
     mean_y = float(np.dot(row_sums, wts) / (3.0 * wts.sum() * w))
     delta = np.float32(max(1e-3 * max(mean_y, 0.0), 1e-12))
@@ -127,7 +127,7 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     n = h * w
     if n > EXACT_MAX_PIXELS:
         raise ValueError(f"the exact engine is for small maps (at most {EXACT_MAX_PIXELS} "
-                         f"pixels); got {w}x{h}. Use the fast engine or downsample.")
+                         f"pixels); got {w}x{h}. Use the sub-sampled engine (fine or fast) or downsample.")
     g = guide.reshape(n, -1)
     d = pixel_directions(h, w).reshape(n, 3)
     # Squared distances through Gram matrices (no N x N x C temporaries);

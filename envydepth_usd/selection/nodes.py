@@ -40,7 +40,7 @@ MAX_NODES_PER_CELL = 2
 
 @dataclasses.dataclass(frozen=True)
 class NodeModel:
-    """How the fast engine stands for the fine pixels of a work-grid cell.
+    """How the sub-sampled engine stands for the fine pixels of a work-grid cell.
 
     Attributes
     ----------
@@ -85,7 +85,7 @@ class NodeModel:
 #: paper's filter at 256x128 every benchmark layer but one reaches IoU 0.97
 #: (the fast model: 14 of 18), at 1.1-1.6x the fast model's time
 #: (benchmarks/README.md). Its nodes' texture is read over the fast model's
-#: wider window (session 7: the interior's 12-pixel lamps 0.692 -> 0.923).
+#: wider window (the interior's 12-pixel lamps: IoU 0.692 -> 0.923).
 NODE_MODELS = {"fast": NodeModel(), "fine": NodeModel(4, 1.0, True, texture_window=MODE_WINDOW)}
 
 

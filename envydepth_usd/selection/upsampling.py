@@ -3,8 +3,8 @@ and the anchor-window tests it shares with the engine's last pass.
 
 A joint bilateral upsampling blends, for each preview pixel, the work-grid
 cells around it with weights that depend only on the guide and the cells'
-samples, never on the selections. A painting session changes the
-selections at every stroke but the samples only in the few cells a new
+samples, never on the selections. Painting changes the selections at
+every stroke but the samples only in the few cells a new
 stroke's representative pixel moved to, so the weights are computed once
 (:func:`upsampling_taps`), refreshed only around the cells whose sample
 changed (:func:`refresh_taps`), and each stroke costs a weighted sum at the

@@ -1,4 +1,4 @@
-"""The fast engine's work grid: which fine pixels each cell stands for.
+"""The sub-sampled engine's work grid: which fine pixels each cell stands for.
 
 The work grid has the rows of a regular ``hc x wc`` lat-long grid. On a
 *regular* grid every row has ``wc`` cells, and toward the poles they shrink
@@ -17,7 +17,7 @@ less, rounded to whole cells); no cell is wider than the pitch. At 1600 x
 
 Why 0.6 and not 1 (every cell a pitch wide, 3.5x fewer pairs): the
 agreement with the paper's filter. On the 18 layers of
-``benchmarks/agreement_exact.py`` (256 x 128, session 8), the pixels the
+``benchmarks/agreement_exact.py`` (256 x 128), the pixels the
 ``fine`` engine gets wrong total 1464 on the regular grid, 1471 at 0.6,
 1610 at 0.7 and 1964 at 1; the ``fast`` model's 2980 are unchanged at 0.6
 and grow at 0.7 and 0.8.

@@ -177,7 +177,7 @@ class PropagationEngine:
         return self._small
 
     def preview(self, strokes_per_layer) -> PreviewResult:
-        """The preview partition (fast: what the overlay shows)."""
+        """The preview partition (quick: what the overlay shows)."""
         t0 = time.perf_counter()
         res = PreviewResult(owner=self.owner(strokes_per_layer))
         res.seconds["selection"] = time.perf_counter() - t0
