@@ -8,7 +8,7 @@ demo: setup
 	.venv/bin/envydepth demo -o envydepth-demo
 
 test: setup
-	QT_QPA_PLATFORM=offscreen .venv/bin/python -m pytest -q
+	.venv/bin/ruff check . && QT_QPA_PLATFORM=offscreen .venv/bin/python -m pytest -q
 
 bench: setup
 	.venv/bin/python benchmarks/bench_extract.py

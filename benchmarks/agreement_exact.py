@@ -67,13 +67,22 @@ def exact_float32(guide, seeds, sigma_r=0.05, sigma_s=0.02, iterations=200, bloc
         b = min(n, a + block)
         x, y = A[:b - a], B[:b - a]
         np.matmul(d[a:b], d.T, out=x)                     # cos of the angle
-        x *= -2.0; x += 2.0; np.maximum(x, 0.0, out=x)
-        np.sqrt(x, out=x); x *= 0.5; np.minimum(x, 1.0, out=x)
-        np.arcsin(x, out=x); x *= 2.0                     # great-circle distance (chord form)
-        np.square(x, out=x); x *= -1.0 / sigma_s
-        np.matmul(g[a:b], g.T, out=y); y *= -2.0
-        y += gg[a:b, None]; y += gg[None, :]
-        np.maximum(y, 0.0, out=y); y *= -1.0 / sigma_r
+        x *= -2.0
+        x += 2.0
+        np.maximum(x, 0.0, out=x)
+        np.sqrt(x, out=x)
+        x *= 0.5
+        np.minimum(x, 1.0, out=x)
+        np.arcsin(x, out=x)
+        x *= 2.0                     # great-circle distance (chord form)
+        np.square(x, out=x)
+        x *= -1.0 / sigma_s
+        np.matmul(g[a:b], g.T, out=y)
+        y *= -2.0
+        y += gg[a:b, None]
+        y += gg[None, :]
+        np.maximum(y, 0.0, out=y)
+        y *= -1.0 / sigma_r
         x += y
         np.exp(x, out=x)
         x /= x.sum(axis=1, keepdims=True)
@@ -219,7 +228,10 @@ def check():
     rng = np.random.default_rng(0)
     g = (rng.normal(size=(32, 64, 3)) * 0.1).astype(np.float32)
     s = np.zeros((2, 32, 64), np.float32)
-    s[0, 10, 10] = 1; s[0, 20, 40] = -1; s[1, 5, :] = 1; s[1, 25, :] = -1
+    s[0, 10, 10] = 1
+    s[0, 20, 40] = -1
+    s[1, 5, :] = 1
+    s[1, 25, :] = -1
     b = sel.propagate_exact(g, s)
     for name, a in (("dense float32", exact_float32(g, s)), ("sparse", exact_sparse(g, s))):
         print(f"{name} filter vs propagate_exact at 64x32: max |diff| {abs(a - b).max():.1e}, "

@@ -120,7 +120,9 @@ def baseline_exact_per_iteration():
     """Seconds per pass of the paper's filter with the full kernel, per N^2."""
     rad, _, _ = synthetic.box_room().render(32, 64)
     g = sel.range_guide(rad)
-    s = np.zeros((32, 64)); s[28, :] = 1; s[16, :] = -1
+    s = np.zeros((32, 64))
+    s[28, :] = 1
+    s[16, :] = -1
     t0 = time.perf_counter()
     sel.propagate_exact(g, s, iterations=200)
     return (time.perf_counter() - t0) / (2048 ** 2)

@@ -141,9 +141,9 @@ def main(argv=None):
         t0 = time.perf_counter()
         panel.edit(m.add_stroke, k, stroke)
         gen = panel.generations.latest
-        wait(app, lambda: panel._applied_generation() == gen)
+        wait(app, lambda gen=gen: panel._applied_generation() == gen)
         overlay.append(time.perf_counter() - t0)
-        wait(app, lambda: panel.preview3d_gen == gen)
+        wait(app, lambda gen=gen: panel.preview3d_gen == gen)
         full.append(time.perf_counter() - t0)
         stalls.append(beat.max_gap - beat.period)
         busy.append(beat.max_cpu)

@@ -143,7 +143,8 @@ def main(argv=None):
             fa = sel.select(g, seeds, engine=engine)
             fast_t.append(time.perf_counter() - t0)
         ious = [((e & f).sum() / max((e | f).sum(), 1)) for e, f in zip(ex, fa)]
-        print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; sub-sampled engine "
+        print(f"  baseline (paper's filter) at 128x64, {len(seeds)} layers: {t_base:.2f} s; "
+              f"sub-sampled engine "
               f"{statistics.median(fast_t) * 1e3:.1f} ms -> {t_base / statistics.median(fast_t):,.0f}x; "
               f"IoU vs baseline: min {min(ious):.3f} ({', '.join(f'{x:.3f}' for x in ious)})")
         per_pair = t_base / (len(seeds) * (64 * 128) ** 2)

@@ -64,7 +64,7 @@ def agreement(model, cases):
     """Per (height, probe): the IoU of each layer against the kept reference."""
     out = {}
     for (h, name), (g, seeds, names, ref) in cases.items():
-        got = sel.propagate(g, seeds, nodes=model, epsilon=1e-4, _binary=True)
+        got = sel.propagate(g, seeds, nodes=model, epsilon=1e-4, binary=True)
         out[(h, name)] = [(n, (r & f).sum() / max((r | f).sum(), 1))
                           for n, r, f in zip(names, ref, got)]
     return out
@@ -104,13 +104,13 @@ def main(argv=None):
         g = sel.range_guide(rad)
         seeds = np.stack([rasterize_strokes(lay.strokes, 800, 1600) for lay in layers[:6]])
         times = {spec: [] for spec, _ in models}
-        for spec, model in models:                        # compile and warm each once
-            sel.propagate(g, seeds, nodes=model, epsilon=1e-4, _binary=True)
+        for _, model in models:                           # compile and warm each once
+            sel.propagate(g, seeds, nodes=model, epsilon=1e-4, binary=True)
         for _ in range(args.runs):
             for spec, model in models:
                 clear_caches()
                 t0 = time.perf_counter()
-                sel.propagate(g, seeds, nodes=model, epsilon=1e-4, _binary=True)
+                sel.propagate(g, seeds, nodes=model, epsilon=1e-4, binary=True)
                 times[spec].append(time.perf_counter() - t0)
         base = statistics.median(times[models[0][0]])
         for spec, _ in models:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -153,7 +152,7 @@ class Annotations:
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2) + "\n"
 
-    def with_source(self, source) -> "Annotations":
+    def with_source(self, source) -> Annotations:
         return replace(self, source=Path(source) if source is not None else None)
 
 
@@ -337,7 +336,8 @@ def parse_annotations(doc, source=None) -> Annotations:
                 if later:
                     _fail(rw, f"reference {ref!r} is layers[{later[0]}], which comes later; "
                               "an extrusion must reference an earlier layer")
-                _fail(rw, f"no layer named {ref!r}; an extrusion references an earlier horizontal_plane layer")
+                _fail(rw, f"no layer named {ref!r}; an extrusion references an earlier "
+                          "horizontal_plane layer")
             ref_layer = layers[seen[ref]]
             if ref_layer.primitive.type != "horizontal_plane":
                 _fail(rw, f"reference {ref!r} is a {ref_layer.primitive.type}, "

@@ -286,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_extract)
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
-    d.add_argument("-o", "--output", default="envydepth-demo", help="output folder (default: ./envydepth-demo)")
+    d.add_argument("-o", "--output", default="envydepth-demo",
+                   help="output folder (default: ./envydepth-demo)")
     d.add_argument("--sample", choices=sorted(SAMPLES), default="room")
     d.add_argument("--selection", choices=ENGINES, default=DEFAULT_ENGINE)
     d.set_defaults(func=cmd_demo)

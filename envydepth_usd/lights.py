@@ -108,12 +108,12 @@ class LightSet:
         return int(self.positions.shape[0])
 
     @classmethod
-    def empty(cls) -> "LightSet":
+    def empty(cls) -> LightSet:
         z = np.zeros((0, 3))
         return cls(z, z.copy(), z.copy(), np.zeros(0, np.int64), np.zeros(0, np.int64))
 
     @classmethod
-    def concatenate(cls, sets) -> "LightSet":
+    def concatenate(cls, sets) -> LightSet:
         sets = [s for s in sets if len(s)]
         if not sets:
             return cls.empty()

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .latlong import column_longitudes, row_solid_angles, v_to_latitude
+from .latlong import column_longitudes, v_to_latitude
 
 __all__ = ["Hits", "intersect_horizontal_plane", "intersect_vertical_plane",
            "extrusion_foot", "intersect_extrusion"]
@@ -221,8 +221,6 @@ def _bridge_outline(rho, width):
     if missing.size == 0:
         return out
     idx = np.searchsorted(have, missing)
-    lo = have[(idx - 1) % have.size]
-    hi = have[idx % have.size]
     li = (idx - 1) % have.size
     hi_i = idx % have.size
     ax_, az_ = ax[missing], az[missing]

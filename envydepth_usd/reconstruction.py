@@ -46,7 +46,7 @@ class VPLSet:
         return int(self.positions.shape[0])
 
     @classmethod
-    def empty(cls) -> "VPLSet":
+    def empty(cls) -> VPLSet:
         z3 = np.zeros((0, 3))
         return cls(z3, z3.copy(), z3.copy(), z3.copy(), np.zeros(0), np.zeros(0),
                    np.zeros((0, 2), dtype=np.int64))

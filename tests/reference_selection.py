@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from envydepth_usd.selection.nodes import representatives
-from envydepth_usd.selection.upsampling import straddles, tap_offsets
+from envydepth_usd.selection.upsampling import RESEMBLE, straddles, tap_offsets
+
 
 def log_expected_range_weight(d2, var_sum, sigma_r, channels):
     """Log of ``E[exp(-||x - y||^2 / sigma_r)]`` for ``x ~ N(a, v_a I)``,
@@ -138,8 +139,8 @@ def coarse_samples(S0, hc, wc):
     return rep, free, pinned
 
 
-def jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2,
-         wide_taps=4, resemble=float(np.exp(-4.0)), epsilon=None, binary=False, second=None):
+def jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4, resemble=RESEMBLE,
+        epsilon=None, binary=False, second=None):
     """Joint bilateral upsampling of coarse soft selections (Nc, K) to the
     fine grid of ``guide`` (the session's preview; the engine takes its last
     pass at full resolution instead, :mod:`envydepth_usd.selection.final_pass`).

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from envydepth_usd.annotations import (SELECTION_DEFAULTS, Annotations, SelectionParams,
+from envydepth_usd.annotations import (SELECTION_DEFAULTS, SelectionParams,
                                        load_annotations, parse_annotations,
                                        sanitize_prim_name, save_annotations)
 from envydepth_usd.errors import AnnotationError, InputError

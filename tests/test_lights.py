@@ -125,7 +125,9 @@ def test_palette_keeps_luminance(room_vpls):
     got = pal.intensity(0.05)
     np.testing.assert_allclose(got @ L.LUMINANCE, lights.intensity @ L.LUMINANCE, rtol=1e-9)
     # colour is approximated: a few prototypes are close but not exact
-    chroma = lambda x: x / x.sum(1, keepdims=True)
+    def chroma(x):
+        return x / x.sum(1, keepdims=True)
+
     assert np.abs(chroma(got) - chroma(lights.intensity)).max() < 0.1
     # a renderer that ignores the scale: each light within a factor q, the total ~exact
     flat = got / (pal.scales ** 2)[:, None]

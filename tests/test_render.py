@@ -5,7 +5,6 @@ import pytest
 
 from envydepth_usd import render as R
 from envydepth_usd.lights import LightSet
-from envydepth_usd.reconstruction import VPLSet
 from envydepth_usd.vpl import envmap_irradiance, make_vpls, vpl_irradiance
 from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
 

@@ -67,9 +67,12 @@ def test_the_benchmarks_sparse_reference_is_the_papers_filter():
     guide = (rng.normal(size=(24, 48, 3)) * 0.1).astype(np.float32)
     guide[:, 20:28] += 0.4                           # an edge the range term sees
     seeds = np.zeros((3, 24, 48), np.float32)
-    seeds[0, 5, 5] = 1; seeds[0, 18, 30] = -1
-    seeds[1, 0, :] = 1; seeds[1, 12, :] = -1         # a polar row
-    seeds[2, 10, 47] = 1; seeds[2, 10, 24] = -1      # beside the seam
+    seeds[0, 5, 5] = 1
+    seeds[0, 18, 30] = -1
+    seeds[1, 0, :] = 1
+    seeds[1, 12, :] = -1         # a polar row
+    seeds[2, 10, 47] = 1
+    seeds[2, 10, 24] = -1      # beside the seam
     ref = sel.propagate_exact(guide, seeds)
     kept = exact_sparse(guide, seeds, cutoff=1e-300)
     np.testing.assert_allclose(kept, ref, rtol=0, atol=2e-6)     # float32 weights
@@ -119,10 +122,14 @@ def cases(h, w):
     rad, _, sid = room.render(h, w, supersample=2)
     out = []
     seeds = np.zeros((3, h, w))
-    seeds[0, int(0.85 * h), :] = 1; seeds[0, h // 2, :] = -1          # floor
-    seeds[1, int(0.15 * h), :] = 1; seeds[1, h // 2, :] = -1          # ceiling
-    seeds[2, h // 2, : int(0.45 * w)] = 1; seeds[2, h // 2, int(0.55 * w):] = 1   # walls, not the window
-    seeds[2, int(0.85 * h), :] = -1; seeds[2, int(0.15 * h), :] = -1
+    seeds[0, int(0.85 * h), :] = 1
+    seeds[0, h // 2, :] = -1          # floor
+    seeds[1, int(0.15 * h), :] = 1
+    seeds[1, h // 2, :] = -1          # ceiling
+    seeds[2, h // 2, : int(0.45 * w)] = 1
+    seeds[2, h // 2, int(0.55 * w):] = 1   # walls, not the window
+    seeds[2, int(0.85 * h), :] = -1
+    seeds[2, int(0.15 * h), :] = -1
     out.append(("room", sel.range_guide(rad), seeds))
     # A bright patch straddling the u seam and a polar cap, on a dim background.
     d = pixel_directions(h, w)
@@ -255,8 +262,11 @@ def test_subsampled_engine_on_a_real_probe_agrees_with_exact(courtyard_exr):
     rad = resize(np.asarray(p.radiance), (h, 2 * h), anti_aliasing=True).astype(np.float32)
     g = sel.range_guide(rad)
     s = np.zeros((2, h, 2 * h))
-    s[0, 56, :] = 1; s[0, 27, :] = -1                         # paving; walls
-    s[1, 4, :] = 1; s[1, 24, 30:77] = -1; s[1, 56, :] = -1    # porch roof; sky; paving
+    s[0, 56, :] = 1
+    s[0, 27, :] = -1                         # paving; walls
+    s[1, 4, :] = 1
+    s[1, 24, 30:77] = -1
+    s[1, 56, :] = -1    # porch roof; sky; paving
     ex = sel.select(g, s, engine="exact")
     for wh in (None, 32):
         fa = sel.select(g, s, engine="fast", work_height=wh)
@@ -399,7 +409,8 @@ def test_cell_modes_are_the_brute_force_ones():
     rep = rng.integers(0, h * w, hc * wc)
     # each cell's sample must lie in the cell: draw it inside
     r, c = np.divmod(np.arange(hc * wc), wc)
-    rep = (r * (h // hc) + rng.integers(0, h // hc, hc * wc)) * w + c * (w // wc) + rng.integers(0, w // wc, hc * wc)
+    rep = ((r * (h // hc) + rng.integers(0, h // hc, hc * wc)) * w
+           + c * (w // wc) + rng.integers(0, w // wc, hc * wc))
     gc = g.reshape(-1, 3)[rep]
     modes, got = nd.cell_modes(g, gc, hc, wc, sr)
     for cell in range(hc * wc):
@@ -521,7 +532,9 @@ def test_final_pass_is_the_brute_force_pixel_node_sum():
     rad[30, 60:90] = 30.0                                 # a feature under a cell high
     g = sel.range_guide(rad)
     seeds = np.zeros((2, h, w), np.float32)
-    seeds[0, 30, 62:70] = 1; seeds[0, 75, :] = -1; seeds[1, 9, :] = 1
+    seeds[0, 30, 62:70] = 1
+    seeds[0, 75, :] = -1
+    seeds[1, 9, :] = 1
     rep = nd.representatives(seeds, hc, wc)[0]
     extra, node_rep, modes, var, mass, free, pinned = nd.cell_nodes(g, seeds, rep, hc, wc, sr)
     second = extra[0]
@@ -605,8 +618,11 @@ def test_skipping_the_final_pass_away_from_boundaries(courtyard_exr):
                  anti_aliasing=True).astype(np.float32)
     g = sel.range_guide(rad)
     s = np.zeros((2, h, 2 * h), np.float32)
-    s[0, 224, :] = 1; s[0, 108, :] = -1
-    s[1, 16, :] = 1; s[1, 96, 120:300] = -1; s[1, 224, :] = -1
+    s[0, 224, :] = 1
+    s[0, 108, :] = -1
+    s[1, 16, :] = 1
+    s[1, 96, 120:300] = -1
+    s[1, 224, :] = -1
     full = sel.propagate(g, s)
     quick = sel.propagate(g, s, epsilon=1e-4)
     assert (full != quick).any()                    # the skip did skip something
@@ -695,7 +711,8 @@ def test_node_variance_along_the_grey_axis():
     t = rng.uniform(-0.05, 0.05, size=(h, w // 2)).astype(np.float32)
     g[:, : w // 2] = -0.5 + t[..., None]                                # brightness
     hue = rng.uniform(-0.05, 0.05, size=(h, w // 2)).astype(np.float32)
-    g[:, w // 2:, 0] = hue; g[:, w // 2:, 1] = -hue                    # hue, same grey
+    g[:, w // 2:, 0] = hue
+    g[:, w // 2:, 1] = -hue                    # hue, same grey
     seeds = np.zeros((1, h, w), np.float32)
     seeds[0, 5, 5] = 1
     rep, _, _ = refsel.coarse_samples(seeds, hc, wc)
@@ -779,7 +796,6 @@ def test_cells_holding_a_feature_smaller_than_a_cell_get_a_second_node():
     second = extra[0]
     cells = np.flatnonzero(second >= 0)
     assert set(cells // wc) == {30 // 4} and cells.size == wc
-    n = hc * wc
     on_line = node_rep // w == 30
     assert (on_line[cells] ^ on_line[second[cells]]).all()   # one node of each on the line
     line_node = np.where(on_line[cells], cells, second[cells])
@@ -881,7 +897,9 @@ def numpy_work_operator(gc, hc, wc, sigma_r, sigma_s, variance=None, mass=None, 
         for x in ranks:
             for y in ranks:
                 ok = (x[rows] >= 0) & (y[indices] >= 0)
-                r.append(x[rows][ok]); c.append(y[indices][ok]); d.append(dist[ok])
+                r.append(x[rows][ok])
+                c.append(y[indices][ok])
+                d.append(dist[ok])
         rows, indices, dist = np.concatenate(r), np.concatenate(c), np.concatenate(d)
     g = np.asarray(gc, dtype=np.float64)
     diff = g[rows] - g[indices]
@@ -1011,3 +1029,32 @@ def test_a_painted_pixel_unlike_its_node_does_not_hold_the_halo_beside_it():
         got = sel.select(g, s, engine=nodes, work_height=16)
         assert not got[rows, cols].any(), nodes
         assert got[tuple(np.array(painted).T)].all()
+
+
+def test_the_threaded_product_is_the_product_and_leaves_the_matrix_alone(monkeypatch):
+    # Split over the pass pool's thread (forced on for a small matrix), the
+    # product is bit for bit scipy's, nothing is attached to the matrix, and
+    # the pool is shut down (and made again on the next product).
+    import threading
+
+    import scipy.sparse as sp
+    monkeypatch.setattr(ps, "THREADED_NNZ", 10)
+    monkeypatch.setattr(ps, "workers", lambda: 2)
+    rng = np.random.default_rng(2)
+    P = sp.random(300, 300, density=0.1, format="csr", random_state=3)
+    S = rng.normal(size=(300, 4))
+    before = dict(vars(P))
+    assert len(ps.row_blocks(P)) == 2
+    np.testing.assert_array_equal(ps.product(P, S), P @ S)
+    free = (rng.random((300, 4)) > 0.2).astype(float)
+    pinned = np.where(free == 0, 1.0, 0.0)
+    alone = ps.iterate(P, pinned.copy(), free, pinned, 5)
+    monkeypatch.setattr(ps, "THREADED_NNZ", 10 ** 9)
+    np.testing.assert_array_equal(alone, ps.iterate(P, pinned.copy(), free, pinned, 5))
+    assert vars(P).keys() == before.keys()
+    assert all(vars(P)[k] is v for k, v in before.items())
+    assert any(t.name.startswith("envydepth-pass") for t in threading.enumerate())
+    ps.shutdown_pool()
+    assert not any(t.name.startswith("envydepth-pass") for t in threading.enumerate())
+    monkeypatch.setattr(ps, "THREADED_NNZ", 10)
+    np.testing.assert_array_equal(ps.product(P, S), P @ S)

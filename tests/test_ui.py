@@ -200,13 +200,17 @@ def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel
     p.exposure.setValue(2.0)                       # tone mapped off the UI thread
     qtbot.waitUntil(p.image_ready, timeout=10000)
     assert p.view._image is not before
-    mean = lambda img: np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
+    def mean(img):
+        return np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
+
     assert mean(p.view._image) > mean(before) + 10
     qtbot.keyClick(p.view, Qt.Key_BracketRight)
     assert p.brush.value() == pytest.approx(3.75)
     qtbot.keyClick(p.view, Qt.Key_BracketLeft)
     assert p.view.radius_deg == pytest.approx(3.0)
-    width = lambda v: np.ptp(footprint_outline(0.5, v, 10.0)[:, 0])
+    def width(v):
+        return np.ptp(footprint_outline(0.5, v, 10.0)[:, 0])
+
     assert width(0.5) == pytest.approx(20 / 360, rel=0.02)      # 2 r at the equator
     assert width(0.15) > 1.5 * width(0.5)                         # 1/cos(lat) wider
     assert width(0.02) == pytest.approx(1.0)                      # holds the pole

@@ -11,14 +11,12 @@ else - Plug, Tf, the stages, the panel, the writer - is real.
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from envydepth_usd import synthetic, usd
@@ -326,7 +324,8 @@ def test_usdview_annotator_docks_the_panel_writes_the_stage_and_follows_replacem
         api.dataModel.stage = Usd.Stage.Open(str(stage_path))
         api.dataModel.signalStageReplaced.emit()
         assert annotator.last_message == "", annotator.last_message
-        assert len(panel.doc.layers[0].strokes) == 2, (panel.status.text(), panel.doc.probe, annotator.texture)
+        assert len(panel.doc.layers[0].strokes) == 2, (panel.status.text(), panel.doc.probe,
+                                                       annotator.texture)
     finally:
         if annotator.panel is not None:
             annotator.panel.shutdown()

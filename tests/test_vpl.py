@@ -9,8 +9,10 @@ from envydepth_usd.vpl import envmap_irradiance, make_vpls, vpl_irradiance
 
 def test_energy_compensation_is_exact_at_the_centre_for_a_tilted_surface():
     rng = np.random.default_rng(5)
-    d = rng.normal(size=(50, 3)); d /= np.linalg.norm(d, axis=1, keepdims=True)
-    n = -d + 0.4 * rng.normal(size=(50, 3)); n /= np.linalg.norm(n, axis=1, keepdims=True)
+    d = rng.normal(size=(50, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    n = -d + 0.4 * rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
     n[(n * -d).sum(1) < 0.1] = -d[(n * -d).sum(1) < 0.1]      # facing the probe
     t = rng.uniform(0.5, 5, 50)
     L = rng.uniform(0, 3, (50, 3))
@@ -19,7 +21,8 @@ def test_energy_compensation_is_exact_at_the_centre_for_a_tilted_surface():
     cos = (n * -d).sum(1)
     np.testing.assert_allclose(v.intensity, L * (dw * t * t / cos)[:, None])
     # irradiance at the centre, any normal: the same as the pixels' own
-    normals = rng.normal(size=(20, 3)); normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = rng.normal(size=(20, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     want = np.maximum(normals @ d.T, 0) @ (L * dw[:, None])
     np.testing.assert_allclose(vpl_irradiance(v, np.zeros(3), normals), want, rtol=1e-10)
 

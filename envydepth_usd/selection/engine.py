@@ -75,7 +75,7 @@ def work_shape(height: int, width: int, sigma_s: float, work_height: int | None 
 
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
               hold_seeds=True, work_height=None, progress=None, epsilon=None,
-              nodes=DEFAULT_ENGINE, _binary=False):
+              nodes=DEFAULT_ENGINE, binary=False):
     """Edit propagation on the sub-sampled grid (the default engine); same contract as
     :func:`propagate_exact`.
 
@@ -96,6 +96,11 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         default :data:`DEFAULT_ENGINE`): ``fine`` agrees better with the
         paper's filter at edges, ``fast`` takes about half its time. No
         effect where the grid is the probe's own.
+    binary : bool
+        Return the binary selections ``S > epsilon`` (bool; needs
+        ``epsilon``) instead of the soft ones: away from the boundaries a
+        pixel's side is its cell's nodes' side, so only the pixels near them
+        take the last pass (:func:`select` with a node model).
 
     Notes
     -----
@@ -106,6 +111,8 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     guide = np.asarray(guide, dtype=np.float32)
     S0, single = as_stack(seeds)
     check_inputs(guide, S0, sigma_r, sigma_s, iterations)
+    if binary and epsilon is None:
+        raise ValueError("binary selections need the threshold epsilon")
     k, h, w = S0.shape
     hc, wc = work_shape(h, w, sigma_s, work_height)
     model = nodes if isinstance(nodes, NodeModel) else NODE_MODELS.get(nodes)
@@ -139,19 +146,19 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     S = run_passes(P, S, free, pinned, on_grid, measure, progress=report)
     if own:
         out = S.T.reshape(k, h, w)
-        if _binary:
+        if binary:
             out = out > epsilon
     else:
-        out, pixels = fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, _binary,
+        out, pixels = fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary,
                                                  grid)
         if pixels.size:
             start = S0.reshape(k, -1)[:, pixels]
             vals = final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
                                sigma_r, sigma_s, pixels, iterations, start, grid)
-            out.reshape(k, -1)[:, pixels] = (vals > epsilon).T if _binary else vals.T
+            out.reshape(k, -1)[:, pixels] = (vals > epsilon).T if binary else vals.T
         if hold_seeds:
             seeded = S0 != 0
-            out[seeded] = (S0[seeded] > epsilon) if _binary else S0[seeded]
+            out[seeded] = (S0[seeded] > epsilon) if binary else S0[seeded]
     if progress is not None:
         progress(1.0)
     return out[0] if single else out
@@ -178,7 +185,7 @@ def select(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
         raise ValueError(f"unknown selection engine {engine!r}; expected one of {', '.join(ENGINES)}")
     if engine in NODE_MODELS:
         return propagate(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s, iterations=iterations,
-                         hold_seeds=hold_seeds, epsilon=epsilon, nodes=engine, _binary=True,
+                         hold_seeds=hold_seeds, epsilon=epsilon, nodes=engine, binary=True,
                          **kwargs)
     soft = propagate_exact(guide, seeds, sigma_r=sigma_r, sigma_s=sigma_s,
                            iterations=iterations, hold_seeds=hold_seeds, **kwargs)

@@ -31,7 +31,11 @@ import numpy as np
 from . import kernels
 
 __all__ = ["UpsamplingTaps", "upsampling_taps", "refresh_taps", "upsample_binary", "tap_offsets",
-           "window_any", "straddles"]
+           "window_any", "straddles", "RESEMBLE"]
+
+#: Range weight below which a preview pixel resembles none of its narrow
+#: window's cells (more than two range deviations away) and blends the wide one.
+RESEMBLE = float(np.exp(-4.0))
 
 
 def tap_offsets(n):
@@ -180,8 +184,7 @@ def _weights(taps, gc, guide, r, c, sigma_r, resemble):
     taps.wide[px] = wide
 
 
-def upsampling_taps(guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4,
-                    resemble=float(np.exp(-4.0))):
+def upsampling_taps(guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4, resemble=RESEMBLE):
     """The upsampling weights of every pixel of ``guide`` (the preview's
     range encoding, ``(h, w, C)``) from the work grid's samples ``guide_c``
     (``(hc * wc, C)``): ``taps`` and ``wide_taps`` a side of the narrow and

@@ -244,7 +244,9 @@ def regular_neighbourhood(hc, wc, radius):
         chord = np.sqrt(np.maximum(2.0 - 2.0 * cosd, 0.0))
         ang = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0))
         keep = ang <= radius
-        per_row_b.append(b[keep]); per_row_off.append(off[keep]); per_row_d.append(ang[keep])
+        per_row_b.append(b[keep])
+        per_row_off.append(off[keep])
+        per_row_d.append(ang[keep])
     counts = np.array([x.size for x in per_row_b])
     indptr = np.concatenate([[0], np.cumsum(np.repeat(counts, wc))])
     cols = np.arange(wc, dtype=np.int32)[:, None]

@@ -15,7 +15,7 @@ from __future__ import annotations
 from ..annotations import PRIMITIVE_TYPES
 from ..errors import AnnotationError
 from .model import parse_primitive_fields
-from .qt import QtCore, QtGui, QtWidgets, Qt, Signal, blocked
+from .qt import QtGui, QtWidgets, Qt, Signal, blocked
 
 __all__ = ["LayersPanel"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -265,7 +265,7 @@ class Document:
     changed: Event = field(default_factory=Event, repr=False, compare=False)
 
     @classmethod
-    def from_annotations(cls, ann: Annotations, *, path=None, stage_path=None) -> "Document":
+    def from_annotations(cls, ann: Annotations, *, path=None, stage_path=None) -> Document:
         """A document holding ``ann`` (its probe path made absolute)."""
         layers = tuple(LayerState(l.name, l.primitive, l.strokes, PALETTE[i % len(PALETTE)])
                        for i, l in enumerate(ann.layers))

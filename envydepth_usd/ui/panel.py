@@ -250,8 +250,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             box.setStandardButtons(QtWidgets.QMessageBox.Save | QtWidgets.QMessageBox.Discard
                                    | QtWidgets.QMessageBox.Cancel)
             r = exec_(box)
-            return {QtWidgets.QMessageBox.Save: "save",
-                    QtWidgets.QMessageBox.Discard: "discard"}.get(QtWidgets.QMessageBox.StandardButton(r), "cancel")
+            answers = {QtWidgets.QMessageBox.Save: "save", QtWidgets.QMessageBox.Discard: "discard"}
+            return answers.get(QtWidgets.QMessageBox.StandardButton(r), "cancel")
         box.setStandardButtons(QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No)
         return "yes" if exec_(box) == QtWidgets.QMessageBox.Yes else "no"
 

@@ -184,8 +184,8 @@ class ExportWorker(QtCore.QThread):
 
     Runs :func:`~envydepth_usd.pipeline.extract` and
     :func:`envydepth_usd.usd.write_stage`, the same calls as ``envydepth
-    extract`` (``engine`` as its ``--selection``). Emits ``progress(str, float)``, then ``done(str)`` (the stage
-    path and a summary) or ``failed(str)`` (the message of an
+    extract`` (``engine`` as its ``--selection``). Emits ``progress(str, float)``, then
+    ``done(str)`` (the stage path and a summary) or ``failed(str)`` (the message of an
     :class:`~envydepth_usd.errors.InputError`, or of a bug).
     """
 

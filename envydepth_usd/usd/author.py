@@ -84,7 +84,7 @@ import math
 import os
 import warnings
 from pathlib import Path
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, Vt
@@ -173,7 +173,8 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     ------
     InputError
         If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if
-        ``lights`` is not a positive integer, if the output folder does not exist, or if the files cannot be written.
+        ``lights`` is not a positive integer, if the output folder does not exist, or if
+        the files cannot be written.
         Nothing is changed on disk then.
 
     Notes
