@@ -143,8 +143,8 @@ def preview_render(stage, variant, size, lobe="cosine"):
     scene = R.Scene([sph])
     img = R.render(scene, R.Lighting(dome=residual, samples=4096, lights=lights, lobe=lobe), cam,
                    np.zeros_like(residual), size, size)
-    eye, d = R._camera_rays(cam, size, size)
-    _, obj = R._intersect(eye, d, scene)
+    eye, d = R.camera_rays(cam, size, size)
+    _, obj = R.intersect_scene(eye, d, scene)
     return img, (obj == 0).reshape(size, size), len(lights)
 
 

@@ -38,7 +38,7 @@ from .lights import LUMINANCE, LightSet
 from .vpl import lobe_emission
 
 __all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "irradiance",
-           "shade", "render", "default_scene", "default_camera"]
+           "shade", "render", "default_scene", "default_camera", "camera_rays", "intersect_scene"]
 
 
 @dataclass(frozen=True)
@@ -246,7 +246,9 @@ def _lookup(env, dirs):
     return np.asarray(env, dtype=np.float64)[r, c]
 
 
-def _camera_rays(cam: Camera, width: int, height: int):
+def camera_rays(cam: Camera, width: int, height: int):
+    """The pinhole camera's eye and the unit direction of each pixel's ray,
+    ``(height * width, 3)`` in row order from the top left."""
     eye = np.asarray(cam.eye, dtype=np.float64)
     f = np.asarray(cam.target, dtype=np.float64) - eye
     f /= np.linalg.norm(f)
@@ -262,8 +264,10 @@ def _camera_rays(cam: Camera, width: int, height: int):
     return eye, d.reshape(-1, 3)
 
 
-def _intersect(eye, d, scene: Scene):
-    """Nearest hit: (t, object index: -1 none, 0..S-1 sphere, S ground)."""
+def intersect_scene(eye, d, scene: Scene):
+    """Nearest hit of the rays from ``eye`` along ``d`` with the scene: ``(t,
+    object index)``, the index -1 for none, ``0 .. S-1`` a sphere, ``S`` the
+    ground."""
     P = len(d)
     t_best = np.full(P, np.inf)
     obj = np.full(P, -1, dtype=np.int64)
@@ -307,8 +311,8 @@ def render(scene: Scene, lighting: Lighting, camera: Camera, background,
     ``background`` (lat-long) is what the camera sees where it hits no test
     object and what the shadow catcher darkens.
     """
-    eye, d = _camera_rays(camera, width, height)
-    t, obj = _intersect(eye, d, scene)
+    eye, d = camera_rays(camera, width, height)
+    t, obj = intersect_scene(eye, d, scene)
     img = _lookup(background, d)
     hitp = eye[None] + np.where(np.isfinite(t), t, 0.0)[:, None] * d
     for i, s in enumerate(scene.spheres):
