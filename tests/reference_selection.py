@@ -81,7 +81,6 @@ def log_grey_two_point_weight(d2, along, sd_a, sd_b, var_across_sum, sigma_r, ch
     return out.reshape(shape)
 
 
-
 def subsample_rows_cols(h, w, hc, wc):
     """Fine pixel nearest to each coarse pixel centre."""
     r = np.minimum(((np.arange(hc) + 0.5) * h / hc).astype(np.int64), h - 1)
@@ -94,7 +93,6 @@ def cell_pixel_counts(h, w, hc, wc):
     rows_per = np.bincount(np.arange(h) * hc // h, minlength=hc)
     cols_per = np.bincount(np.arange(w) * wc // w, minlength=wc)
     return np.outer(rows_per, cols_per).ravel().astype(np.float64)
-
 
 
 def coarse_samples(S0, hc, wc):
@@ -279,7 +277,6 @@ def jbu(S_c, guide_c, guide, hc, wc, sigma_r, taps=2, wide_taps=4, resemble=RESE
         else:
             out[:, r0:r1] = np.moveaxis(res, 2, 0)
     return out
-
 
 
 def jbu_wide(Sc, gc, fg, y, y0, x, x0, hc, wc, inv_r, offs, resemble):

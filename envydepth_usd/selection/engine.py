@@ -72,7 +72,6 @@ def work_shape(height: int, width: int, sigma_s: float, work_height: int | None 
     return hc, wc
 
 
-
 def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
               hold_seeds=True, work_height=None, progress=None, epsilon=None,
               nodes=DEFAULT_ENGINE, binary=False):
@@ -162,7 +161,6 @@ def propagate(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if progress is not None:
         progress(1.0)
     return out[0] if single else out
-
 
 
 def threshold(soft, epsilon=1e-4):

@@ -149,4 +149,3 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     S = iterate(P, S, free, pinned, iterations)
     out = S.T.reshape(k, h, w)
     return out[0] if single else out
-

@@ -135,7 +135,6 @@ def final_pass(S, node_rep, modes, variance, mass, extra, guide, hc, wc,
     return out
 
 
-
 def fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary, grid=None):
     """Where the last pass need not be taken at full resolution.
 
@@ -185,4 +184,3 @@ def fill_away_from_boundaries(S, extra, hc, wc, h, w, epsilon, binary, grid=None
         own = grid.cell_of(np.arange(h)[:, None], np.arange(w)[None, :])
         out = np.ascontiguousarray(np.moveaxis(cells[own], 2, 0))
     return out, np.flatnonzero(todo)
-

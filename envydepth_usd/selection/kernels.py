@@ -212,7 +212,6 @@ def split_rows(row_ptr, parts):
     return [(a, b) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
 
 
-
 @numba.njit(cache=True, nogil=True, inline="always")
 def _blend(S, rows_tab, cols_tab, r, c, weights, p, num):
     """One pixel's joint bilateral blend into ``num`` (float32, ``K``): tap

@@ -330,8 +330,6 @@ def cell_nodes(guide, S0, rep, hc, wc, sigma_r, samples_per_cell=5, max_nodes=No
     return extra, node_rep, modes, variance, mass, free, pinned
 
 
-
-
 def representatives(S0, hc, wc, grid=None):
     """Each work-grid cell's representative pixel (see :func:`representatives`),
     with the flat indices of the seeded pixels (of any layer) and their cells.
@@ -381,4 +379,3 @@ def nearest_seeded(seeded, h, w, hc, wc, grid=None):
     np.minimum.at(first, cell[near], seeded[near])
     cells = np.flatnonzero(first < h * w)
     return cells, first[cells], best[cells], cell
-

@@ -33,6 +33,7 @@ TRUNCATION = 3.0
 #: Filter weights (row-normalised) below this are dropped (work_operator).
 PRUNE = 1e-9
 
+
 @functools.lru_cache(maxsize=32)
 def calibrated_sigma_s(hc, wc, radius, sigma_s):
     """The sigma_s that gives the truncated kernel on the work grid the
@@ -56,7 +57,6 @@ def _grid_sigma_s(grid, radius, sigma_s):
     indptr, _, dist = grid_neighbourhood(grid, radius)
     a = int(grid.offsets[grid.hc // 2])
     return _calibrate(np.asarray(dist[indptr[a]:indptr[a + 1]]) ** 2, sigma_s)
-
 
 
 def _calibrate(d2, sigma_s):
@@ -298,4 +298,3 @@ def nodes_by_rank(n_cells, extra):
     ``r`` (row 0: the cell itself, node ``c``), -1 where it has none."""
     rows = [np.arange(n_cells)] + ([] if extra is None else list(np.atleast_2d(extra)))
     return np.stack(rows).astype(np.int64, copy=False)
-

@@ -23,9 +23,10 @@ import scipy.sparse as sp
 
 from . import kernels
 
-__all__ = ["iterate", "product", "run_passes", "lanczos_sum", "pixel_holding", "run_parts",
-           "workers", "shutdown_pool", "KRYLOV_MIN_PASSES", "KRYLOV_TOL", "KRYLOV_CHECK",
+__all__ = ["iterate", "product", "row_blocks", "run_passes", "lanczos_sum", "pixel_holding",
+           "run_parts", "workers", "shutdown_pool", "KRYLOV_MIN_PASSES", "KRYLOV_TOL", "KRYLOV_CHECK",
            "THREADED_NNZ"]
+
 
 def iterate(P, S, free, pinned, iterations, progress=None):
     """``iterations`` passes of ``S <- free * (P @ S) + pinned``.
@@ -157,8 +158,6 @@ def lanczos_sum(alpha, beta, passes):
     out = np.empty_like(alpha)
     kernels.tridiagonal_power_sum(alpha, beta, int(passes), out)
     return out
-
-
 
 
 #: Non-zeros from which a product is split over two threads.

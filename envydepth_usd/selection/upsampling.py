@@ -73,7 +73,6 @@ def straddles(above, below, offs):
     return (any_above & any_below).any(axis=2), any_above & ~any_below
 
 
-
 @dataclass
 class UpsamplingTaps:
     """Upsampling weights of every preview pixel (``P = h * w`` of them).

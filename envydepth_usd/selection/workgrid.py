@@ -268,7 +268,6 @@ def regular_neighbourhood(hc, wc, radius):
     return indptr, indices, dist
 
 
-
 def cell_neighbourhood(grid, radius, within=None):
     """The cells within ``radius`` of each cell of ``grid`` (CSR with
     distances); on a reduced grid taken from the pattern of the larger
@@ -276,7 +275,6 @@ def cell_neighbourhood(grid, radius, within=None):
     if grid.regular:
         return regular_neighbourhood(grid.hc, grid.wc, radius)
     return grid_neighbourhood(grid, radius, within)
-
 
 
 def clear_caches():
