@@ -16,11 +16,11 @@ the cells whose representative moved) and the upsampling weights
 (:mod:`.upsampling`). All of it is bit for bit what a fresh session
 computes from the same strokes (``tests/test_session.py``).
 
-The preview grid is regular (``wc`` cells in every row), and its pitch is one spatial standard deviation
-(:data:`PREVIEW_PITCH_RATIO`), coarser than the extraction's, so that a
-stroke updates in about 100 ms at 1600x800 on two cores
-(``benchmarks/bench_selection.py``); its agreement with the full result is
-measured (``tests/test_session.py``). :meth:`SelectionSession.full` gives
+The preview grid is regular (``wc`` cells in every row), and its pitch is
+one spatial standard deviation (:data:`PREVIEW_PITCH_RATIO`), coarser than
+the extraction's, so that a stroke updates at interactive rates (measured by
+``benchmarks/bench_selection.py``); its agreement with the full result is
+tested (``tests/test_session.py``). :meth:`SelectionSession.full` gives
 the full-resolution selections, the same as :func:`.engine.select` (what
 ``envydepth extract`` computes).
 
