@@ -2,14 +2,14 @@
 
     .venv/bin/python benchmarks/ab_selection.py [COMMIT] [--runs 5] [--cases 1600x1,1600x6,4096x1]
 
-A VM's speed varies from session to session (up to 3x), so a change's cost is
+A VM's speed varies from one machine to the next (up to 3x), so a change's cost is
 measured against an older engine run alternately in the same process: that
 commit's ``envydepth_usd/selection.py`` is loaded from git as a module and
 timed ("old fast") beside this tree's fast and fine engines on the benchmark
 probes (``bench_selection.probes``). Each run: range encoding, stroke
 rasterisation (this tree's, for all three) and ``select``, caches cleared.
 Prints medians and the ratio to the old engine. Default commit: d89321e, the
-session-3 engine whose figures met the interactive targets.
+engine of 2026-12-14, whose figures met the interactive targets.
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def main(argv=None):
                 for label, mod, engine in variants:
                     mod._neighbourhood.cache_clear()
                     mod._calibrated_sigma_s.cache_clear()
-                    grid = getattr(mod, "grid_neighbourhood", None)        # session 8 on
+                    grid = getattr(mod, "grid_neighbourhood", None)        # since the reduced grid
                     if grid is not None:
                         sys.modules[grid.__module__]._grid_neighbourhood.cache_clear()
                     t0 = time.perf_counter()

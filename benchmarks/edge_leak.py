@@ -15,7 +15,7 @@ Printed per case: the soft selection at the band's centre from the exact
 engine, and per node model its ratio to it (the model's *leak* through the
 edge relative to the filter's) and the binary IoU. A measurement, not a test
 (the test suite checks the hardest case): it is where the fast model's
-remaining loss on real probes was traced to (benchmarks/README.md, session 5).
+remaining loss on real probes was traced to (docs/selection-engine.md, "Node models").
 """
 
 import argparse

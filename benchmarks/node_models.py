@@ -9,7 +9,7 @@ for the fine model with other nodes and modes) it prints
 * its binary IoU against the paper's filter at 256x128 (untruncated) and
   512x256 (weights under 1e-9 dropped), read from the kept references in
   ``benchmarks/references`` (``agreement_exact.py --save-references``): how
-  many of the 18 benchmark layers reach the issue's 0.97, and those that do
+  many of the 18 benchmark layers reach 0.97, and those that do
   not;
 * the time of six layers at 1600x800 from the seeds (the propagation and the
   threshold, ``selection.propagate``) on the two real probes, median of
@@ -20,7 +20,7 @@ Why: more nodes a work-grid cell, with narrower modes, follow the filter
 more closely where 512x256 resolves textures (the interior's rug and
 curtains), at a cost in time roughly proportional to the operator's pairs;
 this script is that trade-off measured in one place (benchmarks/README.md,
-"Session 10").
+"Node models").
 """
 
 from __future__ import annotations

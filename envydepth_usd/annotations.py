@@ -1,4 +1,4 @@
-"""The annotation document, format 1 (shared/spec/annotations.md).
+"""The annotation document, format 1 (docs/formats/annotations.md).
 
 An annotation document is everything a user decided about one probe: the
 strokes, the propagation parameters and the primitive of each layer. This

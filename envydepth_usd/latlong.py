@@ -1,10 +1,9 @@
 """Lat-long (equirectangular) geometry on USD's DomeLight convention.
 
 The convention is the one UsdLux's DomeLight documents, after the OpenEXR
-lat-long definition (shared/reference/usd-notes.md, section 2): the dome's top
-pole is +Y; the first pixel (top-left) is latitude +pi/2, longitude +pi; the
-last (bottom-right) is latitude -pi/2, longitude -pi; latitude 0, longitude 0
-is +Z and longitude +pi/2 is +X.
+lat-long definition: the dome's top pole is +Y; the first pixel (top-left)
+is latitude +pi/2, longitude +pi; the last (bottom-right) is latitude -pi/2,
+longitude -pi; latitude 0, longitude 0 is +Z and longitude +pi/2 is +X.
 
 With texture coordinates ``u = (column + 0.5) / W`` from the left and
 ``v = (row + 0.5) / H`` from the top:

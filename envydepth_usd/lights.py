@@ -1,6 +1,6 @@
 """Light-budget reduction: a layer's VPLs become a few thousand cluster lights.
 
-Renderers cannot take a million lights (output-stage.md, "Renderer-facing
+Renderers cannot take a million lights (docs/formats/output-stage.md, "Renderer-facing
 lights"), so each layer's VPL set is reduced to a budget of *cluster lights*.
 Pure numpy; :mod:`envydepth_usd.usd.author` turns a :class:`LightSet` into
 the ``lightRepresentation`` variants.
@@ -427,7 +427,7 @@ class Palette:
     """How the ``instanced`` variant represents a :class:`LightSet`.
 
     USD cannot vary a light's colour or intensity per instance, only its
-    transform (usd-notes.md section 4). So each light takes the prototype of
+    transform. So each light takes the prototype of
     the nearest of a few colours at the nearest of a ladder of intensities,
     and the instance's uniform scale ``s`` makes up the rest: an
     unnormalized SphereLight keeps its radiance while its world-space radius

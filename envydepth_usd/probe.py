@@ -1,7 +1,7 @@
 """Loading and validating the HDR lat-long environment probe.
 
 A probe is a 2:1 equirectangular image on USD's DomeLight convention
-(shared/reference/usd-notes.md, section 2; the formulas are in :mod:`.latlong`):
+(the formulas are in :mod:`.latlong`):
 the top row is the +Y pole, the top-left pixel is latitude +pi/2, longitude
 +pi, the centre column looks along +Z and ``u = 0.25`` along +X, with
 ``u = (column + 0.5) / W`` from the left and ``v = (row + 0.5) / H`` from the

@@ -1,4 +1,4 @@
-"""Virtual point lights and their radiometry (output-stage.md, "VPL radiometry").
+"""Virtual point lights and their radiometry (docs/formats/output-stage.md, "VPL radiometry").
 
 Each VPL is an oriented one-sided Lambertian point emitter: toward a direction
 at angle theta from its normal it emits ``I cos(theta)``. A receiver at

@@ -1,6 +1,6 @@
 """The original EnvyDepth VPL text format (read by Laval's mitsuba scene builder).
 
-Layout (shared/reference/anchors.md section 4; weberhen/mitsuba_scene_builder
+Layout (weberhen/mitsuba_scene_builder
 ``addVPLS.py`` reads it by splitting lines on single spaces)::
 
     NVPLS: N

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 #: Debian's blender-data ships the CC0 studio-light HDRIs here
-#: (shared/reference/data-and-renderers.md, section 3); `make test` installs it.
+#: (`scripts/setup.sh`, which `make test` runs, installs it).
 BLENDER_WORLD_DIR = Path(os.environ.get(
     "ENVYDEPTH_BLENDER_WORLDS", "/usr/share/blender/datafiles/studiolights/world"))
 

@@ -1,4 +1,4 @@
-"""The annotation document contract (shared/spec/annotations.md)."""
+"""The annotation document contract (docs/formats/annotations.md)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from envydepth_usd.annotations import (SELECTION_DEFAULTS, Annotations, Selectio
                                        sanitize_prim_name, save_annotations)
 from envydepth_usd.errors import AnnotationError, InputError
 
-# Copied verbatim from shared/spec/annotations.md.
+# A format-1 document with every primitive type and both stroke modes.
 SPEC_EXAMPLE_JSON = """
 {
   "format": "envydepth-annotations",

@@ -1,4 +1,4 @@
-"""Lat-long geometry against USD's DomeLight convention (usd-notes.md, section 2)
+"""Lat-long geometry against USD's DomeLight convention (docs/formats/output-stage.md)
 and against independent numeric truth."""
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def test_direction_to_uv_landmarks(d, u, v):
 
 def test_orientation_is_not_mirrored():
     """Moving right in the image from the centre (+Z) goes toward -X; moving
-    up goes toward +Y (usd-notes: image-right = -X)."""
+    up goes toward +Y (the image is not mirrored: image-right = -X)."""
     right = ll.uv_to_direction(0.5 + 0.01, 0.5)
     up = ll.uv_to_direction(0.5, 0.5 - 0.01)
     assert right[0] < 0 and abs(right[1]) < 1e-15

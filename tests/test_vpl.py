@@ -1,4 +1,4 @@
-"""VPL radiometry (output-stage.md) against closed forms."""
+"""VPL radiometry (docs/formats/output-stage.md) against closed forms."""
 
 import numpy as np
 

@@ -1,7 +1,7 @@
 """The plugin's menus and commands, without a hard dependency on usdview.
 
 :class:`EnvyDepthPluginLogic` implements the two PluginContainer hooks
-(shared/reference/usd-notes.md, section 1): ``registerPlugins`` registers
+(``pxr.Usdviewq.plugin.PluginContainer``): ``registerPlugins`` registers
 the commands, ``configureView`` builds the *EnvyDepth* menu. The commands
 import the panel (Qt) and the adapter only when they run.
 """

@@ -73,7 +73,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         # pxr is imported now, before any of the panel's threads runs:
         # imported by the export thread (or on the UI thread) while the
         # propagation thread ran the 3D preview, the import of pxr.Tf hung
-        # both threads (1 run in 4 of tests/test_ui.py alone, session 8).
+        # both threads (1 run in 4 of tests/test_ui.py alone).
         # The export reports a failed import.
         try:
             from .. import usd  # noqa: F401

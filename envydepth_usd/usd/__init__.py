@@ -1,7 +1,7 @@
 """USD output: the only package of the project that imports ``pxr``.
 
 It writes a :class:`~envydepth_usd.reconstruction.Reconstruction` as an output
-stage, format 1 (shared/spec/output-stage.md), and reads one back:
+stage, format 1 (docs/formats/output-stage.md), and reads one back:
 
 - :func:`write_stage` (:mod:`.author`): the stage plus its residual EXR,
   written atomically.
@@ -17,8 +17,8 @@ Schema registration
 -------------------
 USD builds its schema registry once, the first time a schema is looked up
 (defining or opening typed prims, applying an API schema). A codeless schema
-plugin registered after that is not seen by the running process (shared/reference/usd-notes.md,
-section 5). So importing this package registers ``<repo>/schemas`` with
+plugin registered after that is not seen by the running process. So
+importing this package registers ``<repo>/schemas`` with
 ``Plug.Registry().RegisterPlugins`` straight away: import
 ``envydepth_usd.usd`` before touching ``pxr`` anywhere else. Tools that load
 USD themselves (usdview) should instead put ``<repo>/schemas`` on

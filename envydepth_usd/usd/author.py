@@ -1,7 +1,7 @@
 """Write a reconstruction as an output stage, format 1.
 
 :func:`write_stage` turns a :class:`~envydepth_usd.reconstruction.Reconstruction`
-into the stage that shared/spec/output-stage.md specifies, plus the distant
+into the stage that docs/formats/output-stage.md specifies, plus the distant
 residual as an EXR beside it. The layout is a contract read by pipelines:
 
 ==================================  ===========  ==========================================
@@ -263,7 +263,7 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     stage = Usd.Stage.CreateInMemory(path.name)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
-        "EnvyDepth output stage, format 1 (shared/spec/output-stage.md): "
+        "EnvyDepth output stage, format 1 (docs/formats/output-stage.md): "
         "local lighting reconstructed from one HDR lat-long probe.")
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)

@@ -14,7 +14,7 @@
   dome's frame). Re-exporting reloads the layers instead of adding them
   again.
 - :func:`light_count`, :func:`storm_light_warning`: Storm shades at most
-  ``HDST_MAX_LIGHTS`` lights (16 by default; usd-notes section 3).
+  ``HDST_MAX_LIGHTS`` lights (16 by default).
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ Emission model and UsdLux semantics
 -----------------------------------
 Every cluster light stands for a one-sided Lambertian point of on-axis
 radiant intensity ``I`` (RGB) and axis ``a`` (:mod:`envydepth_usd.lights`).
-We follow the UsdLux clarification (OpenUSD 25.05; usd-notes.md section 3):
+We follow the UsdLux clarification (OpenUSD 25.05):
 a light's emitted radiance is ``L = intensity * 2^exposure * color``
 (``normalize = false``, exposure not authored), radii are world-space. All
 lights are oriented so that their local -Z (the UsdLux emission axis of disks
@@ -60,7 +60,7 @@ coincident emitters). ``treatAsPoint`` is deliberately not authored:
 Blender's importer then drops the radius, and with it the ``pi r^2`` of an
 unnormalized light, which made the spheres 150 times too bright in Cycles
 (benchmarks/validate_cycles.py). Lights are authored at the Sdf level in
-one change block (usd-notes.md section 6).
+one change block (one notification, not one per light).
 """
 
 from __future__ import annotations

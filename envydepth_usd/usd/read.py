@@ -1,7 +1,7 @@
 """Read an output stage, format 1, back into the project's data.
 
 :func:`read_stage` reopens what :func:`~envydepth_usd.usd.author.write_stage`
-wrote (the layout is in shared/spec/output-stage.md and in
+wrote (the layout is in docs/formats/output-stage.md and in
 :mod:`envydepth_usd.usd.author`) and returns a :class:`StageContents`:
 
 - the embedded annotation document, validated, whose ``probe_path()``
