@@ -29,6 +29,14 @@ each variant:
    preview with the lights' focus ignored (uniform in the front hemisphere),
    which is what Blender's importer makes of them (180-degree spot lights).
 
+The ``as-is`` case is the stage as a user would import it: written with
+its default variant (``disks``), imported with the importer's defaults and
+nothing removed or changed (the guide-purpose ``Proxy`` and ``VPLs`` prims
+must stay out by themselves), the sphere at the probe centre, compared with
+the preview of the same sphere under the stage's lights and residual dome.
+Its row also counts the meshes and point clouds Blender created (0 when the
+stage imports right).
+
 Blender is Z-up: a USD point (x, y, z) is Blender's (x, -z, y).
 """
 
@@ -47,6 +55,10 @@ BLENDER_PY = REPO / ".venv-blender" / "bin" / "python"
 
 SPHERE = {"centre": [0.9, -0.3, -0.5], "radius": 0.3, "albedo": 0.8}
 CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.9, -0.3, -0.5], "fov_deg": 30.0}
+#: The "as-is" case: the sphere at the probe centre.
+CENTRE_SPHERE = {"centre": [0.0, 0.0, 0.0], "radius": 0.3, "albedo": 0.8}
+CENTRE_CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.0, 0.0, 0.0], "fov_deg": 30.0}
+CASES = ("disks", "spheres", "instanced", "as-is")
 
 
 # --------------------------------------------------------------------------
@@ -64,7 +76,9 @@ def blender_main(job: dict) -> None:
     sc = bpy.context.scene
     sc.world = bpy.data.worlds.new("World")
     bpy.ops.wm.usd_import(filepath=job["stage"])
-    for o in list(bpy.data.objects):
+    imported_geometry = sum(1 for o in bpy.data.objects
+                            if o.type in ("MESH", "POINTCLOUD", "CURVES") and not o.modifiers)
+    for o in list(bpy.data.objects) if not job.get("as_is") else ():
         if o.type == "LIGHT":
             if hasattr(o.data, "use_soft_falloff"):     # point and spot lights
                 o.data.use_soft_falloff = False
@@ -122,13 +136,14 @@ def blender_main(job: dict) -> None:
     t0 = time.time()
     bpy.ops.render.render(write_still=True)
     print(json.dumps({"lights": n_lights, "instanced_lights": n_inst,
+                      "imported_geometry": imported_geometry,
                       "render_s": round(time.time() - t0, 2)}))
 
 
 # --------------------------------------------------------------------------
 # our side
 
-def preview_render(stage, variant, size, lobe="cosine"):
+def preview_render(stage, variant, size, lobe="cosine", sphere=SPHERE, camera=CAMERA):
     import numpy as np
     from envydepth_usd import usd
     from envydepth_usd.imagefile import read_image
@@ -138,8 +153,8 @@ def preview_render(stage, variant, size, lobe="cosine"):
     c = usd.read_stage(stage)
     residual, _ = read_image(c.residual_path)
     lights = LightSet.concatenate(list(usd.read_stage_lights(stage, variant).values()))
-    sph = R.TestSphere(tuple(SPHERE["centre"]), SPHERE["radius"], (SPHERE["albedo"],) * 3)
-    cam = R.Camera(tuple(CAMERA["eye"]), tuple(CAMERA["target"]), CAMERA["fov_deg"])
+    sph = R.TestSphere(tuple(sphere["centre"]), sphere["radius"], (sphere["albedo"],) * 3)
+    cam = R.Camera(tuple(camera["eye"]), tuple(camera["target"]), camera["fov_deg"])
     scene = R.Scene([sph])
     img = R.render(scene, R.Lighting(dome=residual, samples=4096, lights=lights, lobe=lobe), cam,
                    np.zeros_like(residual), size, size)
@@ -163,8 +178,8 @@ def compare(ours, theirs, mask, rim=2):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", nargs="+", default=["disks", "spheres", "instanced"],
-                    choices=["disks", "spheres", "instanced"])
+    ap.add_argument("--variant", nargs="+", default=list(CASES), choices=CASES,
+                    help="light variants to render, and/or as-is (default: all)")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--size", type=int, default=96)
     ap.add_argument("--lights", type=int, default=1024)
@@ -184,23 +199,27 @@ def main(argv=None):
     folder.mkdir(parents=True, exist_ok=True)
     rec = extract(load_annotations(REPO / "sample_stages/room/room_256.json"))
     rows = []
-    for variant in args.variant:
-        stage = folder / f"room_{variant}.usda"
+    for case in args.variant:
+        as_is = case == "as-is"
+        variant = usd.author.DEFAULT_VARIANT if as_is else case
+        sphere, camera = (CENTRE_SPHERE, CENTRE_CAMERA) if as_is else (SPHERE, CAMERA)
+        stage = folder / f"room_{case}.usda"
         usd.write_stage(rec, stage, lights=args.lights)
-        _select_variant(stage, variant)
-        ours, mask, n = preview_render(stage, variant, args.size)
-        write_exr(folder / f"preview_{variant}.exr", ours.astype(np.float32))
+        if not as_is:
+            _select_variant(stage, variant)
+        ours, mask, n = preview_render(stage, variant, args.size, sphere=sphere, camera=camera)
+        write_exr(folder / f"preview_{case}.exr", ours.astype(np.float32))
         # SphereLight variants as a renderer that drops the shaping focus
         # sees them (Blender's importer makes them 180-degree spot lights)
-        hemi = (preview_render(stage, variant, args.size, "hemisphere")[0]
+        hemi = (preview_render(stage, variant, args.size, "hemisphere", sphere, camera)[0]
                 if variant != "disks" else None)
-        job = {"stage": str(stage), "sphere": SPHERE, "camera": CAMERA,
+        job = {"stage": str(stage), "sphere": sphere, "camera": camera, "as_is": as_is,
                "samples": args.samples, "size": args.size,
-               "out": str(folder / f"cycles_{variant}.exr")}
+               "out": str(folder / f"cycles_{case}.exr")}
         r = subprocess.run([str(BLENDER_PY), __file__, "--blender", json.dumps(job)],
                            capture_output=True, text=True)
         if r.returncode != 0:
-            sys.exit(f"Blender failed on {variant}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+            sys.exit(f"Blender failed on {case}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
         info = json.loads([ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1])
         theirs, _ = read_image(job["out"])
         ratio, rms, npx = compare(ours, theirs[..., :3], mask)
@@ -208,15 +227,15 @@ def main(argv=None):
         if hemi is not None:
             h_ratio, h_rms, _ = compare(hemi, theirs[..., :3], mask)
             h_txt = f"{h_ratio:.3f} / {h_rms:.1%}"
-        rows.append(f"| {variant} | {n} | {info['lights']} / {info['instanced_lights']} "
-                    f"| {ratio:.3f} | {rms:.1%} | {h_txt} | {npx} | "
+        rows.append(f"| {case} | {n} | {info['lights']} / {info['instanced_lights']} "
+                    f"| {info['imported_geometry']} | {ratio:.3f} | {rms:.1%} | {h_txt} | {npx} | "
                     f"{info['render_s']:.1f} |")
         print(rows[-1], flush=True)
     print("\n| variant | lights in the stage | Blender light objects / light instances "
-          "in its depsgraph | Cycles / preview "
+          "in its depsgraph | meshes and point clouds imported | Cycles / preview "
           "(mean luminance) | per-pixel RMS difference | same, preview with focus ignored "
           "| sphere pixels | Cycles render (s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     print("\n".join(rows))
     print(f"renders in {folder}")
 

@@ -296,6 +296,35 @@ def test_layout(written):
     assert doc == expected
 
 
+@pytest.mark.parametrize("variant", ["disks", "spheres", "instanced", "none"])
+def test_only_lights_render_proxies_and_vpls_are_guides(written, variant):
+    # A renderer that draws the default and render purposes (Hydra's final
+    # render, Blender's importer with its defaults) must find no geometry in
+    # the stage that could shut out the dome or cover a light: the Proxy and
+    # VPLs prims are guides, every light keeps the default purpose.
+    path, recon = written
+    stage = Usd.Stage.Open(str(path))
+    for child in stage.GetPrimAtPath("/EnvyDepth/Layers").GetChildren():
+        lights = child.GetChild("Lights")
+        lights.GetVariantSets().GetVariantSet("lightRepresentation").SetVariantSelection(variant)
+        for name in ("Proxy", "VPLs"):
+            prim = child.GetChild(name)
+            assert UsdGeom.Imageable(prim).GetPurposeAttr().Get() == UsdGeom.Tokens.guide
+            assert UsdGeom.Imageable(prim).ComputePurpose() == UsdGeom.Tokens.guide
+    rendered = (UsdGeom.Tokens.default_, UsdGeom.Tokens.render)
+    prims = list(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies()))
+    drawn_geometry = [p.GetPath() for p in prims if p.IsA(UsdGeom.Gprim)
+                      and UsdGeom.Imageable(p).ComputePurpose() in rendered]
+    assert drawn_geometry == []
+    lights = [p for p in prims if p.HasAPI(UsdLux.LightAPI)]
+    assert any(p.IsA(UsdLux.DomeLight) for p in lights)
+    if variant != "none":
+        assert len(lights) > 1
+    for p in lights:
+        assert UsdGeom.Imageable(p).ComputePurpose() == UsdGeom.Tokens.default_, p.GetPath()
+        assert UsdGeom.Imageable(p).ComputeVisibility() == UsdGeom.Tokens.inherited, p.GetPath()
+
+
 def test_schema_attribute_values(written):
     path, recon = written
     stage = Usd.Stage.Open(str(path))

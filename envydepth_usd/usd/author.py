@@ -18,8 +18,9 @@ prim                                type         content
                                                  (schemas/schema.usda)
 ``.../<name>/Proxy``                Mesh         the primitive's surface over the layer's
                                                  pixels, vertex ``primvars:displayColor``
-                                                 = linear radiance
-``.../<name>/VPLs``                 Points       one point per VPL: ``points``,
+                                                 = linear radiance; ``purpose = "guide"``
+``.../<name>/VPLs``                 Points       ``purpose = "guide"``; one point per VPL:
+                                                 ``points``,
                                                  ``normals``, ``widths`` and vertex
                                                  primvars ``envydepth:radiantIntensity``
                                                  (color3f), ``envydepth:solidAngle``
@@ -57,6 +58,16 @@ layer's VPL set becomes one quad; columns wrap across the u seam (column
 ``W - 1`` neighbours column 0). Every quad is wound so that its right-handed
 normal points toward the probe centre (the origin), which is the side the
 VPLs emit to. ``subdivisionScheme`` is ``none``: it is a faceted proxy.
+
+Purpose
+-------
+``Proxy`` and ``VPLs`` have ``purpose = "guide"`` (:data:`GUIDE_PURPOSE`):
+they describe the light, they are not scene geometry. Rendered as ordinary
+geometry they would shut the dome out and cover the lights standing on
+them. Hydra draws guides only when asked for the ``guide`` render tag
+(usdview: *Display Guide*, off by default) and Blender's USD importer skips
+them by default (``import_guide=False``). The lights and the dome keep the
+default purpose.
 
 Renderer-facing lights
 ----------------------
@@ -99,7 +110,8 @@ from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
 
 __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
-           "SCHEMA_ATTRIBUTES", "write_stage", "residual_path_for", "proxy_faces"]
+           "SCHEMA_ATTRIBUTES", "GUIDE_PURPOSE", "write_stage", "residual_path_for",
+           "proxy_faces"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 1
@@ -115,6 +127,9 @@ LAYERS_PATH = ROOT_PATH.AppendChild("Layers")
 KEY_FORMAT = "envydepth:format"
 KEY_ANNOTATIONS = "envydepth:annotations"
 KEY_COLORSPACE = "envydepth:workingColorspace"
+
+#: Purpose of the Proxy and VPLs prims: viewers and renderers leave them out.
+GUIDE_PURPOSE = UsdGeom.Tokens.guide
 
 
 #: The EnvyDepthLayerAPI attributes: name -> (value type, variability).
@@ -447,6 +462,7 @@ def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
         Vt.IntArray.FromNumpy(np.ascontiguousarray(quads.ravel(), dtype=np.int32)))
     mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
     mesh.CreateDoubleSidedAttr(True)
+    mesh.CreatePurposeAttr(GUIDE_PURPOSE)
     color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
     color.Set(_vec3f(np.asarray(vpls.radiance).reshape(-1, 3)))
     if len(positions):
@@ -469,6 +485,7 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
     area = solid_angle * d * d / np.maximum(cos, 1e-6)
     widths = np.sqrt(4.0 * area / np.pi)
 
+    points.CreatePurposeAttr(GUIDE_PURPOSE)
     points.CreatePointsAttr(_vec3f(positions))
     points.CreateNormalsAttr(_vec3f(normals))
     points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
