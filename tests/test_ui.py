@@ -28,6 +28,11 @@ from envydepth_usd.ui.qt import QtCore, QtGui, QtWidgets, Qt          # noqa: E4
 
 H, W = 128, 256
 
+#: How long a test waits for an event (ms): generous, so a loaded machine
+#: only makes a test slower, never fails it; a test that passes never waits
+#: it out.
+WAIT_MS = 120_000
+
 
 def iou(a, b):
     return (a & b).sum() / max((a | b).sum(), 1)
@@ -69,6 +74,17 @@ def make_panel(qtbot):
     yield make
     for p in panels:
         p.shutdown()
+
+
+def dismiss_errors(qtbot, panel):
+    """Click OK on every open error dialog of the panel, as a user would,
+    and let Qt delete them (they are deleted on close)."""
+    boxes = [b for b in panel.findChildren(QtWidgets.QMessageBox) if b.isVisible()]
+    for box in boxes:
+        box.button(QtWidgets.QMessageBox.Ok).click()
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+    qtbot.waitUntil(lambda: not panel.findChildren(QtWidgets.QMessageBox), timeout=WAIT_MS)
+    return len(boxes)
 
 
 def wait_preview(qtbot, panel, timeout=15000):
@@ -227,6 +243,13 @@ def test_layer_add_rename_reorder_remove(qtbot, make_panel, room_probe):
     lp.list.item(2).setText("ceiling")                   # duplicate: refused, says why
     assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
     assert "duplicate layer name 'ceiling'" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
+    p.last_error = ""
+    lp.list.item(2).setText("floor")                     # after a dismissed dialog: the same
+    assert "duplicate layer name 'floor'" in p.last_error
+    assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
+    assert [lp.list.item(i).text() for i in range(3)] == ["floor", "ceiling", "layer_2"]
+    assert dismiss_errors(qtbot, p) == 1
     lp.list.setCurrentRow(1)
     qtbot.mouseClick(lp.buttons["down"], Qt.LeftButton)
     assert [l.name for l in p.doc.layers] == ["floor", "layer_2", "ceiling"]
@@ -363,13 +386,17 @@ def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, r
     path, _ = room_probe
     p = make_panel(path)
     drag(qtbot, p.view, line(0.1, 0.4, 0.85))
-    assert p.export_stage(tmp_path / "room.obj") is not None
-    qtbot.waitUntil(lambda: "export failed" in p.last_error, timeout=10000)
-    assert "room.obj" in p.last_error
+    with qtbot.waitSignal(p.exportFailed, timeout=WAIT_MS):
+        assert p.export_stage(tmp_path / "room.obj") is not None
+    assert "export failed" in p.last_error and "room.obj" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
     blocker = tmp_path / "folder.usda"
     blocker.mkdir()
-    with qtbot.waitSignal(p.exportFailed, timeout=20000):
-        p.export_stage(blocker)
+    # the second failure, after the first dialog was dismissed, is reported too
+    with qtbot.waitSignal(p.exportFailed, timeout=WAIT_MS):
+        assert p.export_stage(blocker) is not None
+    assert "export failed" in p.last_error and "folder.usda" in p.last_error
+    assert len(p.open_dialogs()) == 1
     assert len(p.doc.layers[0].strokes) == 1 and p.is_dirty()
 
 
@@ -409,6 +436,29 @@ def test_recovery_file_after_a_crash(qtbot, make_panel, room_probe, recovery_dir
     assert r.open_path(str(path))
     assert r.doc.layers[0].strokes == ()
     assert files.find_recovery(path) is None
+
+
+def test_error_dialogs_go_on_after_one_is_dismissed(qtbot, room_probe, tmp_path, monkeypatch):
+    # Save As x.txt -> OK -> Save As y.txt: the second error is a dialog too
+    path, _ = room_probe
+    win = MainWindow(EnvyDepthPanel(preview_width=W, autosave_ms=100000))
+    qtbot.addWidget(win)
+    win.show()
+    p = win.panel
+    assert p.open_path(str(path))
+    names = iter([str(tmp_path / "x.txt"), str(tmp_path / "y.txt")])
+    monkeypatch.setattr(QtWidgets.QFileDialog, "getSaveFileName",
+                        staticmethod(lambda *a, **k: (next(names), "")))
+    win.actions["save_as"].trigger()
+    assert "x.txt" in p.last_error and "saved as .json" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
+    win.actions["save_as"].trigger()
+    assert "y.txt" in p.last_error
+    (box,) = p.open_dialogs()
+    assert box.isVisible() and "y.txt" in box.text()
+    assert dismiss_errors(qtbot, p) == 1 and p.open_dialogs() == []
+    assert not list(tmp_path.glob("*.txt"))
+    assert win.close()
 
 
 def test_closing_with_unsaved_changes_asks(qtbot, room_probe):

@@ -276,8 +276,18 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, "EnvyDepth", message,
                                     QtWidgets.QMessageBox.Ok, self)
         box.setAttribute(Qt.WA_DeleteOnClose)
+        # forgotten when dismissed, before Qt deletes it: a wrapper of a
+        # deleted box must never be touched again
+        box.finished.connect(lambda _result, b=box: self._forget_dialog(b))
+        self._dialogs.append(box)
         box.open()
-        self._dialogs = [d for d in self._dialogs if d.isVisible()] + [box]
+
+    def _forget_dialog(self, box) -> None:
+        self._dialogs = [d for d in self._dialogs if d is not box]
+
+    def open_dialogs(self) -> list:
+        """The error dialogs still open (oldest first)."""
+        return list(self._dialogs)
 
     # ---------------------------------------------------------------- files
     def is_dirty(self) -> bool:
