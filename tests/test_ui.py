@@ -438,6 +438,55 @@ def test_recovery_file_after_a_crash(qtbot, make_panel, room_probe, recovery_dir
     assert files.find_recovery(path) is None
 
 
+def test_recovery_never_offers_a_state_the_user_undid(qtbot, make_panel, room_probe, tmp_path,
+                                                     recovery_dir):
+    # erase a stroke, wait for the autosave, undo back to the saved state:
+    # nothing to recover; redo: the erased state is recovered
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.3, 0.85))
+    drag(qtbot, p.view, line(0.6, 0.8, 0.85))
+    doc_path = tmp_path / "room.json"
+    assert p.save(doc_path)
+    saved = p.doc.layers[0].strokes
+    q = make_panel(doc_path)
+    q.autosave_timer.setInterval(50)
+    qtbot.keyClick(q.view, Qt.Key_E)
+    qtbot.mouseClick(q.view, Qt.LeftButton, pos=q.view.pos_at(0.7, 0.85).toPoint())
+    assert len(q.doc.layers[0].strokes) == 1
+    rec = files.recovery_path(doc_path)
+    qtbot.waitUntil(rec.is_file, timeout=WAIT_MS)                  # the autosave
+    qtbot.keyClick(q.view, Qt.Key_Z, Qt.ControlModifier)
+    assert q.doc.layers[0].strokes == saved and not q.is_dirty()
+    assert not rec.exists()                                       # at once, not at the next tick
+    r = make_panel(doc_path, answers={"recover": "yes"})
+    assert r.asked == [] and r.doc.layers[0].strokes == saved and not r.is_dirty()
+    # the autosave follows a redo too (keys go to the active window)
+    q.activateWindow()
+    qtbot.waitUntil(q.isActiveWindow, timeout=WAIT_MS)
+    qtbot.keyClick(q.view, Qt.Key_Z, Qt.ControlModifier | Qt.ShiftModifier)
+    assert len(q.doc.layers[0].strokes) == 1
+    qtbot.waitUntil(rec.is_file, timeout=WAIT_MS)
+    erased = q.doc.layers[0].strokes
+    q.shutdown()                                                  # "crash"
+    s = make_panel(doc_path, answers={"recover": "yes"})
+    assert [k for k, _ in s.asked] == ["recover"]
+    assert s.doc.layers[0].strokes == erased and s.is_dirty()
+
+
+def test_a_recovery_file_like_the_saved_document_is_not_offered(qtbot, make_panel, room_probe,
+                                                              tmp_path):
+    # e.g. left by a crash between the undo and the autosave's removal
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.3, 0.85))
+    doc_path = tmp_path / "room.json"
+    assert p.save(doc_path)
+    rec = files.write_recovery(p.doc)
+    q = make_panel(doc_path, answers={"recover": "yes"})
+    assert q.asked == [] and not q.is_dirty() and not rec.exists()
+
+
 def test_error_dialogs_go_on_after_one_is_dismissed(qtbot, room_probe, tmp_path, monkeypatch):
     # Save As x.txt -> OK -> Save As y.txt: the second error is a dialog too
     path, _ = room_probe

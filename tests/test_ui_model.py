@@ -105,6 +105,48 @@ def test_recovery_round_trip_keeps_strokes_and_colours(tmp_path, monkeypatch):
     assert files.find_recovery(probe) is None
 
 
+def test_revisions_name_contents_so_undo_returns_to_the_saved_one():
+    doc = m.Document(probe=None, layers=layers("floor"))
+    saved = doc.revision
+    doc.mark_saved()
+    edit = m.add_stroke(doc.layers, 0, Stroke("include", 2.0, ((0.1, 0.8),)))
+    doc.apply(edit)
+    edited = doc.revision
+    assert doc.dirty and edited != saved
+    doc.set_layers(edit.before, "undo", saved)            # what undo does
+    assert not doc.dirty and doc.layers == layers("floor")
+    other = m.add_layer(doc.layers)
+    doc.apply(other)                                      # a new edit after the undo
+    assert doc.dirty and doc.revision not in (saved, edited)
+    doc.set_layers(other.before, "undo", saved)
+    doc.set_layers(edit.after, "redo", edited)
+    assert doc.dirty and doc.revision == edited
+
+
+def test_recovery_holding_the_opened_content_is_not_offered(tmp_path, monkeypatch):
+    monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "rec"))
+    probe = tmp_path / "p.exr"
+    write_probe_exr(probe, np.ones((8, 16, 3), np.float32))
+    stroke = Stroke("include", 1.5, ((0.3, 0.8), (0.4, 0.8)))
+    opened = m.Document(probe=probe.resolve(), layers=layers("floor"))
+    opened.apply(m.add_stroke(opened.layers, 0, stroke))
+    # the same content (e.g. a stroke erased, autosaved, then undone): removed
+    path = files.write_recovery(opened)
+    assert files.find_recovery(probe, opened) is None
+    assert not path.exists()
+    # a stroke fewer, or another colour: offered
+    erased = m.Document(probe=probe.resolve(), layers=layers("floor"))
+    files.write_recovery(erased)
+    assert files.find_recovery(probe, opened) == path
+    recoloured = m.Document(probe=probe.resolve(), layers=opened.layers)
+    recoloured.apply(m.set_colour(recoloured.layers, 0, (1, 2, 3)))
+    files.write_recovery(recoloured)
+    assert files.find_recovery(probe, opened) == path
+    # an unreadable one is offered (opening it says why), not removed
+    path.write_text("{")
+    assert files.find_recovery(probe, opened) == path and path.exists()
+
+
 def test_display_is_reinhard_then_the_ocio_view():
     rad, _, _ = synthetic.box_room().render(32, 64)
     disp = display.default_display()

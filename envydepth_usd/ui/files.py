@@ -9,7 +9,8 @@ stage, which continues from the annotation document the stage embeds
 Recovery: while a document has unsaved changes the panel writes it every
 few seconds to a recovery file (:func:`write_recovery`), keyed on the file
 it belongs to (the document, the stage or the probe). A clean save or close
-removes it; one found on the next open of the same input is offered
+removes it, and so does undoing back to the saved state; one found on the
+next open of the same input is offered if it differs from what was opened
 (:func:`find_recovery`). The folder is ``$ENVYDEPTH_RECOVERY_DIR``, else
 ``$XDG_STATE_HOME/envydepth/recovery``, else
 ``~/.local/state/envydepth/recovery``.
@@ -129,8 +130,14 @@ def write_recovery(doc: Document) -> Path:
     return path
 
 
-def find_recovery(input_path) -> Path | None:
-    """The recovery file left for this input, if newer than the input."""
+def find_recovery(input_path, document: Document | None = None) -> Path | None:
+    """The recovery file left for this input, if newer than the input.
+
+    With ``document`` (the input as just opened), a recovery file holding
+    the same content (:meth:`~.model.Document.same_content`, e.g. changes
+    the user undid before the autosave could follow) is not worth offering:
+    it is removed and None returned. One that cannot be read is returned
+    (opening it says why)."""
     p = recovery_path(input_path)
     if not p.is_file():
         return None
@@ -139,6 +146,14 @@ def find_recovery(input_path) -> Path | None:
             return None
     except OSError:
         return None
+    if document is not None:
+        try:
+            same = load_recovery(p).same_content(document)
+        except InputError:
+            return p
+        if same:
+            discard_recovery(input_path)
+            return None
     return p
 
 

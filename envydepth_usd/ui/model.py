@@ -249,6 +249,12 @@ class Document:
         Where the annotation document was opened from / last saved.
     stage_path : Path or None
         The output stage it came from or was last exported to.
+    revision : int
+        Names the content of :attr:`layers`: every change gets a revision
+        never used before, and undo (:meth:`set_layers` with ``revision``)
+        gives the earlier content its revision back, so
+        ``revision == saved_revision`` exactly when the layers are the saved
+        ones, however the user got back to them.
     changed : Event
         ``changed(label)`` after every change of :attr:`layers`.
     """
@@ -263,6 +269,7 @@ class Document:
     revision: int = 0
     saved_revision: int = 0
     changed: Event = field(default_factory=Event, repr=False, compare=False)
+    _last_revision: int = field(default=0, repr=False, compare=False)
 
     @classmethod
     def from_annotations(cls, ann: Annotations, *, path=None, stage_path=None) -> "Document":
@@ -283,11 +290,26 @@ class Document:
     def mark_saved(self) -> None:
         self.saved_revision = self.revision
 
+    def new_revision(self) -> int:
+        """A revision number no content of this document had before."""
+        self._last_revision = max(self._last_revision, self.revision, self.saved_revision) + 1
+        return self._last_revision
+
     def set_layers(self, layers, label: str = "", revision: int | None = None) -> None:
-        """Replace the layers (what undo commands call) and notify."""
+        """Replace the layers (what undo commands call) and notify.
+
+        ``revision`` is the revision these layers had (undo, redo); None
+        for new content (a new revision)."""
         self.layers = tuple(layers)
-        self.revision = self.revision + 1 if revision is None else revision
+        self.revision = self.new_revision() if revision is None else revision
         self.changed.emit(label)
+
+    def same_content(self, other: "Document") -> bool:
+        """Whether ``other`` holds what this document holds: probe, colour
+        space, selection parameters and layers (strokes and colours)."""
+        return (self.probe, self.probe_colorspace, self.selection, self.has_selection,
+                self.layers) == (other.probe, other.probe_colorspace, other.selection,
+                                 other.has_selection, other.layers)
 
     def apply(self, edit: Edit) -> None:
         self.set_layers(edit.after, edit.label)

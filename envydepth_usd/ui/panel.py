@@ -34,17 +34,22 @@ AUTOSAVE_MS = 5000
 
 
 class LayersCommand(QUndoCommand):
-    """One undoable edit of the document's layers (a :class:`~.model.Edit`)."""
+    """One undoable edit of the document's layers (a :class:`~.model.Edit`);
+    undo and redo give each content its own revision back."""
 
     def __init__(self, doc: m.Document, edit: m.Edit):
         super().__init__(edit.label)
         self.doc, self.edit = doc, edit
+        self.before_revision = doc.revision
+        self.after_revision = None
 
     def redo(self):
-        self.doc.set_layers(self.edit.after, self.edit.label)
+        if self.after_revision is None:
+            self.after_revision = self.doc.new_revision()
+        self.doc.set_layers(self.edit.after, self.edit.label, self.after_revision)
 
     def undo(self):
-        self.doc.set_layers(self.edit.before, f"Undo {self.edit.label}")
+        self.doc.set_layers(self.edit.before, f"Undo {self.edit.label}", self.before_revision)
 
 
 class EnvyDepthPanel(QtWidgets.QWidget):
@@ -321,7 +326,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             return False
         doc, probe = opened.document, opened.probe
         recovered = False
-        rec = files.find_recovery(path) if offer_recovery else None
+        rec = files.find_recovery(path, doc) if offer_recovery else None
         if rec is not None:
             if self.ask("recover", f"Unsaved changes to {path} were kept in {rec}. "
                         "Recover them?") == "yes":
@@ -348,6 +353,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.doc, self.probe = doc, probe
         self.undo.clear()
         self._recovered = recovered
+        self._autosaved_revision = -1
         self.current_layer = 0
         doc.changed.connect(self._on_doc_changed)
         self._refresh_image()
@@ -379,8 +385,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         old_key = files.recovery_path(self.doc)
         self.doc.path = path.resolve()
         self.doc.mark_saved()
-        self.undo.setClean()
         self._recovered = False
+        self.undo.setClean()
         old_key.unlink(missing_ok=True)
         files.discard_recovery(self.doc)
         self.status.setText(f"saved {path}")
@@ -427,8 +433,16 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.exportFailed.emit(message)
 
     def autosave(self) -> Path | None:
-        """Write the recovery file if there are changes since the last one."""
-        if not self.is_dirty() or self.doc.revision == self._autosaved_revision:
+        """Write the recovery file if there are changes since the last one;
+        remove it once the document is back at its saved state (undo)."""
+        if self.doc is None:
+            return None
+        if not self.is_dirty():
+            if self._autosaved_revision != -1:
+                files.discard_recovery(self.doc)
+                self._autosaved_revision = -1
+            return None
+        if self.doc.revision == self._autosaved_revision:
             return None
         try:
             p = files.write_recovery(self.doc)
@@ -559,8 +573,10 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         """Generation of the result on screen (0 before the first)."""
         return self._applied_gen
 
-    def _on_clean_changed(self, _clean):
+    def _on_clean_changed(self, clean):
         self._update_title()
+        if clean:        # undone back to the saved state: no recovery to offer
+            self.autosave()
 
     def _update_title(self):
         if self.doc is None:
