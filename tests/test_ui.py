@@ -175,6 +175,28 @@ def test_undo_and_redo_with_the_keyboard(qtbot, make_panel, room_probe):
     assert int((p.last_result.owner == 0).sum()) == painted
 
 
+def test_a_press_in_the_margin_paints_nothing(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    view = p.view
+    view.resize(600, 500)                       # 2:1 image 600x300, grey margins above and below
+    top, bottom = view.pos_at(0.5, 0.0), view.pos_at(0.5, 1.0)
+    assert top.y() > 40 and view.height() - bottom.y() > 40
+    for y in (top.y() / 2, (bottom.y() + view.height()) / 2):
+        pos = QtCore.QPoint(300, int(y))
+        qtbot.mousePress(view, Qt.LeftButton, pos=pos)
+        qtbot.mouseMove(view, pos=pos + QtCore.QPoint(30, 0))
+        qtbot.mouseRelease(view, Qt.LeftButton, pos=pos + QtCore.QPoint(30, 0))
+    qtbot.keyClick(view, Qt.Key_E)
+    qtbot.mouseClick(view, Qt.LeftButton, pos=QtCore.QPoint(300, int(top.y() / 2)))
+    assert p.doc.layers[0].strokes == () and not p.is_dirty() and p.undo.count() == 0
+    # just inside the image it paints (at the pole row)
+    qtbot.keyClick(view, Qt.Key_I)
+    drag(qtbot, view, [(0.4, 0.01), (0.45, 0.01)])
+    (s,) = p.doc.layers[0].strokes
+    assert s.points[0][1] == pytest.approx(0.01, abs=2e-3)
+
+
 def test_eraser_removes_the_stroke_under_the_cursor(qtbot, make_panel, room_probe):
     path, _ = room_probe
     p = make_panel(path)

@@ -6,7 +6,8 @@ stroke can be painted straight across it; stroke points are stored with
 ``u`` modulo 1 and the rasteriser takes the short way across the seam.
 
 Mouse: left drag paints (or, with the eraser, a click removes the stroke
-under the cursor); right or middle drag pans; the wheel zooms about the
+under the cursor), starting on the image only (not in the margin above or
+below it); right or middle drag pans; the wheel zooms about the
 cursor. The cursor is the brush's true footprint on the sphere
 (:func:`~.geometry.footprint_outline`). The view emits requests
 (``strokePainted``, ``eraseRequested``); the panel turns them into undoable
@@ -125,6 +126,12 @@ class ProbeView(QtWidgets.QWidget):
         """(u, v) under a widget position; u unwrapped (not modulo 1), v clamped."""
         su, sv, ox, oy = self._frame()
         return (pos.x() - ox) / su, min(max((pos.y() - oy) / sv, 0.0), 1.0)
+
+    def on_image(self, pos) -> bool:
+        """Whether a widget position is on the image (not in the margin
+        above or below it; left and right the image repeats)."""
+        _, sv, _, oy = self._frame()
+        return 0.0 <= (pos.y() - oy) / sv <= 1.0
 
     def pos_at(self, u: float, v: float) -> QtCore.QPointF:
         """Widget position of (u, v) on the copy of the image that holds u."""
@@ -292,7 +299,8 @@ class ProbeView(QtWidgets.QWidget):
     # -------------------------------------------------------------- mouse
     def mousePressEvent(self, e):
         pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
-        if e.button() == Qt.LeftButton:
+        if e.button() == Qt.LeftButton and self.on_image(pos):
+            # (a press in the margin would paint at the pole: ignored)
             u, v = self.uv_at(pos)
             if self.tool == "erase":
                 self.eraseRequested.emit(u % 1.0, v)
@@ -304,7 +312,7 @@ class ProbeView(QtWidgets.QWidget):
 
     def mouseMoveEvent(self, e):
         pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
-        self._cursor = pos
+        self._cursor = pos if self.on_image(pos) or self._drawing is not None else None
         u, v = self.uv_at(pos)
         self.hovered.emit(u % 1.0, v)
         if self._drawing is not None and e.buttons() & Qt.LeftButton:
