@@ -175,6 +175,24 @@ def test_undo_and_redo_with_the_keyboard(qtbot, make_panel, room_probe):
     assert int((p.last_result.owner == 0).sum()) == painted
 
 
+def test_ctrl_y_redoes_with_the_x11_key_bindings(qtbot, make_panel, room_probe, monkeypatch):
+    # X11's key scheme binds redo to Ctrl+Shift+Z only; Ctrl+Y (promised by
+    # the README) must work there too
+    x11 = {QtGui.QKeySequence.Redo: ["Ctrl+Shift+Z"], QtGui.QKeySequence.Undo: ["Ctrl+Z"]}
+    monkeypatch.setattr(QtGui.QKeySequence, "keyBindings", staticmethod(
+        lambda key: [QtGui.QKeySequence(k) for k in x11.get(key, [])]))
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier)
+    assert p.doc.layers[0].strokes == ()
+    qtbot.keyClick(p.view, Qt.Key_Y, Qt.ControlModifier)
+    assert len(p.doc.layers[0].strokes) == 1
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier)
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier | Qt.ShiftModifier)
+    assert len(p.doc.layers[0].strokes) == 1
+
+
 def test_a_press_in_the_margin_paints_nothing(qtbot, make_panel, room_probe):
     path, _ = room_probe
     p = make_panel(path)

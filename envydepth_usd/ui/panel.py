@@ -219,6 +219,16 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             s.setContext(Qt.WidgetWithChildrenShortcut)
             s.activated.connect(fn)
             return s
+
+        def keys(standard, *always):
+            # the platform's bindings lack Ctrl+Y for redo on X11 (its
+            # scheme has only Ctrl+Shift+Z): the keys the README promises
+            # are always there, then the platform's, each once
+            out = {}
+            for k in [QtGui.QKeySequence(a) for a in always] + \
+                    list(QtGui.QKeySequence.keyBindings(standard)):
+                out.setdefault(k.toString(), k)
+            return list(out.values())
         self.shortcuts = {
             "include": sc("I", lambda: self.set_tool("include")),
             "exclude": sc("X", lambda: self.set_tool("exclude")),
@@ -227,11 +237,9 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             "larger": sc("]", lambda: self.brush.setValue(self.brush.value() * 1.25)),
             "overlay": sc("O", lambda: self.overlay_box.toggle()),
             "fit": sc("F", self.view.reset_view),
-            # every platform binding (Ctrl+Y and Ctrl+Shift+Z for redo on Linux)
-            "undo": [sc(k, self.undo.undo)
-                     for k in QtGui.QKeySequence.keyBindings(QtGui.QKeySequence.Undo)],
+            "undo": [sc(k, self.undo.undo) for k in keys(QtGui.QKeySequence.Undo, "Ctrl+Z")],
             "redo": [sc(k, self.undo.redo)
-                     for k in QtGui.QKeySequence.keyBindings(QtGui.QKeySequence.Redo)],
+                     for k in keys(QtGui.QKeySequence.Redo, "Ctrl+Shift+Z", "Ctrl+Y")],
             "add_layer": sc("Ctrl+L", lambda: self.edit(m.add_layer, select="new")),
             "next_layer": sc("Alt+Down", lambda: self.select_layer(self.current_layer + 1)),
             "prev_layer": sc("Alt+Up", lambda: self.select_layer(self.current_layer - 1)),
