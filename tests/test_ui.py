@@ -550,6 +550,37 @@ def test_error_dialogs_go_on_after_one_is_dismissed(qtbot, room_probe, tmp_path,
     assert win.close()
 
 
+@pytest.mark.parametrize("how", ["click", "alt"])
+def test_keys_work_after_a_menu_is_closed_with_esc(qtbot, room_probe, how):
+    # Esc closes the menu but leaves the menu bar in keyboard navigation,
+    # with the focus: the panel's keys must still work there
+    path, _ = room_probe
+    win = MainWindow(EnvyDepthPanel(preview_width=W, autosave_ms=100000))
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(win.isActiveWindow, timeout=WAIT_MS)
+    p = win.panel
+    assert p.open_path(str(path))
+    p.view.setFocus()
+    bar = win.menuBar()
+    if how == "click":
+        qtbot.mouseClick(bar, Qt.LeftButton, pos=bar.actionGeometry(bar.actions()[0]).center())
+    else:
+        qtbot.keyClick(p.view, Qt.Key_F, Qt.AltModifier)
+    app = QtWidgets.QApplication.instance()
+    qtbot.waitUntil(lambda: app.activePopupWidget() is not None, timeout=WAIT_MS)
+    qtbot.keyClick(app.activePopupWidget(), Qt.Key_Escape)
+    qtbot.waitUntil(lambda: app.activePopupWidget() is None, timeout=WAIT_MS)
+    focus = app.focusWidget()
+    assert focus is bar                      # where Qt leaves it: the first Esc's state
+    qtbot.keyClick(focus, Qt.Key_X)
+    assert p.view.tool == "exclude"
+    p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.2, 0.85),)))
+    qtbot.keyClick(app.focusWidget(), Qt.Key_Z, Qt.ControlModifier)
+    assert p.doc.layers[0].strokes == ()
+    assert win.close()
+
+
 def test_closing_with_unsaved_changes_asks(qtbot, room_probe):
     path, _ = room_probe
     win = MainWindow(EnvyDepthPanel(preview_width=W))

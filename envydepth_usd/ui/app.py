@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from .panel import EnvyDepthPanel
-from .qt import QtGui, QtWidgets, QAction, exec_
+from .qt import QtGui, QtWidgets, QAction, Qt, exec_
 
 __all__ = ["MainWindow", "run"]
 
@@ -49,6 +49,11 @@ class MainWindow(QtWidgets.QMainWindow):
         redo = self.panel.undo.createRedoAction(self, "&Redo")
         edit.addAction(undo)
         edit.addAction(redo)
+        # The panel is the whole window here: its keys work wherever the
+        # focus is. With the panel's own context they were dead after a menu
+        # closed with Esc, which leaves the focus on the menu bar (keyboard
+        # navigation) until a second Esc.
+        self.panel.set_shortcut_context(Qt.WindowShortcut)
 
     def closeEvent(self, event):
         if self.panel.maybe_save():

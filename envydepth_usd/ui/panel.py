@@ -214,6 +214,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         outer.addWidget(self.status)
 
     def _shortcuts(self):
+        # Context: the panel and its children (inside usdview its keys must
+        # not take usdview's); MainWindow widens it to the whole window.
         def sc(key, fn):
             s = QShortcut(QtGui.QKeySequence(key), self)
             s.setContext(Qt.WidgetWithChildrenShortcut)
@@ -244,6 +246,13 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             "next_layer": sc("Alt+Down", lambda: self.select_layer(self.current_layer + 1)),
             "prev_layer": sc("Alt+Up", lambda: self.select_layer(self.current_layer - 1)),
         }
+
+    def set_shortcut_context(self, context) -> None:
+        """Where the panel's keys work: ``Qt.WidgetWithChildrenShortcut``
+        (focus in the panel, the default) or ``Qt.WindowShortcut``."""
+        for s in self.shortcuts.values():
+            for one in s if isinstance(s, list) else [s]:
+                one.setContext(context)
 
     def _fill_views(self):
         with blocked(self.view_box):
