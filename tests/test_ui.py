@@ -645,6 +645,65 @@ def test_the_worker_discards_stale_results(qtbot, make_panel, room_probe):
     assert p.last_result is not None and (p.last_result.owner == 0).sum() == 0
 
 
+def test_the_switch_interval_is_lowered_only_while_a_worker_computes(qtbot, make_panel,
+                                                                     room_probe):
+    # process-wide (inside usdview, the host's): restored once the work is done
+    import sys
+
+    from envydepth_usd.ui.worker import SWITCH_INTERVAL
+    path, _ = room_probe
+    found = sys.getswitchinterval()
+    sys.setswitchinterval(0.004)
+    try:
+        p = make_panel(path)
+        seen = []
+        p.worker.before_compute = lambda gen: seen.append(sys.getswitchinterval())
+        p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.1, 0.85), (0.3, 0.85))))
+        qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=WAIT_MS)
+        assert seen == [SWITCH_INTERVAL]
+        qtbot.waitUntil(lambda: sys.getswitchinterval() == 0.004, timeout=WAIT_MS)
+        p.shutdown()
+        assert sys.getswitchinterval() == 0.004
+    finally:
+        sys.setswitchinterval(found)
+
+
+def test_switch_interval_blocks_nest_across_threads_and_respect_other_changes():
+    import sys
+
+    from envydepth_usd.ui.worker import SWITCH_INTERVAL, SwitchInterval
+    found = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.004)
+        si = SwitchInterval()
+        inside = threading.Event()
+        leave = threading.Event()
+
+        def other():
+            with si:
+                inside.set()
+                leave.wait(10)
+
+        t = threading.Thread(target=other)
+        with si:
+            t.start()
+            assert inside.wait(10)
+            assert sys.getswitchinterval() == SWITCH_INTERVAL
+        assert sys.getswitchinterval() == SWITCH_INTERVAL      # the thread's block still runs
+        leave.set()
+        t.join(10)
+        assert sys.getswitchinterval() == 0.004
+        with si:                                             # someone else's change stays
+            sys.setswitchinterval(0.002)
+        assert sys.getswitchinterval() == 0.002
+        sys.setswitchinterval(0.0005)                        # already shorter: left alone
+        with si:
+            assert sys.getswitchinterval() == 0.0005
+        assert sys.getswitchinterval() == 0.0005
+    finally:
+        sys.setswitchinterval(found)
+
+
 # ------------------------------------------------------------ screenshots
 
 def test_screenshots_show_the_partition_and_the_point_cloud(qtbot, tmp_path):

@@ -13,9 +13,12 @@ calls that release the GIL (sparse products, JBU, ``np.where``); alone, the
 worker keeps the GIL from the UI thread for at most about 17 ms at
 1600x800. The stalls measured were the UI thread's own work (now moved off it or
 cached) and its waits for the GIL: Python hands the GIL over every 5 ms by
-default, so each short wait of a repaint could cost up to 5 ms. The worker
-therefore lowers the switch interval to :data:`SWITCH_INTERVAL`
-(process-wide; the cost is a little more switching overhead in the worker).
+default, so each short wait of a repaint could cost up to 5 ms. The
+workers therefore lower the switch interval to :data:`SWITCH_INTERVAL`
+while they compute (:data:`switch_interval`; the cost is a little more
+switching overhead) and restore the value they found when the last of them
+is done: the setting is process-wide, and inside usdview the process is
+the host's.
 Measured stalls are in ``benchmarks/README.md``; the partition overlay is
 also drawn into a ``QImage`` in the worker, leaving the UI thread a blit.
 """
@@ -35,8 +38,43 @@ from .qt import QtCore, Signal
 #: GIL switch interval while the panel runs (seconds; Python's default 0.005).
 SWITCH_INTERVAL = 0.001
 
-__all__ = ["SWITCH_INTERVAL", "PreviewRequest", "PropagationWorker", "LatestWins", "ExportWorker",
-           "LatestJobThread", "WARNINGS_LOCK"]
+__all__ = ["SWITCH_INTERVAL", "SwitchInterval", "switch_interval", "PreviewRequest",
+           "PropagationWorker", "LatestWins", "ExportWorker", "LatestJobThread", "WARNINGS_LOCK"]
+
+
+class SwitchInterval:
+    """``with`` block: :data:`SWITCH_INTERVAL` as ``sys``'s switch interval
+    while at least one block (in any thread) runs; the value found before
+    the first is restored when the last ends, unless someone else changed
+    it meanwhile. An interval already shorter is left alone."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._saved: float | None = None
+        self._set: float | None = None
+
+    def __enter__(self):
+        with self._lock:
+            if self._depth == 0:
+                self._saved, self._set = sys.getswitchinterval(), None
+                if self._saved > SWITCH_INTERVAL:
+                    sys.setswitchinterval(SWITCH_INTERVAL)
+                    self._set = sys.getswitchinterval()
+            self._depth += 1
+        return self
+
+    def __exit__(self, *exc):
+        with self._lock:
+            self._depth -= 1
+            if self._depth == 0 and self._set is not None \
+                    and sys.getswitchinterval() == self._set:
+                sys.setswitchinterval(self._saved)
+        return False
+
+
+#: The one :class:`SwitchInterval` the panel's workers share.
+switch_interval = SwitchInterval()
 
 
 @dataclass(frozen=True)
@@ -143,40 +181,40 @@ class PropagationWorker(_LatestPendingThread):
     def submit(self, generation: int, request: PreviewRequest) -> None:
         self._put((generation, request))
 
-    def _before_start(self) -> None:
-        if sys.getswitchinterval() > SWITCH_INTERVAL:
-            sys.setswitchinterval(SWITCH_INTERVAL)
-
     def run(self) -> None:          # noqa: D401 - QThread entry point
         while True:
             job = self._take()
             if job is None:
                 return
             gen, req = job
-            try:
-                if self.before_compute is not None:
-                    self.before_compute(gen)
-                key = (id(req.radiance), req.params)
-                if self._engine is None or self._engine_key != key:
-                    self._engine = PropagationEngine(req.radiance, dict(req.params),
-                                                     self.preview_width)
-                    self._engine_key = key
-                self.progress.emit(gen, "selection", 0.1)
-                result = self._engine.preview(req.strokes)
-                if req.colours and len(req.colours) >= int(result.owner.max()) + 1:
-                    # QImage (unlike QPixmap) may be made off the GUI thread
-                    result.overlay = overlay_image(result.owner, req.colours)
-                self.resultReady.emit(gen, result)
-                with self._cond:
-                    superseded = self._pending is not None
-                if req.annotations is None or superseded:
-                    continue
-                self.progress.emit(gen, "3D preview", 0.6)
-                result = self._engine.preview3d(req.annotations, result)
-                self.preview3dReady.emit(gen, result)
-            except Exception as e:  # a bug must not kill the thread or the session
-                traceback.print_exc()
-                self.failed.emit(gen, f"{type(e).__name__}: {e}")
+            with switch_interval:
+                self._compute(gen, req)
+
+    def _compute(self, gen: int, req: PreviewRequest) -> None:
+        try:
+            if self.before_compute is not None:
+                self.before_compute(gen)
+            key = (id(req.radiance), req.params)
+            if self._engine is None or self._engine_key != key:
+                self._engine = PropagationEngine(req.radiance, dict(req.params),
+                                                 self.preview_width)
+                self._engine_key = key
+            self.progress.emit(gen, "selection", 0.1)
+            result = self._engine.preview(req.strokes)
+            if req.colours and len(req.colours) >= int(result.owner.max()) + 1:
+                # QImage (unlike QPixmap) may be made off the GUI thread
+                result.overlay = overlay_image(result.owner, req.colours)
+            self.resultReady.emit(gen, result)
+            with self._cond:
+                superseded = self._pending is not None
+            if req.annotations is None or superseded:
+                return
+            self.progress.emit(gen, "3D preview", 0.6)
+            result = self._engine.preview3d(req.annotations, result)
+            self.preview3dReady.emit(gen, result)
+        except Exception as e:  # a bug must not kill the thread or the session
+            traceback.print_exc()
+            self.failed.emit(gen, f"{type(e).__name__}: {e}")
 
 
 class ExportWorker(QtCore.QThread):
@@ -209,7 +247,7 @@ class ExportWorker(QtCore.QThread):
             from .. import usd
             from ..cli import summary_line
             t0 = time.perf_counter()
-            with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
+            with switch_interval, WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", EnvyDepthWarning)
                 usd.author.stage_format(self.path)
                 recon = extract(self.annotations, probe=self.probe, engine=self.engine,
@@ -245,7 +283,8 @@ class LatestJobThread(_LatestPendingThread):
                 return
             gen, fn = job
             try:
-                result = fn()
+                with switch_interval:
+                    result = fn()
             except Exception as e:      # reported by the panel; the thread goes on
                 self.failed.emit(gen, f"{type(e).__name__}: {e}")
                 continue
