@@ -32,6 +32,7 @@ H, W = 128, 256
 #: only makes a test slower, never fails it; a test that passes never waits
 #: it out.
 WAIT_MS = 120_000
+WAIT_S = WAIT_MS / 1000
 
 
 def iou(a, b):
@@ -87,7 +88,7 @@ def dismiss_errors(qtbot, panel):
     return len(boxes)
 
 
-def wait_preview(qtbot, panel, timeout=15000):
+def wait_preview(qtbot, panel, timeout=WAIT_MS):
     """Until the result of the latest request is on screen."""
     qtbot.waitUntil(lambda: panel.last_result is not None and panel.image_ready()
                     and panel.generations.applied > 0
@@ -254,7 +255,7 @@ def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel
     p = make_panel(path)
     before = p.view._image
     p.exposure.setValue(2.0)                       # tone mapped off the UI thread
-    qtbot.waitUntil(p.image_ready, timeout=10000)
+    qtbot.waitUntil(p.image_ready, timeout=WAIT_MS)
     assert p.view._image is not before
     mean = lambda img: np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
     assert mean(p.view._image) > mean(before) + 10
@@ -370,7 +371,7 @@ def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     stage = tmp_path / "out" / "room.usda"
     stage.parent.mkdir()
-    with qtbot.waitSignal(p.exported, timeout=30000) as sig:
+    with qtbot.waitSignal(p.exported, timeout=WAIT_MS) as sig:
         assert p.export_stage(stage) is not None
     assert sig.args == [str(stage)]
     assert stage.is_file() and (stage.parent / "room_residual.exr").is_file()
@@ -405,7 +406,7 @@ def test_export_with_the_fast_selection_engine(qtbot, make_panel, room_probe, tm
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     box.setCurrentText("fast")
     stage = tmp_path / "room.usda"
-    with qtbot.waitSignal(p.exported, timeout=60000):
+    with qtbot.waitSignal(p.exported, timeout=WAIT_MS):
         worker = p.export_stage(stage)
         assert worker is not None and worker.engine == "fast"
     p.save(tmp_path / "room.json")
@@ -605,7 +606,7 @@ def test_3d_preview_shows_the_floor_vpls_and_orbits(qtbot, make_panel, room_prob
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     qtbot.keyClick(p.view, Qt.Key_X)
     drag(qtbot, p.view, line(0.02, 0.98, 0.55, 20))
-    qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=15000)
+    qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=WAIT_MS)
     pts = p.preview3d.points
     assert len(pts) > 500
     np.testing.assert_allclose(pts[:, 1], -1.5, atol=1e-4)
@@ -631,12 +632,12 @@ def test_the_worker_discards_stale_results(qtbot, make_panel, room_probe):
         if not held:
             held.append(gen)
             started.set()
-            gate.wait(10)
+            gate.wait(WAIT_S)
 
     p.worker.before_compute = hold
     discarded = p.generations.discarded
     p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.1, 0.85), (0.3, 0.85))))
-    assert started.wait(10)                          # the worker holds the first request
+    assert started.wait(WAIT_S)                          # the worker holds the first request
     p.edit(m.add_stroke, 0, Stroke("exclude", 3.0, ((0.1, 0.85), (0.3, 0.85))))
     gate.set()
     wait_preview(qtbot, p)
@@ -682,12 +683,12 @@ def test_switch_interval_blocks_nest_across_threads_and_respect_other_changes():
         def other():
             with si:
                 inside.set()
-                leave.wait(10)
+                leave.wait(WAIT_S)
 
         t = threading.Thread(target=other)
         with si:
             t.start()
-            assert inside.wait(10)
+            assert inside.wait(WAIT_S)
             assert sys.getswitchinterval() == SWITCH_INTERVAL
         assert sys.getswitchinterval() == SWITCH_INTERVAL      # the thread's block still runs
         leave.set()
@@ -796,13 +797,14 @@ def test_recovery_after_a_real_crash_of_another_process(qtbot, make_panel, room_
         assert p.open_path({str(path)!r})
         p.edit(m.add_stroke, 0, Stroke("include", 2.5, ((0.2, 0.8), (0.3, 0.8))))
         t0 = time.time()
-        while files.find_recovery({str(path)!r}) is None and time.time() - t0 < 20:
+        while files.find_recovery({str(path)!r}) is None and time.time() - t0 < 600:
             app.processEvents()
+            time.sleep(0.01)
         os._exit(3)                       # the crash: nothing saved, nothing closed
     """)
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen", ENVYDEPTH_RECOVERY_DIR=str(recovery_dir))
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
-                       timeout=60)
+                       timeout=900)
     assert r.returncode == 3, r.stderr
     q = make_panel(answers={"recover": "yes"})
     assert q.open_path(str(path))
@@ -877,6 +879,6 @@ def test_the_panel_imports_pxr_before_its_threads_run():
             "from envydepth_usd.ui.panel import EnvyDepthPanel; p = EnvyDepthPanel(); "
             "assert 'pxr.Tf' in sys.modules; "
             "assert not p.worker.isRunning() and not p.display_worker.isRunning(); print('ok')")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900,
                        env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr

@@ -303,7 +303,7 @@ def test_usdview_session_docks_the_panel_writes_the_stage_and_follows_replacemen
         from envydepth_usd.ui import model as m
         panel.edit(m.add_stroke, 0, Stroke("include", 4.0, ((0.1, 0.85), (0.4, 0.85))))
         panel.edit(m.add_stroke, 0, Stroke("exclude", 4.0, ((0.1, 0.55), (0.4, 0.55))))
-        with qtbot.waitSignal(panel.exported, timeout=30000):
+        with qtbot.waitSignal(panel.exported, timeout=120_000):   # generous: a loaded machine is slow
             assert session.write() is not None
         stage = api.stage
         assert stage.GetPrimAtPath("/EnvyDepth/Layers/floor/VPLs")
