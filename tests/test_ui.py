@@ -254,7 +254,7 @@ def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel
     path, _ = room_probe
     p = make_panel(path)
     before = p.view._image
-    p.exposure.setValue(2.0)                       # tone mapped off the UI thread
+    p.toolbar.exposure.setValue(2.0)               # tone mapped off the UI thread
     qtbot.waitUntil(p.image_ready, timeout=WAIT_MS)
     assert p.view._image is not before
     mean = lambda img: np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
@@ -423,7 +423,7 @@ def test_export_with_the_fast_selection_engine(qtbot, make_panel, room_probe, tm
     assert (want.selection != other.selection).any()        # the box mattered
 
 
-def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, room_probe, tmp_path):
+def test_export_failure_is_a_dialog_and_the_work_goes_on(qtbot, make_panel, room_probe, tmp_path):
     path, _ = room_probe
     p = make_panel(path)
     drag(qtbot, p.view, line(0.1, 0.4, 0.85))
@@ -441,7 +441,7 @@ def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, r
     assert len(p.doc.layers[0].strokes) == 1 and p.is_dirty()
 
 
-def test_bad_files_give_a_dialog_and_keep_the_session(qtbot, make_panel, room_probe, tmp_path):
+def test_bad_files_give_a_dialog_and_keep_the_document(qtbot, make_panel, room_probe, tmp_path):
     path, _ = room_probe
     p = make_panel(path)
     drag(qtbot, p.view, line(0.1, 0.4, 0.85))
@@ -736,7 +736,7 @@ def test_envydepth_gui_opens_the_file_in_a_window(qtbot, room_probe, monkeypatch
 
     def event_loop(app):
         # Stand-in for app.exec(): a nested exec() in a test process would end
-        # the test session's own event handling; look at the window, close it.
+        # pytest's own event handling; look at the window, close it.
         win = seen["win"]
         seen["title"] = win.windowTitle()
         seen["layers"] = [l.name for l in win.panel.doc.layers]
@@ -869,7 +869,7 @@ def _both_ends_hold(view, on):
 
 def test_the_panel_imports_pxr_before_its_threads_run():
     # Importing pxr in one thread while the propagation thread ran the 3D
-    # preview hung both (the first export of a session); a fresh process
+    # preview hung both (the first export in a process); a fresh process
     # shows pxr loaded once a panel exists, before any of its threads started.
     import subprocess
     import sys

@@ -3,12 +3,14 @@
 One ``QWidget`` that works as the central widget of ``envydepth gui`` and as
 a dock inside usdview. It owns the :class:`~.model.Document`, a
 ``QUndoStack`` (every edit of the layers is one command holding the
-before/after snapshots), the propagation worker and the autosave timer.
+before/after snapshots), the propagation worker and the autosave timer. Its
+parts: the :class:`~.toolbar.ToolBar`, the :class:`~.probe_view.ProbeView`,
+the :class:`~.layers_panel.LayersPanel` and the :class:`~.preview3d.Preview3D`.
 
 Questions (save changes? recover?) go through :meth:`EnvyDepthPanel.ask`
-and errors through :meth:`EnvyDepthPanel.show_error`; both are methods so a
-host (or a test) can answer them, and an error never ends the session: the
-document in the panel is left as it was.
+and errors through :meth:`EnvyDepthPanel.show_error` (:mod:`.dialogs`);
+both are methods so a host (or a test) can answer them, and an error never
+ends the work: the document in the panel is left as it was.
 """
 
 from __future__ import annotations
@@ -17,14 +19,14 @@ from pathlib import Path
 
 from .. import annotations as _ann
 from ..errors import AnnotationError, InputError
-from ..selection import DEFAULT_ENGINE, ENGINES
-from . import files
+from . import dialogs, files
 from . import model as m
-from .display import default_display, default_view, display_image, displays, views
+from .display import display_image
 from .layers_panel import LayersPanel
 from .preview3d import Preview3D
 from .probe_view import ProbeView, overlay_image
-from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal, blocked, exec_
+from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
+from .toolbar import ToolBar
 from .worker import ExportWorker, LatestJobThread, LatestWins, PreviewRequest, PropagationWorker
 
 __all__ = ["EnvyDepthPanel", "LayersCommand", "AUTOSAVE_MS"]
@@ -78,7 +80,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         # pxr is imported now, before any of the panel's threads runs:
         # imported by the export thread (or on the UI thread) while the
         # propagation thread ran the 3D preview, the import of pxr.Tf hung
-        # both threads (1 run in 4 of tests/test_ui.py alone, session 8).
+        # both threads (1 run in 4 of tests/test_ui.py alone).
         # The export reports a failed import.
         try:
             from .. import usd  # noqa: F401
@@ -105,7 +107,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.display_worker.failed.connect(self._on_image_failed)
         self._recovered = False
         self._autosaved_revision = -1
-        self._dialogs = []
+        self._errors = dialogs.ErrorDialogs(self)
         self._build()
         self._shortcuts()
         self.autosave_timer = QtCore.QTimer(self)
@@ -118,72 +120,13 @@ class EnvyDepthPanel(QtWidgets.QWidget):
     def _build(self):
         outer = QtWidgets.QVBoxLayout(self)
         outer.setContentsMargins(4, 4, 4, 4)
-        bar = QtWidgets.QHBoxLayout()
-        self.tool_buttons = {}
-        group = QtWidgets.QButtonGroup(self)
-        for tool, text, key in (("include", "Include", "I"), ("exclude", "Exclude", "X"),
-                                ("erase", "Eraser", "E")):
-            b = QtWidgets.QToolButton()
-            b.setText(text)
-            b.setCheckable(True)
-            b.setToolTip(f"{text} ({key})")
-            b.setObjectName(f"tool_{tool}")
-            b.clicked.connect(lambda _c=False, t=tool: self.set_tool(t))
-            group.addButton(b)
-            bar.addWidget(b)
-            self.tool_buttons[tool] = b
-        self.tool_buttons["include"].setChecked(True)
-        bar.addWidget(QtWidgets.QLabel("brush °"))
-        self.brush = QtWidgets.QDoubleSpinBox()
-        self.brush.setObjectName("brushSize")
-        self.brush.setRange(0.2, 45.0)
-        self.brush.setSingleStep(0.5)
-        self.brush.setValue(3.0)
-        self.brush.setToolTip("Brush radius as an angle on the sphere ([ and ])")
-        self.brush.valueChanged.connect(self._brush_changed)
-        bar.addWidget(self.brush)
-        bar.addWidget(QtWidgets.QLabel("exposure"))
-        self.exposure = QtWidgets.QDoubleSpinBox()
-        self.exposure.setRange(-12.0, 12.0)
-        self.exposure.setSingleStep(0.5)
-        self.exposure.setSuffix(" EV")
-        self.exposure.valueChanged.connect(lambda _v: self._refresh_image())
-        bar.addWidget(self.exposure)
-        self.reinhard = QtWidgets.QCheckBox("Reinhard")
-        self.reinhard.setChecked(True)
-        self.reinhard.toggled.connect(self._reinhard_toggled)
-        bar.addWidget(self.reinhard)
-        self.display_box = QtWidgets.QComboBox()
-        self.display_box.addItems(displays())
-        self.display_box.setCurrentText(default_display())
-        self.view_box = QtWidgets.QComboBox()
-        self._fill_views()
-        self.display_box.currentTextChanged.connect(lambda _t: (self._fill_views(), self._refresh_image()))
-        self.view_box.currentTextChanged.connect(lambda _t: self._refresh_image())
-        bar.addWidget(self.display_box)
-        bar.addWidget(self.view_box)
-        self.overlay_box = QtWidgets.QCheckBox("Partition")
-        self.overlay_box.setChecked(True)
-        self.overlay_box.setToolTip("Show each pixel in its layer's colour (O)")
-        self.overlay_box.toggled.connect(self._overlay_toggled)
-        bar.addWidget(self.overlay_box)
-        bar.addStretch(1)
-        bar.addWidget(QtWidgets.QLabel("export"))
-        self.export_engine = QtWidgets.QComboBox()
-        self.export_engine.setObjectName("exportSelection")
-        self.export_engine.addItems([e for e in ENGINES if e != "exact"])
-        self.export_engine.setCurrentText(DEFAULT_ENGINE)
-        self.export_engine.setToolTip(
-            "Selection engine of Export (as envydepth extract --selection): fine (the "
-            "default), closer to the paper's filter where a selection ends at an anti-aliased "
-            "edge; fast, what the preview's full result uses, about half the time")
-        bar.addWidget(self.export_engine)
-        self.progress = QtWidgets.QProgressBar()
-        self.progress.setMaximumWidth(160)
-        self.progress.setRange(0, 100)
-        self.progress.setFormat("%p%")
-        bar.addWidget(self.progress)
-        outer.addLayout(bar)
+        self.toolbar = ToolBar()
+        self.toolbar.toolChosen.connect(self.set_tool)
+        self.toolbar.brushChanged.connect(self._brush_changed)
+        self.toolbar.displayChanged.connect(self._refresh_image)
+        self.toolbar.overlayToggled.connect(self._overlay_toggled)
+        self.brush, self.progress = self.toolbar.brush, self.toolbar.progress
+        outer.addWidget(self.toolbar)
 
         split = QtWidgets.QSplitter(Qt.Horizontal)
         self.view = ProbeView()
@@ -237,7 +180,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             "erase": sc("E", lambda: self.set_tool("erase")),
             "smaller": sc("[", lambda: self.brush.setValue(self.brush.value() / 1.25)),
             "larger": sc("]", lambda: self.brush.setValue(self.brush.value() * 1.25)),
-            "overlay": sc("O", lambda: self.overlay_box.toggle()),
+            "overlay": sc("O", lambda: self.toolbar.overlay_box.toggle()),
             "fit": sc("F", self.view.reset_view),
             "undo": [sc(k, self.undo.undo) for k in keys(QtGui.QKeySequence.Undo, "Ctrl+Z")],
             "redo": [sc(k, self.undo.redo)
@@ -254,62 +197,24 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             for one in s if isinstance(s, list) else [s]:
                 one.setContext(context)
 
-    def _fill_views(self):
-        with blocked(self.view_box):
-            self.view_box.clear()
-            d = self.display_box.currentText()
-            self.view_box.addItems(views(d))
-            self.view_box.setCurrentText(default_view(d, self.reinhard.isChecked()))
-
     # ----------------------------------------------------------- questions
     def ask(self, kind: str, text: str) -> str:
-        """Ask the user; ``kind`` is ``"save"`` (answers ``"save"``,
-        ``"discard"``, ``"cancel"``) or ``"recover"`` (``"yes"``, ``"no"``)."""
-        box = QtWidgets.QMessageBox(self)
-        box.setWindowTitle("EnvyDepth")
-        box.setText(text)
-        if kind == "save":
-            box.setStandardButtons(QtWidgets.QMessageBox.Save | QtWidgets.QMessageBox.Discard
-                                   | QtWidgets.QMessageBox.Cancel)
-            r = exec_(box)
-            return {QtWidgets.QMessageBox.Save: "save",
-                    QtWidgets.QMessageBox.Discard: "discard"}.get(QtWidgets.QMessageBox.StandardButton(r), "cancel")
-        box.setStandardButtons(QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No)
-        return "yes" if exec_(box) == QtWidgets.QMessageBox.Yes else "no"
+        """Ask the user (:func:`.dialogs.ask`); a host or a test may replace it."""
+        return dialogs.ask(self, kind, text)
 
     def ask_path(self, kind: str) -> str | None:
-        """A file name from a dialog: ``kind`` is ``"open"``, ``"save"`` or ``"export"``."""
-        if kind == "open":
-            p, _ = QtWidgets.QFileDialog.getOpenFileName(
-                self, "Open", "", "Probes, documents, stages (*.exr *.hdr *.tif *.tiff *.pfm "
-                "*.json *.usd *.usda *.usdc);;All files (*)")
-        elif kind == "save":
-            p, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save annotations", "",
-                                                         "Annotation document (*.json)")
-        else:
-            p, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export stage", "",
-                                                         "USD stage (*.usdc *.usda)")
-        return p or None
+        """A file name from a dialog (:func:`.dialogs.ask_path`)."""
+        return dialogs.ask_path(self, kind)
 
     def show_error(self, message: str) -> None:
-        """A non-blocking warning dialog; the session goes on."""
+        """A non-blocking warning dialog; the work goes on."""
         self.last_error = message
         self.status.setText(f"error: {message}")
-        box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, "EnvyDepth", message,
-                                    QtWidgets.QMessageBox.Ok, self)
-        box.setAttribute(Qt.WA_DeleteOnClose)
-        # forgotten when dismissed, before Qt deletes it: a wrapper of a
-        # deleted box must never be touched again
-        box.finished.connect(lambda _result, b=box: self._forget_dialog(b))
-        self._dialogs.append(box)
-        box.open()
-
-    def _forget_dialog(self, box) -> None:
-        self._dialogs = [d for d in self._dialogs if d is not box]
+        self._errors.show(message)
 
     def open_dialogs(self) -> list:
         """The error dialogs still open (oldest first)."""
-        return list(self._dialogs)
+        return self._errors.open()
 
     # ---------------------------------------------------------------- files
     def is_dirty(self) -> bool:
@@ -429,7 +334,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             self.show_error(str(e))
             return None
         self._export = ExportWorker(ann, self.probe, Path(path), self,
-                                    engine=self.export_engine.currentText())
+                                    engine=self.toolbar.export_engine.currentText())
         self._export.progress.connect(lambda s, f: self._on_progress(-1, f"export {s}", f))
         self._export.done.connect(self._on_exported)
         self._export.failed.connect(self._on_export_failed)
@@ -501,7 +406,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
 
     def set_tool(self, tool: str) -> None:
         self.view.set_tool(tool)
-        self.tool_buttons[tool].setChecked(True)
+        self.toolbar.set_tool(tool)
 
     def select_layer(self, k: int) -> None:
         if self.doc and 0 <= k < len(self.doc.layers):
@@ -542,10 +447,6 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.view.radius_deg = float(value)
         self.view.update()
 
-    def _reinhard_toggled(self, _on):
-        self._fill_views()
-        self._refresh_image()
-
     def _overlay_toggled(self, on):
         self.view.show_overlay = on
         self.view.update()
@@ -567,8 +468,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         if self.probe is None:
             self.view.set_image(None)
             return
-        args = (self.probe.radiance, self.exposure.value(), self.display_box.currentText() or None,
-                self.view_box.currentText() or None, self.reinhard.isChecked())
+        args = (self.probe.radiance, *self.toolbar.display_settings())
         self.display_worker.submit(self.image_generations.next(), lambda: display_image(*args))
 
     def _on_image(self, gen, rgb):

@@ -212,7 +212,7 @@ class PropagationWorker(_LatestPendingThread):
             self.progress.emit(gen, "3D preview", 0.6)
             result = self._engine.preview3d(req.annotations, result)
             self.preview3dReady.emit(gen, result)
-        except Exception as e:  # a bug must not kill the thread or the session
+        except Exception as e:  # a bug must not kill the thread or the panel
             traceback.print_exc()
             self.failed.emit(gen, f"{type(e).__name__}: {e}")
 
