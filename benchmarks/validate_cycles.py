@@ -20,7 +20,8 @@ each variant:
 2. runs ``.venv-blender/bin/python`` on this file with ``--blender``: a fresh
    scene, a world (the importer needs one to turn the DomeLight into it),
    ``wm.usd_import`` of the stage with that variant selected, the imported
-   proxy meshes and VPL point clouds deleted (they would block the dome),
+   proxy meshes and VPL point clouds deleted if any (they would block the
+   dome; none are imported now that they are guides, which Blender skips),
    soft falloff off, the same sphere (Diffuse BSDF) and camera, Cycles on the
    CPU, no denoising, EXR out;
 3. compares the two over the sphere's pixels (2 pixels in from its
