@@ -582,6 +582,38 @@ def test_keys_work_after_a_menu_is_closed_with_esc(qtbot, room_probe, how):
     assert win.close()
 
 
+@pytest.mark.parametrize("kind, button, answer", [
+    ("save", "Save", "save"), ("save", "Discard", "discard"), ("save", "Cancel", "cancel"),
+    ("recover", "Yes", "yes"), ("recover", "No", "no")])
+def test_the_real_questions_answer_with_their_buttons(qtbot, make_panel, kind, button, answer):
+    from envydepth_usd.ui import dialogs
+    p = make_panel()
+    clicked = []
+
+    def click():                       # the modal box, once it is up
+        box = QtWidgets.QApplication.activeModalWidget()
+        if not isinstance(box, QtWidgets.QMessageBox):
+            QtCore.QTimer.singleShot(10, click)
+            return
+        clicked.append(box.text())
+        box.button(getattr(QtWidgets.QMessageBox, button)).click()
+
+    QtCore.QTimer.singleShot(0, click)
+    assert dialogs.ask(p, kind, "Really?") == answer
+    assert clicked == ["Really?"]
+
+
+def test_ask_path_is_none_when_the_file_dialog_is_cancelled(make_panel, monkeypatch):
+    p = make_panel()
+    seen = []
+    for name in ("getOpenFileName", "getSaveFileName"):
+        monkeypatch.setattr(QtWidgets.QFileDialog, name, staticmethod(
+            lambda parent, title, folder, filters, n=name: (seen.append((n, title)), ("", ""))[1]))
+    assert [p.ask_path(k) for k in ("open", "save", "export")] == [None] * 3
+    assert seen == [("getOpenFileName", "Open"), ("getSaveFileName", "Save annotations"),
+                    ("getSaveFileName", "Export stage")]
+
+
 def test_closing_with_unsaved_changes_asks(qtbot, room_probe):
     path, _ = room_probe
     win = MainWindow(EnvyDepthPanel(preview_width=W))
