@@ -55,7 +55,8 @@ def courtyard_case(width):
     rad = np.asarray(p.radiance)
     if rad.shape[1] != width:
         rad = resize(rad, (width // 2, width), order=1, anti_aliasing=width < rad.shape[1]).astype(np.float32)
-    ann = load_annotations(ROOT / "sample_stages" / "courtyard" / "courtyard.json")
+    from envydepth_usd.resources import sample_annotations
+    ann = load_annotations(sample_annotations("courtyard"))
     return f"courtyard ({len(ann.layers)} layers, real)", probe_from_array(rad), ann
 
 

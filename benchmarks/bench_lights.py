@@ -40,12 +40,12 @@ from envydepth_usd import lights as L  # noqa: E402
 from envydepth_usd.annotations import load_annotations  # noqa: E402
 from envydepth_usd.errors import EnvyDepthWarning  # noqa: E402
 from envydepth_usd.pipeline import extract  # noqa: E402
+from envydepth_usd.resources import SAMPLE_NAMES, sample_annotations  # noqa: E402
 from envydepth_usd.vpl import vpl_irradiance  # noqa: E402
 
 from pxr import Sdf, Usd  # noqa: E402
 
-SAMPLES = {"room": REPO / "sample_stages/room/room.json",
-           "courtyard": REPO / "sample_stages/courtyard/courtyard.json"}
+SAMPLES = {name: sample_annotations(name) for name in SAMPLE_NAMES}
 
 
 def sphere_write_time(lights, repeats=3):

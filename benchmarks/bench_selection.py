@@ -64,7 +64,8 @@ def probes():
                           "strokes": [{"mode": "include", "radius_deg": 2.0, "points": [[0.5, 0.47]]}]})
     out = [("room (synthetic)", rad, parse_annotations(doc).layers)]
     from envydepth_usd.probe import read_probe
-    own = {"courtyard": ROOT / "sample_stages" / "courtyard" / "courtyard.json",
+    from envydepth_usd.resources import sample_annotations
+    own = {"courtyard": sample_annotations("courtyard"),
            "interior": ROOT / "benchmarks" / "annotations" / "interior.json"}
     for name in ("courtyard", "interior"):
         p = WORLDS / f"{name}.exr"

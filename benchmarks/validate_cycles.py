@@ -179,10 +179,11 @@ def main(argv=None):
     from envydepth_usd.annotations import load_annotations
     from envydepth_usd.imagefile import read_image, write_exr
     from envydepth_usd.pipeline import extract
+    from envydepth_usd.resources import sample_dir
 
     folder = Path(args.keep or tempfile.mkdtemp(prefix="cycles-"))
     folder.mkdir(parents=True, exist_ok=True)
-    rec = extract(load_annotations(REPO / "sample_stages/room/room_256.json"))
+    rec = extract(load_annotations(sample_dir("room") / "room_256.json"))
     rows = []
     for variant in args.variant:
         stage = folder / f"room_{variant}.usda"

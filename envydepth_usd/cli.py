@@ -3,10 +3,10 @@
 ::
 
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact]
-    envydepth demo [-o FOLDER] [--sample room|courtyard]
+    envydepth demo [-o FOLDER] [--sample room|courtyard] [--no-preview]
     envydepth info STAGE
-    envydepth gui [PROBE|ANNOTATIONS|STAGE]
-    envydepth usdview [STAGE]
+    envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
+    envydepth usdview [STAGE] [-- USDVIEW_ARGS] | --print-env
     envydepth export-vpls STAGE -o VPLS.txt [--layer NAME] [--lights N]
     envydepth preview STAGE -o COMPARE.png [--variant V]
 
@@ -26,13 +26,9 @@ from pathlib import Path
 
 from . import __version__
 from .errors import EnvyDepthWarning, InputError
+from .resources import SAMPLE_NAMES, sample_annotations
 
 __all__ = ["main"]
-
-REPO_ROOT = Path(__file__).resolve().parent.parent
-SAMPLES_DIR = REPO_ROOT / "sample_stages"
-SAMPLES = {"room": SAMPLES_DIR / "room" / "room.json",
-           "courtyard": SAMPLES_DIR / "courtyard" / "courtyard.json"}
 
 
 def _fmt_power(p):
@@ -113,9 +109,9 @@ def write_preview(stage: Path, folder: Path, stem: str, progress) -> Path:
 
 
 def cmd_demo(args, progress) -> int:
-    sample = SAMPLES[args.sample]
+    sample = sample_annotations(args.sample)
     if not sample.is_file():
-        raise InputError("bundled sample is missing; reinstall from a clean clone", str(sample))
+        raise InputError("bundled sample is missing; reinstall envydepth-usd", str(sample))
     folder = Path(args.output)
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -125,7 +121,8 @@ def cmd_demo(args, progress) -> int:
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
     recon = _run_extract(sample, stage, args.selection, progress)
     pics = write_pictures(recon, folder, args.sample)
-    pics.append(write_preview(stage, folder, args.sample, progress))
+    if args.preview:
+        pics.append(write_preview(stage, folder, args.sample, progress))
     print(summary_line(recon, time.perf_counter() - t0))
     print(f"wrote {stage}, {stage.with_name(stage.stem + '_residual.exr').name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
@@ -140,6 +137,9 @@ def cmd_info(args, progress) -> int:
 
 # ---------------------------------------------------------------- GUI, usdview
 
+#: Seconds ``envydepth gui --quit-when-ready`` waits for the first preview.
+GUI_READY_TIMEOUT = 300.0
+
 def cmd_gui(args, progress) -> int:
     """``envydepth gui [PATH]``: the annotation panel as a window."""
     path = Path(args.path) if args.path else None
@@ -151,12 +151,17 @@ def cmd_gui(args, progress) -> int:
     except ImportError as e:
         raise InputError(f"the GUI needs PySide6 ({e}); install it with "
                          "`pip install PySide6` (or run `make setup`)", "envydepth gui") from None
+    if args.quit_when_ready:
+        return run(path, quit_when_ready=GUI_READY_TIMEOUT)
     return run(path)
 
 
 def cmd_usdview(args, progress) -> int:
     """``envydepth usdview [STAGE]``: usdview with the EnvyDepth plugin."""
-    from usdview_plugin.launch import launch_usdview
+    from usdview_plugin.launch import launch_usdview, shell_exports
+    if args.print_env:
+        print(shell_exports())
+        return 0
     return launch_usdview(args.stage, extra=args.usdview_args)
 
 
@@ -164,8 +169,18 @@ def _add_ui_commands(sub) -> None:
     g = sub.add_parser("gui", help="paint strokes on a probe in the annotation panel")
     g.add_argument("path", nargs="?", help="probe image, annotation document (.json) or output "
                                            "stage (.usda/.usdc) to continue from")
+    g.add_argument("--quit-when-ready", action="store_true",
+                   help="do not wait for the user: quit once the window shows the file's first "
+                        "propagation and 3D preview, printing what it shows (exit status 0), "
+                        "or on an error or after "
+                        f"{GUI_READY_TIMEOUT:g} s (1); checks that the GUI works here, also "
+                        "with QT_QPA_PLATFORM=offscreen")
     g.set_defaults(func=cmd_gui)
     u = sub.add_parser("usdview", help="start usdview with the EnvyDepth plugin")
+    u.add_argument("--print-env", action="store_true",
+                   help="print the environment a usdview started by hand needs for the plugin "
+                        "and the schema, as sh export lines (eval \"$(envydepth usdview "
+                        "--print-env)\"), and exit")
     u.add_argument("stage", nargs="?", help="stage to open")
     u.add_argument("usdview_args", nargs=argparse.REMAINDER,
                    help="further arguments for usdview (after --)")
@@ -287,8 +302,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
     d.add_argument("-o", "--output", default="envydepth-demo", help="output folder (default: ./envydepth-demo)")
-    d.add_argument("--sample", choices=sorted(SAMPLES), default="room")
+    d.add_argument("--sample", choices=SAMPLE_NAMES, default="room")
     d.add_argument("--selection", choices=ENGINES, default=DEFAULT_ENGINE)
+    d.add_argument("--no-preview", dest="preview", action="store_false",
+                   help="skip the IBL / local lighting contact sheet (<sample>_preview.png), "
+                        "the slowest step")
     d.set_defaults(func=cmd_demo)
 
     i = sub.add_parser("info", help="what a stage holds")

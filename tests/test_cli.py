@@ -12,6 +12,7 @@ import contextlib
 import copy
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -21,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from envydepth_usd import cli
 from envydepth_usd.cli import main
 from envydepth_usd.imagefile import read_image, write_exr
 from envydepth_usd.synthetic import box_room, room_annotation
@@ -441,29 +441,6 @@ def test_unknown_selection_engine_is_a_usage_error(capsys, ws):
     assert "slow" in err and "Traceback" not in err
 
 
-def test_demo(capsys, tmp_path):
-    import OpenImageIO as oiio
-
-    folder = tmp_path / "demo"
-    rc = main(["-q", "demo", "-o", str(folder)])
-    out, err = capsys.readouterr()
-    assert rc == 0, err
-    assert "Traceback" not in err and "error:" not in err
-    files = ["room.usdc", "room_residual.exr", "room_selections.png", "room_distance.png"]
-    for name in files:
-        assert (folder / name).is_file(), name
-        assert name in out
-    for name in files[2:]:
-        inp = oiio.ImageInput.open(str(folder / name))
-        assert inp is not None, oiio.geterror()
-        spec = inp.spec()
-        inp.close()
-        assert (spec.width, spec.height) == (1024, 512), name
-        assert spec.nchannels in (3, 4)
-    # the contact sheet: plain IBL vs local lighting (tests/test_preview.py)
-    assert (folder / "room_preview.png").is_file() and "room_preview.png" in out
-
-
 @pytest.mark.parametrize("sub", ["", "inner"], ids=["is-a-file", "under-a-file"])
 def test_demo_output_folder_blocked_by_a_file(capsys, tmp_path, sub):
     blocker = tmp_path / "blocker"
@@ -505,7 +482,7 @@ def test_internal_error_exits_1(capsys, ws, monkeypatch):
 def test_console_script(ws):
     exe = Path(sys.executable).with_name("envydepth")
     if not exe.is_file():
-        exe = Path(cli.REPO_ROOT) / ".venv" / "bin" / "envydepth"
+        exe = Path(__file__).resolve().parents[1] / ".venv" / "bin" / "envydepth"
     if not exe.is_file():
         pytest.skip("the envydepth console script is not installed")
     # Bad input: exit status 2, one line.
@@ -527,6 +504,28 @@ def test_console_script(ws):
     assert p.returncode == 0, p.stderr
     assert len(p.stdout.splitlines()) == 1 and "VPLs" in p.stdout
     assert "Traceback" not in p.stderr and "error:" not in p.stderr
+
+
+def test_gui_quit_when_ready_reports_what_it_shows_or_why_not(ws, tmp_path):
+    # A subprocess: the window's own event loop runs and quits (offscreen).
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    gui = [sys.executable, "-m", "envydepth_usd.cli", "gui", "--quit-when-ready"]
+    ws.snapshot()
+    p = subprocess.run([*gui, str(ws.ann)], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr
+    ws.assert_untouched()                  # a check writes nothing (no autosave)
+    names = ", ".join(layer["name"] for layer in ws.doc["layers"])
+    (line,) = p.stdout.splitlines()
+    assert line.startswith(f"gui ready: EnvyDepth — {ws.ann.name} | layers: {names} |")
+    assert int(re.search(r"3D preview: (\d+) points", line).group(1)) > 0
+    # a document that cannot be opened: bad input, one line, no window left waiting
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    p = subprocess.run([*gui, str(bad)], capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 2 and p.stdout == ""
+    errors = [l for l in p.stderr.splitlines() if l.startswith("error: ")]
+    assert errors == [f"error: {bad}: not valid JSON: Expecting property name enclosed in "
+                      "double quotes at line 1 column 2"] and "Traceback" not in p.stderr
 
 
 def test_quiet_flag_works_after_the_subcommand(tmp_path, capsys):

@@ -195,9 +195,9 @@ def test_vertical_plane_around_the_probe_is_an_error():
 def test_real_probe_ground_plane_and_distant_sky(courtyard_exr):
     """Debian blender-data's CC0 courtyard through the pipeline."""
     from envydepth_usd.annotations import load_annotations
-    from envydepth_usd.cli import SAMPLES
     from envydepth_usd.probe import read_probe
-    ann = load_annotations(SAMPLES["courtyard"])
+    from envydepth_usd.resources import sample_annotations
+    ann = load_annotations(sample_annotations("courtyard"))
     probe = read_probe(courtyard_exr)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", EnvyDepthWarning)

@@ -339,8 +339,16 @@ def test_envydepth_usdview_sets_the_environment_and_explains_a_missing_usdview(t
 
     env = launch.plugin_environment({"PXR_PLUGINPATH_NAME": "/other"})
     paths = env["PXR_PLUGINPATH_NAME"].split(os.pathsep)
+    # the packages' own folders (in this checkout: its usdview_plugin/ and
+    # schemas/, which the editable install maps envydepth_usd.schemas to)
     assert paths == [str(PLUGIN_DIR), str(REPO / "schemas"), "/other"]
-    assert env["PYTHONPATH"].split(os.pathsep)[0] == str(REPO)
+    assert env["PYTHONPATH"] == str(REPO)
+    # after the user's entries (a full USD build's pxr there must win over
+    # usd-core's), and only once
+    env = launch.plugin_environment({"PYTHONPATH": os.pathsep.join(["/usd/lib/python", str(REPO)])})
+    assert env["PYTHONPATH"].split(os.pathsep) == ["/usd/lib/python", str(REPO)]
+    assert launch.plugin_environment({"PYTHONPATH": "/usd/lib/python"})["PYTHONPATH"] \
+        == os.pathsep.join(["/usd/lib/python", str(REPO)])
     assert env["HDST_MAX_LIGHTS"] == str(launch.DEFAULT_MAX_LIGHTS)
     assert launch.plugin_environment({"HDST_MAX_LIGHTS": "40"})["HDST_MAX_LIGHTS"] == "40"
 
@@ -357,6 +365,21 @@ def test_envydepth_usdview_sets_the_environment_and_explains_a_missing_usdview(t
     assert main(["usdview", str(stage)]) == 0
     ran = (tmp_path / "ran.txt").read_text().strip()
     assert ran.startswith(str(stage) + "|" + str(PLUGIN_DIR))
+
+
+def test_print_env_sets_up_a_usdview_started_by_hand_the_same_way():
+    from usdview_plugin import launch
+
+    base = {k: v for k, v in os.environ.items() if k != "HDST_MAX_LIGHTS"}
+    base.update(PXR_PLUGINPATH_NAME="/other", PYTHONPATH="/usd/lib/python")
+    want = launch.plugin_environment(base)
+    script = ('eval "$("$0" -m envydepth_usd.cli usdview --print-env)" && '
+              'printf "%s\\n" "$PXR_PLUGINPATH_NAME" "$PYTHONPATH" "$HDST_MAX_LIGHTS"')
+    r = subprocess.run(["sh", "-c", script, sys.executable], capture_output=True, text=True,
+                       env=base, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == [want["PXR_PLUGINPATH_NAME"], want["PYTHONPATH"], "512"]
+    assert want["PXR_PLUGINPATH_NAME"].endswith(os.pathsep + "/other")
 
 
 def test_usdview_missing_message_says_how_to_get_one(tmp_path, monkeypatch, capsys):

@@ -8,11 +8,13 @@ changes. :func:`run` is what the CLI calls.
 from __future__ import annotations
 
 import sys
+import time
 
+from ..errors import InputError
 from .panel import EnvyDepthPanel
-from .qt import QtGui, QtWidgets, QAction, exec_
+from .qt import QtCore, QtGui, QtWidgets, QAction, exec_
 
-__all__ = ["MainWindow", "run"]
+__all__ = ["MainWindow", "run", "ready_line"]
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -58,20 +60,82 @@ class MainWindow(QtWidgets.QMainWindow):
             event.ignore()
 
 
-def run(path=None, argv=None, on_start=None) -> int:
+def ready_line(win: MainWindow) -> str:
+    """What the window shows, in one line (``envydepth gui --quit-when-ready``)."""
+    panel = win.panel
+    if panel.doc is None:
+        return f"gui ready: {win.windowTitle()} (no document)"
+    layers = ", ".join(l.name for l in panel.doc.layers) or "none"
+    points = 0 if panel.preview3d_gen == 0 else len(panel.preview3d.points)
+    return (f"gui ready: {win.windowTitle()} | layers: {layers} | "
+            f"3D preview: {points} points | {panel.status.text()}")
+
+
+def _quit_when_ready(app, win: MainWindow, timeout: float, outcome: dict) -> None:
+    # Polled from the event loop: the first tick proves the loop runs.
+    t0 = time.monotonic()
+    timer = QtCore.QTimer(win)
+
+    def poll():
+        panel = win.panel
+        if panel.last_error:
+            outcome["error"] = panel.last_error
+            app.exit(1)
+        elif panel.shows_latest():
+            outcome["line"] = ready_line(win)
+            win.close()
+            app.exit(0)
+        elif time.monotonic() - t0 > timeout:
+            outcome["error"] = f"the window did not show its first preview within {timeout:g} s"
+            app.exit(1)
+        else:
+            return
+        timer.stop()
+
+    timer.timeout.connect(poll)
+    timer.start(20)
+
+
+def run(path=None, argv=None, on_start=None, quit_when_ready: float | None = None) -> int:
     """Start the application, opening ``path`` if given; returns the exit code.
 
-    ``on_start(window)``, if given, is called once the window is shown (tests
-    use it to close the window again).
+    Parameters
+    ----------
+    on_start : callable, optional
+        ``on_start(window)`` is called once the window is shown (tests use it
+        to close the window again).
+    quit_when_ready : float, optional
+        Do not wait for the user: once the event loop runs and the window
+        shows ``path`` with its first propagation and 3D preview, print
+        :func:`ready_line` and return 0; return 1 (the reason on stderr) on a
+        propagation error or after this many seconds. A check that the GUI
+        works where it is installed (offscreen too).
+
+    Raises
+    ------
+    InputError
+        With ``quit_when_ready``, when ``path`` cannot be opened.
     """
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(argv or sys.argv[:1])
     win = MainWindow()
     win.show()
-    if path:
-        win.panel.open_path(str(path))
-    if on_start is not None:
-        on_start(win)
+    outcome: dict = {}
     try:
-        return exec_(app)
+        if path:
+            # a check neither offers nor touches recovery files (a modal question)
+            opened = win.panel.open_path(str(path), offer_recovery=quit_when_ready is None)
+            if not opened and quit_when_ready is not None:
+                # the panel's message already names the file
+                raise InputError(win.panel.last_error or f"{path}: cannot be opened")
+        if on_start is not None:
+            on_start(win)
+        if quit_when_ready is not None:
+            _quit_when_ready(app, win, quit_when_ready, outcome)
+        code = exec_(app)
     finally:
         win.panel.shutdown()           # threads must not outlive the window
+    if "line" in outcome:
+        print(outcome["line"])
+    if "error" in outcome:
+        sys.stderr.write(f"error: envydepth gui: {outcome['error']}\n")
+    return code

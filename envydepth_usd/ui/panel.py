@@ -86,6 +86,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.last_result = None
         self._applied_gen = 0
         self.preview3d_gen = 0
+        self._expects_preview3d = False
         self.undo = QUndoStack(self)
         self.generations = LatestWins()
         self.worker = PropagationWorker(self, preview_width=preview_width)
@@ -545,6 +546,16 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         return self.probe is not None and \
             getattr(self, "_image_applied", 0) == self.image_generations.latest
 
+    def shows_latest(self) -> bool:
+        """Whether the window shows the document as it is now: the probe, the
+        latest propagation and, when the layers make a valid document, its 3D
+        preview (False while one is on its way; True with no document)."""
+        if self.doc is None:
+            return True
+        gen = self.generations.latest
+        return (self.image_ready() and self._applied_gen == gen
+                and (self.preview3d_gen == gen or not self._expects_preview3d))
+
     def _applied_generation(self) -> int:
         """Generation of the result on screen (0 before the first)."""
         return self._applied_gen
@@ -575,6 +586,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
                              tuple(l.strokes for l in self.doc.layers), ann,
                              tuple(l.colour for l in self.doc.layers))
         gen = self.generations.next()
+        self._expects_preview3d = ann is not None      # the worker skips it without
         self.worker.submit(gen, req)
         # after the submit: setValue repaints the window synchronously (the
         # probe view's strokes included), 15-20 ms the worker need not wait

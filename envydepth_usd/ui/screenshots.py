@@ -12,9 +12,11 @@ import sys
 import time
 from pathlib import Path
 
+from ..resources import sample_annotations
+
 __all__ = ["write_screenshots", "SAMPLE"]
 
-SAMPLE = Path(__file__).resolve().parents[2] / "sample_stages" / "room" / "room.json"
+SAMPLE = sample_annotations("room")
 
 
 def write_screenshots(folder, sample=SAMPLE, timeout: float = 120.0) -> list[Path]:

@@ -11,18 +11,19 @@ stage, format 1 (shared/spec/output-stage.md), and reads one back:
 - :func:`read_stage_lights` (:mod:`.read`, :mod:`.lights`): the authored
   renderer-facing lights of one ``lightRepresentation`` variant.
 - :func:`register_schema`: make the project's codeless API schema
-  ``EnvyDepthLayerAPI`` (``<repo>/schemas``) known to USD.
+  ``EnvyDepthLayerAPI`` (:data:`SCHEMA_DIR`, shipped with the package) known
+  to USD.
 
 Schema registration
 -------------------
 USD builds its schema registry once, the first time a schema is looked up
 (defining or opening typed prims, applying an API schema). A codeless schema
 plugin registered after that is not seen by the running process (shared/reference/usd-notes.md,
-section 5). So importing this package registers ``<repo>/schemas`` with
+section 5). So importing this package registers :data:`SCHEMA_DIR` with
 ``Plug.Registry().RegisterPlugins`` straight away: import
 ``envydepth_usd.usd`` before touching ``pxr`` anywhere else. Tools that load
-USD themselves (usdview) should instead put ``<repo>/schemas`` on
-``PXR_PLUGINPATH_NAME``.
+USD themselves (usdview) should instead put that folder on
+``PXR_PLUGINPATH_NAME`` (``envydepth usdview`` does).
 
 If the registry was already built without the schema, writing still produces
 the same file (the API schema is recorded in ``apiSchemas`` and every
@@ -33,17 +34,18 @@ False and :func:`write_stage` warns once.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from pxr import Plug
+
+from ..resources import schema_dir
 
 __all__ = ["SCHEMA_DIR", "LAYER_API", "register_schema", "schema_available",
            "write_stage", "read_stage", "describe_stage", "StageContents",
            "read_stage_lights"]
 
 #: Folder holding the codeless schema plugin (plugInfo.json,
-#: generatedSchema.usda, schema.usda) in a source checkout.
-SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
+#: generatedSchema.usda, schema.usda): package data, see
+#: :func:`envydepth_usd.resources.schema_dir`.
+SCHEMA_DIR = schema_dir()
 
 #: Name of the applied API schema on each layer prim (its schema identifier).
 LAYER_API = "EnvyDepthLayerAPI"
@@ -86,7 +88,7 @@ def register_schema() -> bool:
     Raises
     ------
     FileNotFoundError
-        When ``schemas/plugInfo.json`` is missing (a broken checkout).
+        When the schema's ``plugInfo.json`` is missing (a broken install).
     """
     _register_plugin()
     return schema_available()

@@ -1,6 +1,7 @@
-"""Regenerate the bundled samples (committed; run only to change them).
+"""Regenerate the bundled samples in sample_stages/ (committed; run only to
+change them). Not shipped: the samples are package data, this script is not.
 
-    .venv/bin/python sample_stages/make_samples.py
+    .venv/bin/python scripts/make_samples.py
 
 * ``room/``: a synthetic box room (envydepth_usd.synthetic.box_room) rendered
   at 1024x512 with 2x2 supersampling, and its annotation document: window,
@@ -21,7 +22,7 @@ import numpy as np
 from envydepth_usd.imagefile import write_exr
 from envydepth_usd.synthetic import box_room, room_annotation
 
-HERE = Path(__file__).resolve().parent
+SAMPLES_DIR = Path(__file__).resolve().parents[1] / "sample_stages"
 
 
 def line(v, u0=0.02, u1=0.98, n=9):
@@ -31,15 +32,15 @@ def line(v, u0=0.02, u1=0.98, n=9):
 def room():
     r = box_room()
     rad, _, _ = r.render(512, 1024, supersample=2)
-    write_exr(HERE / "room" / "room.exr", rad)
+    write_exr(SAMPLES_DIR / "room" / "room.exr", rad)
     doc = room_annotation(r, probe="room.exr", window_distance=3.0)
-    (HERE / "room" / "room.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (SAMPLES_DIR / "room" / "room.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def courtyard():
     src = Path("/usr/share/blender/datafiles/studiolights/world")
-    shutil.copyfile(src / "courtyard.exr", HERE / "courtyard" / "courtyard.exr")
-    shutil.copyfile(src / "license.txt", HERE / "courtyard" / "LICENSE.txt")
+    shutil.copyfile(src / "courtyard.exr", SAMPLES_DIR / "courtyard" / "courtyard.exr")
+    shutil.copyfile(src / "license.txt", SAMPLES_DIR / "courtyard" / "LICENSE.txt")
     doc = {
         "format": "envydepth-annotations", "version": 1,
         "probe": "courtyard.exr", "probe_colorspace": None,
@@ -66,7 +67,7 @@ def courtyard():
                          {"mode": "exclude", "radius_deg": 3.0, "points": line(0.85)}]},
         ],
     }
-    (HERE / "courtyard" / "courtyard.json").write_text(json.dumps(doc, indent=2) + "\n")
+    (SAMPLES_DIR / "courtyard" / "courtyard.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def room_preview_stage():
@@ -78,11 +79,11 @@ def room_preview_stage():
 
     r = box_room()
     rad, _, _ = r.render(128, 256, supersample=2)
-    write_exr(HERE / "room" / "room_256.exr", rad)
+    write_exr(SAMPLES_DIR / "room" / "room_256.exr", rad)
     doc = room_annotation(r, probe="room_256.exr", window_distance=3.0)
-    (HERE / "room" / "room_256.json").write_text(json.dumps(doc, indent=2) + "\n")
-    rec = extract(load_annotations(HERE / "room" / "room_256.json"))
-    usd.write_stage(rec, HERE / "room" / "room_256.usdc")
+    (SAMPLES_DIR / "room" / "room_256.json").write_text(json.dumps(doc, indent=2) + "\n")
+    rec = extract(load_annotations(SAMPLES_DIR / "room" / "room_256.json"))
+    usd.write_stage(rec, SAMPLES_DIR / "room" / "room_256.usdc")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,4 @@
+"""Package data, installed as ``envydepth_usd.samples``: the bundled samples
+of ``envydepth demo`` (``room/``, ``courtyard/``). Found with
+:func:`envydepth_usd.resources.sample_dir`; no Python code here
+(``scripts/make_samples.py`` regenerates them)."""
