@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test`.
-.PHONY: setup demo test bench clean screenshots
+.PHONY: setup demo test bench clean screenshots wheel
 
 setup:
 	@bash scripts/setup.sh
@@ -13,8 +13,14 @@ test: setup
 bench: setup
 	.venv/bin/python benchmarks/bench_extract.py
 
+# dist/envydepth_usd-*.whl: `pip install` it into any environment (build/ is
+# removed first: setuptools would ship modules left there from an older tree)
+wheel: setup
+	rm -rf build
+	.venv/bin/python -m pip wheel --no-deps --no-build-isolation -w dist .
+
 screenshots: setup
 	QT_QPA_PLATFORM=offscreen .venv/bin/python -m envydepth_usd.ui.screenshots docs
 
 clean:
-	rm -rf envydepth-demo .pytest_cache
+	rm -rf envydepth-demo .pytest_cache build dist

@@ -226,7 +226,7 @@ def test_demo_runs_both_bundled_samples(installed):
         assert "Traceback" not in err and "error:" not in err, err
         summary, wrote = out.splitlines()
         doc = json.loads((SAMPLES / sample / f"{sample}.json").read_text())
-        assert re.findall(r"(?:^|; )([\w ]+): \d+ px", summary) == [l["name"] for l in doc["layers"]]
+        assert re.findall(r"(?:^|; )([\w ]+): \d+ px", summary) == [layer["name"] for layer in doc["layers"]]
         assert int(re.search(r"\| (\d+) VPLs", summary).group(1)) > 0
         folder = installed.home / f"demo-{sample}"
         files = [f"{sample}.usdc", f"{sample}_residual.exr", f"{sample}_selections.png",

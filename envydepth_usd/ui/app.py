@@ -65,7 +65,7 @@ def ready_line(win: MainWindow) -> str:
     panel = win.panel
     if panel.doc is None:
         return f"gui ready: {win.windowTitle()} (no document)"
-    layers = ", ".join(l.name for l in panel.doc.layers) or "none"
+    layers = ", ".join(layer.name for layer in panel.doc.layers) or "none"
     points = 0 if panel.preview3d_gen == 0 else len(panel.preview3d.points)
     return (f"gui ready: {win.windowTitle()} | layers: {layers} | "
             f"3D preview: {points} points | {panel.status.text()}")
