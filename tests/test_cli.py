@@ -506,26 +506,19 @@ def test_console_script(ws):
     assert "Traceback" not in p.stderr and "error:" not in p.stderr
 
 
-def test_gui_quit_when_ready_reports_what_it_shows_or_why_not(ws, tmp_path):
-    # A subprocess: the window's own event loop runs and quits (offscreen).
+def test_gui_quit_when_ready_on_a_bad_document_is_bad_input(tmp_path):
+    # A subprocess: the window is made (offscreen) and must not wait for anyone.
+    # What it shows when all is well: tests/test_wheel_install.py.
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
-    gui = [sys.executable, "-m", "envydepth_usd.cli", "gui", "--quit-when-ready"]
-    ws.snapshot()
-    p = subprocess.run([*gui, str(ws.ann)], capture_output=True, text=True, env=env, timeout=300)
-    assert p.returncode == 0, p.stderr
-    ws.assert_untouched()                  # a check writes nothing (no autosave)
-    names = ", ".join(layer["name"] for layer in ws.doc["layers"])
-    (line,) = p.stdout.splitlines()
-    assert line.startswith(f"gui ready: EnvyDepth — {ws.ann.name} | layers: {names} |")
-    assert int(re.search(r"3D preview: (\d+) points", line).group(1)) > 0
-    # a document that cannot be opened: bad input, one line, no window left waiting
     bad = tmp_path / "bad.json"
     bad.write_text("{")
-    p = subprocess.run([*gui, str(bad)], capture_output=True, text=True, env=env, timeout=300)
+    p = subprocess.run([sys.executable, "-m", "envydepth_usd.cli", "gui", "--quit-when-ready",
+                        str(bad)], capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 2 and p.stdout == ""
     errors = [l for l in p.stderr.splitlines() if l.startswith("error: ")]
     assert errors == [f"error: {bad}: not valid JSON: Expecting property name enclosed in "
                       "double quotes at line 1 column 2"] and "Traceback" not in p.stderr
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["bad.json"]
 
 
 def test_quiet_flag_works_after_the_subcommand(tmp_path, capsys):

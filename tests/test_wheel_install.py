@@ -247,7 +247,9 @@ def test_gui_starts_offscreen_and_usdview_says_it_is_missing(installed):
     doc = installed.home / "gui.json"
     shutil.copy(SAMPLES / "room" / "room_256.json", doc)
     shutil.copy(SAMPLES / "room" / "room_256.exr", installed.home / "room_256.exr")
+    before = sorted(f.name for f in installed.home.iterdir())
     p = installed.envydepth("gui", "--quit-when-ready", doc.name)
+    assert sorted(f.name for f in installed.home.iterdir()) == before    # no autosave
     (line,) = p.stdout.splitlines()
     names = [layer["name"] for layer in json.loads(doc.read_text())["layers"]]
     assert line.startswith("gui ready: EnvyDepth — gui.json | layers: " + ", ".join(names) + " |")
