@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/ab_selection.py [COMMIT] [--runs 5] [--cases 1600x1,1600x6,4096x1]
 
-A shared machine's speed varies from run to run (up to 3x), so a change's cost
+A machine's speed varies from one to the next (up to 3x), so a change's cost
 is measured against an older engine run alternately in the same process: that
 commit's ``envydepth_usd/selection.py`` (an engine of one module, before the
 selection package) is loaded from git as a module and
@@ -10,7 +10,7 @@ timed ("old fast") beside this tree's fast and fine engines on the benchmark
 probes (``bench_selection.probes``). Each run: range encoding, stroke
 rasterisation (this tree's, for all three) and ``select``, caches cleared.
 Prints medians and the ratio to the old engine. Default commit: d89321e, the
-first engine whose figures met the interactive targets.
+engine of 2026-12-14, whose figures met the interactive targets.
 """
 
 from __future__ import annotations

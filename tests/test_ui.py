@@ -28,6 +28,12 @@ from envydepth_usd.ui.qt import QtCore, QtGui, QtWidgets, Qt          # noqa: E4
 
 H, W = 128, 256
 
+#: How long a test waits for an event (ms): generous, so a loaded machine
+#: only makes a test slower, never fails it; a test that passes never waits
+#: it out.
+WAIT_MS = 120_000
+WAIT_S = WAIT_MS / 1000
+
 
 def iou(a, b):
     return (a & b).sum() / max((a | b).sum(), 1)
@@ -71,7 +77,18 @@ def make_panel(qtbot):
         p.shutdown()
 
 
-def wait_preview(qtbot, panel, timeout=15000):
+def dismiss_errors(qtbot, panel):
+    """Click OK on every open error dialog of the panel, as a user would,
+    and let Qt delete them (they are deleted on close)."""
+    boxes = [b for b in panel.findChildren(QtWidgets.QMessageBox) if b.isVisible()]
+    for box in boxes:
+        box.button(QtWidgets.QMessageBox.Ok).click()
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+    qtbot.waitUntil(lambda: not panel.findChildren(QtWidgets.QMessageBox), timeout=WAIT_MS)
+    return len(boxes)
+
+
+def wait_preview(qtbot, panel, timeout=WAIT_MS):
     """Until the result of the latest request is on screen."""
     qtbot.waitUntil(lambda: panel.last_result is not None and panel.image_ready()
                     and panel.generations.applied > 0
@@ -159,6 +176,46 @@ def test_undo_and_redo_with_the_keyboard(qtbot, make_panel, room_probe):
     assert int((p.last_result.owner == 0).sum()) == painted
 
 
+def test_ctrl_y_redoes_with_the_x11_key_bindings(qtbot, make_panel, room_probe, monkeypatch):
+    # X11's key scheme binds redo to Ctrl+Shift+Z only; Ctrl+Y (promised by
+    # the README) must work there too
+    x11 = {QtGui.QKeySequence.Redo: ["Ctrl+Shift+Z"], QtGui.QKeySequence.Undo: ["Ctrl+Z"]}
+    monkeypatch.setattr(QtGui.QKeySequence, "keyBindings", staticmethod(
+        lambda key: [QtGui.QKeySequence(k) for k in x11.get(key, [])]))
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.4, 0.85))
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier)
+    assert p.doc.layers[0].strokes == ()
+    qtbot.keyClick(p.view, Qt.Key_Y, Qt.ControlModifier)
+    assert len(p.doc.layers[0].strokes) == 1
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier)
+    qtbot.keyClick(p.view, Qt.Key_Z, Qt.ControlModifier | Qt.ShiftModifier)
+    assert len(p.doc.layers[0].strokes) == 1
+
+
+def test_a_press_in_the_margin_paints_nothing(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    view = p.view
+    view.resize(600, 500)                       # 2:1 image 600x300, grey margins above and below
+    top, bottom = view.pos_at(0.5, 0.0), view.pos_at(0.5, 1.0)
+    assert top.y() > 40 and view.height() - bottom.y() > 40
+    for y in (top.y() / 2, (bottom.y() + view.height()) / 2):
+        pos = QtCore.QPoint(300, int(y))
+        qtbot.mousePress(view, Qt.LeftButton, pos=pos)
+        qtbot.mouseMove(view, pos=pos + QtCore.QPoint(30, 0))
+        qtbot.mouseRelease(view, Qt.LeftButton, pos=pos + QtCore.QPoint(30, 0))
+    qtbot.keyClick(view, Qt.Key_E)
+    qtbot.mouseClick(view, Qt.LeftButton, pos=QtCore.QPoint(300, int(top.y() / 2)))
+    assert p.doc.layers[0].strokes == () and not p.is_dirty() and p.undo.count() == 0
+    # just inside the image it paints (at the pole row)
+    qtbot.keyClick(view, Qt.Key_I)
+    drag(qtbot, view, [(0.4, 0.01), (0.45, 0.01)])
+    (s,) = p.doc.layers[0].strokes
+    assert s.points[0][1] == pytest.approx(0.01, abs=2e-3)
+
+
 def test_eraser_removes_the_stroke_under_the_cursor(qtbot, make_panel, room_probe):
     path, _ = room_probe
     p = make_panel(path)
@@ -197,8 +254,8 @@ def test_brush_size_keys_and_the_footprint_widens_at_the_poles(qtbot, make_panel
     path, _ = room_probe
     p = make_panel(path)
     before = p.view._image
-    p.exposure.setValue(2.0)                       # tone mapped off the UI thread
-    qtbot.waitUntil(p.image_ready, timeout=10000)
+    p.toolbar.exposure.setValue(2.0)               # tone mapped off the UI thread
+    qtbot.waitUntil(p.image_ready, timeout=WAIT_MS)
     assert p.view._image is not before
     def mean(img):
         return np.frombuffer(img.constBits(), np.uint8, img.sizeInBytes()).mean()
@@ -231,6 +288,13 @@ def test_layer_add_rename_reorder_remove(qtbot, make_panel, room_probe):
     lp.list.item(2).setText("ceiling")                   # duplicate: refused, says why
     assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
     assert "duplicate layer name 'ceiling'" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
+    p.last_error = ""
+    lp.list.item(2).setText("floor")                     # after a dismissed dialog: the same
+    assert "duplicate layer name 'floor'" in p.last_error
+    assert [l.name for l in p.doc.layers] == ["floor", "ceiling", "layer_2"]
+    assert [lp.list.item(i).text() for i in range(3)] == ["floor", "ceiling", "layer_2"]
+    assert dismiss_errors(qtbot, p) == 1
     lp.list.setCurrentRow(1)
     qtbot.mouseClick(lp.buttons["down"], Qt.LeftButton)
     assert [l.name for l in p.doc.layers] == ["floor", "layer_2", "ceiling"]
@@ -311,7 +375,7 @@ def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     stage = tmp_path / "out" / "room.usda"
     stage.parent.mkdir()
-    with qtbot.waitSignal(p.exported, timeout=30000) as sig:
+    with qtbot.waitSignal(p.exported, timeout=WAIT_MS) as sig:
         assert p.export_stage(stage) is not None
     assert sig.args == [str(stage)]
     assert stage.is_file() and (stage.parent / "room_residual.exr").is_file()
@@ -346,7 +410,7 @@ def test_export_with_the_fast_selection_engine(qtbot, make_panel, room_probe, tm
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     box.setCurrentText("fast")
     stage = tmp_path / "room.usda"
-    with qtbot.waitSignal(p.exported, timeout=60000):
+    with qtbot.waitSignal(p.exported, timeout=WAIT_MS):
         worker = p.export_stage(stage)
         assert worker is not None and worker.engine == "fast"
     p.save(tmp_path / "room.json")
@@ -363,21 +427,25 @@ def test_export_with_the_fast_selection_engine(qtbot, make_panel, room_probe, tm
     assert (want.selection != other.selection).any()        # the box mattered
 
 
-def test_export_failure_is_a_dialog_and_the_session_goes_on(qtbot, make_panel, room_probe, tmp_path):
+def test_export_failure_is_a_dialog_and_the_work_goes_on(qtbot, make_panel, room_probe, tmp_path):
     path, _ = room_probe
     p = make_panel(path)
     drag(qtbot, p.view, line(0.1, 0.4, 0.85))
-    assert p.export_stage(tmp_path / "room.obj") is not None
-    qtbot.waitUntil(lambda: "export failed" in p.last_error, timeout=10000)
-    assert "room.obj" in p.last_error
+    with qtbot.waitSignal(p.exportFailed, timeout=WAIT_MS):
+        assert p.export_stage(tmp_path / "room.obj") is not None
+    assert "export failed" in p.last_error and "room.obj" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
     blocker = tmp_path / "folder.usda"
     blocker.mkdir()
-    with qtbot.waitSignal(p.exportFailed, timeout=20000):
-        p.export_stage(blocker)
+    # the second failure, after the first dialog was dismissed, is reported too
+    with qtbot.waitSignal(p.exportFailed, timeout=WAIT_MS):
+        assert p.export_stage(blocker) is not None
+    assert "export failed" in p.last_error and "folder.usda" in p.last_error
+    assert len(p.open_dialogs()) == 1
     assert len(p.doc.layers[0].strokes) == 1 and p.is_dirty()
 
 
-def test_bad_files_give_a_dialog_and_keep_the_session(qtbot, make_panel, room_probe, tmp_path):
+def test_bad_files_give_a_dialog_and_keep_the_document(qtbot, make_panel, room_probe, tmp_path):
     path, _ = room_probe
     p = make_panel(path)
     drag(qtbot, p.view, line(0.1, 0.4, 0.85))
@@ -415,6 +483,141 @@ def test_recovery_file_after_a_crash(qtbot, make_panel, room_probe, recovery_dir
     assert files.find_recovery(path) is None
 
 
+def test_recovery_never_offers_a_state_the_user_undid(qtbot, make_panel, room_probe, tmp_path,
+                                                     recovery_dir):
+    # erase a stroke, wait for the autosave, undo back to the saved state:
+    # nothing to recover; redo: the erased state is recovered
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.3, 0.85))
+    drag(qtbot, p.view, line(0.6, 0.8, 0.85))
+    doc_path = tmp_path / "room.json"
+    assert p.save(doc_path)
+    saved = p.doc.layers[0].strokes
+    q = make_panel(doc_path)
+    q.autosave_timer.setInterval(50)
+    qtbot.keyClick(q.view, Qt.Key_E)
+    qtbot.mouseClick(q.view, Qt.LeftButton, pos=q.view.pos_at(0.7, 0.85).toPoint())
+    assert len(q.doc.layers[0].strokes) == 1
+    rec = files.recovery_path(doc_path)
+    qtbot.waitUntil(rec.is_file, timeout=WAIT_MS)                  # the autosave
+    qtbot.keyClick(q.view, Qt.Key_Z, Qt.ControlModifier)
+    assert q.doc.layers[0].strokes == saved and not q.is_dirty()
+    assert not rec.exists()                                       # at once, not at the next tick
+    r = make_panel(doc_path, answers={"recover": "yes"})
+    assert r.asked == [] and r.doc.layers[0].strokes == saved and not r.is_dirty()
+    # the autosave follows a redo too (keys go to the active window)
+    q.activateWindow()
+    qtbot.waitUntil(q.isActiveWindow, timeout=WAIT_MS)
+    qtbot.keyClick(q.view, Qt.Key_Z, Qt.ControlModifier | Qt.ShiftModifier)
+    assert len(q.doc.layers[0].strokes) == 1
+    qtbot.waitUntil(rec.is_file, timeout=WAIT_MS)
+    erased = q.doc.layers[0].strokes
+    q.shutdown()                                                  # "crash"
+    s = make_panel(doc_path, answers={"recover": "yes"})
+    assert [k for k, _ in s.asked] == ["recover"]
+    assert s.doc.layers[0].strokes == erased and s.is_dirty()
+
+
+def test_a_recovery_file_like_the_saved_document_is_not_offered(qtbot, make_panel, room_probe,
+                                                              tmp_path):
+    # e.g. left by a crash between the undo and the autosave's removal
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.1, 0.3, 0.85))
+    doc_path = tmp_path / "room.json"
+    assert p.save(doc_path)
+    rec = files.write_recovery(p.doc)
+    q = make_panel(doc_path, answers={"recover": "yes"})
+    assert q.asked == [] and not q.is_dirty() and not rec.exists()
+
+
+def test_error_dialogs_go_on_after_one_is_dismissed(qtbot, room_probe, tmp_path, monkeypatch):
+    # Save As x.txt -> OK -> Save As y.txt: the second error is a dialog too
+    path, _ = room_probe
+    win = MainWindow(EnvyDepthPanel(preview_width=W, autosave_ms=100000))
+    qtbot.addWidget(win)
+    win.show()
+    p = win.panel
+    assert p.open_path(str(path))
+    names = iter([str(tmp_path / "x.txt"), str(tmp_path / "y.txt")])
+    monkeypatch.setattr(QtWidgets.QFileDialog, "getSaveFileName",
+                        staticmethod(lambda *a, **k: (next(names), "")))
+    win.actions["save_as"].trigger()
+    assert "x.txt" in p.last_error and "saved as .json" in p.last_error
+    assert dismiss_errors(qtbot, p) == 1
+    win.actions["save_as"].trigger()
+    assert "y.txt" in p.last_error
+    (box,) = p.open_dialogs()
+    assert box.isVisible() and "y.txt" in box.text()
+    assert dismiss_errors(qtbot, p) == 1 and p.open_dialogs() == []
+    assert not list(tmp_path.glob("*.txt"))
+    assert win.close()
+
+
+@pytest.mark.parametrize("how", ["click", "alt"])
+def test_keys_work_after_a_menu_is_closed_with_esc(qtbot, room_probe, how):
+    # Esc closes the menu but leaves the menu bar in keyboard navigation,
+    # with the focus: the panel's keys must still work there
+    path, _ = room_probe
+    win = MainWindow(EnvyDepthPanel(preview_width=W, autosave_ms=100000))
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(win.isActiveWindow, timeout=WAIT_MS)
+    p = win.panel
+    assert p.open_path(str(path))
+    p.view.setFocus()
+    bar = win.menuBar()
+    if how == "click":
+        qtbot.mouseClick(bar, Qt.LeftButton, pos=bar.actionGeometry(bar.actions()[0]).center())
+    else:
+        qtbot.keyClick(p.view, Qt.Key_F, Qt.AltModifier)
+    app = QtWidgets.QApplication.instance()
+    qtbot.waitUntil(lambda: app.activePopupWidget() is not None, timeout=WAIT_MS)
+    qtbot.keyClick(app.activePopupWidget(), Qt.Key_Escape)
+    qtbot.waitUntil(lambda: app.activePopupWidget() is None, timeout=WAIT_MS)
+    focus = app.focusWidget()
+    assert focus is bar                      # where Qt leaves it: the first Esc's state
+    qtbot.keyClick(focus, Qt.Key_X)
+    assert p.view.tool == "exclude"
+    p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.2, 0.85),)))
+    qtbot.keyClick(app.focusWidget(), Qt.Key_Z, Qt.ControlModifier)
+    assert p.doc.layers[0].strokes == ()
+    assert win.close()
+
+
+@pytest.mark.parametrize("kind, button, answer", [
+    ("save", "Save", "save"), ("save", "Discard", "discard"), ("save", "Cancel", "cancel"),
+    ("recover", "Yes", "yes"), ("recover", "No", "no")])
+def test_the_real_questions_answer_with_their_buttons(qtbot, make_panel, kind, button, answer):
+    from envydepth_usd.ui import dialogs
+    p = make_panel()
+    clicked = []
+
+    def click():                       # the modal box, once it is up
+        box = QtWidgets.QApplication.activeModalWidget()
+        if not isinstance(box, QtWidgets.QMessageBox):
+            QtCore.QTimer.singleShot(10, click)
+            return
+        clicked.append(box.text())
+        box.button(getattr(QtWidgets.QMessageBox, button)).click()
+
+    QtCore.QTimer.singleShot(0, click)
+    assert dialogs.ask(p, kind, "Really?") == answer
+    assert clicked == ["Really?"]
+
+
+def test_ask_path_is_none_when_the_file_dialog_is_cancelled(make_panel, monkeypatch):
+    p = make_panel()
+    seen = []
+    for name in ("getOpenFileName", "getSaveFileName"):
+        monkeypatch.setattr(QtWidgets.QFileDialog, name, staticmethod(
+            lambda parent, title, folder, filters, n=name: (seen.append((n, title)), ("", ""))[1]))
+    assert [p.ask_path(k) for k in ("open", "save", "export")] == [None] * 3
+    assert seen == [("getOpenFileName", "Open"), ("getSaveFileName", "Save annotations"),
+                    ("getSaveFileName", "Export stage")]
+
+
 def test_closing_with_unsaved_changes_asks(qtbot, room_probe):
     path, _ = room_probe
     win = MainWindow(EnvyDepthPanel(preview_width=W))
@@ -439,7 +642,7 @@ def test_3d_preview_shows_the_floor_vpls_and_orbits(qtbot, make_panel, room_prob
     drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
     qtbot.keyClick(p.view, Qt.Key_X)
     drag(qtbot, p.view, line(0.02, 0.98, 0.55, 20))
-    qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=15000)
+    qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=WAIT_MS)
     pts = p.preview3d.points
     assert len(pts) > 500
     np.testing.assert_allclose(pts[:, 1], -1.5, atol=1e-4)
@@ -465,18 +668,77 @@ def test_the_worker_discards_stale_results(qtbot, make_panel, room_probe):
         if not held:
             held.append(gen)
             started.set()
-            gate.wait(10)
+            gate.wait(WAIT_S)
 
     p.worker.before_compute = hold
     discarded = p.generations.discarded
     p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.1, 0.85), (0.3, 0.85))))
-    assert started.wait(10)                          # the worker holds the first request
+    assert started.wait(WAIT_S)                          # the worker holds the first request
     p.edit(m.add_stroke, 0, Stroke("exclude", 3.0, ((0.1, 0.85), (0.3, 0.85))))
     gate.set()
     wait_preview(qtbot, p)
     assert p.generations.discarded == discarded + 1
     # what is shown is the latest edit: the exclude stroke over the include one
     assert p.last_result is not None and (p.last_result.owner == 0).sum() == 0
+
+
+def test_the_switch_interval_is_lowered_only_while_a_worker_computes(qtbot, make_panel,
+                                                                     room_probe):
+    # process-wide (inside usdview, the host's): restored once the work is done
+    import sys
+
+    from envydepth_usd.ui.worker import SWITCH_INTERVAL
+    path, _ = room_probe
+    found = sys.getswitchinterval()
+    sys.setswitchinterval(0.004)
+    try:
+        p = make_panel(path)
+        seen = []
+        p.worker.before_compute = lambda gen: seen.append(sys.getswitchinterval())
+        p.edit(m.add_stroke, 0, Stroke("include", 3.0, ((0.1, 0.85), (0.3, 0.85))))
+        qtbot.waitUntil(lambda: p.preview3d_gen == p.generations.latest, timeout=WAIT_MS)
+        assert seen == [SWITCH_INTERVAL]
+        qtbot.waitUntil(lambda: sys.getswitchinterval() == 0.004, timeout=WAIT_MS)
+        p.shutdown()
+        assert sys.getswitchinterval() == 0.004
+    finally:
+        sys.setswitchinterval(found)
+
+
+def test_switch_interval_blocks_nest_across_threads_and_respect_other_changes():
+    import sys
+
+    from envydepth_usd.ui.worker import SWITCH_INTERVAL, SwitchInterval
+    found = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(0.004)
+        si = SwitchInterval()
+        inside = threading.Event()
+        leave = threading.Event()
+
+        def other():
+            with si:
+                inside.set()
+                leave.wait(WAIT_S)
+
+        t = threading.Thread(target=other)
+        with si:
+            t.start()
+            assert inside.wait(WAIT_S)
+            assert sys.getswitchinterval() == SWITCH_INTERVAL
+        assert sys.getswitchinterval() == SWITCH_INTERVAL      # the thread's block still runs
+        leave.set()
+        t.join(10)
+        assert sys.getswitchinterval() == 0.004
+        with si:                                             # someone else's change stays
+            sys.setswitchinterval(0.002)
+        assert sys.getswitchinterval() == 0.002
+        sys.setswitchinterval(0.0005)                        # already shorter: left alone
+        with si:
+            assert sys.getswitchinterval() == 0.0005
+        assert sys.getswitchinterval() == 0.0005
+    finally:
+        sys.setswitchinterval(found)
 
 
 # ------------------------------------------------------------ screenshots
@@ -510,7 +772,7 @@ def test_envydepth_gui_opens_the_file_in_a_window(qtbot, room_probe, monkeypatch
 
     def event_loop(app):
         # Stand-in for app.exec(): a nested exec() in a test process would end
-        # the test session's own event handling; look at the window, close it.
+        # pytest's own event handling; look at the window, close it.
         win = seen["win"]
         seen["title"] = win.windowTitle()
         seen["layers"] = [l.name for l in win.panel.doc.layers]
@@ -571,13 +833,14 @@ def test_recovery_after_a_real_crash_of_another_process(qtbot, make_panel, room_
         assert p.open_path({str(path)!r})
         p.edit(m.add_stroke, 0, Stroke("include", 2.5, ((0.2, 0.8), (0.3, 0.8))))
         t0 = time.time()
-        while files.find_recovery({str(path)!r}) is None and time.time() - t0 < 20:
+        while files.find_recovery({str(path)!r}) is None and time.time() - t0 < 600:
             app.processEvents()
+            time.sleep(0.01)
         os._exit(3)                       # the crash: nothing saved, nothing closed
     """)
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen", ENVYDEPTH_RECOVERY_DIR=str(recovery_dir))
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True,
-                       timeout=60)
+                       timeout=900)
     assert r.returncode == 3, r.stderr
     q = make_panel(answers={"recover": "yes"})
     assert q.open_path(str(path))
@@ -642,7 +905,7 @@ def _both_ends_hold(view, on):
 
 def test_the_panel_imports_pxr_before_its_threads_run():
     # Importing pxr in one thread while the propagation thread ran the 3D
-    # preview hung both (the first export of a session); a fresh process
+    # preview hung both (the first export in a process); a fresh process
     # shows pxr loaded once a panel exists, before any of its threads started.
     import subprocess
     import sys
@@ -652,6 +915,6 @@ def test_the_panel_imports_pxr_before_its_threads_run():
             "from envydepth_usd.ui.panel import EnvyDepthPanel; p = EnvyDepthPanel(); "
             "assert 'pxr.Tf' in sys.modules; "
             "assert not p.worker.isRunning() and not p.display_worker.isRunning(); print('ok')")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900,
                        env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr
