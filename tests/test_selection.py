@@ -12,6 +12,7 @@ from envydepth_usd.selection import final_pass as fp
 from envydepth_usd.selection import nodes as nd
 from envydepth_usd.selection import operator as op
 from envydepth_usd.selection import passes as ps
+import paper_filter
 import reference_selection as refsel
 from envydepth_usd.selection import workgrid as wg
 from envydepth_usd.latlong import pixel_directions, great_circle_distance
@@ -70,7 +71,7 @@ def test_the_benchmarks_sparse_reference_is_the_papers_filter():
     seeds[0, 5, 5] = 1; seeds[0, 18, 30] = -1
     seeds[1, 0, :] = 1; seeds[1, 12, :] = -1         # a polar row
     seeds[2, 10, 47] = 1; seeds[2, 10, 24] = -1      # beside the seam
-    ref = sel.propagate_exact(guide, seeds)
+    ref = paper_filter.propagate_exact(guide, seeds)
     kept = exact_sparse(guide, seeds, cutoff=1e-300)
     np.testing.assert_allclose(kept, ref, rtol=0, atol=2e-6)     # float32 weights
     assert (kept[2][:, 0] > 1e-4).any()                            # reached across the seam
@@ -89,8 +90,8 @@ def test_holding_seeds_keeps_a_thin_include_stroke():
     seeds = np.zeros((h, w))
     seeds[10:22, 20:30] = -1
     seeds[16, 31] = 1
-    free = sel.propagate_exact(guide, seeds, iterations=50, hold_seeds=False)
-    held = sel.propagate_exact(guide, seeds, iterations=50, hold_seeds=True)
+    free = paper_filter.propagate_exact(guide, seeds, iterations=50, hold_seeds=False)
+    held = paper_filter.propagate_exact(guide, seeds, iterations=50, hold_seeds=True)
     assert free[16, 31] < 0                      # the stroke the artist painted is lost
     assert held[16, 31] == 1 and (held[seeds < 0] == -1).all()
     assert sel.threshold(held)[16, 31] and not sel.threshold(held)[seeds < 0].any()
@@ -109,7 +110,7 @@ def test_selection_stops_at_an_image_edge():
     seeds = np.zeros((32, 64))
     seeds[28, 5:15] = 1
     seeds[10, 30:40] = -1
-    got = sel.select(sel.range_guide(rad), seeds, engine="exact")
+    got = paper_filter.select_exact(sel.range_guide(rad), seeds)
     assert iou(got, truth) > 0.98
 
 
@@ -149,14 +150,14 @@ def test_fast_engine_front_in_a_flat_region():
     s = s.copy()
     s[2, 24, 32:] = 0                                   # walls stroked on a third only
     for ss, bound in ((0.02, 0.97), (0.08, 0.85)):     # 0.08: a 24-row work grid here
-        ex = sel.select(g, s[2], engine="exact", sigma_s=ss)
+        ex = paper_filter.select_exact(g, s[2], sigma_s=ss)
         fa = sel.select(g, s[2], engine="fast", sigma_s=ss)
         assert iou(ex, fa) >= bound, (ss, iou(ex, fa))
 
 
 def test_seam_and_pole_regions_select_as_one():
     _, g, s, patch, cap = cases(48, 96)[1]
-    got = sel.select(g, s, engine="exact")
+    got = paper_filter.select_exact(g, s)
     assert iou(got[0], patch) > 0.97
     assert got[0][:, 0].any() and got[0][:, -1].any()   # both sides of the seam
     assert iou(got[1], cap) > 0.97
@@ -174,7 +175,7 @@ def test_fast_engine_agrees_with_exact(sigma_s, work_height):
     bound = 0.94 if work_height == 32 else 0.97
     for case in cases(48, 96):
         name, g, s = case[:3]
-        ex = sel.select(g, s, engine="exact", sigma_s=sigma_s)
+        ex = paper_filter.select_exact(g, s, sigma_s=sigma_s)
         fa = sel.select(g, s, engine="fast", sigma_s=sigma_s, work_height=work_height)
         for k in range(len(s)):
             assert iou(ex[k], fa[k]) >= bound, (name, k, iou(ex[k], fa[k]))
@@ -237,7 +238,7 @@ def test_a_layer_keeps_a_stroke_that_shares_cells_with_another_layers():
     seeds = np.zeros((2, h, w))
     seeds[0, 27:37, 56:72] = 1                                      # the patch's middle
     seeds[1, 31:33, 63:65] = 1                                      # inside layer 0's stroke
-    ex = sel.select(g, seeds[1], engine="exact")
+    ex = paper_filter.select_exact(g, seeds[1])
     assert iou(ex, window) > 0.9
     both = sel.select(g, seeds, work_height=24)
     alone = sel.select(g, seeds[1], work_height=24)
@@ -257,7 +258,7 @@ def test_fast_engine_on_a_real_probe_agrees_with_exact(courtyard_exr):
     s = np.zeros((2, h, 2 * h))
     s[0, 56, :] = 1; s[0, 27, :] = -1                         # paving; walls
     s[1, 4, :] = 1; s[1, 24, 30:77] = -1; s[1, 56, :] = -1    # porch roof; sky; paving
-    ex = sel.select(g, s, engine="exact")
+    ex = paper_filter.select_exact(g, s)
     for wh in (None, 32):
         fa = sel.select(g, s, engine="fast", work_height=wh)
         for k in range(2):
@@ -588,7 +589,7 @@ def test_lamps_smaller_than_a_cell_agree_with_the_papers_filter(interior_exr, en
     lamps = next(layer for layer in ann.layers if layer.name == "lamps")
     seeds = rasterize_strokes(lamps.strokes, h, 2 * h)[None]
     g = sel.range_guide(rad)
-    exact = sel.select(g, seeds, engine="exact")[0]
+    exact = paper_filter.select_exact(g, seeds)[0]
     got = sel.select(g, seeds, work_height=32, engine=engine)[0]
     assert exact.sum() > (seeds > 0).sum()                # the filter found more lamp pixels
     assert iou(exact, got) >= 0.97, iou(exact, got)
@@ -746,7 +747,7 @@ def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
     sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
     from edge_leak import band_probe
     guide, seeds = band_probe(0.7, 0.6)
-    exact = sel.propagate_exact(guide, seeds)[0]
+    exact = paper_filter.propagate_exact(guide, seeds)[0]
     fast = sel.propagate(guide, seeds, work_height=32, nodes="fast")[0]
     fine = sel.propagate(guide, seeds, work_height=32, nodes="fine")[0]
 
@@ -1004,7 +1005,7 @@ def test_a_painted_pixel_unlike_its_node_does_not_hold_the_halo_beside_it():
         s[r, c] = 1
     s[40, :] = -1
     s[5, :] = -1
-    ex = sel.propagate_exact(g, s)
+    ex = paper_filter.propagate_exact(g, s)
     rows, cols = np.array(halo).T
     assert (ex[rows, cols] < 1e-4).all() and (ex[rows, cols] > 1e-5).all()
     for nodes in ("fast", "fine"):
