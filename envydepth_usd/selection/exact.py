@@ -38,9 +38,10 @@ maps: it is the reference the tests compare the sub-sampled engine
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import blas
 
 from ..latlong import pixel_directions, row_solid_angles
-from .passes import iterate, pixel_holding
+from .passes import pixel_holding
 
 __all__ = ["range_guide", "propagate_exact", "as_stack", "check_inputs", "EXACT_MAX_PIXELS"]
 
@@ -142,10 +143,32 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     np.maximum(rng, 0.0, out=rng)
     logw -= rng / sigma_r
     del rng
-    P = np.exp(logw, out=logw)
-    P /= P.sum(axis=1, keepdims=True)
+    z = np.exp(logw, out=logw)                      # z_ij = z_ji
     S = S0.reshape(k, n).T.copy()
     free, pinned = pixel_holding(S0) if hold_seeds else (None, None)
-    S = iterate(P, S, free, pinned, iterations)
+    S = symmetric_passes(z, z.sum(axis=1), S, free, pinned, iterations)
     out = S.T.reshape(k, h, w)
     return out[0] if single else out
+
+
+def symmetric_passes(z, row_sums, S, free, pinned, iterations):
+    """``iterations`` passes of ``S <- free * (z @ S) / row_sums + pinned``
+    for a symmetric ``z`` (N, N): eq. 7 with its normalisation after the sum,
+    as the paper writes it.
+
+    The passes are memory-bound (``z`` is 537 MB at 64x128), so each product
+    is BLAS's symmetric matrix-vector product, which reads one triangle of
+    ``z``: a third of the time of the general product ``z @ S`` for two
+    selections, and the same sums up to rounding.
+    """
+    zf = z.T                        # the same matrix, Fortran-ordered: symv takes it as is
+    out = np.empty_like(S)
+    for _ in range(iterations):
+        for j in range(S.shape[1]):
+            out[:, j] = blas.dsymv(1.0, zf, S[:, j])
+        out /= row_sums[:, None]
+        if free is not None:
+            out *= free
+            out += pinned
+        S, out = out, S
+    return S
