@@ -7,7 +7,7 @@ is measured against an older engine run alternately in the same process: that
 commit's ``envydepth_usd/selection.py`` (an engine of one module, before the
 selection package) is loaded from git as a module and
 timed ("old fast") beside this tree's fast and fine engines on the benchmark
-probes (``bench_selection.probes``). Each run: range encoding, stroke
+probes (``tests/agreement_reference.py``). Each run: range encoding, stroke
 rasterisation (this tree's, for all three) and ``select``, caches cleared.
 Prints medians and the ratio to the old engine. Default commit: d89321e, the
 engine of 2026-12-14, whose figures met the interactive targets.
@@ -28,8 +28,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+# the benchmark probes are the agreement tests' too: they live beside them
+sys.path.insert(0, str(ROOT / "tests"))
 
-from bench_selection import clear_caches, probes, resample  # noqa: E402
+from agreement_reference import probes, resample  # noqa: E402
+from bench_selection import clear_caches  # noqa: E402
 from envydepth_usd import selection as new  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
 

@@ -18,10 +18,12 @@ import time
 from pathlib import Path
 
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+# the benchmark probes are the agreement tests' too: they live beside them
+sys.path.insert(0, str(ROOT / "tests"))
 
-from bench_selection import agreement_case, probes  # noqa: E402
+from agreement_reference import agreement_case, probes  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
 from envydepth_usd.selection import nodes as nd  # noqa: E402
 

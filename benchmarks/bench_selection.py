@@ -37,67 +37,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+# the benchmark probes are the agreement tests' too: they live beside them
+sys.path.insert(0, str(ROOT / "tests"))
+
+from agreement_reference import agreement_case, probes, resample  # noqa: E402
 
 from envydepth_usd import selection as sel  # noqa: E402
 from envydepth_usd.selection import nodes as nd  # noqa: E402
 from envydepth_usd.selection import operator as op  # noqa: E402
 from envydepth_usd.selection import workgrid as wg  # noqa: E402
-from envydepth_usd import synthetic  # noqa: E402
-from envydepth_usd.annotations import Stroke, load_annotations, parse_annotations  # noqa: E402
+from envydepth_usd.annotations import Stroke  # noqa: E402
 from envydepth_usd.selection import SelectionSession  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
-
-WORLDS = Path("/usr/share/blender/datafiles/studiolights/world")
-
-
-def resample(rad, h):
-    from skimage.transform import resize
-    if rad.shape[0] == h:
-        return rad
-    return resize(rad, (h, 2 * h), order=1, anti_aliasing=h < rad.shape[0]).astype(np.float32)
-
-
-def probes():
-    """(name, full-res radiance, layers) for each benchmark probe."""
-    room = synthetic.box_room()
-    rad, _, _ = room.render(1024, 2048, supersample=1)
-    doc = synthetic.room_annotation(room, window_distance=3.0)
-    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0, "points": [[0.5, 0.47]]}]})
-    out = [("room (synthetic)", rad, parse_annotations(doc).layers)]
-    from envydepth_usd.probe import read_probe
-    from envydepth_usd.resources import sample_annotations
-    own = {"courtyard": sample_annotations("courtyard"),
-           "interior": ROOT / "benchmarks" / "annotations" / "interior.json"}
-    for name in ("courtyard", "interior"):
-        p = WORLDS / f"{name}.exr"
-        if not p.is_file():
-            print(f"({name}: skipped, apt-get install blender-data)")
-            continue
-        layers = list(load_annotations(own[name]).layers)
-        if name == "courtyard":
-            # The sample's four layers plus three bands whose extent no image
-            # edge bounds (a short include stroke and an exclude line each):
-            # fronts, the hardest case for any approximation of the filter.
-            layers += parse_annotations({
-                "format": "envydepth-annotations", "version": 1, "probe": "x",
-                "layers": [{"name": f"band{i}", "primitive": {"type": "distant"},
-                            "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                         "points": [[0.1 + 0.3 * i, 0.55], [0.2 + 0.3 * i, 0.55]]},
-                                        {"mode": "exclude", "radius_deg": 2.0,
-                                         "points": [[0.05, 0.3], [0.95, 0.3]]}]}
-                           for i in range(3)]}).layers
-        out.append((f"{name} (real, CC0)", np.asarray(read_probe(p).radiance), tuple(layers)))
-    return out
-
-
-def agreement_case(full, layers, h):
-    """The probe at ``2h x h``: its range encoding, the seeds of its first six
-    layers that have an include stroke, and those layers' names."""
-    g = sel.range_guide(resample(full, h))
-    seeds = np.stack([rasterize_strokes(l.strokes, h, 2 * h) for l in layers[:6]])
-    active = [k for k in range(len(seeds)) if (seeds[k] > 0).any()]
-    return g, seeds[active], [layers[k].name for k in active]
 
 
 def clear_caches():

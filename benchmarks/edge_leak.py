@@ -22,29 +22,17 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-from scipy.ndimage import gaussian_filter1d
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+# the band probe is a test reference the benchmark also uses
+sys.path.insert(0, str(ROOT / "tests"))
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from agreement_reference import band_probe  # noqa: E402
 
 from envydepth_usd import selection as sel  # noqa: E402
 from envydepth_usd.selection import nodes as nd  # noqa: E402
 
 CASES = [(0.0, 0.3), (0.7, 0.3), (0.7, 0.6), (1.5, 0.6), (1.5, 1.0)]
-
-
-def band_probe(blur, step, h=64, w=128):
-    """Range encoding: grey 0, a band of grey ``step`` (log10 units) over
-    columns 40-87, edges blurred by ``blur`` pixels; and the two strokes."""
-    x = np.arange(w)
-    level = np.where((x >= 40) & (x < 88), step, 0.0)
-    if blur:
-        level = gaussian_filter1d(level, blur, mode="wrap")
-    guide = np.repeat(np.repeat(level[None, :, None], h, 0), 3, 2).astype(np.float32)
-    seeds = np.zeros((1, h, w), np.float32)
-    seeds[0, 20:44, 30] = 1
-    seeds[0, 20:44, 110] = -1
-    return guide, seeds
 
 
 def main(argv=None):

@@ -37,9 +37,11 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
+# the kept references are test references the benchmarks also use
+sys.path.insert(0, str(HERE.parent / "tests"))
 
-from agreement_exact import load_reference  # noqa: E402
-from bench_selection import agreement_case, clear_caches, probes, resample  # noqa: E402
+from agreement_reference import agreement_case, load_reference, probes, resample  # noqa: E402
+from bench_selection import clear_caches  # noqa: E402
 from envydepth_usd import selection as sel  # noqa: E402
 from envydepth_usd.selection import nodes as nd  # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes  # noqa: E402
@@ -61,6 +63,23 @@ def node_model(spec):
                          f"{', '.join(nd.NODE_MODELS)} nor 'max_nodes,mode_window'") from None
 
 
+def check_node_model():
+    """:func:`node_model` reads its forms (run first, in microseconds): a
+    named model, the fine model with other nodes and modes, a refusal that
+    names the accepted forms."""
+    assert node_model("fast") is nd.NODE_MODELS["fast"]
+    m, fine = node_model("8,0.5"), nd.NODE_MODELS["fine"]
+    assert (m.max_nodes, m.mode_window) == (8, 0.5)
+    assert (m.grey_axis, m.prune, m.texture_window) == (fine.grey_axis, fine.prune,
+                                                        fine.texture_window)
+    try:
+        node_model("eight")
+    except SystemExit as e:
+        assert "'eight' is neither one of fast, fine" in str(e), e
+    else:
+        raise AssertionError("node_model('eight') was accepted")
+
+
 def agreement(model, cases):
     """Per (height, probe): the IoU of each layer against the kept reference."""
     out = {}
@@ -76,6 +95,7 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--models", nargs="+", default=["fine", "fast", "6,0.5", "8,0.5"])
     args = ap.parse_args(argv)
+    check_node_model()
     models = [(spec, node_model(spec)) for spec in args.models]
     all_probes = probes()
     cases = {}

@@ -8,20 +8,12 @@ checking the engine against them takes seconds.
 """
 
 import functools
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+import agreement_reference as ar
 from envydepth_usd import selection as sel
-from envydepth_usd.selection import nodes as nd
-
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
-sys.path.insert(0, str(BENCHMARKS))
-
-from agreement_exact import load_reference  # noqa: E402
-from bench_selection import agreement_case, probes  # noqa: E402
 
 #: The floors: every layer at 256x128 reaches the issue's 0.97 but the
 #: interior's 12-pixel lamps (one pixel the filter leaves at 8e-5 is
@@ -42,7 +34,7 @@ FLOORS = {
 
 @functools.lru_cache(maxsize=1)
 def _probes():
-    return probes()
+    return ar.probes()
 
 
 @pytest.fixture
@@ -58,9 +50,9 @@ def iou(a, b):
 def test_default_engine_agrees_with_the_papers_filter(benchmark_probes, h, probe):
     i, (name, full, layers) = next((i, p) for i, p in enumerate(benchmark_probes)
                                    if p[0] == probe)
-    g, seeds, names = agreement_case(full, layers, h)
+    g, seeds, names = ar.agreement_case(full, layers, h)
     try:
-        ref, ref_names = load_reference(h, i, g, seeds)
+        ref, ref_names = ar.load_reference(h, i, g, seeds)
     except ValueError as e:
         pytest.fail(str(e))
     assert ref_names == names
@@ -71,41 +63,27 @@ def test_default_engine_agrees_with_the_papers_filter(benchmark_probes, h, probe
 
 
 def test_kept_references_round_trip_and_refuse_other_inputs(tmp_path, monkeypatch):
-    import agreement_exact as ae
-    monkeypatch.setattr(ae, "REFERENCES", tmp_path)
+    monkeypatch.setattr(ar, "REFERENCES", tmp_path)
     rng = np.random.default_rng(5)
     g = rng.random((8, 16, 3)).astype(np.float32)
     seeds = np.zeros((2, 8, 16), np.float32)
     seeds[0, 2, 3] = 1
     soft = rng.random((2, 8, 16)) * 2e-4                    # about half above 1e-4
-    ae.save_references(8, [(0, "a", ["x", "y"], g, seeds, soft)], "dense")
-    ae.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "dense")   # kept beside
-    got, names = ae.load_reference(8, 0, g, seeds)
+    ar.save_references(8, [(0, "a", ["x", "y"], g, seeds, soft)], "dense")
+    ar.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "dense")   # kept beside
+    got, names = ar.load_reference(8, 0, g, seeds)
     assert names == ["x", "y"] and np.array_equal(got, soft > 1e-4)
-    assert np.array_equal(ae.load_reference(8, 1, g, seeds[:1])[0], soft[:1] > 1e-4)
+    assert np.array_equal(ar.load_reference(8, 1, g, seeds[:1])[0], soft[:1] > 1e-4)
     with pytest.raises(ValueError, match="seeds differ"):
-        ae.load_reference(8, 0, g, seeds[::-1])
+        ar.load_reference(8, 0, g, seeds[::-1])
     with pytest.raises(ValueError, match="range guide differs"):
-        ae.load_reference(8, 0, g + 0.01, seeds)
+        ar.load_reference(8, 0, g + 0.01, seeds)
     with pytest.raises(ValueError, match="holds no reference for probe 2"):
-        ae.load_reference(8, 2, g, seeds)
+        ar.load_reference(8, 2, g, seeds)
     with pytest.raises(ValueError, match="filter_32x16.npz missing"):
-        ae.load_reference(16, 0, g, seeds)
+        ar.load_reference(16, 0, g, seeds)
     # made another way (sparse): the other probes are not kept beside it
-    ae.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "sparse", 1e-9)
+    ar.save_references(8, [(1, "b", ["z"], g, seeds[:1], soft[:1])], "sparse", 1e-9)
     with pytest.raises(ValueError, match="holds no reference for probe 0"):
-        ae.load_reference(8, 0, g, seeds)
+        ar.load_reference(8, 0, g, seeds)
 
-
-def test_node_models_benchmark_reads_its_models():
-    # benchmarks/node_models.py: a named model, or the fine model with other
-    # nodes and modes; anything else is refused with the accepted forms.
-    from node_models import node_model
-    assert node_model("fast") is nd.NODE_MODELS["fast"]
-    m = node_model("8,0.5")
-    fine = nd.NODE_MODELS["fine"]
-    assert (m.max_nodes, m.mode_window) == (8, 0.5)
-    assert (m.grey_axis, m.prune, m.texture_window) == (fine.grey_axis, fine.prune,
-                                                        fine.texture_window)
-    with pytest.raises(SystemExit, match="'eight' is neither one of fast, fine"):
-        node_model("eight")

@@ -1,5 +1,7 @@
 """The package's layout: no import cycle, no private name used across
-modules, no oversized module, ``pxr`` and Qt each in their one place.
+modules, no oversized module, ``pxr`` and Qt each in their one place, and
+tests that import no benchmark script (what tests and benchmarks share
+lives under ``tests/``).
 
 The import graph is read from the source with ``ast``, every import
 statement counted, those inside functions too: a lazy import still runs
@@ -149,6 +151,39 @@ def private_uses(modules, files):
     return out
 
 
+def benchmark_imports(tests, benchmarks):
+    """``file:line: what`` for each import of a script of ``benchmarks`` by a
+    module of ``tests``, and each ``sys.path`` change there that names the
+    benchmarks folder."""
+    scripts = {p.stem for p in benchmarks.glob("*.py")} - {p.stem for p in tests.glob("*.py")}
+    out = []
+
+    def names_benchmarks(node, named):
+        return (benchmarks.name.lower() in ast.unparse(node).lower()
+                or any(isinstance(n, ast.Name) and n.id in named for n in ast.walk(node)))
+
+    for path in sorted(tests.rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        named = set()                        # variables that hold the folder's path
+        for _ in range(3):                   # (one holding another: a few rounds)
+            for node in ast.walk(tree):
+                if isinstance(node, ast.Assign) and names_benchmarks(node.value, named):
+                    named |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            out += [f"{path.name}:{node.lineno}: imports {n}" for n in names
+                    if n.split(".")[0] in scripts]
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and ast.unparse(node.func.value) == "sys.path"
+                    and names_benchmarks(node, named)):
+                out.append(f"{path.name}:{node.lineno}: puts {benchmarks.name}/ on sys.path")
+    return out
+
+
 @pytest.fixture(scope="module")
 def modules():
     return module_files()
@@ -179,6 +214,10 @@ def test_pxr_only_in_the_usd_package_and_qt_only_in_the_ui(modules):
             if top in QT_MODULES and not name.startswith(f"{PACKAGE}.ui"):
                 wrong.append(f"{name}:{line}: {top}")
     assert wrong == []
+
+
+def test_tests_import_no_benchmark_script():
+    assert benchmark_imports(ROOT / "tests", ROOT / "benchmarks") == []
 
 
 # The checks themselves, on small made-up packages: each finds what it is for.
@@ -219,3 +258,21 @@ def test_the_private_check_finds_imports_and_attribute_reads(tmp_path):
     })
     found = private_uses(mods, mods)
     assert found == ["pkg.b:1: imports pkg.a._h", "pkg.c:5: uses pkg.a._h", "pkg.d:2: uses pkg.a._h"]
+
+
+def test_the_benchmark_check_finds_imports_and_path_changes(tmp_path):
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "bench_x.py").write_text("")
+    (tmp_path / "benchmarks" / "shared.py").write_text("")
+    _write(tmp_path, {
+        "tests/shared.py": "",                           # a test module of that name wins
+        "tests/test_a.py": ("import sys\nfrom pathlib import Path\n"
+                            "ROOT = Path(__file__).parent.parent\nBENCH = ROOT / 'benchmarks'\n"
+                            "sys.path.insert(0, str(BENCH))\n"
+                            "import shared\n\n\ndef test_x():\n"
+                            "    from bench_x import f\n    import bench_x.sub as s\n"),
+        "tests/test_b.py": "import numpy\nsys.path.append('elsewhere')\n",
+    })
+    found = benchmark_imports(tmp_path / "tests", tmp_path / "benchmarks")
+    assert found == ["test_a.py:5: puts benchmarks/ on sys.path", "test_a.py:10: imports bench_x",
+                     "test_a.py:11: imports bench_x.sub"]

@@ -1,6 +1,5 @@
 """Edit propagation (paper, section 4.1) against independent truth."""
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -62,8 +61,7 @@ def test_the_benchmarks_sparse_reference_is_the_papers_filter():
     # the filter with its negligible kernel weights dropped (the dense kernel
     # would take 68 GB). With every weight kept it is propagate_exact, across
     # the seam and at the poles; at its cutoff no binary pixel moves.
-    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-    from agreement_exact import exact_sparse
+    from agreement_reference import exact_sparse
     rng = np.random.default_rng(3)
     guide = (rng.normal(size=(24, 48, 3)) * 0.1).astype(np.float32)
     guide[:, 20:28] += 0.4                           # an edge the range term sees
@@ -761,8 +759,7 @@ def test_fine_nodes_let_an_anti_aliased_edge_through_as_the_filter_does():
     # Through the blend the paper's filter leaks 7.5e-5 to the band's centre;
     # the fast node model lets through an eighth of that and loses a third
     # of the selection, the fine one agrees.
-    sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
-    from edge_leak import band_probe
+    from agreement_reference import band_probe
     guide, seeds = band_probe(0.7, 0.6)
     exact = paper_filter.propagate_exact(guide, seeds)[0]
     fast = sel.propagate(guide, seeds, work_height=32, nodes="fast")[0]
