@@ -73,9 +73,9 @@ def stats(xs):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default="fast",
-                    help="the sub-sampled engine's node model (selection.NODE_MODELS); the session's "
-                         "preview does not depend on it")
+    ap.add_argument("--engine", choices=sorted(nd.NODE_MODELS), default=sel.DEFAULT_ENGINE,
+                    help="the sub-sampled engine's node model (default: the product's default, "
+                         "%(default)s); the selection session's preview does not depend on it")
     args = ap.parse_args(argv)
     runs = args.runs
     engine = args.engine

@@ -10,7 +10,7 @@ PYTHON=${PYTHON:-python3}
 
 # System packages: Qt's offscreen platform needs these libraries (most images
 # have them); blender-data ships the real captured HDRIs used by the tests
-# and benchmarks (shared/reference/data-and-renderers.md).
+# and benchmarks (read from /usr/share/blender/datafiles/studiolights/world).
 APT_PACKAGES="blender-data libegl1 libgl1 libglib2.0-0 libxkbcommon0 libfontconfig1 libdbus-1-3 fonts-dejavu-core"
 missing=""
 for p in $APT_PACKAGES; do
