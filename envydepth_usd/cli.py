@@ -18,7 +18,9 @@ stdout.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import time
 import traceback
 import warnings
@@ -35,56 +37,30 @@ SAMPLES = {"room": SAMPLES_DIR / "room" / "room.json",
            "courtyard": SAMPLES_DIR / "courtyard" / "courtyard.json"}
 
 
-def _fmt_power(p):
-    return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
-
-
 def summary_line(recon, seconds: float) -> str:
-    """One line: pixels per layer, VPL count, total power, time."""
-    parts = []
-    for lr in recon.layers:
-        kind = "distant" if not lr.is_local else f"{len(lr.vpls)} VPLs"
-        miss = f", {lr.missed} missed" if lr.missed else ""
-        parts.append(f"{lr.name}: {int(lr.selection.sum())} px ({kind}{miss})")
-    import numpy as np
-    power = sum((lr.vpls.total_power() for lr in recon.layers if len(lr.vpls)),
-                np.zeros(3))
-    return (f"{'; '.join(parts) or 'no layers'} | {recon.vpl_count()} VPLs, "
-            f"total power {_fmt_power(power)} | {seconds:.2f} s")
+    """One line: pixels per layer, VPL count, total power, time
+    (:func:`envydepth_usd.export.summary_line`)."""
+    from .export import summary_line as line
+    return line(recon, seconds)
 
 
 def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None):
+    """Check the output, load the document, extract, write (:mod:`.export`)."""
     from .annotations import load_annotations
-    from .atomic import check_output_dir
-    from .pipeline import extract
-    from . import usd
+    from .export import check_output_paths, export_stage
 
-    output = Path(output)
-    usd.author.stage_format(output)        # fail before the extraction, not after
-    budget = usd.author.DEFAULT_BUDGET if lights is None else lights
-    usd.author.check_light_budget(budget)
-    check_output_dir(output)
-    # An existing folder in the way would only fail at the final rename, as an
-    # internal error, after the whole extraction (and, for the residual, after
-    # the stage was already replaced): refuse it up front.
-    for target in (output, usd.author.residual_path_for(output)):
-        if target.exists() and not target.is_file():
-            raise InputError("is a folder (or another non-file) in the way of the output; "
-                             "remove it or choose another output path", str(target))
+    # Checks of the output alone first, so a typo costs no loading.
+    check_output_paths(output, lights=lights)
     ann = load_annotations(annotations_path)
-    recon = extract(ann, engine=engine, progress=progress, work_height=work_height)
-    t0 = time.perf_counter()
-    usd.write_stage(recon, output, progress=lambda f, m="": progress("usd", f, m),
-                    lights=budget)
-    recon.timings["usd"] = time.perf_counter() - t0
-    return recon
+    return export_stage(ann, output, engine=engine, progress=progress,
+                        work_height=work_height, lights=lights)
 
 
 def cmd_extract(args, progress) -> int:
     t0 = time.perf_counter()
-    recon = _run_extract(args.annotations, args.output, args.selection, progress,
-                         lights=args.lights)
-    print(summary_line(recon, time.perf_counter() - t0))
+    result = _run_extract(args.annotations, args.output, args.selection, progress,
+                          work_height=args.work_height, lights=args.lights)
+    print(summary_line(result.recon, time.perf_counter() - t0))
     return 0
 
 
@@ -123,11 +99,11 @@ def cmd_demo(args, progress) -> int:
         raise InputError(f"cannot create the output folder ({e.strerror or e})", str(folder)) from None
     t0 = time.perf_counter()
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
-    recon = _run_extract(sample, stage, args.selection, progress)
-    pics = write_pictures(recon, folder, args.sample)
+    result = _run_extract(sample, stage, args.selection, progress)
+    pics = write_pictures(result.recon, folder, args.sample)
     pics.append(write_preview(stage, folder, args.sample, progress))
-    print(summary_line(recon, time.perf_counter() - t0))
-    print(f"wrote {stage}, {stage.with_name(stage.stem + '_residual.exr').name}, "
+    print(summary_line(result.recon, time.perf_counter() - t0))
+    print(f"wrote {stage}, {result.residual.name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
     return 0
 
@@ -185,6 +161,16 @@ def _light_budget(text: str) -> int:
     return n
 
 
+def _work_height(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 16 <= n <= 65536:
+        raise argparse.ArgumentTypeError(f"must be an integer from 16 to 65536, found {text!r}")
+    return n
+
+
 def _add_lights_option(parser) -> None:
     from .lights import DEFAULT_BUDGET
     parser.add_argument("--lights", type=_light_budget, default=None, metavar="N",
@@ -202,8 +188,10 @@ def cmd_export_vpls(args, progress) -> int:
     import numpy as np
 
     out = Path(args.output)
+    _check_not_input(out, args.stage)
     check_output_dir(out)
     contents = usd.read_stage(args.stage)
+    _check_not_input(out, contents.residual_path, "the stage's residual")
     layers = contents.layers
     if args.layer:
         missing = [n for n in args.layer if n not in layers]
@@ -228,10 +216,19 @@ def cmd_export_vpls(args, progress) -> int:
     return 0
 
 
+def _check_not_input(output: Path, source, what: str = "the input stage") -> None:
+    """Refuse an output path that is one of the command's inputs."""
+    from .export import _same
+    if Path(source).exists() and _same(Path(output), Path(source)):
+        raise InputError(f"the output is {what}; writing it would destroy it; choose "
+                         "another output path", str(output))
+
+
 def cmd_preview(args, progress) -> int:
     """``envydepth preview STAGE -o compare.png``: test objects under plain
     IBL and under the stage's local lighting, side by side (preview.py)."""
     from .preview import preview_stage
+    _check_not_input(Path(args.output), args.stage)
     t0 = time.perf_counter()
     out = preview_stage(args.stage, args.output, variant=args.variant, lights=args.lights,
                         width=args.width, height=args.height)
@@ -283,6 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's filter at edges; fast: about half fine's time; exact is for "
                         "small probes)")
     _add_lights_option(e)
+    e.add_argument("--work-height", type=_work_height, default=None, metavar="ROWS",
+                   help="rows of the selection's work grid (default: from sigma_s); fewer "
+                        "rows need less memory and time, at coarser selection edges")
     e.set_defaults(func=cmd_extract)
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
@@ -310,6 +310,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl+C: the atomic writers clean up on the way out."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv=None) -> int:
     from .progress import StderrProgress
 
@@ -320,22 +328,47 @@ def main(argv=None) -> int:
     def show_warning(message, category, filename, lineno, file=None, line=None):
         sys.stderr.write(f"warning: {message}\n")
 
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always", EnvyDepthWarning)
+            # numpy's overflow / invalid-value warnings name no file or field;
+            # what they could mean is checked (finite probe, finite stage).
+            warnings.simplefilter("ignore", RuntimeWarning)
             warnings.showwarning = show_warning
             return args.func(args, progress)
     except InputError as e:
         sys.stderr.write(f"error: {e}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("interrupted; nothing was overwritten\n")
+    except KeyboardInterrupt as e:
+        if getattr(e, "stage_written", False):
+            sys.stderr.write("interrupted after the stage was written in full\n")
+        else:
+            sys.stderr.write("interrupted; nothing was overwritten\n")
         return 130
+    except BrokenPipeError:
+        # stdout closed early (``envydepth info s.usda | head``): not an error
+        # of ours; keep Python from complaining again at exit.
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except MemoryError:
+        sys.stderr.write("error: out of memory; use a smaller probe or --work-height "
+                         "(a coarser selection grid)\n")
+        return 2
+    except RecursionError:
+        sys.stderr.write("error: the input is nested too deeply\n")
+        return 2
     except Exception as e:  # a bug: say so, keep the traceback for the report
         traceback.print_exc()
         sys.stderr.write(f"internal error: {type(e).__name__}: {e} "
                          "(please report it with the traceback above)\n")
         return 1
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

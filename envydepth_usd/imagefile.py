@@ -13,7 +13,7 @@ import numpy as np
 from .atomic import atomic_path
 from .errors import InputError
 
-__all__ = ["read_image", "write_exr", "write_png", "draw_text"]
+__all__ = ["read_image", "image_size", "write_exr", "write_png", "draw_text"]
 
 
 def read_image(path):
@@ -47,6 +47,30 @@ def read_image(path):
         inp.close()
     arr = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
     return arr, meta
+
+
+def image_size(path) -> tuple[int, int]:
+    """``(height, width)`` of an image from its header, without its pixels.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_image`.
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("image file not found; check the path", str(path))
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        msg = oiio.geterror() or "unknown format"
+        raise InputError(f"OpenImageIO cannot open it as an image ({msg.strip()})", str(path))
+    try:
+        spec = inp.spec()
+        return int(spec.height), int(spec.width)
+    finally:
+        inp.close()
 
 
 def _write(path, array: np.ndarray, fmt, attrs: dict | None = None, compression=None):

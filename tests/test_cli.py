@@ -12,6 +12,7 @@ import contextlib
 import copy
 import io
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -28,7 +29,15 @@ from envydepth_usd.synthetic import box_room, room_annotation
 
 H, W = 64, 128
 STAGE = "out.usda"
-RESIDUAL = "out_residual.exr"
+
+
+def residual_of(stage: Path) -> Path:
+    """The residual EXR a stage's DomeLight refers to (its name carries a
+    content hash)."""
+    from pxr import Sdf
+    layer = Sdf.Layer.OpenAsAnonymous(str(stage))
+    value = layer.GetAttributeAtPath("/EnvyDepth/Distant.inputs:texture:file").default
+    return stage.parent / Path(value.path).name
 
 #: ``name: N px (M VPLs...)`` in the summary line.
 LAYER_RE = re.compile(r"(?:^|; )([A-Za-z0-9_]+): (\d+) px \((?:(\d+) VPLs|distant)")
@@ -67,7 +76,7 @@ def good(tmp_path_factory, room, radiance):
     _write_doc(d / "ann.json", doc)
     rc, out, err = _run(["-q", "extract", str(d / "ann.json"), "-o", str(d / STAGE)])
     assert rc == 0, err
-    assert (d / STAGE).is_file() and (d / RESIDUAL).is_file()
+    assert (d / STAGE).is_file() and residual_of(d / STAGE).is_file()
     return {"dir": d, "doc": doc, "stdout": out}
 
 
@@ -79,20 +88,24 @@ class Workspace:
         self.dir = dst
         self.doc = copy.deepcopy(doc)
         self.stage = dst / STAGE
-        self.residual = dst / RESIDUAL
         self.ann = dst / "ann.json"
         self.probe = dst / "probe.exr"
         self._before = None
 
+    @property
+    def residual(self) -> Path:
+        return residual_of(self.stage)
+
     def snapshot(self):
         """Call after setting up the bad input, just before the run."""
-        self._before = (self.stage.read_bytes(), self.residual.read_bytes(),
+        self._residual = self.residual
+        self._before = (self.stage.read_bytes(), self._residual.read_bytes(),
                         sorted(p.name for p in self.dir.iterdir()))
 
     def assert_untouched(self):
         stage, residual, names = self._before
         assert self.stage.read_bytes() == stage, "the good stage was changed"
-        assert self.residual.read_bytes() == residual, "the good residual EXR was changed"
+        assert self._residual.read_bytes() == residual, "the good residual EXR was changed"
         now = sorted(p.name for p in self.dir.iterdir())
         assert now == names, f"files appeared or vanished: {set(now) ^ set(names)}"
 
@@ -340,21 +353,105 @@ def test_output_is_a_folder(capsys, ws):
     assert target.is_dir()
 
 
-def test_residual_path_is_a_folder(capsys, ws):
-    # out_residual.exr in the way: the good out.usda must not be replaced by a
-    # stage whose residual could not be written.
-    ws.residual.unlink()
-    ws.residual.mkdir()
-    ws.doc["layers"][0]["primitive"]["distance"] = 2.5     # a rewrite would differ
+def test_residual_name_blocked_by_a_folder(capsys, ws):
+    # The new residual's name (its content hash) is learnt from a run into
+    # another stage; a folder of that name beside out.usda makes the write
+    # fail after the extraction: exit 2, and the good pair stays as it was.
+    del ws.doc["layers"][1]                     # the lamp: a different residual
     ws.write_doc()
-    ws.snapshot_stage = ws.stage.read_bytes()
-    rc = main(ws.extract_argv(quiet=True))
-    out, err = capsys.readouterr()
-    assert rc == 2, err
-    assert "Traceback" not in err and len(err.splitlines()) == 1
-    assert err.startswith("error: ") and str(ws.residual) in err
-    assert ws.stage.read_bytes() == ws.snapshot_stage
-    assert ws.residual.is_dir()
+    rc, _, err = _run(["-q", "extract", str(ws.ann), "-o", str(ws.dir / "other.usda")])
+    assert rc == 0, err
+    digest = residual_of(ws.dir / "other.usda").name.split(".")[-2]
+    for p in ws.dir.glob("other*"):
+        p.unlink()
+    blocker = ws.dir / f"out_residual.{digest}.exr"
+    blocker.mkdir()
+    line = assert_bad_input(capsys, ws, ws.extract_argv(quiet=True), "cannot write",
+                            str(ws.dir))
+    assert "directory" in line
+    assert blocker.is_dir()
+
+
+def _collide_doc_named_usda(ws):
+    doc = ws.dir / "ann.usda"
+    ws.ann.rename(doc)
+    ws.ann = doc
+    return doc, "annotation document"
+
+
+def _collide_relative_path(ws):
+    doc, what = _collide_doc_named_usda(ws)
+    (ws.dir / "sub").mkdir()
+    return ws.dir / "sub" / ".." / "ann.usda", what
+
+
+def _collide_symlink_to_doc(ws):
+    link = ws.dir / "link.usda"
+    link.symlink_to(ws.ann)
+    return link, "annotation document"
+
+
+def _collide_hard_link_to_probe(ws):
+    link = ws.dir / "hard.usdc"
+    os.link(ws.probe, link)
+    return link, "probe"
+
+
+def _collide_probe_named_as_residual(ws):
+    probe = ws.dir / "out_residual.0123abcd.exr"
+    ws.probe.rename(probe)
+    ws.doc["probe"] = probe.name
+    ws.write_doc()
+    return ws.stage, "probe"
+
+
+@pytest.mark.parametrize("setup", [_collide_doc_named_usda, _collide_relative_path,
+                                   _collide_symlink_to_doc, _collide_hard_link_to_probe,
+                                   _collide_probe_named_as_residual],
+                         ids=lambda f: f.__name__[len("_collide_"):])
+def test_output_that_would_destroy_an_input_is_refused(capsys, ws, monkeypatch, setup):
+    import envydepth_usd.pipeline as pipeline
+
+    output, what = setup(ws)
+    inputs = {p: p.read_bytes() for p in (ws.ann, ws.dir / ws.doc["probe"])}
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    assert_bad_input(capsys, ws, ws.extract_argv(output=output), str(output), what)
+    assert {p: p.read_bytes() for p in inputs} == inputs
+
+
+def test_read_only_folder_is_refused_before_any_work(capsys, ws, monkeypatch):
+    import errno
+
+    import envydepth_usd.atomic as atomic
+    import envydepth_usd.pipeline as pipeline
+
+    real_open = os.open
+
+    def read_only(path, flags, *args):
+        if flags & os.O_CREAT:
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(atomic.os, "open", read_only)
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    assert_bad_input(capsys, ws, ws.extract_argv(),
+                     f"cannot write {ws.dir}: read-only file system")
+
+
+def test_os_error_while_writing_is_bad_input(capsys, ws, monkeypatch):
+    import errno
+
+    from envydepth_usd.usd import author
+
+    def full(layer, tmp, fmt, final):
+        tmp.write_bytes(b"half")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(author, "_export_layer", full)
+    del ws.doc["layers"][1]                     # a new residual would be written
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(quiet=True),
+                     f"cannot write {ws.dir}: no space left on device")
 
 
 # --------------------------------------------------------------------------
@@ -363,8 +460,8 @@ def test_residual_path_is_a_folder(capsys, ws):
 def test_extract_success(capsys, ws):
     from envydepth_usd.usd import read_stage
 
-    ws.stage.unlink()
     ws.residual.unlink()
+    ws.stage.unlink()
     rc = main(ws.extract_argv())
     out, err = capsys.readouterr()
     assert rc == 0, err
@@ -397,7 +494,7 @@ def test_info(capsys, good):
     assert rc == 0, err
     for lay in good["doc"]["layers"]:
         assert lay["name"] in out
-    assert "VPLs" in out and RESIDUAL in out
+    assert "VPLs" in out and residual_of(good["dir"] / STAGE).name in out
 
 
 def test_info_missing_stage(capsys, tmp_path):
@@ -430,7 +527,7 @@ def test_extract_selection_engines(capsys, tmp_path, room, engine, height):
     assert rc == 0, err
     assert "Traceback" not in err and "error:" not in err
     assert len(out.splitlines()) == 1 and "VPLs" in out
-    assert out_stage.is_file() and (tmp_path / "small_residual.exr").is_file()
+    assert out_stage.is_file() and residual_of(out_stage).is_file()
 
 
 def test_unknown_selection_engine_is_a_usage_error(capsys, ws):
@@ -449,7 +546,8 @@ def test_demo(capsys, tmp_path):
     out, err = capsys.readouterr()
     assert rc == 0, err
     assert "Traceback" not in err and "error:" not in err
-    files = ["room.usdc", "room_residual.exr", "room_selections.png", "room_distance.png"]
+    files = ["room.usdc", residual_of(folder / "room.usdc").name, "room_selections.png",
+             "room_distance.png"]
     for name in files:
         assert (folder / name).is_file(), name
         assert name in out

@@ -310,7 +310,7 @@ def test_export_a_stage_and_continue_from_it(qtbot, make_panel, room_probe, tmp_
     with qtbot.waitSignal(p.exported, timeout=30000) as sig:
         assert p.export_stage(stage) is not None
     assert sig.args == [str(stage)]
-    assert stage.is_file() and (stage.parent / "room_residual.exr").is_file()
+    assert stage.is_file() and len(list(stage.parent.glob("room_residual.*.exr"))) == 1
     assert "VPLs" in p.status.text()
     from envydepth_usd import usd
     contents = usd.read_stage(stage)

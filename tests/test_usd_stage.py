@@ -109,6 +109,10 @@ def make_recon(tmp_path: Path, *, h=H, w=W, wall=True, seed=1234) -> Reconstruct
                           owner=owner, layers=layers)
 
 
+def _residual_name(recon, stem="room"):
+    return f"{stem}_residual.{author.residual_digest(recon.residual, recon.colorspace or None)}.exr"
+
+
 def brute_force_blocks(mask):
     """Fully selected 2x2 blocks, columns wrapping, by plain loops."""
     h, w = mask.shape
@@ -251,10 +255,12 @@ def test_layout(written):
     assert dome.GetTypeName() == "DomeLight"
     light = UsdLux.DomeLight(dome)
     tex = light.GetTextureFileAttr().Get()
-    assert tex.path == "./room_residual.exr"
+    # the residual's name carries the hash of its pixels (author.residual_digest)
+    digest = author.residual_digest(recon.residual, recon.colorspace or None)
+    assert tex.path == f"./room_residual.{digest}.exr"
     assert light.GetTextureFormatAttr().Get() == "latlong"
     assert light.GetIntensityAttr().Get() == 1.0
-    residual = path.parent / "room_residual.exr"
+    residual = path.parent / f"room_residual.{digest}.exr"
     assert residual.is_file()
     assert Path(tex.resolvedPath).resolve() == residual.resolve()
     from envydepth_usd.imagefile import read_image
@@ -359,7 +365,7 @@ def test_read_stage_round_trip(written):
     path, recon = written
     contents = read_stage(path)
     assert contents.stage_path == path.resolve()
-    assert contents.residual_path == (path.parent / "room_residual.exr").resolve()
+    assert contents.residual_path == (path.parent / _residual_name(recon)).resolve()
     assert contents.format == 1
     assert contents.working_colorspace == recon.colorspace
     # the document comes back with its probe rebased on the stage's folder ...
@@ -393,7 +399,7 @@ def test_describe_stage(written):
     assert "floor [horizontal_plane, height -1 m" in text
     assert "back wall #1 [vertical_plane, distance 2 m" in text
     assert f"pixels {6 * W}, VPLs {6 * W}, missed 0" in text
-    assert f"room_residual.exr ({W}x{H}," in text
+    assert f"{_residual_name(recon)} ({W}x{H}," in text
     assert (f"lightRepresentation = disks ({6 * W} DiskLights); "
             "variants: disks, spheres, instanced, none") in text
     assert "distant layers (in the residual): sky" in text
@@ -558,7 +564,7 @@ def test_bad_extension(tmp_path, recon, name):
 def test_usd_extension_writes_crate(tmp_path, recon):
     path = write_stage(recon, tmp_path / "room.usd")
     assert path.read_bytes()[:8] == b"PXR-USDC"
-    assert (tmp_path / "room_residual.exr").is_file()
+    assert (tmp_path / _residual_name(recon)).is_file()
 
 
 def test_missing_folder(tmp_path, recon):
@@ -569,13 +575,14 @@ def test_missing_folder(tmp_path, recon):
 
 def test_failed_write_leaves_previous_files(tmp_path, recon, monkeypatch):
     path = write_stage(recon, tmp_path / "room.usdc")
-    residual = tmp_path / "room_residual.exr"
+    residual = tmp_path / _residual_name(recon)
     before = path.read_bytes(), residual.read_bytes()
     seen = []
 
     def broken_export(layer, tmp, fmt, final):
-        # both temporary files exist by now; write half a stage, then fail
-        seen.extend(sorted(p.name for p in tmp_path.iterdir() if ".tmp" in p.name))
+        # the new residual is complete under its own name by now; write half
+        # a stage, then fail
+        seen.extend(sorted(p.name for p in tmp_path.iterdir() if p.is_file()))
         tmp.write_bytes(b"PXR-USDC half a stage")
         raise RuntimeError("disk full")
 
@@ -583,10 +590,29 @@ def test_failed_write_leaves_previous_files(tmp_path, recon, monkeypatch):
     other = make_recon(tmp_path, seed=99)
     with pytest.raises(RuntimeError, match="disk full"):
         write_stage(other, path)
-    assert len(seen) == 2                     # the residual's and the stage's temps
+    assert sorted(seen) == sorted(["room.usdc", residual.name, _residual_name(other)])
     assert (path.read_bytes(), residual.read_bytes()) == before
+    # neither the half stage nor the new residual, which no stage refers to, stays
     assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == \
-        ["room.usdc", "room_residual.exr"]
+        ["room.usdc", residual.name]
+
+
+def test_rewrites_keep_one_residual_per_stage(tmp_path):
+    # The same content keeps its residual file (same name, same bytes); new
+    # content gets a new one and the old, now unreferenced, is removed; a
+    # stage of the same stem but another extension keeps its own.
+    a, b = make_recon(tmp_path, seed=1), make_recon(tmp_path, seed=2)
+    write_stage(a, tmp_path / "room.usdc")
+    first = (tmp_path / _residual_name(a)).read_bytes()
+    write_stage(a, tmp_path / "room.usdc")
+    assert (tmp_path / _residual_name(a)).read_bytes() == first
+    write_stage(a, tmp_path / "room.usda")          # shares a's residual
+    write_stage(b, tmp_path / "room.usdc")
+    names = sorted(p.name for p in tmp_path.glob("room_residual.*"))
+    assert names == sorted([_residual_name(a), _residual_name(b)])
+    write_stage(b, tmp_path / "room.usda")
+    assert sorted(p.name for p in tmp_path.glob("room_residual.*")) == [_residual_name(b)]
+    assert read_stage(tmp_path / "room.usda").residual_path.is_file()
 
 
 @pytest.mark.parametrize("content, why", [

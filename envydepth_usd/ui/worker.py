@@ -182,10 +182,10 @@ class PropagationWorker(_LatestPendingThread):
 class ExportWorker(QtCore.QThread):
     """Extraction and stage writing for *Export stage*, off the UI thread.
 
-    Runs :func:`~envydepth_usd.pipeline.extract` and
-    :func:`envydepth_usd.usd.write_stage`, the same calls as ``envydepth
-    extract`` (``engine`` as its ``--selection``). Emits ``progress(str, float)``, then ``done(str)`` (the stage
-    path and a summary) or ``failed(str)`` (the message of an
+    Runs :func:`envydepth_usd.export.export_stage`, the same call as
+    ``envydepth extract`` (``engine`` as its ``--selection``). Emits
+    ``progress(str, float)``, then ``done(str, str)`` (the stage path and a
+    summary) or ``failed(str)`` (the message of an
     :class:`~envydepth_usd.errors.InputError`, or of a bug).
     """
 
@@ -200,24 +200,19 @@ class ExportWorker(QtCore.QThread):
         self.warnings: list[str] = []
 
     def run(self) -> None:
-        import time
         import warnings
 
         from ..errors import EnvyDepthWarning, InputError
-        from ..pipeline import extract
+        from ..export import export_stage, summary_line
         try:
-            from .. import usd
-            from ..cli import summary_line
-            t0 = time.perf_counter()
             with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", EnvyDepthWarning)
-                usd.author.stage_format(self.path)
-                recon = extract(self.annotations, probe=self.probe, engine=self.engine,
-                                progress=lambda s, f, m="": self.progress.emit(s, f))
-                usd.write_stage(recon, self.path,
-                                progress=lambda f, m="": self.progress.emit("usd", f))
-            self.warnings = [str(w.message) for w in caught]
-            self.done.emit(str(self.path), summary_line(recon, time.perf_counter() - t0))
+                result = export_stage(self.annotations, self.path, probe=self.probe,
+                                      engine=self.engine,
+                                      progress=lambda s, f, m="": self.progress.emit(s, f))
+            self.warnings = [str(w.message) for w in caught
+                             if issubclass(w.category, EnvyDepthWarning)]
+            self.done.emit(str(self.path), summary_line(result.recon, result.seconds))
         except InputError as e:
             self.failed.emit(str(e))
         except Exception as e:

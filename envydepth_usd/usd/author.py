@@ -10,7 +10,7 @@ prim                                type         content
 ``/EnvyDepth`` (defaultPrim)        Xform        the probe frame: origin = probe centre,
                                                  +Y up, metres
 ``/EnvyDepth/Distant``              DomeLight    ``inputs:texture:file =
-                                                 @./<stem>_residual.exr@``,
+                                                 @./<stem>_residual.<hash8>.exr@``,
                                                  ``inputs:texture:format = "latlong"``,
                                                  ``inputs:intensity = 1``
 ``/EnvyDepth/Layers``               Scope        groups the local layers
@@ -69,20 +69,37 @@ its share of the stage's light budget (``lights``, default
 
 Atomicity
 ---------
-The stage is first built in memory. Then the residual EXR and the stage are
-written to temporary files beside their targets
-(:func:`~envydepth_usd.atomic.atomic_paths`) and only when both are complete
-renamed over the targets, the stage first. Any failure before the renames
-leaves the previous stage and residual untouched and removes the temporary
-files. The stage refers to the residual by its final name.
+The stage and its residual are switched together by one rename. The
+residual's name carries a hash of its content,
+``<stem>_residual.<hash8>.exr`` (:func:`residual_path_for`), so a new
+residual never overwrites the one the previous stage uses. The stage is
+built in memory referring to that name; then the residual is written (itself
+atomically, under its final name; skipped when a file of that name and
+content is already there), the stage is written to a temporary file beside
+it and renamed over the old stage in one ``os.replace``: the commit. Only
+then are residuals of this stage's naming that no stage of the same stem
+refers to any more removed (the old stage's, or one orphaned by a killed
+run). A failure or a kill at any point leaves either the old stage with its
+old residual or the new stage with its new residual, both complete; the
+probe and the annotation document are never written nor removed. Temporary
+files of a killed run are removed by the next write into the folder
+(:func:`~envydepth_usd.atomic.remove_stale_temps`).
+
+Every value of the stage is checked finite before anything is written: an
+overflow (a radiance times a squared distance beyond float32) is an
+:class:`~envydepth_usd.errors.InputError` naming the prim, never an ``inf``
+in the file.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import re
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -90,7 +107,8 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdLux, Vt
 
 from ..annotations import Annotations, sanitize_prim_name
-from ..atomic import atomic_paths, check_output_dir
+from .. import atomic
+from ..atomic import check_writable
 from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
@@ -99,7 +117,9 @@ from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
 
 __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
-           "SCHEMA_ATTRIBUTES", "write_stage", "residual_path_for", "proxy_faces"]
+           "SCHEMA_ATTRIBUTES", "WrittenStage", "write_stage", "write_stage_files",
+           "residual_path_for", "residual_digest", "is_residual_name", "proxy_faces",
+           "non_finite_attributes"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 1
@@ -146,8 +166,16 @@ _warned_unregistered = False
 # --------------------------------------------------------------------------
 # public entry point
 
+@dataclass(frozen=True)
+class WrittenStage:
+    """The two files :func:`write_stage_files` wrote (absolute paths)."""
+
+    stage: Path
+    residual: Path
+
+
 def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
-                lights: int = DEFAULT_BUDGET) -> Path:
+                lights: int = DEFAULT_BUDGET, protect=()) -> Path:
     """Write ``recon`` as an output stage (format 1) and its residual EXR.
 
     Parameters
@@ -157,50 +185,98 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
         DomeLight texture; each of ``recon.local_layers`` becomes a layer prim.
     path : str or os.PathLike
         The stage file: ``.usda`` (text), ``.usdc`` or ``.usd`` (binary crate).
-        The residual goes beside it as ``<stem>_residual.exr``.
+        The residual goes beside it as ``<stem>_residual.<hash8>.exr``
+        (:func:`residual_path_for`).
     progress : callable, optional
         ``progress(fraction, message)``, called with fractions from 0 to 1.
     lights : int
         The stage's light budget (>= 1): the renderer-facing lights of all
         layers together (:func:`~envydepth_usd.lights.allocate_budget`).
+    protect : iterable of path, optional
+        Files never to remove when old residuals are cleaned up (the probe and
+        the annotation document are always protected).
 
     Returns
     -------
     Path
-        The absolute path of the stage written.
+        The absolute path of the stage written (:func:`write_stage_files`
+        also gives the residual's).
 
     Raises
     ------
     InputError
         If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if
-        ``lights`` is not a positive integer, if the output folder does not exist, or if the files cannot be written.
-        Nothing is changed on disk then.
+        ``lights`` is not a positive integer, if the output folder does not
+        exist or cannot be written, if a value of the stage would not be
+        finite, or if the files cannot be written. Nothing is changed on disk
+        then.
 
     Notes
     -----
     The write is atomic, and the renderer-facing lights follow the
     irradiance-at-the-probe rule; see the module docstring.
     """
+    return write_stage_files(recon, path, progress=progress, lights=lights,
+                             protect=protect).stage
+
+
+def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
+                      lights: int = DEFAULT_BUDGET, protect=()) -> WrittenStage:
+    """:func:`write_stage`, returning both paths written."""
     path = Path(path)
     fmt = stage_format(path)
     check_light_budget(lights)
-    check_output_dir(path)
+    check_writable(path)
     path = path.absolute()
-    residual = residual_path_for(path)
+    folder = path.parent
+    atomic.remove_stale_temps(folder)
     report = progress if progress is not None else (lambda f, m: None)
 
-    report(0.0, "building the stage")
-    stage = _build_stage(recon, path, residual, report, int(lights))
+    pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
+    if pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise InputError(f"the residual must be an (H, W, 3) image, found shape {pixels.shape}")
+    colorspace = recon.colorspace or None
+    residual = residual_path_for(path, residual_digest(pixels, colorspace))
 
-    report(0.9, f"writing {residual.name}")
-    # Both files are complete before either replaces its old version, and a
-    # failed rename puts the old ones back: the pair on disk always matches.
-    with atomic_paths(residual, path) as (tmp_residual, tmp_stage):
-        _write_residual(tmp_residual, recon)
+    report(0.0, "building the stage")
+    with np.errstate(over="ignore", invalid="ignore"):
+        stage = _build_stage(recon, path, residual, report, int(lights))
+    bad = non_finite_attributes(stage)
+    if bad:
+        raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
+                         "times a squared distance beyond float32); lower the probe's "
+                         "exposure or the layer's height / distance", str(path))
+
+    keep = {residual}
+    for p in (*protect, recon.annotations.probe_path(), recon.annotations.source):
+        if p is not None:
+            keep.add(Path(p))
+    tmp_stage = atomic.temp_path_for(path)
+    created = committed = False
+    try:
+        report(0.9, f"writing {residual.name}")
+        if not _same_residual(residual, pixels, colorspace):
+            # A new name: the old stage still refers to its own residual.
+            _write_residual(residual, pixels, colorspace)
+            created = True
         report(0.95, f"writing {path.name}")
         _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
+        try:
+            with atomic.deferred_signals():
+                atomic.replace(tmp_stage, path)              # the commit
+                committed = True
+                _remove_unreferenced_residuals(path, keep)
+        except KeyboardInterrupt as e:
+            # Ctrl+C / SIGTERM held back during the commit arrive here.
+            e.stage_written = committed
+            raise
+    finally:
+        if tmp_stage.exists():
+            tmp_stage.unlink()
+        if created and not committed and residual.exists():
+            residual.unlink()               # no stage refers to it
     report(1.0, f"wrote {path.name} and {residual.name}")
-    return path
+    return WrittenStage(stage=path, residual=residual)
 
 
 def check_light_budget(lights) -> None:
@@ -210,10 +286,125 @@ def check_light_budget(lights) -> None:
                          "--lights")
 
 
-def residual_path_for(stage_path) -> Path:
-    """The residual EXR written beside a stage: ``<stem>_residual.exr``."""
+def residual_digest(pixels: np.ndarray, colorspace: str | None = None) -> str:
+    """The residual's content hash: the first 8 hex digits of the SHA-256 of
+    its shape, colour space and float32 pixels (not of the EXR bytes, which
+    carry a date)."""
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    h = hashlib.sha256(f"{pixels.shape}|{colorspace}|".encode())
+    h.update(memoryview(pixels).cast("B"))
+    return h.hexdigest()[:8]
+
+
+def residual_path_for(stage_path, digest: str) -> Path:
+    """The residual EXR beside a stage: ``<stem>_residual.<digest>.exr``."""
     stage_path = Path(stage_path)
-    return stage_path.with_name(f"{stage_path.stem}_residual.exr")
+    return stage_path.with_name(f"{stage_path.stem}_residual.{digest}.exr")
+
+
+def _residual_re(stem: str):
+    # Only the hashed name: the fixed ``<stem>_residual.exr`` of earlier
+    # versions could be anything by now, so it is never removed.
+    return re.compile(rf"^{re.escape(stem)}_residual\.[0-9a-f]{{8}}\.exr$")
+
+
+def is_residual_name(stage_path, name: str) -> bool:
+    """Whether ``name`` (a file name) is of the residual naming of this stage,
+    ``<stem>_residual.<hash8>.exr``: a file the writer may create or remove."""
+    return _residual_re(Path(stage_path).stem).match(name) is not None
+
+
+def _same_residual(path: Path, pixels: np.ndarray, colorspace) -> bool:
+    """Whether ``path`` already holds exactly these pixels (then it is kept
+    as is: the old stage may be using it)."""
+    if not path.is_file():
+        return False
+    from ..imagefile import read_image
+    try:
+        old, _ = read_image(path)
+    except InputError:
+        return False
+    return old.shape == pixels.shape and np.array_equal(old, pixels)
+
+
+def _referenced_residual(stage_file: Path) -> str | None:
+    """The file name a stage's DomeLight refers to; "" when the file is no
+    EnvyDepth stage, None when it cannot be read (then nothing is removed)."""
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(stage_file))
+    except Tf.ErrorException:
+        return None
+    if layer is None:
+        return None
+    spec = layer.GetAttributeAtPath(DISTANT_PATH.AppendProperty("inputs:texture:file"))
+    value = spec.default if spec else None
+    return Path(value.path).name if isinstance(value, Sdf.AssetPath) and value.path else ""
+
+
+def _remove_unreferenced_residuals(stage_path: Path, keep: set) -> None:
+    """After the commit: remove the residuals of ``stage_path``'s naming that
+    no stage of the same stem (``.usda``, ``.usdc``, ``.usd``) refers to,
+    other than those in ``keep``. Best effort: errors are ignored."""
+    folder = stage_path.parent
+    pattern = _residual_re(stage_path.stem)
+    try:
+        candidates = [Path(e.path) for e in os.scandir(folder)
+                      if pattern.match(e.name) and e.is_file(follow_symlinks=False)]
+    except OSError:
+        return
+    if not candidates:
+        return
+    referenced = set()
+    for ext in STAGE_EXTENSIONS:
+        sibling = stage_path.with_suffix(ext)
+        if sibling.name == stage_path.name or not sibling.is_file():
+            continue
+        name = _referenced_residual(sibling)
+        if name is None:
+            return                          # unknown: remove nothing
+        referenced.add(name)
+    for c in candidates:
+        if c.name in referenced or any(_same_file(c, k) for k in keep):
+            continue
+        try:
+            c.unlink()
+        except OSError:
+            pass
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(os.path.abspath(a)) == Path(os.path.abspath(b))
+
+
+def non_finite_attributes(stage_or_layer) -> list[str]:
+    """Paths of the attribute specs of a stage's root layer (or of a layer)
+    whose default value holds a NaN or an infinity: every float scalar,
+    vector and array, in every variant, is checked."""
+    layer = (stage_or_layer.GetRootLayer() if isinstance(stage_or_layer, Usd.Stage)
+             else stage_or_layer)
+    bad = []
+
+    def visit(path):
+        if not path.IsPropertyPath():
+            return
+        spec = layer.GetAttributeAtPath(path)
+        if not spec:
+            return
+        value = spec.default
+        if value is None or isinstance(value, (str, bool, Sdf.AssetPath)):
+            return
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError):
+            return
+        if arr.dtype.kind in "fc" and not np.isfinite(arr).all():
+            bad.append(str(path))
+
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    return sorted(bad)
 
 
 # --------------------------------------------------------------------------
@@ -229,11 +420,8 @@ def stage_format(path: Path) -> str:
     return STAGE_EXTENSIONS[ext]
 
 
-def _write_residual(tmp: Path, recon: Reconstruction) -> None:
-    residual = np.asarray(recon.residual, dtype=np.float32)
-    if residual.ndim != 3 or residual.shape[2] != 3:
-        raise InputError(f"the residual must be an (H, W, 3) image, found shape {residual.shape}")
-    write_exr(tmp, residual, colorspace=recon.colorspace or None)
+def _write_residual(path: Path, pixels: np.ndarray, colorspace) -> None:
+    write_exr(path, pixels, colorspace=colorspace)
 
 
 def _export_layer(layer: Sdf.Layer, tmp: Path, fmt: str, final: Path) -> None:
