@@ -17,15 +17,20 @@ import json
 import math
 import os
 import re
+import reprlib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from .errors import AnnotationError, InputError
 
-__all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS",
+__all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECTION_RANGES",
+           "LENGTH_RANGE", "MAX_RADIUS_DEG", "MAX_DOCUMENT_BYTES", "MAX_LAYERS",
+           "MAX_STROKES_PER_LAYER", "MAX_POINTS_PER_STROKE", "MAX_POINTS",
+           "MAX_NAME_LENGTH", "MAX_PATH_LENGTH",
            "Stroke", "Primitive", "Layer", "SelectionParams", "Annotations",
            "load_annotations", "parse_annotations", "parse_primitive", "save_annotations",
+           "decode_json",
            "sanitize_prim_name"]
 
 FORMAT = "envydepth-annotations"
@@ -46,6 +51,64 @@ SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
                       "epsilon": 1e-4}
 
 STROKE_MODES = ("include", "exclude")
+
+# --------------------------------------------------------------------------
+# Ranges and limits (docs/formats/annotations.md, "Ranges and limits"). Every
+# valid document parses in well under a second and extracts without an
+# overflow; anything outside is refused with a message naming the field.
+
+#: Selection parameter -> (lowest, highest) accepted; ``epsilon`` must also
+#: stay below its highest, 1. ``sigma_r`` divides squared differences of
+#: log10 radiance: below 1e-6 no two pixels are alike, above 1e3 all are.
+#: ``sigma_s`` is in squared radians of great-circle distance: its standard
+#: deviation sqrt(sigma_s / 2) runs from 0.004 degrees to about pi radians
+#: (the whole sphere). The propagated values lie in [0, 1], so a threshold
+#: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
+#: the float32 arithmetic of the engines.
+SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
+                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0)}
+
+#: (lowest, highest) magnitude of every length (``height``, ``distance``,
+#: ``max_distance``), metres: a millimetre to 100 km. Beyond that a VPL's
+#: intensity (radiance x squared distance) could leave float32.
+LENGTH_RANGE = (1e-3, 1e5)
+
+#: Largest brush radius, degrees (a hemisphere).
+MAX_RADIUS_DEG = 90.0
+
+#: Largest annotation document read, bytes (16 MiB; the bundled ones are a
+#: few kB, a dense hand-painted one a few hundred kB).
+MAX_DOCUMENT_BYTES = 16 * 1024 * 1024
+#: Most layers in a document.
+MAX_LAYERS = 64
+#: Most strokes in one layer.
+MAX_STROKES_PER_LAYER = 1000
+#: Most points in one stroke.
+MAX_POINTS_PER_STROKE = 10000
+#: Most points in the whole document.
+MAX_POINTS = 200000
+#: Longest layer name and colour space name (characters).
+MAX_NAME_LENGTH = 256
+#: Longest probe path (characters).
+MAX_PATH_LENGTH = 4096
+
+_repr = reprlib.Repr()
+_repr.maxstring = 60
+_repr.maxother = 60
+_repr.maxlist = 6
+_repr.maxdict = 6
+_repr.maxlevel = 3
+
+
+def _show(value) -> str:
+    """A short repr for messages: long strings and lists cut, deep nesting
+    and integers of thousands of digits summarised."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 30:
+        return f"an integer of about {int(abs(value).bit_length() * 0.30103) + 1} digits"
+    try:
+        return _repr.repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
 
 
 @dataclass(frozen=True)
@@ -167,22 +230,44 @@ def _fail(where: str, message: str):
 def _check_keys(obj: dict, where: str, allowed: tuple[str, ...]):
     extra = [k for k in obj if k not in allowed]
     if extra:
-        _fail(where, f"unknown field(s) {', '.join(repr(k) for k in extra)}; "
+        _fail(where, f"unknown field(s) {', '.join(_show(k) for k in extra[:5])}; "
                      f"allowed: {', '.join(allowed)}")
 
 
-def _number(value, where: str, *, positive=False, nonzero=False, integer=False):
+def _number(value, where: str, *, positive=False, nonzero=False, integer=False,
+            between=None, below=None):
+    """A finite number (int or float, not bool) with the checks asked for;
+    ``between=(lo, hi)`` bounds its magnitude, ``below`` excludes ``hi``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        _fail(where, f"expected a number, found {value!r}")
+        _fail(where, f"expected a number, found {_show(value)}")
+    # Integers of any size are valid JSON; compare before any float().
+    if isinstance(value, int) and abs(value) > 1e300:
+        _fail(where, f"expected an ordinary number, found {_show(value)}")
     if not math.isfinite(value):
-        _fail(where, f"expected a finite number, found {value!r}")
+        _fail(where, f"expected a finite number, found {_show(value)}")
     if integer and (not float(value).is_integer()):
-        _fail(where, f"expected a whole number, found {value!r}")
+        _fail(where, f"expected a whole number, found {_show(value)}")
     if positive and not value > 0:
-        _fail(where, f"must be greater than 0, found {value!r}")
+        _fail(where, f"must be greater than 0, found {_show(value)}")
     if nonzero and value == 0:
-        _fail(where, f"must not be zero, found {value!r}")
+        _fail(where, f"must not be zero, found {_show(value)}")
+    if between is not None:
+        lo, hi = between
+        mag = abs(value)
+        if mag < lo or mag > hi or (below and mag >= hi):
+            sign = "the magnitude of " if nonzero else ""
+            upper = f"below {hi:g}" if below else f"at most {hi:g}"
+            _fail(where, f"{sign}the value must be at least {lo:g} and {upper}, "
+                         f"found {_show(value)}")
     return int(value) if integer else value
+
+
+def _string(value, where: str, what: str, limit: int = MAX_NAME_LENGTH) -> str:
+    if not isinstance(value, str) or not value.strip():
+        _fail(where, f"expected {what}, found {_show(value)}")
+    if len(value) > limit:
+        _fail(where, f"at most {limit} characters, found {len(value)}")
+    return value
 
 
 def _parse_stroke(obj, where: str) -> Stroke:
@@ -193,25 +278,30 @@ def _parse_stroke(obj, where: str) -> Stroke:
         if k not in obj:
             _fail(f"{where}.{k}", "missing")
     mode = obj["mode"]
-    if mode not in STROKE_MODES:
-        _fail(f"{where}.mode", f"expected 'include' or 'exclude', found {mode!r}")
+    if not isinstance(mode, str) or mode not in STROKE_MODES:
+        _fail(f"{where}.mode", f"expected 'include' or 'exclude', found {_show(mode)}")
     radius = _number(obj["radius_deg"], f"{where}.radius_deg", positive=True)
-    if radius > 90:
-        _fail(f"{where}.radius_deg", f"brush radius must be at most 90 degrees, found {radius!r}")
+    if radius > MAX_RADIUS_DEG:
+        _fail(f"{where}.radius_deg", f"brush radius must be at most {MAX_RADIUS_DEG:g} "
+                                     f"degrees, found {_show(radius)}")
     pts = obj["points"]
     if not isinstance(pts, list) or len(pts) < 1:
-        _fail(f"{where}.points", f"expected a list of at least one [u, v] point, found {pts!r}")
+        _fail(f"{where}.points", f"expected a list of at least one [u, v] point, "
+                                 f"found {_show(pts)}")
+    if len(pts) > MAX_POINTS_PER_STROKE:
+        _fail(f"{where}.points", f"a stroke has at most {MAX_POINTS_PER_STROKE} points, "
+                                 f"found {len(pts)}; split it or simplify it")
     out = []
     for i, p in enumerate(pts):
         pw = f"{where}.points[{i}]"
         if not isinstance(p, (list, tuple)) or len(p) != 2:
-            _fail(pw, f"expected [u, v], found {p!r}")
+            _fail(pw, f"expected [u, v], found {_show(p)}")
         u = _number(p[0], f"{pw}[0]")
         v = _number(p[1], f"{pw}[1]")
         if not 0.0 <= u < 1.0:
-            _fail(f"{pw}[0]", f"u must be in [0, 1), found {u!r}")
+            _fail(f"{pw}[0]", f"u must be in [0, 1), found {_show(u)}")
         if not 0.0 <= v <= 1.0:
-            _fail(f"{pw}[1]", f"v must be in [0, 1], found {v!r}")
+            _fail(f"{pw}[1]", f"v must be in [0, 1], found {_show(v)}")
         out.append((u, v))
     return Stroke(mode=mode, radius_deg=radius, points=tuple(out))
 
@@ -220,12 +310,12 @@ def parse_primitive(obj, where: str = "primitive") -> Primitive:
     """Validate one primitive object (the ``primitive`` of a layer) by the
     document's rules; errors are :class:`AnnotationError` naming ``where``."""
     if not isinstance(obj, dict):
-        _fail(where, f"expected an object with a 'type', found {obj!r}")
+        _fail(where, f"expected an object with a 'type', found {_show(obj)}")
     if "type" not in obj:
         _fail(f"{where}.type", "missing")
     ptype = obj["type"]
-    if ptype not in PRIMITIVE_TYPES:
-        _fail(f"{where}.type", f"unknown primitive type {ptype!r}; "
+    if not isinstance(ptype, str) or ptype not in PRIMITIVE_TYPES:
+        _fail(f"{where}.type", f"unknown primitive type {_show(ptype)}; "
                                f"expected one of {', '.join(PRIMITIVE_TYPES)}")
     required, optional = PRIMITIVE_TYPES[ptype]
     _check_keys(obj, where, ("type",) + required + optional)
@@ -239,14 +329,13 @@ def parse_primitive(obj, where: str = "primitive") -> Primitive:
         w = f"{where}.{k}"
         val = obj[k]
         if k == "height":
-            val = _number(val, w, nonzero=True)
-        elif k == "distance":
-            val = _number(val, w, positive=True)
-        elif k == "max_distance":
-            val = _number(val, w, positive=True)
+            val = _number(val, w, nonzero=True, between=LENGTH_RANGE)
+        elif k in ("distance", "max_distance"):
+            val = _number(val, w, positive=True, between=LENGTH_RANGE)
         elif k == "reference":
             if not isinstance(val, str) or not val:
-                _fail(w, f"expected the name of an earlier horizontal_plane layer, found {val!r}")
+                _fail(w, f"expected the name of an earlier horizontal_plane layer, "
+                         f"found {_show(val)}")
         params[k] = val
     return Primitive(type=ptype, params=params)
 
@@ -275,52 +364,70 @@ def parse_annotations(doc, source=None) -> Annotations:
     if not isinstance(doc, dict):
         raise AnnotationError(f"expected a JSON object at the top level, found {type(doc).__name__}", where0)
     if doc.get("format") != FORMAT:
-        _fail("format", f"expected {FORMAT!r}, found {doc.get('format')!r}; "
+        _fail("format", f"expected {FORMAT!r}, found {_show(doc.get('format'))}; "
                         "is this an EnvyDepth annotation document?")
     if type(doc.get("version")) is not int or doc.get("version") != VERSION:
-        _fail("version", f"this tool reads version {VERSION}, found {doc.get('version')!r}")
+        _fail("version", f"this tool reads version {VERSION}, found {_show(doc.get('version'))}")
     _check_keys(doc, "(document)", ("format", "version", "probe", "probe_colorspace",
                                     "selection", "layers"))
-    probe = doc.get("probe")
-    if not isinstance(probe, str) or not probe:
-        _fail("probe", f"expected the path of the probe image, found {probe!r}")
+    probe = _string(doc.get("probe"), "probe", "the path of the probe image", MAX_PATH_LENGTH)
     cs = doc.get("probe_colorspace")
-    if cs is not None and (not isinstance(cs, str) or not cs):
-        _fail("probe_colorspace", f"expected an OCIO colour space name or null, found {cs!r}")
+    if cs is not None:
+        cs = _string(cs, "probe_colorspace", "an OCIO colour space name or null")
 
     has_sel = "selection" in doc
     sel_obj = doc.get("selection", {})
     if not isinstance(sel_obj, dict):
-        _fail("selection", f"expected an object, found {sel_obj!r}")
+        _fail("selection", f"expected an object, found {_show(sel_obj)}")
     _check_keys(sel_obj, "selection", tuple(SELECTION_DEFAULTS))
     sel = {}
     for k in SELECTION_DEFAULTS:
         if k in sel_obj:
             sel[k] = _number(sel_obj[k], f"selection.{k}", positive=True,
-                             integer=(k == "iterations"))
-    if sel.get("iterations", 1) > 100000:
-        _fail("selection.iterations", f"at most 100000, found {sel['iterations']!r}")
+                             integer=(k == "iterations"), between=SELECTION_RANGES[k],
+                             below=(k == "epsilon"))
 
     layers_obj = doc.get("layers")
     if not isinstance(layers_obj, list):
-        _fail("layers", f"expected a list of layers, found {layers_obj!r}")
+        _fail("layers", f"expected a list of layers, found {_show(layers_obj)}")
+    if len(layers_obj) > MAX_LAYERS:
+        _fail("layers", f"at most {MAX_LAYERS} layers, found {len(layers_obj)}")
+    total_points = 0
+    for i, lo in enumerate(layers_obj):
+        strokes_obj = lo.get("strokes", []) if isinstance(lo, dict) else []
+        if isinstance(strokes_obj, list):
+            if len(strokes_obj) > MAX_STROKES_PER_LAYER:
+                _fail(f"layers[{i}].strokes", f"a layer has at most {MAX_STROKES_PER_LAYER} "
+                                              f"strokes, found {len(strokes_obj)}")
+            for j, st in enumerate(strokes_obj):
+                pts = st.get("points") if isinstance(st, dict) else None
+                if isinstance(pts, list):
+                    if len(pts) > MAX_POINTS_PER_STROKE:
+                        _fail(f"layers[{i}].strokes[{j}].points",
+                              f"a stroke has at most {MAX_POINTS_PER_STROKE} points, found "
+                              f"{len(pts)}; split it or simplify it")
+                    total_points += len(pts)
+    if total_points > MAX_POINTS:
+        _fail("layers", f"a document has at most {MAX_POINTS} stroke points in all, found "
+                        f"{total_points}; simplify the strokes")
     layers: list[Layer] = []
     seen: dict[str, int] = {}
     seen_prim: dict[str, str] = {}
     for i, lo in enumerate(layers_obj):
         w = f"layers[{i}]"
         if not isinstance(lo, dict):
-            _fail(w, f"expected an object, found {lo!r}")
+            _fail(w, f"expected an object, found {_show(lo)}")
         _check_keys(lo, w, ("name", "primitive", "strokes"))
         name = lo.get("name")
         if not isinstance(name, str) or not name.strip():
-            _fail(f"{w}.name", f"layer names must be non-empty strings, found {name!r}")
+            _fail(f"{w}.name", f"layer names must be non-empty strings, found {_show(name)}")
+        name = _string(name, f"{w}.name", "a layer name")
         if name in seen:
-            _fail(f"{w}.name", f"duplicate layer name {name!r} (also layers[{seen[name]}])")
+            _fail(f"{w}.name", f"duplicate layer name {_show(name)} (also layers[{seen[name]}])")
         pn = sanitize_prim_name(name)
         if pn in seen_prim:
-            _fail(f"{w}.name", f"layer name {name!r} becomes USD prim name {pn!r}, "
-                               f"the same as layer {seen_prim[pn]!r}; rename one")
+            _fail(f"{w}.name", f"layer name {_show(name)} becomes USD prim name {_show(pn)}, "
+                               f"the same as layer {_show(seen_prim[pn])}; rename one")
         seen[name] = i
         seen_prim[pn] = name
         if "primitive" not in lo:
@@ -330,21 +437,21 @@ def parse_annotations(doc, source=None) -> Annotations:
             ref = prim.params["reference"]
             rw = f"{w}.primitive.reference"
             if ref == name:
-                _fail(rw, f"layer {name!r} references itself; an extrusion references "
+                _fail(rw, f"layer {_show(name)} references itself; an extrusion references "
                           "an earlier horizontal_plane layer")
             later = [j for j, o in enumerate(layers_obj) if isinstance(o, dict) and o.get("name") == ref]
             if ref not in seen:
                 if later:
-                    _fail(rw, f"reference {ref!r} is layers[{later[0]}], which comes later; "
+                    _fail(rw, f"reference {_show(ref)} is layers[{later[0]}], which comes later; "
                               "an extrusion must reference an earlier layer")
-                _fail(rw, f"no layer named {ref!r}; an extrusion references an earlier horizontal_plane layer")
+                _fail(rw, f"no layer named {_show(ref)}; an extrusion references an earlier horizontal_plane layer")
             ref_layer = layers[seen[ref]]
             if ref_layer.primitive.type != "horizontal_plane":
-                _fail(rw, f"reference {ref!r} is a {ref_layer.primitive.type}, "
+                _fail(rw, f"reference {_show(ref)} is a {ref_layer.primitive.type}, "
                           "an extrusion must stand on a horizontal_plane")
         strokes_obj = lo.get("strokes", [])
         if not isinstance(strokes_obj, list):
-            _fail(f"{w}.strokes", f"expected a list, found {strokes_obj!r}")
+            _fail(f"{w}.strokes", f"expected a list, found {_show(strokes_obj)}")
         strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(strokes_obj))
         layers.append(Layer(name=name, primitive=prim, strokes=strokes))
 
@@ -356,22 +463,46 @@ def parse_annotations(doc, source=None) -> Annotations:
 def load_annotations(path) -> Annotations:
     """Read and validate an annotation document from a JSON file."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError("is a folder; expected an annotation document (.json)", str(path))
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise InputError("annotation document not found", str(path)) from None
+    except OSError as e:
+        raise InputError(f"cannot read the annotation document ({e})", str(path)) from None
+    if size > MAX_DOCUMENT_BYTES:
+        raise InputError(f"the annotation document is {size / 2**20:.0f} MiB; at most "
+                         f"{MAX_DOCUMENT_BYTES // 2**20} MiB are read (is it the right file?)",
+                         str(path))
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError("annotation document not found", str(path)) from None
     except (OSError, UnicodeDecodeError) as e:
         raise InputError(f"cannot read the annotation document ({e})", str(path)) from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}",
-                         str(path)) from None
+    doc = decode_json(text, str(path))
     try:
         return parse_annotations(doc, source=path)
     except AnnotationError as e:
         where = e.where if e.where == str(path) else f"{path}: {e.where}"
         raise AnnotationError(e.detail, where) from None
+
+
+def decode_json(text: str, where: str):
+    """``json.loads`` with every failure an InputError naming ``where``:
+    invalid JSON, nesting deeper than Python's recursion limit, integers of
+    more than 4300 digits."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise InputError(f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}",
+                         where) from None
+    except RecursionError:
+        raise InputError("not a usable JSON document: nested too deeply", where) from None
+    except ValueError as e:         # int digits limit
+        raise InputError(f"not a usable JSON document: a number is too long ({e})",
+                         where) from None
 
 
 def save_annotations(annotations: Annotations, path) -> None:

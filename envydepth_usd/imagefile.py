@@ -16,6 +16,14 @@ from .errors import InputError
 __all__ = ["read_image", "image_size", "write_exr", "write_png", "draw_text"]
 
 
+def _check_is_file(path: Path) -> None:
+    if path.is_dir():
+        raise InputError("is a folder, not an image file; give the path of the image",
+                         str(path))
+    if not path.is_file():
+        raise InputError("image file not found; check the path", str(path))
+
+
 def read_image(path):
     """Read any image OpenImageIO reads as float32 ``(H, W, C)`` plus its
     metadata as a dict ``{name: value}``.
@@ -28,8 +36,7 @@ def read_image(path):
     import OpenImageIO as oiio
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError("image file not found; check the path", str(path))
+    _check_is_file(path)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         msg = oiio.geterror() or "unknown format"
@@ -43,6 +50,7 @@ def read_image(path):
                              str(path))
         meta = {a.name: a.value for a in spec.extra_attribs}
         meta["oiio:channelnames"] = list(spec.channelnames)
+        meta["oiio:pixelformat"] = str(spec.format)         # "uint8", "half", "float"
     finally:
         inp.close()
     arr = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
@@ -60,8 +68,7 @@ def image_size(path) -> tuple[int, int]:
     import OpenImageIO as oiio
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError("image file not found; check the path", str(path))
+    _check_is_file(path)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         msg = oiio.geterror() or "unknown format"

@@ -108,7 +108,14 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     t0 = time.perf_counter()
     if probe is None:
         from .probe import read_probe
-        probe = read_probe(annotations.probe_path(), annotations.probe_colorspace)
+        try:
+            probe = read_probe(annotations.probe_path(), annotations.probe_colorspace)
+        except InputError as e:
+            if e.where != "probe_colorspace":
+                raise
+            # The name is the document's: say which document.
+            doc = f"{annotations.source}: " if annotations.source else ""
+            raise InputError(e.detail, f"{doc}probe_colorspace") from None
     radiance = np.asarray(probe.radiance, dtype=np.float32)
     h, w = radiance.shape[:2]
     _progress(progress, "probe", 1.0, f"{w}x{h}")

@@ -38,11 +38,23 @@ from . import colour, imagefile, latlong
 from .errors import EnvyDepthWarning, InputError, ProbeError
 
 __all__ = ["Probe", "read_probe", "probe_from_array", "write_probe_exr",
-           "GENERIC_LINEAR_NAMES", "MIN_WIDTH",
+           "GENERIC_LINEAR_NAMES", "MIN_WIDTH", "MAX_RADIANCE", "LDR_FORMATS",
            "NEGATIVE_NOISE_FRACTION"]
 
 #: Narrowest probe accepted (pixels); anything smaller cannot hold lighting.
 MIN_WIDTH = 8
+
+#: Brightest pixel accepted (any channel, in the working space). A VPL's
+#: intensity is its radiance times a squared distance over a cosine; with the
+#: lengths of :data:`.annotations.LENGTH_RANGE` this keeps every value of the
+#: stage within float32. Real HDR probes stay far below (a sun in absolute
+#: units is about 1e9).
+MAX_RADIANCE = 1e20
+
+#: Pixel formats (OpenImageIO names) of low dynamic range files: 8 bits per
+#: channel cannot hold the brightness of light sources, so such a probe is
+#: read with a warning.
+LDR_FORMATS = frozenset({"uint8", "int8"})
 
 #: Metadata colour space values that mean "linear, primaries unstated"; read as
 #: the working space (compared case-insensitively).
@@ -157,7 +169,12 @@ def read_probe(path, colorspace: str | None = None) -> Probe:
         raise ProbeError(exc.detail, exc.where or where) from exc
     rgb = _to_rgb(pixels, meta.get("oiio:channelnames"), where)
     source = explicit or _space_from_metadata(meta, where)
-    return _validated(rgb, source, path, where, stacklevel=3)
+    probe = _validated(rgb, source, path, where, stacklevel=3)
+    if meta.get("oiio:pixelformat") in LDR_FORMATS:
+        warnings.warn(f"{where}: an 8-bit image cannot hold high dynamic range (light "
+                      "sources are clipped at 1), so the lights will be too dim; use an "
+                      "EXR or HDR probe", EnvyDepthWarning, stacklevel=2)
+    return probe
 
 
 def probe_from_array(rgb, source_colorspace: str = colour.WORKING_SPACE,
@@ -248,16 +265,23 @@ def _validated(rgb: np.ndarray, source: str, path: Path | None, where: str,
                stacklevel: int) -> Probe:
     """Check shape and values, convert to the working space, clamp negatives."""
     h, w = rgb.shape[:2]
-    if w != 2 * h:
-        raise ProbeError(f"image is {w}x{h} (width x height) but a lat-long probe must be 2:1; "
-                         f"resample or crop it to {2 * h}x{h} or {w}x{w // 2}", where)
-    if w < MIN_WIDTH:
+    if w < MIN_WIDTH or h < MIN_WIDTH // 2:
         raise ProbeError(f"image is {w}x{h}, too small for a probe; use at least "
                          f"{MIN_WIDTH}x{MIN_WIDTH // 2}", where)
+    if w != 2 * h:
+        # Two 2:1 sizes near this one: keep the height, or keep the width
+        # (made even).
+        options = [f"{2 * h}x{h}"]
+        w2 = w - w % 2
+        if w2 >= MIN_WIDTH and w2 != 2 * h:
+            options.append(f"{w2}x{w2 // 2}")
+        raise ProbeError(f"image is {w}x{h} (width x height) but a lat-long probe must be 2:1; "
+                         f"resample or crop it to {' or '.join(options)}", where)
     _check_finite(rgb, where, "")
     radiance = colour.to_working(rgb, source)
     # A finite value can still overflow float32 in a gamut conversion.
     _check_finite(radiance, where, f" after conversion from {source!r}")
+    _check_range(radiance, where)
 
     # Negatives (bad files, ringing of lossy compression, or out-of-gamut
     # colours after the conversion) are not radiance: clamp them.
@@ -273,6 +297,21 @@ def _validated(rgb: np.ndarray, source: str, path: Path | None, where: str,
                           stacklevel=stacklevel)
     return Probe(radiance=_read_only(radiance), path=path, source_colorspace=source,
                  clamped_negative=clamped)
+
+
+def _check_range(radiance: np.ndarray, where: str) -> None:
+    """Refuse pixels brighter than :data:`MAX_RADIANCE` and a probe with no
+    light at all (every pixel zero or negative): neither can be lit from."""
+    peak = float(radiance.max())
+    if peak > float(np.float32(MAX_RADIANCE)):
+        row, col = (int(i) for i in np.unravel_index(int(np.argmax(radiance.max(axis=2))),
+                                                     radiance.shape[:2]))
+        raise ProbeError(f"pixel values up to {peak:.3g} (first at row {row}, column {col}) "
+                         f"are beyond the {MAX_RADIANCE:.0e} accepted; scale the probe's "
+                         "exposure down or fix the pixel", where)
+    if not peak > 0.0:
+        raise ProbeError("every pixel is black (no light to reconstruct); is this the "
+                         "right image?", where)
 
 
 def _check_finite(rgb: np.ndarray, where: str, context: str) -> None:

@@ -175,6 +175,73 @@ def test_non_finite_pixel(capsys, ws, radiance, value):
                      "1 pixel(s)", "row 3", "column 5")
 
 
+def test_probe_path_is_a_folder(capsys, ws):
+    (ws.dir / "probes.exr").mkdir()
+    ws.doc["probe"] = "probes.exr"
+    ws.write_doc()
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.dir / "probes.exr"),
+                            "is a folder")
+    assert "not found" not in line
+
+
+@pytest.mark.parametrize("h, w, needles", [
+    (1, 1, ["1x1", "too small", "8x4"]),
+    (2, 5, ["5x2", "too small"]),
+    (128, 255, ["255x128", "2:1", "256x128 or 254x127"]),
+    (64, 100, ["100x64", "128x64 or 100x50"]),
+    (50, 100, None),                       # 2:1: accepted (the suggestions above are 2:1)
+])
+def test_probe_size_messages_suggest_2_to_1_sizes(capsys, ws, h, w, needles):
+    write_exr(ws.probe, np.full((h, w, 3), 0.5, dtype=np.float32))
+    if needles is None:
+        rc = main(ws.extract_argv(quiet=True))
+        _, err = capsys.readouterr()
+        assert "2:1" not in err and "too small" not in err
+        return
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), *needles)
+    for size in re.findall(r"(\d+)x(\d+)", line.split("crop it to")[-1]) if "crop" in line else []:
+        assert int(size[0]) == 2 * int(size[1])
+
+
+@pytest.mark.parametrize("kind", ["one-pixel-3e38", "all-zero", "all-negative"])
+def test_probe_without_usable_light_is_a_probe_error(capsys, ws, radiance, kind):
+    if kind == "one-pixel-3e38":
+        bad = radiance.copy()
+        bad[7, 9] = 3e38
+        needles = ["3e+38", "row 7", "column 9", "exposure"]
+    else:
+        bad = np.zeros_like(radiance) if kind == "all-zero" else -np.ones_like(radiance)
+        needles = ["black"]
+    write_exr(ws.probe, bad)
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), *needles)
+    assert "layers[" not in line and "surrounds" not in line
+
+
+def test_unknown_colour_space_names_the_document(capsys, ws):
+    ws.doc["probe_colorspace"] = "no such space"
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(), f"{ws.ann}: probe_colorspace",
+                     "'no such space'")
+
+
+def test_8_bit_probe_is_read_with_a_warning(capsys, ws, radiance):
+    from envydepth_usd.imagefile import write_png
+    png = ws.dir / "probe.png"
+    write_png(png, (np.clip(radiance, 0, 1) * 255).astype(np.uint8))
+    ws.doc["probe"] = "probe.png"
+    ws.write_doc()
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    assert any(str(png) in l and "8-bit" in l and "dynamic range" in l for l in warn), err
+    # the EXR probe gives no such warning
+    ws.doc["probe"] = "probe.exr"
+    ws.write_doc()
+    assert main(ws.extract_argv(quiet=True)) == 0
+    assert "8-bit" not in capsys.readouterr().err
+
+
 def test_negative_pixels_are_clamped_with_a_warning(capsys, ws, radiance):
     bad = radiance.copy()
     bad[10:12, 20:24] = -5.0
@@ -269,6 +336,49 @@ DOC_CASES = [
     ("zero-radius", ["layers", 2, "strokes", 1, "radius_deg"], 0,
      ["layers[2].strokes[1].radius_deg", "found 0"]),
     ("bad-sigma", ["selection", "sigma_r"], -1, ["selection.sigma_r", "-1"]),
+    # values of the wrong JSON type, where a string or a number is due
+    ("name-is-a-list", ["layers", 1, "name"], ["lamp"], ["layers[1].name", "['lamp']"]),
+    ("name-is-an-object", ["layers", 1, "name"], {"a": 1}, ["layers[1].name", "{'a': 1}"]),
+    ("type-is-a-list", ["layers", 0, "primitive", "type"], [], ["layers[0].primitive.type", "[]"]),
+    ("type-is-an-object", ["layers", 0, "primitive", "type"], {}, ["layers[0].primitive.type", "{}"]),
+    ("mode-is-a-list", ["layers", 2, "strokes", 0, "mode"], ["include"],
+     ["layers[2].strokes[0].mode", "['include']"]),
+    ("reference-is-a-list", ["layers", 4, "primitive", "reference"], ["floor"],
+     ["layers[4].primitive.reference", "['floor']"]),
+    ("probe-is-an-object", ["probe"], {"path": "probe.exr"}, ["probe", "{'path': 'probe.exr'}"]),
+    ("colorspace-is-a-list", ["probe_colorspace"], ["ACEScg"], ["probe_colorspace", "['ACEScg']"]),
+    # ranges (annotations.SELECTION_RANGES, LENGTH_RANGE)
+    ("sigma-s-tiny", ["selection", "sigma_s"], 1e-300, ["selection.sigma_s", "1e-300", "1e-08"]),
+    ("sigma-s-huge", ["selection", "sigma_s"], 1e6, ["selection.sigma_s", "1000000.0"]),
+    ("sigma-r-huge", ["selection", "sigma_r"], 1e300, ["selection.sigma_r", "1e+300"]),
+    ("epsilon-1", ["selection", "epsilon"], 1, ["selection.epsilon", "below 1", "found 1"]),
+    ("epsilon-2", ["selection", "epsilon"], 2.5, ["selection.epsilon", "below 1", "2.5"]),
+    ("epsilon-1e300", ["selection", "epsilon"], 1e300, ["selection.epsilon", "1e+300"]),
+    ("iterations-huge", ["selection", "iterations"], 10 ** 6, ["selection.iterations", "1000000"]),
+    ("height-1e30", ["layers", 2, "primitive", "height"], 1e30,
+     ["layers[2].primitive.height", "1e+30", "100000"]),
+    ("height-tiny", ["layers", 2, "primitive", "height"], -1e-9,
+     ["layers[2].primitive.height", "-1e-09", "0.001"]),
+    ("distance-1e30", ["layers", 0, "primitive", "distance"], 1e30,
+     ["layers[0].primitive.distance", "1e+30"]),
+    ("max-distance-1e30", ["layers", 0, "primitive", "max_distance"], 1e30,
+     ["layers[0].primitive.max_distance", "1e+30"]),
+    ("radius-over-90", ["layers", 2, "strokes", 0, "radius_deg"], 91,
+     ["layers[2].strokes[0].radius_deg", "91"]),
+    # limits (annotations.MAX_*)
+    ("stroke-of-20000-points", ["layers", 2, "strokes", 0, "points"],
+     [[0.5, 0.5]] * 20000, ["layers[2].strokes[0].points", "at most 10000", "found 20000"]),
+    ("too-many-strokes", ["layers", 2, "strokes"],
+     [{"mode": "include", "radius_deg": 1.0, "points": [[0.5, 0.9]]}] * 1001,
+     ["layers[2].strokes", "at most 1000", "1001"]),
+    ("too-many-points-in-all", ["layers", 2, "strokes"],
+     [{"mode": "include", "radius_deg": 1.0, "points": [[0.5, 0.9]] * 9000}] * 23,
+     ["layers", "at most 200000", "found 2070"]),
+    ("too-many-layers", ["layers"],
+     [{"name": f"l{i}", "primitive": {"type": "distant"}} for i in range(65)],
+     ["layers", "at most 64", "65"]),
+    ("huge-layer-name", ["layers", 1, "name"], "x" * 10 ** 6,
+     ["layers[1].name", "at most 256 characters", "1000000"]),
 ]
 
 
@@ -281,6 +391,51 @@ def test_annotation_field_errors(capsys, ws, path, value, needles):
     ws.write_doc()
     line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), *needles)
     assert "(please report" not in line
+
+
+def _nested(depth):
+    return "[" * depth + "]" * depth
+
+
+# Documents whose JSON text itself is the trouble: (id, edit of the good
+# document's text, needles). Each once gave exit 1 with a traceback.
+TEXT_CASES = [
+    ("nested-100000-deep", lambda t: t.replace('"layers": [', f'"extra": {_nested(10 ** 5)}, "layers": [', 1),
+     ["nested too deeply"]),
+    ("nested-in-a-point", lambda t: t.replace('"points": [', f'"points": [{_nested(10 ** 5)}, ', 1),
+     ["nested too deeply"]),
+    ("5000-digit-integer", lambda t: t.replace('"version": 1', '"version": 1' + "0" * 5000, 1),
+     ["a number is too long"]),
+    ("huge-integer-height", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": 1' + "0" * 400, t, 1),
+     ["layers[1].primitive.height", "an ordinary number", "401 digits"]),
+    ("huge-integer-iterations", lambda t: t.replace('"layers": [', '"selection": {"iterations": 1'
+                                                    + "0" * 400 + '}, "layers": [', 1),
+     ["selection.iterations", "an ordinary number"]),
+    ("stroke-of-a-million-points",          # 12 MB of compact JSON
+     lambda t: t.replace('"points": [', '"points": [' + "[0.5,0.5]," * 10 ** 6, 1),
+     ["layers[0].strokes[0].points", "at most 10000", "found 1000002"]),
+    ("nan-literal", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": NaN', t, 1),
+     ["layers[1].primitive.height", "finite", "nan"]),
+    ("infinity-literal", lambda t: re.sub(r'"distance": [0-9.]+', '"distance": Infinity', t, 1),
+     ["layers[0].primitive.distance", "finite", "inf"]),
+]
+
+
+@pytest.mark.parametrize("edit, needles", [c[1:] for c in TEXT_CASES],
+                         ids=[c[0] for c in TEXT_CASES])
+def test_annotation_text_errors(capsys, ws, edit, needles):
+    text = ws.ann.read_text(encoding="utf-8")
+    bad = edit(text)
+    assert bad != text
+    ws.ann.write_text(bad, encoding="utf-8")
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), *needles)
+    assert len(line) < 400
+
+
+def test_document_too_large(capsys, ws):
+    text = ws.ann.read_text(encoding="utf-8")
+    ws.ann.write_text(text + " " * (17 * 2 ** 20), encoding="utf-8")
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), "17 MiB", "at most 16 MiB")
 
 
 def test_extrusion_reference_later_in_the_list(capsys, ws):

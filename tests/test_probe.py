@@ -326,11 +326,28 @@ def test_compression_noise_negatives_are_clamped_silently():
     assert p.clamped_negative == 1 and p.radiance[0, 0, 0] == 0.0
 
 
-def test_all_black_with_negative_warns():
+def test_nearly_black_with_negative_warns():
     rgb = np.zeros((4, 8, 3), np.float32)
     rgb[0, 0, 0] = -1e-3
+    rgb[1, 1, 1] = 1e-6            # mean luminance ~1e-8: -1e-3 is more than noise
     with pytest.warns(EnvyDepthWarning, match="1 pixel"):
         probe.probe_from_array(rgb)
+
+
+@pytest.mark.parametrize("value", [0.0, -1e-3])
+def test_black_probe_is_refused(value):
+    rgb = np.full((4, 8, 3), value, np.float32)
+    with pytest.raises(ProbeError, match="black"):
+        probe.probe_from_array(rgb)
+
+
+def test_too_bright_pixel_is_refused():
+    rgb = np.full((4, 8, 3), 0.5, np.float32)
+    rgb[2, 5, 1] = 3e38
+    with pytest.raises(ProbeError, match=r"3e\+38 \(first at row 2, column 5\)"):
+        probe.probe_from_array(rgb)
+    rgb[2, 5, 1] = probe.MAX_RADIANCE       # the limit itself is accepted
+    assert probe.probe_from_array(rgb).radiance.max() > 0
 
 
 # --- a real probe ----------------------------------------------------------
