@@ -669,6 +669,54 @@ def test_info_not_a_stage(capsys, good):
     assert "ann.json" in err
 
 
+def _edited_stage(ws, old: str, new: str) -> Path:
+    text = ws.stage.read_text(encoding="utf-8")
+    assert old in text
+    ws.stage.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return ws.stage
+
+
+def _stage_commands(ws):
+    return {"info": ["info", str(ws.stage)],
+            "export-vpls": ["export-vpls", str(ws.stage), "-o", str(ws.dir / "v.txt")],
+            "preview": ["preview", str(ws.stage), "-o", str(ws.dir / "p.png"),
+                        "--width", "16", "--height", "16"]}
+
+
+@pytest.mark.parametrize("command", ["info", "export-vpls", "preview"])
+@pytest.mark.parametrize("new", ['"type": []', '"type": {}', '"type": 1e999'])
+def test_stage_with_a_malformed_embedded_document(capsys, ws, command, new):
+    # The stage reader validates the embedded document as the loader does.
+    _edited_stage(ws, '"type": "vertical_plane"', new)    # layers[0], the window
+    argv = _stage_commands(ws)[command]
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == 2, err
+    assert err.startswith("error: ") and len(err.splitlines()) == 1, err
+    assert str(ws.stage) in err and "embedded annotation document" in err
+    assert "layers[0].primitive.type" in err
+    assert not (ws.dir / "v.txt").exists() and not (ws.dir / "p.png").exists()
+
+
+def test_info_warns_of_an_unknown_light_variant(capsys, ws):
+    _edited_stage(ws, 'lightRepresentation = "disks"', 'lightRepresentation = "bogus"')
+    rc = main(["info", str(ws.stage)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    assert len(warn) == 1 and "'bogus'" in warn[0] and "not one of its variants" in warn[0]
+    assert str(ws.stage) in warn[0] and "/Lights" in warn[0]
+    assert "bogus (0 SphereLights)" not in out
+    assert "not a variant of the stage" in out
+
+
+@pytest.mark.parametrize("command", ["export-vpls", "preview"])
+def test_output_over_the_input_stage_is_refused(capsys, ws, command):
+    argv = _stage_commands(ws)[command]
+    argv[argv.index("-o") + 1] = str(ws.stage)
+    assert_bad_input(capsys, ws, argv, str(ws.stage), "input stage")
+
+
 @pytest.mark.parametrize("engine, height", [("exact", 32), ("fine", 128)])
 def test_extract_selection_engines(capsys, tmp_path, room, engine, height):
     # exact: a probe small enough for the full kernel; fine: one the engine

@@ -26,15 +26,17 @@ stage (no ``/EnvyDepth`` prim or no embedded annotation document).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
 
-from ..annotations import Annotations, parse_annotations
-from ..errors import AnnotationError, InputError
+from ..annotations import Annotations, decode_json, parse_annotations
+from ..errors import EnvyDepthWarning, InputError
 from ..reconstruction import VPLSet
 from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE,
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
@@ -106,8 +108,20 @@ def read_stage(path) -> StageContents:
         EnvyDepth stage, has another format number, or holds an invalid
         annotation document or VPL set.
     """
-    stage, path = _open(path)
-    return _contents(stage, path)
+    with _usd_errors(path):
+        stage, path = _open(path)
+        return _contents(stage, path)
+
+
+@contextlib.contextmanager
+def _usd_errors(path):
+    """USD's own errors while reading (a corrupt crate, a value of the wrong
+    type) are the file's fault: an InputError naming it."""
+    try:
+        yield
+    except Tf.ErrorException as e:
+        raise InputError(f"USD cannot read it; the file may be truncated or corrupt "
+                         f"({_tf_message(e)})", str(path)) from None
 
 
 def read_stage_lights(path, variant: str) -> dict:
@@ -125,13 +139,14 @@ def read_stage_lights(path, variant: str) -> dict:
         As :func:`read_stage`, or naming the variant if a layer lacks it.
     """
     from .lights import read_lights
-    stage, path = _open(path)
-    c = _contents(stage, path)
-    try:
-        return {name: read_lights(stage, f"{c.prim_paths[name]}/Lights", variant)
-                for name in c.layers}
-    except InputError as e:
-        raise InputError(e.detail, str(path)) from None
+    with _usd_errors(path):
+        stage, path = _open(path)
+        c = _contents(stage, path)
+        try:
+            return {name: read_lights(stage, f"{c.prim_paths[name]}/Lights", variant)
+                    for name in c.layers}
+        except InputError as e:
+            raise InputError(e.detail, str(path)) from None
 
 
 def _open(path):
@@ -173,14 +188,15 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
     if fmt != FORMAT_VERSION:
         raise InputError(f"this tool reads output stages of format {FORMAT_VERSION}, "
                          f"found {KEY_FORMAT} = {fmt!r}", str(path))
+    text = data[KEY_ANNOTATIONS]
+    if not isinstance(text, str):
+        raise InputError(f"{KEY_ANNOTATIONS} is a {type(text).__name__}, expected the "
+                         "annotation document as a JSON string", str(path))
     try:
-        doc = json.loads(data[KEY_ANNOTATIONS])
-    except (TypeError, json.JSONDecodeError) as e:
-        raise InputError(f"the embedded annotation document is not valid JSON ({e})",
-                         str(path)) from None
-    try:
+        doc = decode_json(text, KEY_ANNOTATIONS)
         annotations = parse_annotations(doc, source=path)
-    except AnnotationError as e:
+    except InputError as e:
+        # The same validation as a document file (annotations.py).
         raise InputError(f"the embedded annotation document is invalid: {e}", str(path)) from None
 
     layers: dict[str, VPLSet] = {}
@@ -265,8 +281,14 @@ def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
                          np.float64, "primvars:envydepth:solidAngle", prim, path, n)
     pixels = _array(pv.GetPrimvar("envydepth:pixel").GetAttr(), 2, np.int64,
                     "primvars:envydepth:pixel", prim, path, n)
+    for what, arr in (("points", positions), ("normals", normals),
+                      ("primvars:envydepth:radiantIntensity", intensity),
+                      ("primvars:envydepth:solidAngle", solid_angle)):
+        if not np.isfinite(arr).all():
+            raise InputError(f"{prim.GetPath()}.{what} holds NaN or infinite values; "
+                             "re-export the stage", str(path))
     distance = np.linalg.norm(positions, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         cos = -np.einsum("ij,ij->i", normals, positions) / distance
         radiance = intensity * (cos / (solid_angle * distance * distance))[:, None]
     radiance = np.nan_to_num(radiance, nan=0.0, posinf=0.0, neginf=0.0)
@@ -322,7 +344,7 @@ def _primitive_summary(attrs: dict) -> str:
     return ", ".join(parts)
 
 
-def _lights_summary(stage: Usd.Stage, layer_path: str) -> str:
+def _lights_summary(stage: Usd.Stage, layer_path: str, path=None) -> str:
     prim = stage.GetPrimAtPath(f"{layer_path}/Lights")
     if not prim:
         return "no Lights prim"
@@ -339,7 +361,12 @@ def _lights_summary(stage: Usd.Stage, layer_path: str) -> str:
             idx = pi.GetProtoIndicesAttr().Get()
             instanced += len(idx) if idx is not None else 0
             protos += len(pi.GetPrototypesRel().GetTargets())
-    if selected == "instanced":
+    if selected and selected not in names:
+        warnings.warn(f"{path}: {layer_path}/Lights selects {VARIANT_SET} {selected!r}, which "
+                      f"is not one of its variants ({', '.join(names) or 'none'}); renderers "
+                      "show no lights for this layer", EnvyDepthWarning, stacklevel=3)
+        what = "not a variant of the stage: no lights"
+    elif selected == "instanced":
         what = f"{instanced} instanced SphereLights of {protos} prototypes"
     elif selected == "none":
         what = "no lights"
@@ -374,6 +401,11 @@ def describe_stage(path) -> str:
     InputError
         As :func:`read_stage`.
     """
+    with _usd_errors(path):
+        return _describe(path)
+
+
+def _describe(path) -> str:
     stage, path = _open(path)
     c = _contents(stage, path)
     lines = [f"EnvyDepth stage {path} (format {c.format}, "
@@ -399,7 +431,7 @@ def describe_stage(path) -> str:
         lines.append(f"      pixels {attrs.get('envydepth:pixelCount', '?')}, "
                      f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
         lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
-        lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name])}")
+        lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name], path)}")
     distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]
     if distant:
         lines.append(f"  distant layers (in the residual): {', '.join(distant)}")
