@@ -12,6 +12,7 @@ import contextlib
 import copy
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -667,6 +668,39 @@ def test_info_not_a_stage(capsys, good):
     assert rc == 2 and "Traceback" not in err
     assert len(err.splitlines()) == 1 and err.startswith("error: ")
     assert "ann.json" in err
+
+
+NON_FINITE = re.compile(r"(?<![\w.])(-?inf|nan)(?![\w.])", re.IGNORECASE)
+
+
+@pytest.mark.parametrize("length, peak", [(1e5, None), (1e5, 1e20), (1e-3, 1e20), (1e-3, None)],
+                         ids=["far", "far-and-bright", "near-and-bright", "near"])
+def test_stages_at_the_range_limits_hold_only_finite_numbers(capsys, ws, radiance, length, peak):
+    # Every length at its limit (LENGTH_RANGE) and, for some, the probe's
+    # exposure raised until its brightest pixel is at MAX_RADIANCE: the stage
+    # is written with finite values throughout (the .usda text holds no inf
+    # or nan, in any variant).
+    for lay in ws.doc["layers"]:
+        p = lay["primitive"]
+        if "height" in p:
+            p["height"] = math.copysign(length, p["height"])
+        if "distance" in p:
+            p["distance"] = length
+    ws.write_doc()
+    if peak is not None:
+        write_exr(ws.probe, radiance * np.float32(peak / float(radiance.max()) * 0.999))
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "RuntimeWarning" not in err
+    assert rc == 0, err
+    text = ws.stage.read_text(encoding="utf-8")
+    body = re.sub(r"string \"envydepth:annotations\" = '.*?'\n", "", text, flags=re.S)
+    assert not NON_FINITE.search(body), NON_FINITE.search(body).group(0)
+    from pxr import Sdf
+    doc = Sdf.Layer.FindOrOpen(str(ws.stage)).customLayerData["envydepth:annotations"]
+    json.loads(doc, parse_constant=lambda c: pytest.fail(f"{c} in the embedded document"))
+    assert main(["export-vpls", str(ws.stage), "-o", str(ws.dir / "v.txt")]) == 0
+    assert not NON_FINITE.search((ws.dir / "v.txt").read_text())
 
 
 def _edited_stage(ws, old: str, new: str) -> Path:

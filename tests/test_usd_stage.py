@@ -615,6 +615,24 @@ def test_rewrites_keep_one_residual_per_stage(tmp_path):
     assert read_stage(tmp_path / "room.usda").residual_path.is_file()
 
 
+def test_a_non_finite_value_is_refused_before_anything_is_written(tmp_path, recon):
+    import dataclasses
+    path = write_stage(recon, tmp_path / "room.usda")
+    before = sorted((p.name, p.read_bytes()) for p in tmp_path.iterdir() if p.is_file())
+    lr = recon.local_layers[0]
+    intensity = np.array(lr.vpls.intensity, dtype=np.float64)
+    intensity[3, 1] = 1e39                      # beyond float32
+    bad_vpls = dataclasses.replace(lr.vpls, intensity=intensity)
+    layers = [dataclasses.replace(l, vpls=bad_vpls) if l is lr else l for l in recon.layers]
+    bad = dataclasses.replace(recon, layers=layers, residual=recon.residual * 0.5)
+    with pytest.raises(InputError) as e:
+        write_stage(bad, path)
+    assert "non-finite" in str(e.value) and str(path) in str(e.value)
+    assert "/EnvyDepth/Layers/floor" in str(e.value)
+    after = sorted((p.name, p.read_bytes()) for p in tmp_path.iterdir() if p.is_file())
+    assert after == before
+
+
 @pytest.mark.parametrize("content, why", [
     (None, "not found"),
     (b"this is not usd", "not a USD file"),
