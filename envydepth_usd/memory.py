@@ -8,7 +8,10 @@ beside the measured peak): a fixed part (the interpreter, numpy, numba, USD,
 OpenImageIO), a part per probe pixel (the probe, its directions and solid
 angles, the residual, the VPL arrays and the stage's copy of them, which are
 bounded by the pixel count), a part per pixel and layer (the seeds,
-selections and masks), and a part per node of the selection's work grid.
+selections and masks), and a part for the selection's work grid, which
+grows faster than its node count (small on the default grid, gigabytes when
+a tiny ``sigma_s`` or a large ``--work-height`` makes the grid as fine as a
+large probe).
 :func:`available_bytes` reads what the system can give (``MemAvailable`` of
 ``/proc/meminfo``, lowered by a cgroup limit or an address-space rlimit).
 """
@@ -20,21 +23,25 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["BASE_BYTES", "PIXEL_BYTES", "LAYER_PIXEL_BYTES", "NODE_BYTES",
+__all__ = ["BASE_BYTES", "PIXEL_BYTES", "LAYER_PIXEL_BYTES", "NODE_BYTES", "NODE_EXPONENT",
            "estimate_bytes", "available_bytes", "probe_shape", "check_memory",
            "memory_message"]
 
 #: Fixed part: the interpreter and the libraries loaded (bytes).
-BASE_BYTES = 420e6
+BASE_BYTES = 390e6
 #: Per probe pixel, whatever the layers (bytes).
-PIXEL_BYTES = 250.0
+PIXEL_BYTES = 235.0
 #: Per probe pixel and layer (bytes).
-LAYER_PIXEL_BYTES = 10.0
-#: Per node of the selection's work grid and layer (bytes).
-NODE_BYTES = 60.0
+LAYER_PIXEL_BYTES = 20.0
+#: The selection's work grid: ``NODE_BYTES * nodes ** NODE_EXPONENT``. An
+#: empirical fit (not a count of arrays): 0.27 GB for 89k nodes, 0.43 GB for
+#: 131k, 3.85 GB for 524k (benchmarks/bench_scale.py --sigma-s); negligible
+#: on the default grid (48 x 96 nodes for the default sigma_s).
+NODE_BYTES = 3.98
+NODE_EXPONENT = 1.57
 
 
-def estimate_bytes(height: int, width: int, layers: int, work_nodes: int | None = None) -> float:
+def estimate_bytes(height: int, width: int, layers: int, work_nodes: int = 0) -> float:
     """The estimated peak resident memory of an extraction (bytes).
 
     Parameters
@@ -43,13 +50,13 @@ def estimate_bytes(height: int, width: int, layers: int, work_nodes: int | None 
         The probe's size in pixels.
     layers : int
         Layers of the document.
-    work_nodes : int, optional
-        Nodes of the selection's work grid (default: the probe's pixels).
+    work_nodes : int
+        Nodes of the selection's work grid (0 for the exact engine, whose
+        probes are small).
     """
     px = float(height) * float(width)
-    nodes = px if work_nodes is None else float(work_nodes)
     return (BASE_BYTES + PIXEL_BYTES * px + LAYER_PIXEL_BYTES * px * max(layers, 1)
-            + NODE_BYTES * nodes * max(layers, 1))
+            + NODE_BYTES * float(work_nodes) ** NODE_EXPONENT)
 
 
 def _meminfo_available() -> float | None:
@@ -140,9 +147,10 @@ def probe_shape(annotations, probe=None) -> tuple[int, int] | None:
 
 
 def _work_nodes(h: int, w: int, annotations, engine: str, work_height) -> int:
+    """Nodes of the selection's work grid."""
     from . import selection
     if engine == "exact":
-        return h * w
+        return 0                 # bounded by EXACT_MAX_PIXELS: small
     sigma_s = annotations.selection.resolved()["sigma_s"]
     hc, wc = selection.work_shape(h, w, sigma_s, work_height)
     return hc * wc
@@ -158,7 +166,7 @@ def _estimate(annotations, probe, engine, work_height):
 
 
 def _gb(n: float) -> str:
-    return f"{n / 1e9:.1f} GB"
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
 
 
 def memory_message(annotations, probe=None, engine="fine", work_height=None,
@@ -180,9 +188,9 @@ def check_memory(annotations, probe=None, engine="fine", work_height=None) -> No
     exceeds what is available (see the module docstring)."""
     need = _estimate(annotations, probe, engine, work_height)
     avail = available_bytes()
-    # The estimate counts this process as it is now (its fixed part); what
-    # must still be found is the rest.
-    if need is None or avail is None or need - _rss_now() <= avail:
+    # The fixed part is (mostly) resident already; what must still be found
+    # is the rest.
+    if need is None or avail is None or need - min(_rss_now(), BASE_BYTES) <= avail:
         return
     where = str(annotations.probe_path())
     raise InputError(memory_message(annotations, probe, engine, work_height, avail), where)

@@ -610,6 +610,31 @@ def test_os_error_while_writing_is_bad_input(capsys, ws, monkeypatch):
                      f"cannot write {ws.dir}: no space left on device")
 
 
+def test_not_enough_memory_is_refused_before_any_work(capsys, ws, monkeypatch):
+    import envydepth_usd.pipeline as pipeline
+    from envydepth_usd.memory import estimate_bytes
+
+    monkeypatch.setenv("ENVYDEPTH_MEMORY_LIMIT", "2M")
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    from envydepth_usd.selection import work_shape
+    hc, wc = work_shape(H, W, ws.doc["selection"]["sigma_s"])
+    need = estimate_bytes(H, W, len(ws.doc["layers"]), hc * wc)
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe),
+                     f"needs about {need / 1e6:.0f} MB", "2 MB available",
+                     "use a smaller probe or --work-height")
+
+
+def test_memory_error_is_bad_input(capsys, ws, monkeypatch):
+    import envydepth_usd.pipeline as pipeline
+
+    def oom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 7.00 GiB")
+
+    monkeypatch.setattr(pipeline, "extract", oom)
+    assert_bad_input(capsys, ws, ws.extract_argv(), "needs about", "available",
+                     "use a smaller probe or --work-height")
+
+
 # --------------------------------------------------------------------------
 # success
 
