@@ -27,6 +27,7 @@ from .errors import AnnotationError, InputError
 __all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECTION_RANGES",
            "LENGTH_RANGE", "MAX_RADIUS_DEG", "MAX_DOCUMENT_BYTES", "MAX_LAYERS",
            "MAX_STROKES_PER_LAYER", "MAX_POINTS_PER_STROKE", "MAX_POINTS",
+           "MAX_STROKE_SAMPLES", "MAX_STROKE_LENGTH",
            "MAX_NAME_LENGTH", "MAX_PATH_LENGTH",
            "Stroke", "Primitive", "Layer", "SelectionParams", "Annotations",
            "load_annotations", "parse_annotations", "parse_primitive", "save_annotations",
@@ -87,6 +88,15 @@ MAX_STROKES_PER_LAYER = 1000
 MAX_POINTS_PER_STROKE = 10000
 #: Most points in the whole document.
 MAX_POINTS = 200000
+#: Most brush samples of all strokes together: a stroke is rasterised as one
+#: spherical cap every quarter brush radius along its polyline (strokes.py),
+#: so this bounds the rasterisation time (about 3 us a sample at 2048x1024)
+#: whatever the points.
+MAX_STROKE_SAMPLES = 1000000
+#: Longest total polyline length of all strokes, radians of the (u, v)
+#: bound of strokes.py (about 160 great circles): bounds the rows filled by
+#: large brushes.
+MAX_STROKE_LENGTH = 1000.0
 #: Longest layer name and colour space name (characters).
 MAX_NAME_LENGTH = 256
 #: Longest probe path (characters).
@@ -340,6 +350,35 @@ def parse_primitive(obj, where: str = "primitive") -> Primitive:
     return Primitive(type=ptype, params=params)
 
 
+def _stroke_work(stroke: Stroke) -> tuple[float, int]:
+    """Polyline length (the bound of strokes.sample_polyline) and number of
+    brush samples of one stroke."""
+    import numpy as np
+    pts = np.asarray(stroke.points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 2:
+        return 0.0, 1
+    du = (np.diff(pts[:, 0]) + 0.5) % 1.0 - 0.5
+    length = np.hypot(2 * np.pi * du, np.pi * np.diff(pts[:, 1]))
+    step = max(math.radians(stroke.radius_deg) * 0.25, 1e-4)
+    return float(length.sum()), 1 + int(np.maximum(1, np.ceil(length / step)).sum())
+
+
+def _check_stroke_work(layers) -> None:
+    length = samples = 0
+    for lay in layers:
+        for st in lay.strokes:
+            l, n = _stroke_work(st)
+            length += l
+            samples += n
+    if samples > MAX_STROKE_SAMPLES:
+        _fail("layers", f"the strokes need {samples} brush samples, at most "
+                        f"{MAX_STROKE_SAMPLES} are allowed (points far apart with a small "
+                        "brush); simplify the strokes or use a larger radius")
+    if length > MAX_STROKE_LENGTH:
+        _fail("layers", f"the strokes are {length:.0f} radians long in all, at most "
+                        f"{MAX_STROKE_LENGTH:g}; simplify the strokes")
+
+
 _PRIM_NAME_BAD = re.compile(r"[^A-Za-z0-9_]")
 
 
@@ -454,6 +493,7 @@ def parse_annotations(doc, source=None) -> Annotations:
             _fail(f"{w}.strokes", f"expected a list, found {_show(strokes_obj)}")
         strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(strokes_obj))
         layers.append(Layer(name=name, primitive=prim, strokes=strokes))
+    _check_stroke_work(layers)
 
     return Annotations(probe=probe, layers=tuple(layers), probe_colorspace=cs,
                        selection=SelectionParams(**sel), has_selection=has_sel,

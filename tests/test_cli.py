@@ -375,6 +375,14 @@ DOC_CASES = [
     ("too-many-points-in-all", ["layers", 2, "strokes"],
      [{"mode": "include", "radius_deg": 1.0, "points": [[0.5, 0.9]] * 9000}] * 23,
      ["layers", "at most 200000", "found 2070"]),
+    ("strokes-too-long", ["layers", 2, "strokes"],          # 1,800 radians of zig-zag
+     [{"mode": "include", "radius_deg": 30.0,
+       "points": [[(0.37 * i) % 0.999, 0.5 + 0.45 * (i % 2 * 2 - 1)] for i in range(500)]}],
+     ["layers", "radians long", "at most 1000"]),
+    ("too-many-brush-samples", ["layers", 2, "strokes"],    # far apart, a tiny brush
+     [{"mode": "include", "radius_deg": 0.001,
+       "points": [[0.1, 0.2], [0.6, 0.8]] * 20}],
+     ["layers", "brush samples", "at most 1000000"]),
     ("too-many-layers", ["layers"],
      [{"name": f"l{i}", "primitive": {"type": "distant"}} for i in range(65)],
      ["layers", "at most 64", "65"]),
