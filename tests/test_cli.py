@@ -726,6 +726,8 @@ def test_stages_at_the_range_limits_hold_only_finite_numbers(capsys, ws, radianc
     out, err = capsys.readouterr()
     assert "Traceback" not in err and "RuntimeWarning" not in err
     assert rc == 0, err
+    for line in err.splitlines():              # no bare numpy warning: each names a file
+        assert line.startswith("warning: ") and str(ws.dir) in line, line
     text = ws.stage.read_text(encoding="utf-8")
     body = re.sub(r"string \"envydepth:annotations\" = '.*?'\n", "", text, flags=re.S)
     assert not NON_FINITE.search(body), NON_FINITE.search(body).group(0)
