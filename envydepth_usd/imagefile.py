@@ -13,7 +13,15 @@ import numpy as np
 from .atomic import atomic_path
 from .errors import InputError
 
-__all__ = ["read_image", "write_exr", "write_png", "draw_text"]
+__all__ = ["read_image", "image_size", "write_exr", "write_png", "draw_text"]
+
+
+def _check_is_file(path: Path) -> None:
+    if path.is_dir():
+        raise InputError("is a folder, not an image file; give the path of the image",
+                         str(path))
+    if not path.is_file():
+        raise InputError("image file not found; check the path", str(path))
 
 
 def read_image(path):
@@ -28,8 +36,7 @@ def read_image(path):
     import OpenImageIO as oiio
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError("image file not found; check the path", str(path))
+    _check_is_file(path)
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
         msg = oiio.geterror() or "unknown format"
@@ -43,10 +50,34 @@ def read_image(path):
                              str(path))
         meta = {a.name: a.value for a in spec.extra_attribs}
         meta["oiio:channelnames"] = list(spec.channelnames)
+        meta["oiio:pixelformat"] = str(spec.format)         # "uint8", "half", "float"
     finally:
         inp.close()
     arr = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
     return arr, meta
+
+
+def image_size(path) -> tuple[int, int]:
+    """``(height, width)`` of an image from its header, without its pixels.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_image`.
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    _check_is_file(path)
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        msg = oiio.geterror() or "unknown format"
+        raise InputError(f"OpenImageIO cannot open it as an image ({msg.strip()})", str(path))
+    try:
+        spec = inp.spec()
+        return int(spec.height), int(spec.width)
+    finally:
+        inp.close()
 
 
 def _write(path, array: np.ndarray, fmt, attrs: dict | None = None, compression=None):

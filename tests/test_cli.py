@@ -12,6 +12,7 @@ import contextlib
 import copy
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -28,7 +29,15 @@ from envydepth_usd.synthetic import box_room, room_annotation
 
 H, W = 64, 128
 STAGE = "out.usda"
-RESIDUAL = "out_residual.exr"
+
+
+def residual_of(stage: Path) -> Path:
+    """The residual EXR a stage's DomeLight refers to (its name carries a
+    content hash)."""
+    from pxr import Sdf
+    layer = Sdf.Layer.OpenAsAnonymous(str(stage))
+    value = layer.GetAttributeAtPath("/EnvyDepth/Distant.inputs:texture:file").default
+    return stage.parent / Path(value.path).name
 
 #: ``name: N px (M VPLs...)`` in the summary line.
 LAYER_RE = re.compile(r"(?:^|; )([A-Za-z0-9_]+): (\d+) px \((?:(\d+) VPLs|distant)")
@@ -67,7 +76,7 @@ def good(tmp_path_factory, room, radiance):
     _write_doc(d / "ann.json", doc)
     rc, out, err = _run(["-q", "extract", str(d / "ann.json"), "-o", str(d / STAGE)])
     assert rc == 0, err
-    assert (d / STAGE).is_file() and (d / RESIDUAL).is_file()
+    assert (d / STAGE).is_file() and residual_of(d / STAGE).is_file()
     return {"dir": d, "doc": doc, "stdout": out}
 
 
@@ -79,20 +88,24 @@ class Workspace:
         self.dir = dst
         self.doc = copy.deepcopy(doc)
         self.stage = dst / STAGE
-        self.residual = dst / RESIDUAL
         self.ann = dst / "ann.json"
         self.probe = dst / "probe.exr"
         self._before = None
 
+    @property
+    def residual(self) -> Path:
+        return residual_of(self.stage)
+
     def snapshot(self):
         """Call after setting up the bad input, just before the run."""
-        self._before = (self.stage.read_bytes(), self.residual.read_bytes(),
+        self._residual = self.residual
+        self._before = (self.stage.read_bytes(), self._residual.read_bytes(),
                         sorted(p.name for p in self.dir.iterdir()))
 
     def assert_untouched(self):
         stage, residual, names = self._before
         assert self.stage.read_bytes() == stage, "the good stage was changed"
-        assert self.residual.read_bytes() == residual, "the good residual EXR was changed"
+        assert self._residual.read_bytes() == residual, "the good residual EXR was changed"
         now = sorted(p.name for p in self.dir.iterdir())
         assert now == names, f"files appeared or vanished: {set(now) ^ set(names)}"
 
@@ -160,6 +173,73 @@ def test_non_finite_pixel(capsys, ws, radiance, value):
     write_exr(ws.probe, bad)
     assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), "NaN or infinite",
                      "1 pixel(s)", "row 3", "column 5")
+
+
+def test_probe_path_is_a_folder(capsys, ws):
+    (ws.dir / "probes.exr").mkdir()
+    ws.doc["probe"] = "probes.exr"
+    ws.write_doc()
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.dir / "probes.exr"),
+                            "is a folder")
+    assert "not found" not in line
+
+
+@pytest.mark.parametrize("h, w, needles", [
+    (1, 1, ["1x1", "too small", "8x4"]),
+    (2, 5, ["5x2", "too small"]),
+    (128, 255, ["255x128", "2:1", "256x128 or 254x127"]),
+    (64, 100, ["100x64", "128x64 or 100x50"]),
+    (50, 100, None),                       # 2:1: accepted (the suggestions above are 2:1)
+])
+def test_probe_size_messages_suggest_2_to_1_sizes(capsys, ws, h, w, needles):
+    write_exr(ws.probe, np.full((h, w, 3), 0.5, dtype=np.float32))
+    if needles is None:
+        rc = main(ws.extract_argv(quiet=True))
+        _, err = capsys.readouterr()
+        assert "2:1" not in err and "too small" not in err
+        return
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), *needles)
+    for size in re.findall(r"(\d+)x(\d+)", line.split("crop it to")[-1]) if "crop" in line else []:
+        assert int(size[0]) == 2 * int(size[1])
+
+
+@pytest.mark.parametrize("kind", ["one-pixel-3e38", "all-zero", "all-negative"])
+def test_probe_without_usable_light_is_a_probe_error(capsys, ws, radiance, kind):
+    if kind == "one-pixel-3e38":
+        bad = radiance.copy()
+        bad[7, 9] = 3e38
+        needles = ["3e+38", "row 7", "column 9", "exposure"]
+    else:
+        bad = np.zeros_like(radiance) if kind == "all-zero" else -np.ones_like(radiance)
+        needles = ["black"]
+    write_exr(ws.probe, bad)
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe), *needles)
+    assert "layers[" not in line and "surrounds" not in line
+
+
+def test_unknown_colour_space_names_the_document(capsys, ws):
+    ws.doc["probe_colorspace"] = "no such space"
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(), f"{ws.ann}: probe_colorspace",
+                     "'no such space'")
+
+
+def test_8_bit_probe_is_read_with_a_warning(capsys, ws, radiance):
+    from envydepth_usd.imagefile import write_png
+    png = ws.dir / "probe.png"
+    write_png(png, (np.clip(radiance, 0, 1) * 255).astype(np.uint8))
+    ws.doc["probe"] = "probe.png"
+    ws.write_doc()
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    assert any(str(png) in l and "8-bit" in l and "dynamic range" in l for l in warn), err
+    # the EXR probe gives no such warning
+    ws.doc["probe"] = "probe.exr"
+    ws.write_doc()
+    assert main(ws.extract_argv(quiet=True)) == 0
+    assert "8-bit" not in capsys.readouterr().err
 
 
 def test_negative_pixels_are_clamped_with_a_warning(capsys, ws, radiance):
@@ -256,6 +336,57 @@ DOC_CASES = [
     ("zero-radius", ["layers", 2, "strokes", 1, "radius_deg"], 0,
      ["layers[2].strokes[1].radius_deg", "found 0"]),
     ("bad-sigma", ["selection", "sigma_r"], -1, ["selection.sigma_r", "-1"]),
+    # values of the wrong JSON type, where a string or a number is due
+    ("name-is-a-list", ["layers", 1, "name"], ["lamp"], ["layers[1].name", "['lamp']"]),
+    ("name-is-an-object", ["layers", 1, "name"], {"a": 1}, ["layers[1].name", "{'a': 1}"]),
+    ("type-is-a-list", ["layers", 0, "primitive", "type"], [], ["layers[0].primitive.type", "[]"]),
+    ("type-is-an-object", ["layers", 0, "primitive", "type"], {}, ["layers[0].primitive.type", "{}"]),
+    ("mode-is-a-list", ["layers", 2, "strokes", 0, "mode"], ["include"],
+     ["layers[2].strokes[0].mode", "['include']"]),
+    ("reference-is-a-list", ["layers", 4, "primitive", "reference"], ["floor"],
+     ["layers[4].primitive.reference", "['floor']"]),
+    ("probe-is-an-object", ["probe"], {"path": "probe.exr"}, ["probe", "{'path': 'probe.exr'}"]),
+    ("colorspace-is-a-list", ["probe_colorspace"], ["ACEScg"], ["probe_colorspace", "['ACEScg']"]),
+    # ranges (annotations.SELECTION_RANGES, LENGTH_RANGE)
+    ("sigma-s-tiny", ["selection", "sigma_s"], 1e-300, ["selection.sigma_s", "1e-300", "1e-08"]),
+    ("sigma-s-huge", ["selection", "sigma_s"], 1e6, ["selection.sigma_s", "1000000.0"]),
+    ("sigma-r-huge", ["selection", "sigma_r"], 1e300, ["selection.sigma_r", "1e+300"]),
+    ("epsilon-1", ["selection", "epsilon"], 1, ["selection.epsilon", "below 1", "found 1"]),
+    ("epsilon-2", ["selection", "epsilon"], 2.5, ["selection.epsilon", "below 1", "2.5"]),
+    ("epsilon-1e300", ["selection", "epsilon"], 1e300, ["selection.epsilon", "1e+300"]),
+    ("iterations-huge", ["selection", "iterations"], 10 ** 6, ["selection.iterations", "1000000"]),
+    ("height-1e30", ["layers", 2, "primitive", "height"], 1e30,
+     ["layers[2].primitive.height", "1e+30", "100000"]),
+    ("height-tiny", ["layers", 2, "primitive", "height"], -1e-9,
+     ["layers[2].primitive.height", "-1e-09", "0.001"]),
+    ("distance-1e30", ["layers", 0, "primitive", "distance"], 1e30,
+     ["layers[0].primitive.distance", "1e+30"]),
+    ("max-distance-1e30", ["layers", 0, "primitive", "max_distance"], 1e30,
+     ["layers[0].primitive.max_distance", "1e+30"]),
+    ("radius-over-90", ["layers", 2, "strokes", 0, "radius_deg"], 91,
+     ["layers[2].strokes[0].radius_deg", "91"]),
+    # limits (annotations.MAX_*)
+    ("stroke-of-20000-points", ["layers", 2, "strokes", 0, "points"],
+     [[0.5, 0.5]] * 20000, ["layers[2].strokes[0].points", "at most 10000", "found 20000"]),
+    ("too-many-strokes", ["layers", 2, "strokes"],
+     [{"mode": "include", "radius_deg": 1.0, "points": [[0.5, 0.9]]}] * 1001,
+     ["layers[2].strokes", "at most 1000", "1001"]),
+    ("too-many-points-in-all", ["layers", 2, "strokes"],
+     [{"mode": "include", "radius_deg": 1.0, "points": [[0.5, 0.9]] * 9000}] * 23,
+     ["layers", "at most 200000", "found 2070"]),
+    ("strokes-too-long", ["layers", 2, "strokes"],          # 1,800 radians of zig-zag
+     [{"mode": "include", "radius_deg": 30.0,
+       "points": [[(0.37 * i) % 0.999, 0.5 + 0.45 * (i % 2 * 2 - 1)] for i in range(500)]}],
+     ["layers", "radians long", "at most 1000"]),
+    ("too-many-brush-samples", ["layers", 2, "strokes"],    # far apart, a tiny brush
+     [{"mode": "include", "radius_deg": 0.001,
+       "points": [[0.1, 0.2], [0.6, 0.8]] * 20}],
+     ["layers", "brush samples", "at most 1000000"]),
+    ("too-many-layers", ["layers"],
+     [{"name": f"l{i}", "primitive": {"type": "distant"}} for i in range(65)],
+     ["layers", "at most 64", "65"]),
+    ("huge-layer-name", ["layers", 1, "name"], "x" * 10 ** 6,
+     ["layers[1].name", "at most 256 characters", "1000000"]),
 ]
 
 
@@ -268,6 +399,51 @@ def test_annotation_field_errors(capsys, ws, path, value, needles):
     ws.write_doc()
     line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), *needles)
     assert "(please report" not in line
+
+
+def _nested(depth):
+    return "[" * depth + "]" * depth
+
+
+# Documents whose JSON text itself is the trouble: (id, edit of the good
+# document's text, needles). Each once gave exit 1 with a traceback.
+TEXT_CASES = [
+    ("nested-100000-deep", lambda t: t.replace('"layers": [', f'"extra": {_nested(10 ** 5)}, "layers": [', 1),
+     ["nested too deeply"]),
+    ("nested-in-a-point", lambda t: t.replace('"points": [', f'"points": [{_nested(10 ** 5)}, ', 1),
+     ["nested too deeply"]),
+    ("5000-digit-integer", lambda t: t.replace('"version": 1', '"version": 1' + "0" * 5000, 1),
+     ["a number is too long"]),
+    ("huge-integer-height", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": 1' + "0" * 400, t, 1),
+     ["layers[1].primitive.height", "an ordinary number", "401 digits"]),
+    ("huge-integer-iterations", lambda t: t.replace('"layers": [', '"selection": {"iterations": 1'
+                                                    + "0" * 400 + '}, "layers": [', 1),
+     ["selection.iterations", "an ordinary number"]),
+    ("stroke-of-a-million-points",          # 12 MB of compact JSON
+     lambda t: t.replace('"points": [', '"points": [' + "[0.5,0.5]," * 10 ** 6, 1),
+     ["layers[0].strokes[0].points", "at most 10000", "found 1000002"]),
+    ("nan-literal", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": NaN', t, 1),
+     ["layers[1].primitive.height", "finite", "nan"]),
+    ("infinity-literal", lambda t: re.sub(r'"distance": [0-9.]+', '"distance": Infinity', t, 1),
+     ["layers[0].primitive.distance", "finite", "inf"]),
+]
+
+
+@pytest.mark.parametrize("edit, needles", [c[1:] for c in TEXT_CASES],
+                         ids=[c[0] for c in TEXT_CASES])
+def test_annotation_text_errors(capsys, ws, edit, needles):
+    text = ws.ann.read_text(encoding="utf-8")
+    bad = edit(text)
+    assert bad != text
+    ws.ann.write_text(bad, encoding="utf-8")
+    line = assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), *needles)
+    assert len(line) < 400
+
+
+def test_document_too_large(capsys, ws):
+    text = ws.ann.read_text(encoding="utf-8")
+    ws.ann.write_text(text + " " * (17 * 2 ** 20), encoding="utf-8")
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.ann), "17 MiB", "at most 16 MiB")
 
 
 def test_extrusion_reference_later_in_the_list(capsys, ws):
@@ -340,21 +516,130 @@ def test_output_is_a_folder(capsys, ws):
     assert target.is_dir()
 
 
-def test_residual_path_is_a_folder(capsys, ws):
-    # out_residual.exr in the way: the good out.usda must not be replaced by a
-    # stage whose residual could not be written.
-    ws.residual.unlink()
-    ws.residual.mkdir()
-    ws.doc["layers"][0]["primitive"]["distance"] = 2.5     # a rewrite would differ
+def test_residual_name_blocked_by_a_folder(capsys, ws):
+    # The new residual's name (its content hash) is learnt from a run into
+    # another stage; a folder of that name beside out.usda makes the write
+    # fail after the extraction: exit 2, and the good pair stays as it was.
+    del ws.doc["layers"][1]                     # the lamp: a different residual
     ws.write_doc()
-    ws.snapshot_stage = ws.stage.read_bytes()
-    rc = main(ws.extract_argv(quiet=True))
-    out, err = capsys.readouterr()
-    assert rc == 2, err
-    assert "Traceback" not in err and len(err.splitlines()) == 1
-    assert err.startswith("error: ") and str(ws.residual) in err
-    assert ws.stage.read_bytes() == ws.snapshot_stage
-    assert ws.residual.is_dir()
+    rc, _, err = _run(["-q", "extract", str(ws.ann), "-o", str(ws.dir / "other.usda")])
+    assert rc == 0, err
+    digest = residual_of(ws.dir / "other.usda").name.split(".")[-2]
+    for p in ws.dir.glob("other*"):
+        p.unlink()
+    blocker = ws.dir / f"out_residual.{digest}.exr"
+    blocker.mkdir()
+    line = assert_bad_input(capsys, ws, ws.extract_argv(quiet=True), "cannot write",
+                            str(ws.dir))
+    assert "directory" in line
+    assert blocker.is_dir()
+
+
+def _collide_doc_named_usda(ws):
+    doc = ws.dir / "ann.usda"
+    ws.ann.rename(doc)
+    ws.ann = doc
+    return doc, "annotation document"
+
+
+def _collide_relative_path(ws):
+    doc, what = _collide_doc_named_usda(ws)
+    (ws.dir / "sub").mkdir()
+    return ws.dir / "sub" / ".." / "ann.usda", what
+
+
+def _collide_symlink_to_doc(ws):
+    link = ws.dir / "link.usda"
+    link.symlink_to(ws.ann)
+    return link, "annotation document"
+
+
+def _collide_hard_link_to_probe(ws):
+    link = ws.dir / "hard.usdc"
+    os.link(ws.probe, link)
+    return link, "probe"
+
+
+def _collide_probe_named_as_residual(ws):
+    probe = ws.dir / "out_residual.0123abcd.exr"
+    ws.probe.rename(probe)
+    ws.doc["probe"] = probe.name
+    ws.write_doc()
+    return ws.stage, "probe"
+
+
+@pytest.mark.parametrize("setup", [_collide_doc_named_usda, _collide_relative_path,
+                                   _collide_symlink_to_doc, _collide_hard_link_to_probe,
+                                   _collide_probe_named_as_residual],
+                         ids=lambda f: f.__name__[len("_collide_"):])
+def test_output_that_would_destroy_an_input_is_refused(capsys, ws, monkeypatch, setup):
+    import envydepth_usd.pipeline as pipeline
+
+    output, what = setup(ws)
+    inputs = {p: p.read_bytes() for p in (ws.ann, ws.dir / ws.doc["probe"])}
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    assert_bad_input(capsys, ws, ws.extract_argv(output=output), str(output), what)
+    assert {p: p.read_bytes() for p in inputs} == inputs
+
+
+def test_read_only_folder_is_refused_before_any_work(capsys, ws, monkeypatch):
+    import errno
+
+    import envydepth_usd.atomic as atomic
+    import envydepth_usd.pipeline as pipeline
+
+    real_open = os.open
+
+    def read_only(path, flags, *args):
+        if flags & os.O_CREAT:
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(atomic.os, "open", read_only)
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    assert_bad_input(capsys, ws, ws.extract_argv(),
+                     f"cannot write {ws.dir}: read-only file system")
+
+
+def test_os_error_while_writing_is_bad_input(capsys, ws, monkeypatch):
+    import errno
+
+    from envydepth_usd.usd import author
+
+    def full(layer, tmp, fmt, final):
+        tmp.write_bytes(b"half")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(author, "_export_layer", full)
+    del ws.doc["layers"][1]                     # a new residual would be written
+    ws.write_doc()
+    assert_bad_input(capsys, ws, ws.extract_argv(quiet=True),
+                     f"cannot write {ws.dir}: no space left on device")
+
+
+def test_not_enough_memory_is_refused_before_any_work(capsys, ws, monkeypatch):
+    import envydepth_usd.pipeline as pipeline
+    from envydepth_usd.memory import estimate_bytes
+
+    monkeypatch.setenv("ENVYDEPTH_MEMORY_LIMIT", "2M")
+    monkeypatch.setattr(pipeline, "extract", lambda *a, **k: pytest.fail("extraction ran"))
+    from envydepth_usd.selection import work_shape
+    hc, wc = work_shape(H, W, ws.doc["selection"]["sigma_s"])
+    need = estimate_bytes(H, W, len(ws.doc["layers"]), hc * wc)
+    assert_bad_input(capsys, ws, ws.extract_argv(), str(ws.probe),
+                     f"needs about {need / 1e6:.0f} MB", "2 MB available",
+                     "use a smaller probe or --work-height")
+
+
+def test_memory_error_is_bad_input(capsys, ws, monkeypatch):
+    import envydepth_usd.pipeline as pipeline
+
+    def oom(*args, **kwargs):
+        raise MemoryError("Unable to allocate 7.00 GiB")
+
+    monkeypatch.setattr(pipeline, "extract", oom)
+    assert_bad_input(capsys, ws, ws.extract_argv(), "needs about", "available",
+                     "use a smaller probe or --work-height")
 
 
 # --------------------------------------------------------------------------
@@ -363,8 +648,8 @@ def test_residual_path_is_a_folder(capsys, ws):
 def test_extract_success(capsys, ws):
     from envydepth_usd.usd import read_stage
 
-    ws.stage.unlink()
     ws.residual.unlink()
+    ws.stage.unlink()
     rc = main(ws.extract_argv())
     out, err = capsys.readouterr()
     assert rc == 0, err
@@ -397,7 +682,7 @@ def test_info(capsys, good):
     assert rc == 0, err
     for lay in good["doc"]["layers"]:
         assert lay["name"] in out
-    assert "VPLs" in out and RESIDUAL in out
+    assert "VPLs" in out and residual_of(good["dir"] / STAGE).name in out
 
 
 def test_info_missing_stage(capsys, tmp_path):
@@ -417,6 +702,89 @@ def test_info_not_a_stage(capsys, good):
     assert "ann.json" in err
 
 
+NON_FINITE = re.compile(r"(?<![\w.])(-?inf|nan)(?![\w.])", re.IGNORECASE)
+
+
+@pytest.mark.parametrize("length, peak", [(1e5, None), (1e5, 1e20), (1e-3, 1e20), (1e-3, None)],
+                         ids=["far", "far-and-bright", "near-and-bright", "near"])
+def test_stages_at_the_range_limits_hold_only_finite_numbers(capsys, ws, radiance, length, peak):
+    # Every length at its limit (LENGTH_RANGE) and, for some, the probe's
+    # exposure raised until its brightest pixel is at MAX_RADIANCE: the stage
+    # is written with finite values throughout (the .usda text holds no inf
+    # or nan, in any variant).
+    for lay in ws.doc["layers"]:
+        p = lay["primitive"]
+        if "height" in p:
+            p["height"] = math.copysign(length, p["height"])
+        if "distance" in p:
+            p["distance"] = length
+    ws.write_doc()
+    if peak is not None:
+        write_exr(ws.probe, radiance * np.float32(peak / float(radiance.max()) * 0.999))
+    rc = main(ws.extract_argv(quiet=True))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "RuntimeWarning" not in err
+    assert rc == 0, err
+    for line in err.splitlines():              # no bare numpy warning: each names a file
+        assert line.startswith("warning: ") and str(ws.dir) in line, line
+    text = ws.stage.read_text(encoding="utf-8")
+    body = re.sub(r"string \"envydepth:annotations\" = '.*?'\n", "", text, flags=re.S)
+    assert not NON_FINITE.search(body), NON_FINITE.search(body).group(0)
+    from pxr import Sdf
+    doc = Sdf.Layer.FindOrOpen(str(ws.stage)).customLayerData["envydepth:annotations"]
+    json.loads(doc, parse_constant=lambda c: pytest.fail(f"{c} in the embedded document"))
+    assert main(["export-vpls", str(ws.stage), "-o", str(ws.dir / "v.txt")]) == 0
+    assert not NON_FINITE.search((ws.dir / "v.txt").read_text())
+
+
+def _edited_stage(ws, old: str, new: str) -> Path:
+    text = ws.stage.read_text(encoding="utf-8")
+    assert old in text
+    ws.stage.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return ws.stage
+
+
+def _stage_commands(ws):
+    return {"info": ["info", str(ws.stage)],
+            "export-vpls": ["export-vpls", str(ws.stage), "-o", str(ws.dir / "v.txt")],
+            "preview": ["preview", str(ws.stage), "-o", str(ws.dir / "p.png"),
+                        "--width", "16", "--height", "16"]}
+
+
+@pytest.mark.parametrize("command", ["info", "export-vpls", "preview"])
+@pytest.mark.parametrize("new", ['"type": []', '"type": {}', '"type": 1e999'])
+def test_stage_with_a_malformed_embedded_document(capsys, ws, command, new):
+    # The stage reader validates the embedded document as the loader does.
+    _edited_stage(ws, '"type": "vertical_plane"', new)    # layers[0], the window
+    argv = _stage_commands(ws)[command]
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    assert rc == 2, err
+    assert err.startswith("error: ") and len(err.splitlines()) == 1, err
+    assert str(ws.stage) in err and "embedded annotation document" in err
+    assert "layers[0].primitive.type" in err
+    assert not (ws.dir / "v.txt").exists() and not (ws.dir / "p.png").exists()
+
+
+def test_info_warns_of_an_unknown_light_variant(capsys, ws):
+    _edited_stage(ws, 'lightRepresentation = "disks"', 'lightRepresentation = "bogus"')
+    rc = main(["info", str(ws.stage)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    warn = [l for l in err.splitlines() if l.startswith("warning:")]
+    assert len(warn) == 1 and "'bogus'" in warn[0] and "not one of its variants" in warn[0]
+    assert str(ws.stage) in warn[0] and "/Lights" in warn[0]
+    assert "bogus (0 SphereLights)" not in out
+    assert "not a variant of the stage" in out
+
+
+@pytest.mark.parametrize("command", ["export-vpls", "preview"])
+def test_output_over_the_input_stage_is_refused(capsys, ws, command):
+    argv = _stage_commands(ws)[command]
+    argv[argv.index("-o") + 1] = str(ws.stage)
+    assert_bad_input(capsys, ws, argv, str(ws.stage), "input stage")
+
+
 @pytest.mark.parametrize("engine, height", [("exact", 32), ("fine", 128)])
 def test_extract_selection_engines(capsys, tmp_path, room, engine, height):
     # exact: a probe small enough for the full kernel; fine: one the engine
@@ -430,7 +798,7 @@ def test_extract_selection_engines(capsys, tmp_path, room, engine, height):
     assert rc == 0, err
     assert "Traceback" not in err and "error:" not in err
     assert len(out.splitlines()) == 1 and "VPLs" in out
-    assert out_stage.is_file() and (tmp_path / "small_residual.exr").is_file()
+    assert out_stage.is_file() and residual_of(out_stage).is_file()
 
 
 def test_unknown_selection_engine_is_a_usage_error(capsys, ws):

@@ -173,7 +173,8 @@ def test_extract_info_export_and_preview_from_the_installed_script(installed, tm
         shutil.copy(SAMPLES / "room" / name, home / name)
     names = [layer["name"] for layer in json.loads((home / "room_256.json").read_text())["layers"]]
     p = installed.envydepth("-q", "extract", "room_256.json", "-o", "room.usdc")
-    assert (home / "room.usdc").is_file() and (home / "room_residual.exr").is_file()
+    assert (home / "room.usdc").is_file()
+    assert len(list(home.glob("room_residual.*.exr"))) == 1     # its name carries a content hash
     (summary,) = p.stdout.splitlines()
     per_layer = dict(re.findall(r"(\w+): \d+ px \((\d+) VPLs\)", summary))
     assert list(per_layer) == names
@@ -229,7 +230,8 @@ def test_demo_runs_both_bundled_samples(installed):
         assert re.findall(r"(?:^|; )([\w ]+): \d+ px", summary) == [layer["name"] for layer in doc["layers"]]
         assert int(re.search(r"\| (\d+) VPLs", summary).group(1)) > 0
         folder = installed.home / f"demo-{sample}"
-        files = [f"{sample}.usdc", f"{sample}_residual.exr", f"{sample}_selections.png",
+        (residual,) = folder.glob(f"{sample}_residual.*.exr")     # named by a content hash
+        files = [f"{sample}.usdc", residual.name, f"{sample}_selections.png",
                  f"{sample}_distance.png"]
         for name in files:
             assert (folder / name).is_file() and name in wrote, name
