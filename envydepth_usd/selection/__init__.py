@@ -33,9 +33,9 @@ reads in the order the data flows:
 Pure numpy/scipy/numba; no Qt.
 """
 
-from .engine import DEFAULT_ENGINE, ENGINES, partition, propagate, select, threshold
+from .engine import DEFAULT_ENGINE, ENGINES, partition, propagate, select, threshold, work_shape
 from .exact import EXACT_MAX_PIXELS, propagate_exact, range_guide
 from .session import SelectionSession
 
 __all__ = ["select", "propagate", "propagate_exact", "partition", "threshold", "range_guide",
-           "SelectionSession", "DEFAULT_ENGINE", "ENGINES", "EXACT_MAX_PIXELS"]
+           "work_shape", "SelectionSession", "DEFAULT_ENGINE", "ENGINES", "EXACT_MAX_PIXELS"]
