@@ -9,6 +9,20 @@ annotation document; then ``envydepth extract`` runs in a fresh process
 (so its peak resident memory, ``ru_maxrss``, is that run's alone) writing a
 .usdc stage. Printed per size: wall time, peak RSS, the estimate and the
 estimate's error. The estimate must stay within 25 % of the measured peak.
+
+Measured on a 2-core machine shared with other work (fine engine, default
+sigma_s; the estimate of the model as committed)::
+
+         probe     time  peak RSS  estimate
+      512x256      4.0s    0.43GB    0.43GB
+     1024x512      4.9s    0.54GB    0.57GB
+    2048x1024     11.9s    1.07GB    1.09GB
+    4096x2048     35.2s    3.18GB    3.20GB
+    8192x4096    151.1s   11.30GB   11.63GB
+
+and with ``--sigma-s 1e-4`` (a work grid as fine as the probe): 512x256
+0.86 GB (estimate 0.86), 1024x512 4.39 GB (4.36); ``--sigma-s 1e-3`` at
+1024x512 (a 211x422 grid): 0.82 GB (0.80).
 """
 
 from __future__ import annotations

@@ -257,8 +257,10 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
         report(0.9, f"writing {residual.name}")
         if not _same_residual(residual, pixels, colorspace):
             # A new name: the old stage still refers to its own residual.
+            # (A file of that name with other pixels is damaged, or a 1 in
+            # 4e9 hash collision: it is replaced, not removed on failure.)
+            created = not residual.exists()
             _write_residual(residual, pixels, colorspace)
-            created = True
         report(0.95, f"writing {path.name}")
         _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
         try:
