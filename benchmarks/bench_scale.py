@@ -14,7 +14,7 @@ Measured on a 2-core machine shared with other work (fine engine, default
 sigma_s; the estimate of the model as committed)::
 
          probe     time  peak RSS  estimate
-      512x256      4.0s    0.43GB    0.43GB
+      512x256      4.0s    0.43GB    0.44GB
      1024x512      4.9s    0.54GB    0.57GB
     2048x1024     11.9s    1.07GB    1.09GB
     4096x2048     35.2s    3.18GB    3.20GB
