@@ -233,8 +233,8 @@ def cmd_export_vpls(args, progress) -> int:
 
 def _check_not_input(output: Path, source, what: str = "the input stage") -> None:
     """Refuse an output path that is one of the command's inputs."""
-    from .export import _same
-    if Path(source).exists() and _same(Path(output), Path(source)):
+    from .export import same_file
+    if Path(source).exists() and same_file(Path(output), Path(source)):
         raise InputError(f"the output is {what}; writing it would destroy it; choose "
                          "another output path", str(output))
 

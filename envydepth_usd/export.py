@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["ExportResult", "check_output_paths", "export_stage", "summary_line"]
+__all__ = ["ExportResult", "check_output_paths", "export_stage", "same_file", "summary_line"]
 
 
 @dataclass
@@ -56,7 +56,7 @@ def summary_line(recon, seconds: float) -> str:
             f"total power {_fmt_power(power)} | {seconds:.2f} s")
 
 
-def _same(a: Path, b: Path) -> bool:
+def same_file(a: Path, b: Path) -> bool:
     """The same file: equal after resolving symlinks and ``..``, or the same
     inode (hard links)."""
     try:
@@ -109,11 +109,11 @@ def check_output_paths(output, annotations=None, lights=None) -> Path:
     if annotations.source is not None:
         inputs.insert(0, ("the annotation document", Path(annotations.source)))
     for what, path in inputs:
-        if _same(output, path):
+        if same_file(output, path):
             raise InputError(f"the output stage is {what}; writing it would destroy "
                              f"{what}; choose another output path", str(output))
         if (usd.author.is_residual_name(output, path.name)
-                and _same(output.absolute().parent, path.absolute().parent)):
+                and same_file(output.absolute().parent, path.absolute().parent)):
             raise InputError(f"{what} ({path}) has the name this tool gives the stage's "
                              f"residual ({output.stem}_residual.<hash>.exr) and could be "
                              "overwritten or removed; rename it or choose another output "

@@ -5,7 +5,6 @@ run are removed by the next one."""
 import json
 import os
 import pickle
-import signal
 import subprocess
 import sys
 import textwrap
@@ -198,7 +197,7 @@ def test_a_kill_at_any_step_leaves_the_old_pair_or_the_new(tmp_path):
     assert sum(killed) >= 12, killed          # most cases really were cut short
 
     saw = {"old": 0, "new": 0}
-    for c, was_killed in zip(cases, killed):
+    for c, _was_killed in zip(cases, killed):
         folder = Path(c["dir"])
         for name, data in inputs.items():
             assert (folder / name).read_bytes() == data, (c, name)

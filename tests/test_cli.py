@@ -194,7 +194,7 @@ def test_probe_path_is_a_folder(capsys, ws):
 def test_probe_size_messages_suggest_2_to_1_sizes(capsys, ws, h, w, needles):
     write_exr(ws.probe, np.full((h, w, 3), 0.5, dtype=np.float32))
     if needles is None:
-        rc = main(ws.extract_argv(quiet=True))
+        main(ws.extract_argv(quiet=True))
         _, err = capsys.readouterr()
         assert "2:1" not in err and "too small" not in err
         return
@@ -414,7 +414,7 @@ TEXT_CASES = [
      ["nested too deeply"]),
     ("5000-digit-integer", lambda t: t.replace('"version": 1', '"version": 1' + "0" * 5000, 1),
      ["a number is too long"]),
-    ("huge-integer-height", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": 1' + "0" * 400, t, 1),
+    ("huge-integer-height", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": 1' + "0" * 400, t, count=1),
      ["layers[1].primitive.height", "an ordinary number", "401 digits"]),
     ("huge-integer-iterations", lambda t: t.replace('"layers": [', '"selection": {"iterations": 1'
                                                     + "0" * 400 + '}, "layers": [', 1),
@@ -422,9 +422,9 @@ TEXT_CASES = [
     ("stroke-of-a-million-points",          # 12 MB of compact JSON
      lambda t: t.replace('"points": [', '"points": [' + "[0.5,0.5]," * 10 ** 6, 1),
      ["layers[0].strokes[0].points", "at most 10000", "found 1000002"]),
-    ("nan-literal", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": NaN', t, 1),
+    ("nan-literal", lambda t: re.sub(r'"height": -?[0-9.]+', '"height": NaN', t, count=1),
      ["layers[1].primitive.height", "finite", "nan"]),
-    ("infinity-literal", lambda t: re.sub(r'"distance": [0-9.]+', '"distance": Infinity', t, 1),
+    ("infinity-literal", lambda t: re.sub(r'"distance": [0-9.]+', '"distance": Infinity', t, count=1),
      ["layers[0].primitive.distance", "finite", "inf"]),
 ]
 

@@ -166,7 +166,6 @@ def test_mutated_document_files_give_input_errors_only(documents, tmp_path):
 @pytest.fixture(scope="module")
 def small_stage(tmp_path_factory):
     """A folder with probe.exr, ann.json and s.usda (a 16x32 box room, 8 lights)."""
-    from envydepth_usd.cli import main
     from envydepth_usd.imagefile import write_exr
     from envydepth_usd.synthetic import box_room, room_annotation
 

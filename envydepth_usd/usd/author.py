@@ -104,11 +104,9 @@ in the file.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
-import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,6 +123,8 @@ from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
 from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
+from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
+                       residual_path_for, same_residual)
 
 __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
@@ -134,9 +134,6 @@ __all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 1
-
-#: Stage file extension -> USD file format written.
-STAGE_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 
 ROOT_PATH = Sdf.Path("/EnvyDepth")
 DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
@@ -269,7 +266,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     created = committed = False
     try:
         report(0.9, f"writing {residual.name}")
-        if not _same_residual(residual, pixels, colorspace):
+        if not same_residual(residual, pixels, colorspace):
             # A new name: the old stage still refers to its own residual.
             # (A file of that name with other pixels is damaged, or a 1 in
             # 4e9 hash collision: it is replaced, not removed on failure.)
@@ -281,7 +278,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
             with atomic.deferred_signals():
                 atomic.replace(tmp_stage, path)              # the commit
                 committed = True
-                _remove_unreferenced_residuals(path, keep)
+                remove_unreferenced_residuals(path, keep)
         except KeyboardInterrupt as e:
             # Ctrl+C / SIGTERM held back during the commit arrive here.
             e.stage_written = committed
@@ -300,99 +297,6 @@ def check_light_budget(lights) -> None:
     if isinstance(lights, bool) or not isinstance(lights, (int, np.integer)) or lights < 1:
         raise InputError(f"the light budget must be a positive integer, found {lights!r}",
                          "--lights")
-
-
-def residual_digest(pixels: np.ndarray, colorspace: str | None = None) -> str:
-    """The residual's content hash: the first 8 hex digits of the SHA-256 of
-    its shape, colour space and float32 pixels (not of the EXR bytes, which
-    carry a date)."""
-    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
-    h = hashlib.sha256(f"{pixels.shape}|{colorspace}|".encode())
-    h.update(memoryview(pixels).cast("B"))
-    return h.hexdigest()[:8]
-
-
-def residual_path_for(stage_path, digest: str) -> Path:
-    """The residual EXR beside a stage: ``<stem>_residual.<digest>.exr``."""
-    stage_path = Path(stage_path)
-    return stage_path.with_name(f"{stage_path.stem}_residual.{digest}.exr")
-
-
-def _residual_re(stem: str):
-    # Only the hashed name: the fixed ``<stem>_residual.exr`` of earlier
-    # versions could be anything by now, so it is never removed.
-    return re.compile(rf"^{re.escape(stem)}_residual\.[0-9a-f]{{8}}\.exr$")
-
-
-def is_residual_name(stage_path, name: str) -> bool:
-    """Whether ``name`` (a file name) is of the residual naming of this stage,
-    ``<stem>_residual.<hash8>.exr``: a file the writer may create or remove."""
-    return _residual_re(Path(stage_path).stem).match(name) is not None
-
-
-def _same_residual(path: Path, pixels: np.ndarray, colorspace) -> bool:
-    """Whether ``path`` already holds exactly these pixels (then it is kept
-    as is: the old stage may be using it)."""
-    if not path.is_file():
-        return False
-    from ..imagefile import read_image
-    try:
-        old, _ = read_image(path)
-    except InputError:
-        return False
-    return old.shape == pixels.shape and np.array_equal(old, pixels)
-
-
-def _referenced_residual(stage_file: Path) -> str | None:
-    """The file name a stage's DomeLight refers to; "" when the file is no
-    EnvyDepth stage, None when it cannot be read (then nothing is removed)."""
-    try:
-        layer = Sdf.Layer.OpenAsAnonymous(str(stage_file))
-    except Tf.ErrorException:
-        return None
-    if layer is None:
-        return None
-    spec = layer.GetAttributeAtPath(DISTANT_PATH.AppendProperty("inputs:texture:file"))
-    value = spec.default if spec else None
-    return Path(value.path).name if isinstance(value, Sdf.AssetPath) and value.path else ""
-
-
-def _remove_unreferenced_residuals(stage_path: Path, keep: set) -> None:
-    """After the commit: remove the residuals of ``stage_path``'s naming that
-    no stage of the same stem (``.usda``, ``.usdc``, ``.usd``) refers to,
-    other than those in ``keep``. Best effort: errors are ignored."""
-    folder = stage_path.parent
-    pattern = _residual_re(stage_path.stem)
-    try:
-        candidates = [Path(e.path) for e in os.scandir(folder)
-                      if pattern.match(e.name) and e.is_file(follow_symlinks=False)]
-    except OSError:
-        return
-    if not candidates:
-        return
-    referenced = set()
-    for ext in STAGE_EXTENSIONS:
-        sibling = stage_path.with_suffix(ext)
-        if sibling.name == stage_path.name or not sibling.is_file():
-            continue
-        name = _referenced_residual(sibling)
-        if name is None:
-            return                          # unknown: remove nothing
-        referenced.add(name)
-    for c in candidates:
-        if c.name in referenced or any(_same_file(c, k) for k in keep):
-            continue
-        try:
-            c.unlink()
-        except OSError:
-            pass
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return Path(os.path.abspath(a)) == Path(os.path.abspath(b))
 
 
 def non_finite_attributes(stage_or_layer) -> list[str]:

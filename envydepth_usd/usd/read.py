@@ -27,7 +27,6 @@ stage (no ``/EnvyDepth`` prim or no embedded annotation document).
 from __future__ import annotations
 
 import contextlib
-import json
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
