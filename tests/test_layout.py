@@ -23,9 +23,9 @@ PLUGIN = "usdview_plugin"
 MAX_LINES = 650
 QT_MODULES = {"PySide6", "PySide2", "PyQt5", "PyQt6", "shiboken6", "shiboken2"}
 
-#: Edges the check lets through until they are fixed elsewhere: the panel's
-#: worker takes its summary line from the CLI, which starts the panel.
-KNOWN_CYCLE_EDGES = {("envydepth_usd.ui.worker", "envydepth_usd.cli")}
+#: Edges the check lets through (none: the panel's worker and the CLI both
+#: run envydepth_usd.export).
+KNOWN_CYCLE_EDGES: set[tuple[str, str]] = set()
 
 
 def module_files(top=PACKAGE, root=ROOT):
