@@ -41,7 +41,8 @@ import numpy as np
 from scipy.linalg import blas
 
 from ..latlong import pixel_directions, row_solid_angles
-from .passes import pixel_holding
+from . import kernels
+from .passes import pixel_holding, run_parts, workers
 
 __all__ = ["range_guide", "propagate_exact", "as_stack", "check_inputs", "EXACT_MAX_PIXELS"]
 
@@ -129,39 +130,44 @@ def propagate_exact(guide, seeds, *, sigma_r=0.05, sigma_s=0.02, iterations=200,
     if n > EXACT_MAX_PIXELS:
         raise ValueError(f"the exact engine is for small maps (at most {EXACT_MAX_PIXELS} "
                          f"pixels); got {w}x{h}. Use the sub-sampled engine (fine or fast) or downsample.")
-    g = guide.reshape(n, -1)
-    d = pixel_directions(h, w).reshape(n, 3)
-    # Squared distances through Gram matrices (no N x N x C temporaries);
-    # the chord-based angle stays accurate at the small distances that
-    # dominate the kernel.
-    chord = np.sqrt(np.maximum(2.0 - 2.0 * (d @ d.T), 0.0))
-    logw = 2.0 * np.arcsin(np.minimum(chord / 2.0, 1.0), out=chord)
-    logw **= 2
-    logw /= -sigma_s
-    gg = (g * g).sum(1)
-    rng = gg[:, None] + gg[None, :] - 2.0 * (g @ g.T)
-    np.maximum(rng, 0.0, out=rng)
-    logw -= rng / sigma_r
-    del rng
-    z = np.exp(logw, out=logw)                      # z_ij = z_ji
+    g = np.ascontiguousarray(guide.reshape(n, -1))
+    d = pixel_directions(h, w).reshape(n, 3).astype(np.float64)
+    z = filter_kernel(d, g, sigma_r, sigma_s)
+    # The kernel is symmetric and only its lower triangle is computed: a
+    # row's sum is its part of the triangle plus its column's below.
+    row_sums = z.sum(axis=1) + z.sum(axis=0) - np.diagonal(z)
     S = S0.reshape(k, n).T.copy()
     free, pinned = pixel_holding(S0) if hold_seeds else (None, None)
-    S = symmetric_passes(z, z.sum(axis=1), S, free, pinned, iterations)
+    S = symmetric_passes(z, row_sums, S, free, pinned, iterations)
     out = S.T.reshape(k, h, w)
     return out[0] if single else out
 
 
+def filter_kernel(d, g, sigma_r, sigma_s):
+    """The lower triangle of eq. 8's kernel between all pixels (N, N), zero
+    above the diagonal, for unit directions ``d`` (N, 3) and guide values
+    ``g`` (N, C); the rows split over two threads with equal work."""
+    n = len(d)
+    z = np.zeros((n, n))                    # the upper half is never touched
+    parts = workers()
+    # Row i holds i + 1 entries: equal work ends part k at n * sqrt(k / parts).
+    cuts = [0] + [int(round(n * np.sqrt(k / parts))) for k in range(1, parts)] + [n]
+    run_parts(kernels.filter_kernel_lower, list(zip(cuts[:-1], cuts[1:])), d, g,
+              1.0 / sigma_s, 1.0 / sigma_r, z)
+    return z
+
+
 def symmetric_passes(z, row_sums, S, free, pinned, iterations):
     """``iterations`` passes of ``S <- free * (z @ S) / row_sums + pinned``
-    for a symmetric ``z`` (N, N): eq. 7 with its normalisation after the sum,
-    as the paper writes it.
+    for a symmetric ``z`` (N, N) of which only the lower triangle is read:
+    eq. 7 with its normalisation after the sum, as the paper writes it.
 
     The passes are memory-bound (``z`` is 537 MB at 64x128), so each product
     is BLAS's symmetric matrix-vector product, which reads one triangle of
     ``z``: a third of the time of the general product ``z @ S`` for two
     selections, and the same sums up to rounding.
     """
-    zf = z.T                        # the same matrix, Fortran-ordered: symv takes it as is
+    zf = z.T        # Fortran-ordered, no copy; symv reads its upper triangle, z's lower
     out = np.empty_like(S)
     for _ in range(iterations):
         for j in range(S.shape[1]):

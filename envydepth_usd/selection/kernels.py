@@ -342,3 +342,32 @@ def nearer_new_node(values, cells, index, samp, nearest):
             e += t * t
         if e < nearest[i]:
             nearest[i] = e
+
+
+@numba.njit(cache=True, nogil=True)
+def filter_kernel_lower(lo, hi, d, g, inv_sigma_s, inv_sigma_r, z):
+    """Rows ``lo:hi`` of the lower triangle (``j <= i``) of the paper's kernel
+    (eq. 8), ``z[i, j] = exp(-Delta_ij^2 / sigma_s - ||g_i - g_j||^2 / sigma_r)``,
+    for :func:`.exact.propagate_exact`, which reads only that triangle.
+
+    ``Delta`` is the great-circle angle from the chord (accurate at the small
+    angles that dominate the kernel); the squared range distance expands as
+    ``|g_i|^2 + |g_j|^2 - 2 g_i.g_j``, clamped at 0, as the numpy statement
+    of the tests does.
+    """
+    nch = g.shape[1]
+    for i in range(lo, hi):
+        gi2 = 0.0
+        for c in range(nch):
+            gi2 += g[i, c] * g[i, c]
+        for j in range(i + 1):
+            dot = d[i, 0] * d[j, 0] + d[i, 1] * d[j, 1] + d[i, 2] * d[j, 2]
+            chord = math.sqrt(max(2.0 - 2.0 * dot, 0.0))
+            angle = 2.0 * math.asin(min(chord / 2.0, 1.0))
+            gj2 = 0.0
+            gij = 0.0
+            for c in range(nch):
+                gj2 += g[j, c] * g[j, c]
+                gij += g[i, c] * g[j, c]
+            r2 = max(gi2 + gj2 - 2.0 * gij, 0.0)
+            z[i, j] = math.exp(-angle * angle * inv_sigma_s - r2 * inv_sigma_r)

@@ -14,7 +14,7 @@ from .. import synthetic
 from ..annotations import Stroke
 from ..strokes import rasterize_strokes
 from .engine import select
-from .exact import range_guide
+from .exact import propagate_exact, range_guide
 from .session import SelectionSession
 
 __all__ = ["warm_up"]
@@ -22,7 +22,7 @@ __all__ = ["warm_up"]
 
 def warm_up() -> float:
     """Run the engines on a small synthetic probe (the fine and fast node
-    models, a session stroke and its preview, the strokes' rasterisation)
+    models, the exact filter, a session stroke and its preview, the strokes' rasterisation)
     so that every kernel is compiled into the cache. Returns the seconds it
     took."""
     t0 = time.perf_counter()
@@ -32,6 +32,7 @@ def warm_up() -> float:
     seeds = rasterize_strokes(strokes, 128, 256)
     for engine in ("fine", "fast"):
         select(range_guide(rad), seeds, engine=engine)
+    propagate_exact(range_guide(rad[::16, ::16]), seeds[::16, ::16], iterations=2)
     session = SelectionSession(rad, 1, preview_width=128)
     session.add_stroke(0, strokes[0])
     session.update()
