@@ -36,11 +36,7 @@ def read_image(path):
     import OpenImageIO as oiio
 
     path = Path(path)
-    _check_is_file(path)
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        msg = oiio.geterror() or "unknown format"
-        raise InputError(f"OpenImageIO cannot open it as an image ({msg.strip()})", str(path))
+    inp = _open_input(path)
     try:
         spec = inp.spec()
         pixels = inp.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
@@ -65,19 +61,25 @@ def image_size(path) -> tuple[int, int]:
     InputError
         As :func:`read_image`.
     """
-    import OpenImageIO as oiio
-
-    path = Path(path)
-    _check_is_file(path)
-    inp = oiio.ImageInput.open(str(path))
-    if inp is None:
-        msg = oiio.geterror() or "unknown format"
-        raise InputError(f"OpenImageIO cannot open it as an image ({msg.strip()})", str(path))
+    inp = _open_input(Path(path))
     try:
         spec = inp.spec()
         return int(spec.height), int(spec.width)
     finally:
         inp.close()
+
+
+def _open_input(path: Path):
+    """An open OpenImageIO ImageInput for ``path``; an InputError names the
+    file when it is missing or not an image."""
+    import OpenImageIO as oiio
+
+    _check_is_file(path)
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        msg = oiio.geterror() or "unknown format"
+        raise InputError(f"OpenImageIO cannot open it as an image ({msg.strip()})", str(path))
+    return inp
 
 
 def _write(path, array: np.ndarray, fmt, attrs: dict | None = None, compression=None):
