@@ -141,7 +141,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         panel.edit(m.add_stroke, k, stroke)
         gen = panel.generations.latest
-        wait(app, lambda gen=gen: panel._applied_generation() == gen)
+        wait(app, lambda gen=gen: panel.applied_generation() == gen)
         overlay.append(time.perf_counter() - t0)
         wait(app, lambda gen=gen: panel.preview3d_gen == gen)
         full.append(time.perf_counter() - t0)

@@ -50,20 +50,20 @@ SAMPLES = {name: sample_annotations(name) for name in SAMPLE_NAMES}
 
 def sphere_write_time(lights, repeats=3):
     """Seconds to author one ``spheres`` variant of ``lights`` in memory and save it."""
-    from envydepth_usd.usd.lights import _light_spec, _radii, orientation_quaternions
+    from envydepth_usd.usd.lights import light_radii, light_spec, orientation_quaternions
     times = []
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             layer = Sdf.Layer.CreateNew(str(Path(d) / "s.usdc"))
             q = orientation_quaternions(lights.axes)
-            r = _radii(lights.positions)
+            r = light_radii(lights.positions)
             Lr = lights.intensity / (np.pi * r * r)[:, None]
             with Sdf.ChangeBlock():
                 root = Sdf.CreatePrimInLayer(layer, "/Lights")
                 root.specifier = Sdf.SpecifierDef
                 for j in range(len(lights)):
-                    _light_spec(layer, Sdf.Path(f"/Lights/Light_{j:05d}"), "SphereLight",
+                    light_spec(layer, Sdf.Path(f"/Lights/Light_{j:05d}"), "SphereLight",
                                 r[j], Lr[j], q[j], lights.positions[j])
             layer.Save()
             times.append(time.perf_counter() - t0)

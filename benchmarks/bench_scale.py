@@ -47,11 +47,11 @@ def child(folder: str, engine: str) -> None:
 
     from envydepth_usd.annotations import load_annotations
     from envydepth_usd.cli import main
-    from envydepth_usd.memory import _estimate, available_bytes
+    from envydepth_usd.memory import available_bytes, run_estimate
 
     folder = Path(folder)
     ann = load_annotations(folder / "ann.json")
-    estimate = _estimate(ann, None, engine, None)
+    estimate = run_estimate(ann, None, engine, None)
     t0 = time.perf_counter()
     err = io.StringIO()
     with contextlib.redirect_stderr(err):

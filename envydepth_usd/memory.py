@@ -24,7 +24,7 @@ from pathlib import Path
 from .errors import InputError
 
 __all__ = ["BASE_BYTES", "PIXEL_BYTES", "LAYER_PIXEL_BYTES", "NODE_BYTES", "NODE_EXPONENT",
-           "estimate_bytes", "available_bytes", "probe_shape", "check_memory",
+           "estimate_bytes", "run_estimate", "available_bytes", "probe_shape", "check_memory",
            "memory_message"]
 
 #: Fixed part: the interpreter and the libraries loaded (bytes).
@@ -156,7 +156,9 @@ def _work_nodes(h: int, w: int, annotations, engine: str, work_height) -> int:
     return hc * wc
 
 
-def _estimate(annotations, probe, engine, work_height):
+def run_estimate(annotations, probe=None, engine="fine", work_height=None) -> float | None:
+    """The peak bytes an extraction of ``annotations`` needs (None when the
+    probe's size cannot be read without loading it)."""
     shape = probe_shape(annotations, probe)
     if shape is None:
         return None
@@ -172,7 +174,7 @@ def _gb(n: float) -> str:
 def memory_message(annotations, probe=None, engine="fine", work_height=None,
                    available=None) -> str:
     """``needs about N GB; M available; use a smaller probe or --work-height``."""
-    need = _estimate(annotations, probe, engine, work_height)
+    need = run_estimate(annotations, probe, engine, work_height)
     avail = available_bytes() if available is None else available
     shape = probe_shape(annotations, probe)
     size = f"a {shape[1]}x{shape[0]} probe with {len(annotations.layers)} layers " \
@@ -186,7 +188,7 @@ def memory_message(annotations, probe=None, engine="fine", work_height=None,
 def check_memory(annotations, probe=None, engine="fine", work_height=None) -> None:
     """An InputError, before any work, when the run's estimated peak memory
     exceeds what is available (see the module docstring)."""
-    need = _estimate(annotations, probe, engine, work_height)
+    need = run_estimate(annotations, probe, engine, work_height)
     avail = available_bytes()
     # The fixed part is (mostly) resident already; what must still be found
     # is the rest.

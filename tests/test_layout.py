@@ -199,6 +199,13 @@ def test_no_private_name_is_used_across_modules(modules):
     assert private_uses(modules, files) == []
 
 
+def test_benchmarks_use_only_public_names(modules):
+    # A benchmark calling a private helper pins it: it could not be renamed
+    # or removed without breaking a script the suite never runs.
+    files = {f"benchmarks.{p.stem}": p for p in sorted((ROOT / "benchmarks").glob("*.py"))}
+    assert private_uses(modules, files) == []
+
+
 def test_no_module_is_oversized(modules):
     big = {m: n for m, p in modules.items() if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert big == {}

@@ -92,7 +92,7 @@ def wait_preview(qtbot, panel, timeout=WAIT_MS):
     """Until the result of the latest request is on screen."""
     qtbot.waitUntil(lambda: panel.last_result is not None and panel.image_ready()
                     and panel.generations.applied > 0
-                    and panel.generations.latest == panel._applied_generation(), timeout=timeout)
+                    and panel.generations.latest == panel.applied_generation(), timeout=timeout)
 
 
 def drag(qtbot, view, uvs):

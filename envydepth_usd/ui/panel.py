@@ -497,7 +497,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         return (self.image_ready() and self._applied_gen == gen
                 and (self.preview3d_gen == gen or not self._expects_preview3d))
 
-    def _applied_generation(self) -> int:
+    def applied_generation(self) -> int:
         """Generation of the result on screen (0 before the first)."""
         return self._applied_gen
 

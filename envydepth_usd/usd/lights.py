@@ -72,7 +72,8 @@ from ..errors import InputError
 from ..lights import LightSet, palette
 
 __all__ = ["VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT", "LIGHT_RADIUS",
-           "author_lights", "read_lights", "orientation_quaternions"]
+           "author_lights", "read_lights", "orientation_quaternions", "light_radii",
+           "light_spec"]
 
 VARIANT_SET = "lightRepresentation"
 VARIANTS = ("disks", "spheres", "instanced", "none")
@@ -96,7 +97,9 @@ def orientation_quaternions(axes: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def _radii(positions: np.ndarray, cluster_radii=None) -> np.ndarray:
+def light_radii(positions: np.ndarray, cluster_radii=None) -> np.ndarray:
+    """The radius of each light: at most LIGHT_RADIUS, a quarter of its
+    distance from the probe, and half its cluster's own radius."""
     r = np.minimum(LIGHT_RADIUS, 0.25 * np.linalg.norm(positions, axis=1))
     if cluster_radii is not None:
         # neighbouring coplanar lights must not overlap: a renderer's BSDF
@@ -113,7 +116,7 @@ def _attr(prim, name, type_name, value, uniform=False):
     return a
 
 
-def _light_spec(layer, path, kind, radius, radiance, q=None, position=None):
+def light_spec(layer, path, kind, radius, radiance, q=None, position=None):
     """One SphereLight/DiskLight prim spec (Sdf level)."""
     spec = Sdf.CreatePrimInLayer(layer, path)
     spec.specifier = Sdf.SpecifierDef
@@ -161,7 +164,7 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
     axes = lights.axes[keep]
     I = np.maximum(lights.intensity[keep], 0.0)
     q = orientation_quaternions(axes)
-    r = _radii(pos, None if lights.radii is None else lights.radii[keep])
+    r = light_radii(pos, None if lights.radii is None else lights.radii[keep])
     L = I / (np.pi * r * r)[:, None]
     pal = palette(LightSet(pos, axes, I, lights.counts[keep], np.zeros(0, np.int64)),
                   LIGHT_RADIUS)
@@ -176,7 +179,7 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
         for variant, kind in (("disks", "DiskLight"), ("spheres", "SphereLight")):
             base = path.AppendVariantSelection(VARIANT_SET, variant)
             for j in range(len(pos)):
-                _light_spec(layer, base.AppendChild(f"Light_{j:05d}"), kind, r[j], L[j],
+                light_spec(layer, base.AppendChild(f"Light_{j:05d}"), kind, r[j], L[j],
                             q[j], pos[j])
         _instancer_spec(layer, path.AppendVariantSelection(VARIANT_SET, "instanced")
                         .AppendChild("Instancer"), pos, q, pal)
@@ -192,7 +195,7 @@ def _instancer_spec(layer, path, pos, q, pal) -> None:
     targets = []
     for p, colour in enumerate(pal.colours):
         ppath = path.AppendChild("Prototypes").AppendChild(f"Light_{p:03d}")
-        _light_spec(layer, ppath, "SphereLight", LIGHT_RADIUS, pal.radiance[p] * colour)
+        light_spec(layer, ppath, "SphereLight", LIGHT_RADIUS, pal.radiance[p] * colour)
         targets.append(ppath)
     rel = Sdf.RelationshipSpec(spec, "prototypes", custom=False)
     for t in targets:
