@@ -166,24 +166,25 @@ def _add_ui_commands(sub) -> None:
                         help="no progress on stderr")
 
 
-def _light_budget(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, found {text!r}")
-    return n
+def _integer(lo: int, hi: int | None = None):
+    """An argparse ``type``: an integer from ``lo`` (to ``hi``), else a
+    message with the accepted range."""
+    accepted = "a positive integer" if (lo, hi) == (1, None) else f"an integer from {lo} to {hi}"
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            n = lo - 1
+        if n < lo or (hi is not None and n > hi):
+            raise argparse.ArgumentTypeError(f"must be {accepted}, found {text!r}")
+        return n
+    return parse
 
 
-def _work_height(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 16 <= n <= 65536:
-        raise argparse.ArgumentTypeError(f"must be an integer from 16 to 65536, found {text!r}")
-    return n
+_light_budget = _integer(1)
+_work_height = _integer(16, 65536)
+_pixels = _integer(16, 4096)
 
 
 def _add_lights_option(parser) -> None:
@@ -249,16 +250,6 @@ def cmd_preview(args, progress) -> int:
                         width=args.width, height=args.height)
     print(f"wrote {out} ({time.perf_counter() - t0:.1f} s)")
     return 0
-
-
-def _pixels(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if not 16 <= n <= 4096:
-        raise argparse.ArgumentTypeError(f"must be an integer from 16 to 4096, found {text!r}")
-    return n
 
 
 def _add_preview_parser(sub):
