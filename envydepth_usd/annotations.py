@@ -23,7 +23,7 @@ from typing import Any
 
 from .errors import AnnotationError, InputError
 
-__all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECTION_RANGES",
+__all__ = ["FORMAT", "VERSION", "READ_VERSIONS", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECTION_RANGES",
            "LENGTH_RANGE", "MAX_RADIUS_DEG", "MAX_DOCUMENT_BYTES", "MAX_LAYERS",
            "MAX_STROKES_PER_LAYER", "MAX_POINTS_PER_STROKE", "MAX_POINTS",
            "MAX_STROKE_SAMPLES", "MAX_STROKE_LENGTH",
@@ -34,7 +34,11 @@ __all__ = ["FORMAT", "VERSION", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECT
            "sanitize_prim_name"]
 
 FORMAT = "envydepth-annotations"
-VERSION = 1
+#: The version this tool writes.
+VERSION = 2
+#: The versions it reads: a version-1 document reads as version 2 with none of
+#: version 2's fields (docs/formats/annotations.md, "Format history").
+READ_VERSIONS = (1, 2)
 
 #: Primitive type -> (required parameters, optional parameters).
 PRIMITIVE_TYPES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -200,6 +204,9 @@ class Annotations:
     selection: SelectionParams = SelectionParams()
     has_selection: bool = True
     source: Path | None = None
+    #: The version the document was read with; a document saves as that version, or as the
+    #: lowest later one that holds the fields it uses, so a version-1 document round-trips.
+    version: int = VERSION
 
     def probe_path(self) -> Path:
         p = Path(self.probe)
@@ -213,8 +220,13 @@ class Annotations:
                 return lay
         raise KeyError(name)
 
+    def required_version(self) -> int:
+        """The lowest version that holds every field this document uses."""
+        return 1
+
     def to_dict(self) -> dict:
-        d: dict[str, Any] = {"format": FORMAT, "version": VERSION,
+        d: dict[str, Any] = {"format": FORMAT,
+                             "version": max(self.version, self.required_version()),
                              "probe": self.probe,
                              "probe_colorspace": self.probe_colorspace}
         if self.has_selection:
@@ -269,6 +281,13 @@ def _number(value, where: str, *, positive=False, nonzero=False, integer=False,
             _fail(where, f"{sign}the value must be at least {lo:g} and {upper}, "
                          f"found {_show(value)}")
     return int(value) if integer else value
+
+
+def _needs_version(version: int, since: int, where: str) -> None:
+    """Refuse a field that a document of an earlier ``version`` cannot hold."""
+    if version < since:
+        _fail(where, f"this field is new in version {since}; the document says version "
+                     f"{version}: set \"version\": {since} (the tool still reads {version})")
 
 
 def _string(value, where: str, what: str, limit: int = MAX_NAME_LENGTH) -> str:
@@ -404,8 +423,10 @@ def parse_annotations(doc, source=None) -> Annotations:
     if doc.get("format") != FORMAT:
         _fail("format", f"expected {FORMAT!r}, found {_show(doc.get('format'))}; "
                         "is this an EnvyDepth annotation document?")
-    if type(doc.get("version")) is not int or doc.get("version") != VERSION:
-        _fail("version", f"this tool reads version {VERSION}, found {_show(doc.get('version'))}")
+    version = doc.get("version")
+    if type(version) is not int or version not in READ_VERSIONS:
+        _fail("version", f"this tool reads versions {' and '.join(map(str, READ_VERSIONS))}, "
+                         f"found {_show(version)}")
     _check_keys(doc, "(document)", ("format", "version", "probe", "probe_colorspace",
                                     "selection", "layers"))
     probe = _string(doc.get("probe"), "probe", "the path of the probe image", MAX_PATH_LENGTH)
@@ -497,7 +518,7 @@ def parse_annotations(doc, source=None) -> Annotations:
 
     return Annotations(probe=probe, layers=tuple(layers), probe_colorspace=cs,
                        selection=SelectionParams(**sel), has_selection=has_sel,
-                       source=Path(source) if source is not None else None)
+                       source=Path(source) if source is not None else None, version=version)
 
 
 def load_annotations(path) -> Annotations:

@@ -174,11 +174,19 @@ def test_missing_format(doc):
     _raises(doc, "format", "None")
 
 
-@pytest.mark.parametrize("version", [2, "1", 0, None, True])
+@pytest.mark.parametrize("version", [3, "1", 0, None, True, 2.0])
 def test_unknown_version(doc, version):
     doc["version"] = version
     e = _raises(doc, "version", f"found {version!r}")
     assert e.where == "version"
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_each_read_version_round_trips_as_itself(doc, version):
+    doc["version"] = version
+    ann = parse_annotations(copy.deepcopy(doc))
+    assert ann.version == version
+    assert ann.to_dict() == doc
 
 
 @pytest.mark.parametrize("probe", ["", None, 3])

@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..annotations import (PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
+from ..annotations import (FORMAT, VERSION, PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
                            Stroke, parse_annotations, parse_primitive)
 from ..errors import AnnotationError
 from ..latlong import great_circle_distance, uv_to_direction
@@ -81,7 +81,7 @@ class Edit:
 def _validate(layers: tuple[LayerState, ...]) -> None:
     """Raise :class:`AnnotationError` (``where`` = field path) if the layers
     do not make a valid document."""
-    doc = {"format": "envydepth-annotations", "version": 1, "probe": "probe",
+    doc = {"format": FORMAT, "version": VERSION, "probe": "probe",
            "layers": [lay.to_layer().to_dict() for lay in layers]}
     parse_annotations(doc)
 
@@ -328,7 +328,7 @@ class Document:
                 probe = os.path.relpath(self.probe, Path(source).resolve().parent)
             except ValueError:       # another drive
                 probe = str(self.probe)
-        doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
+        doc = {"format": FORMAT, "version": VERSION, "probe": probe,
                "probe_colorspace": self.probe_colorspace,
                "layers": [lay.to_layer().to_dict() for lay in self.layers]}
         if self.has_selection:
