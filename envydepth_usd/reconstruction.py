@@ -26,7 +26,7 @@ import numpy as np
 
 from .annotations import Annotations, Layer
 
-__all__ = ["VPLSet", "LayerResult", "Reconstruction"]
+__all__ = ["VPLSet", "LayerResult", "DistantSource", "Reconstruction"]
 
 
 @dataclass
@@ -87,12 +87,49 @@ class LayerResult:
 
 
 @dataclass
+class DistantSource:
+    """A compact, very bright distant source (the sun) taken out of the probe.
+
+    It becomes a DistantLight (``/EnvyDepth/Sun``, ``Sun1``, ...). Its pixels
+    leave the dome and every local layer; the dome keeps, in their place, the
+    sky around them (``fill``) and the source carries the rest.
+
+    Attributes
+    ----------
+    direction : (3,) ndarray
+        Unit vector from the probe toward the source, probe frame (+Y up).
+    angle : float
+        Angular diameter in degrees (``inputs:angle``).
+    irradiance : (3,) ndarray
+        Working-space RGB irradiance at normal incidence: the sum over its
+        pixels of ``(L - fill) dOmega``.
+    pixels : (H, W) bool ndarray
+        The probe pixels it took.
+    fill : (H, W, 3) float32 ndarray or None
+        The radiance the dome keeps at those pixels (zero elsewhere).
+    power_share : float
+        Its share of the probe's luminance power (``L dOmega`` summed), 0..1.
+    origin : str
+        ``"detected"``, or how the annotation document declared it.
+    """
+
+    direction: np.ndarray
+    angle: float
+    irradiance: np.ndarray
+    pixels: np.ndarray
+    fill: np.ndarray | None = None
+    power_share: float = 0.0
+    origin: str = "detected"
+
+
+@dataclass
 class Reconstruction:
     """The whole extraction result.
 
     ``radiance`` is the probe in the working space, ``(H, W, 3)`` float32.
     ``residual`` is the distant part: the probe's radiance where no local layer
-    produced a VPL and zero elsewhere. ``owner`` is ``(H, W)`` int: the index of
+    produced a VPL and zero elsewhere (at a distant source's pixels, its fill).
+    ``suns`` are the compact distant sources taken out of the probe. ``owner`` is ``(H, W)`` int: the index of
     the layer owning the pixel (after the partition), -1 for none.
     """
 
@@ -103,6 +140,7 @@ class Reconstruction:
     layers: list[LayerResult]
     colorspace: str = "Linear Rec.709 (sRGB)"
     timings: dict = field(default_factory=dict)
+    suns: list[DistantSource] = field(default_factory=list)
 
     @property
     def local_layers(self) -> list[LayerResult]:
