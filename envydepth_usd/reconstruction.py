@@ -103,8 +103,8 @@ class DistantSource:
     irradiance : (3,) ndarray
         Working-space RGB irradiance at normal incidence: the sum over its
         pixels of ``(L - fill) dOmega``.
-    pixels : (H, W) bool ndarray
-        The probe pixels it took.
+    pixels : (H, W) bool ndarray or None
+        The probe pixels it took (None when read back from a stage).
     fill : (H, W, 3) float32 ndarray or None
         The radiance the dome keeps at those pixels (zero elsewhere).
     power_share : float
@@ -116,7 +116,7 @@ class DistantSource:
     direction: np.ndarray
     angle: float
     irradiance: np.ndarray
-    pixels: np.ndarray
+    pixels: np.ndarray | None = None
     fill: np.ndarray | None = None
     power_share: float = 0.0
     origin: str = "detected"
