@@ -367,10 +367,11 @@ def street_canyon(half_width=3.0, half_length=25.0, ground_y=-1.6, roof_y=9.0,
 class CanyonProbe:
     """A rendered :func:`street_canyon` probe: ``radiance (H, W, 3)``, the
     true hit ``distance (H, W)`` (inf for sky), the ``surface`` id per pixel
-    (:data:`FLOOR`, ``2 + wall``, :data:`SKY`), the ``sun`` mask (pixels whose
-    centre lies in the sun's disk or within ``halo_cut_deg`` of its rim, where
-    the halo is above the sky) and the ``scene`` (a :class:`Room`, for the
-    truth away from the centre)."""
+    (:data:`FLOOR`, ``2 + wall``, :data:`SKY`), the ``sun`` mask (the pixels
+    holding part of its disk), the ``halo`` mask (the other sky pixels where
+    the halo alone is brighter than the sunlit facade, so that a layer
+    spreading from that facade into them climbs) and the ``scene`` (a
+    :class:`Room`, for the truth away from the centre)."""
 
     radiance: np.ndarray
     distance: np.ndarray
@@ -381,13 +382,8 @@ class CanyonProbe:
 
 
 def canyon_probe(height: int = 128, scene: Room | None = None, supersample: int = 4) -> CanyonProbe:
-    """Render :func:`street_canyon` (or ``scene``) at ``height x 2 height``.
-
-    ``sun`` marks the pixels that hold any of the disk (the disk's
-    coverage, from the supersampled render, above a thousandth) and ``halo``
-    the sky pixels where the halo adds at least the sky's own radiance
-    (within ``halo_deg * ln(halo / sky)`` of the rim).
-    """
+    """Render :func:`street_canyon` (or ``scene``) at ``height x 2 height``
+    with ``supersample`` squared rays a pixel; see :class:`CanyonProbe`."""
     scene = scene if scene is not None else street_canyon()
     rad, t, sid = scene.render(height, 2 * height, supersample=supersample)
     sun = scene.sun
@@ -395,13 +391,12 @@ def canyon_probe(height: int = 128, scene: Room | None = None, supersample: int 
     theta = np.degrees(np.arccos(np.clip(d @ sun.unit(), -1.0, 1.0)))
     r = 0.5 * sun.diameter_deg
     # a pixel holds part of the disk if its centre is within half a pixel's
-    # diagonal of the rim (and it is not behind a facade)
-    px = 180.0 / height
+    # diagonal (0.71 of its pitch) of the rim, and it sees the sky
     visible = sid == SKY
-    disk = visible & (theta <= r + 0.75 * px)
-    halo_rgb = np.asarray(sun.halo_radiance)
-    bright = theta - r <= sun.halo_deg * np.log(halo_rgb.mean() / 1.2)
-    return CanyonProbe(rad, t, sid, disk, visible & bright & ~disk, scene)
+    disk = visible & (theta <= r + 0.75 * 180.0 / height)
+    facade = max(float(np.mean(c)) for c in scene.wall_rgbs)
+    halo = np.mean(sun.halo_radiance) * np.exp(-np.maximum(theta - r, 0.0) / sun.halo_deg)
+    return CanyonProbe(rad, t, sid, disk, visible & ~disk & (halo >= facade), scene)
 
 
 def canyon_annotation(probe: str = "canyon.exr", ground_y: float = -1.6, half_width: float = 3.0) -> dict:
