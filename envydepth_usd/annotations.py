@@ -51,8 +51,13 @@ PRIMITIVE_TYPES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 #: The project's documented defaults (paper, section 4.1). ``sigma_r`` divides
 #: the squared range distance (log10 radiance, see selection/exact.py) and
 #: ``sigma_s`` the squared great-circle distance in radians, as in eq. 8.
+#: ``guard_ratio`` (version 2) is the brightness guard's ratio
+#: (selection/guard.py, its GUARD_RATIO).
 SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
-                      "epsilon": 1e-4}
+                      "epsilon": 1e-4, "guard_ratio": 1000.0}
+
+#: Selection parameters new in version 2.
+SELECTION_VERSION_2 = ("guard_ratio",)
 
 STROKE_MODES = ("include", "exclude")
 
@@ -69,8 +74,12 @@ STROKE_MODES = ("include", "exclude")
 #: (the whole sphere). The propagated values lie in [0, 1], so a threshold
 #: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
 #: the float32 arithmetic of the engines.
+#: ``guard_ratio`` below 2 would guard pixels hardly brighter than a
+#: layer's strokes; 1e30 is above any radiance a probe may hold (it turns the
+#: guard off).
 SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
-                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0)}
+                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0),
+                    "guard_ratio": (2.0, 1e30)}
 
 #: (lowest, highest) magnitude of every length (``height``, ``distance``,
 #: ``max_distance``), metres: a millimetre to 100 km. Beyond that a VPL's
@@ -176,6 +185,7 @@ class SelectionParams:
     sigma_s: float | None = None
     iterations: int | None = None
     epsilon: float | None = None
+    guard_ratio: float | None = None
 
     def resolved(self) -> dict:
         """The parameters with the documented defaults filled in."""
@@ -222,6 +232,8 @@ class Annotations:
 
     def required_version(self) -> int:
         """The lowest version that holds every field this document uses."""
+        if any(getattr(self.selection, k) is not None for k in SELECTION_VERSION_2):
+            return 2
         return 1
 
     def to_dict(self) -> dict:
@@ -442,6 +454,8 @@ def parse_annotations(doc, source=None) -> Annotations:
     sel = {}
     for k in SELECTION_DEFAULTS:
         if k in sel_obj:
+            if k in SELECTION_VERSION_2:
+                _needs_version(version, 2, f"selection.{k}")
             sel[k] = _number(sel_obj[k], f"selection.{k}", positive=True,
                              integer=(k == "iterations"), between=SELECTION_RANGES[k],
                              below=(k == "epsilon"))

@@ -22,6 +22,7 @@ from .latlong import pixel_directions, pixel_solid_angles
 from .reconstruction import LayerResult, Reconstruction, VPLSet
 from .selection import (DEFAULT_ENGINE, ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
                         select, threshold)
+from .selection.guard import brightness, guard_seeds
 from .strokes import rasterize_strokes
 from .vpl import make_vpls
 
@@ -39,6 +40,10 @@ def _progress(progress, stage, fraction, message=""):
 def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENGINE,
                        progress=None, work_height=None):
     """Seeds and binary selections of every layer (before the partition).
+
+    The seeds are the strokes' (eq. 6) with the brightness guard's held
+    exclude seeds (:mod:`.selection.guard`), as the panel's
+    :class:`~envydepth_usd.selection.SelectionSession` builds them.
 
     Returns
     -------
@@ -60,6 +65,7 @@ def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENG
         if lay.strokes:
             seeds[k] = rasterize_strokes(lay.strokes, h, w)
         _progress(progress, "strokes", (k + 1) / max(len(layers), 1))
+    seeds = guard_seeds(seeds, brightness(radiance), params["guard_ratio"])
     active = [k for k in range(len(layers)) if (seeds[k] > 0).any()]
     selections = np.zeros((len(layers), h, w), dtype=bool)
     if active:

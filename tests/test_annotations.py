@@ -79,7 +79,7 @@ def test_spec_example_parses(doc):
     assert floor.strokes[0].points == ((0.10, 0.80), (0.30, 0.82))
     assert a.layer("walls").primitive.params == {"reference": "floor"}
     assert a.selection.resolved() == {"sigma_r": 0.05, "sigma_s": 0.02,
-                                      "iterations": 200, "epsilon": 1e-4}
+                                      "iterations": 200, "epsilon": 1e-4, "guard_ratio": 1000.0}
     with pytest.raises(KeyError):
         a.layer("nope")
 
@@ -128,10 +128,12 @@ def test_omitted_optional_fields_stay_omitted():
 
 def test_selection_params_resolved_defaults():
     assert SelectionParams().resolved() == {"sigma_r": 0.05, "sigma_s": 0.02,
-                                            "iterations": 200, "epsilon": 1e-4}
+                                            "iterations": 200, "epsilon": 1e-4,
+                                            "guard_ratio": 1000.0}
     assert SelectionParams().resolved() == SELECTION_DEFAULTS
     r = SelectionParams(sigma_s=0.1, iterations=7).resolved()
-    assert r == {"sigma_r": 0.05, "sigma_s": 0.1, "iterations": 7, "epsilon": 1e-4}
+    assert r == {"sigma_r": 0.05, "sigma_s": 0.1, "iterations": 7, "epsilon": 1e-4,
+                 "guard_ratio": 1000.0}
     d = _minimal()
     d["selection"] = {"sigma_r": 0.2}
     assert parse_annotations(d).selection.resolved()["sigma_r"] == 0.2

@@ -54,10 +54,14 @@ def test_canyon_sun_holds_its_irradiance(canyon):
 
 
 def test_propagation_carries_the_sunlit_facade_into_the_sun(canyon):
-    """Plain edit propagation from strokes on the ground, the facades and
-    the sky, none on the sun: the sunlit facade's layer takes the sun and
-    its halo (the failure a guard must prevent)."""
-    doc = parse_annotations(synthetic.canyon_annotation())
+    """Plain edit propagation (the brightness guard off) from strokes on the
+    ground, the facades and the sky, none on the sun: the sunlit facade's
+    layer takes the sun and its halo (the failure the guard prevents,
+    tests/test_guard.py)."""
+    doc = synthetic.canyon_annotation()
+    doc["version"] = 2
+    doc["selection"]["guard_ratio"] = 1e30
+    doc = parse_annotations(doc)
     seeds, sel = compute_selections(doc, canyon.radiance)
     assert not (seeds[:, canyon.sun | canyon.halo] != 0).any()      # no stroke on them
     owner = partition(sel)

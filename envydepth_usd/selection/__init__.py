@@ -21,6 +21,9 @@ reads in the order the data flows:
     the passes, in a Krylov space, on two threads;
 :mod:`.final_pass`
     the last pass at the probe's own pixels near the boundaries;
+:mod:`.guard`
+    the brightness guard: held exclude seeds on light far brighter than a
+    layer's strokes, which no stroke of it touches;
 :mod:`.engine`
     :func:`propagate`, :func:`select`, :func:`threshold` and
     :func:`partition`: the engine the extraction runs;
@@ -35,7 +38,9 @@ Pure numpy/scipy/numba; no Qt.
 
 from .engine import DEFAULT_ENGINE, ENGINES, partition, propagate, select, threshold, work_shape
 from .exact import EXACT_MAX_PIXELS, propagate_exact, range_guide
+from .guard import GUARD_RATIO, guard_seeds
 from .session import SelectionSession
 
 __all__ = ["select", "propagate", "propagate_exact", "partition", "threshold", "range_guide",
-           "work_shape", "SelectionSession", "DEFAULT_ENGINE", "ENGINES", "EXACT_MAX_PIXELS"]
+           "work_shape", "SelectionSession", "DEFAULT_ENGINE", "ENGINES", "EXACT_MAX_PIXELS",
+           "guard_seeds", "GUARD_RATIO"]

@@ -36,6 +36,7 @@ from ..strokes import stroke_mask
 from . import upsampling
 from .engine import select, work_shape
 from .exact import range_guide
+from .guard import ascent_roots, brightness, guard_cores, guarded_pixels
 from .nodes import cell_modes, nearest_seeded
 from .operator import update_work_operator, work_operator_build
 from .passes import pixel_holding, run_passes
@@ -61,8 +62,8 @@ class SelectionSession:
         The probe in the working space.
     n_layers : int
     params : dict, optional
-        ``sigma_r``, ``sigma_s``, ``iterations``, ``epsilon`` (defaults:
-        :data:`~envydepth_usd.annotations.SELECTION_DEFAULTS`).
+        ``sigma_r``, ``sigma_s``, ``iterations``, ``epsilon``, ``guard_ratio``
+        (defaults: :data:`~envydepth_usd.annotations.SELECTION_DEFAULTS`).
     preview_width : int, optional
         Width of the preview selections :meth:`update` returns (default:
         the probe's width, at most 800).
@@ -86,6 +87,10 @@ class SelectionSession:
         self._preview_guide = np.ascontiguousarray(self.guide[self._pr][:, self._pc])
         self.include = np.zeros((n_layers, self.h, self.w), dtype=bool)
         self.exclude = np.zeros((n_layers, self.h, self.w), dtype=bool)
+        # the brightness guard's held exclude seeds (guard.py), per layer
+        self.guarded = np.zeros((n_layers, self.h, self.w), dtype=bool)
+        self._bright = brightness(radiance)
+        self._roots = None                   # guard.ascent_roots, once a core needs them
         self._seeds = np.zeros((n_layers, self.h, self.w), dtype=np.float32)
         self._seeded = np.zeros((self.h, self.w), dtype=bool)     # by any layer
         self._coarse = np.zeros((self.hc * self.wc, n_layers))
@@ -119,22 +124,44 @@ class SelectionSession:
         return self.include.shape[0]
 
     def seeds(self, k=None) -> np.ndarray:
-        """Seeds (eq. 6) of layer ``k`` (or all layers): exclude wins."""
+        """Seeds (eq. 6) of layer ``k`` (or all layers): exclude wins, and
+        the guard's pixels (:attr:`guarded`) are held excluded."""
         return (self._seeds if k is None else self._seeds[k]).copy()
 
     def _cells(self, flat):
         r, c = np.divmod(flat, self.w)
         return (r * self.hc // self.h) * self.wc + (c * self.wc // self.w)
 
+    def _guard(self, k) -> np.ndarray:
+        """Layer ``k``'s guarded pixels for its strokes now
+        (:func:`.guard.guarded_pixels`, as the extraction computes them)."""
+        include = self.include[k] & ~self.exclude[k]
+        ratio = self.params["guard_ratio"]
+        cores = guard_cores(self._bright, include, ratio)
+        if not cores.any():
+            return cores
+        if self._roots is None:
+            self._roots = ascent_roots(self._bright)
+        return guarded_pixels(self._bright, include, ratio, roots=self._roots, cores=cores)
+
     def add_stroke(self, k: int, stroke: Stroke) -> None:
         """Paint one stroke on layer ``k`` (rasterised once, here). Only the
-        stroke's pixels are visited."""
+        stroke's pixels are visited, and those whose guard it changes."""
         idx = np.flatnonzero(stroke_mask(stroke, self.h, self.w))
         inc, exc = self.include[k].reshape(-1), self.exclude[k].reshape(-1)
+        # an exclude stroke moves the guard only where it takes include pixels
+        regard = stroke.mode == "include" or (inc[idx] & ~exc[idx]).any()
         (inc if stroke.mode == "include" else exc)[idx] = True
+        if regard:
+            g = self._guard(k)
+            moved = np.flatnonzero(g.ravel() != self.guarded[k].ravel())
+            self.guarded[k] = g
+            if moved.size:
+                idx = np.union1d(idx, moved)
+        gua = self.guarded[k].reshape(-1)
         seeds = self._seeds[k].reshape(-1)
         old = seeds[idx]
-        new = np.where(exc[idx], -1.0, np.where(inc[idx], 1.0, 0.0)).astype(np.float32)
+        new = np.where(exc[idx] | gua[idx], -1.0, np.where(inc[idx], 1.0, 0.0)).astype(np.float32)
         seeds[idx] = new
         if self._pooled:
             cells = self._cells(idx)
@@ -144,9 +171,12 @@ class SelectionSession:
             self._seed_sum[:, k] += np.rint(
                 np.bincount(cells, (new - old).astype(np.float64), n)).astype(np.int64)
         seeded = self._seeded.reshape(-1)
-        if self._pooled and not self._rep_stale:
-            self._new_seeded.append(idx[~seeded[idx]])
-        seeded[idx] = True
+        now = (self._seeds.reshape(self.n_layers, -1)[:, idx] != 0).any(axis=0)
+        if (seeded[idx] & ~now).any():
+            self._rep_stale = True               # the guard gave pixels back: recount
+        elif self._pooled and not self._rep_stale:
+            self._new_seeded.append(idx[now & ~seeded[idx]])
+        seeded[idx] = now
         self._dirty.add(k)
 
     def set_strokes(self, k: int, strokes) -> None:
@@ -156,8 +186,9 @@ class SelectionSession:
         for s in strokes:
             stroke_mask(s, self.h, self.w, out=(self.include if s.mode == "include"
                                                 else self.exclude)[k])
+        self.guarded[k] = self._guard(k)
         s = self.include[k].astype(np.float32)
-        s[self.exclude[k]] = -1.0
+        s[self.exclude[k] | self.guarded[k]] = -1.0
         self._seeds[k] = s
         if self._pooled:
             flat = s.ravel()
@@ -166,7 +197,7 @@ class SelectionSession:
             n = self.hc * self.wc
             self._n_held[:, k] = np.bincount(cells, minlength=n)
             self._seed_sum[:, k] = np.rint(np.bincount(cells, flat[idx].astype(np.float64), n))
-        self._seeded = (self.include | self.exclude).any(axis=0)
+        self._seeded = (self.include | self.exclude | self.guarded).any(axis=0)
         self._rep_stale = True
         self._dirty.add(k)
 
