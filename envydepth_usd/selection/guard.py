@@ -96,16 +96,11 @@ def _seam_merged(labels, n):
 
 
 def _components(mask):
-    """8-connected components of ``mask`` across the seam: ``(labels, n)``,
-    labels 0 off the mask."""
+    """8-connected components of ``mask`` across the seam: an id per pixel
+    and the id of the pixels off the mask (a component of its own)."""
     labels, n = ndimage.label(mask, structure=_EIGHT)
-    if n == 0:
-        return labels, 0
     comp = _seam_merged(labels, n)
-    # renumber so that the background stays 0
-    _, comp = np.unique(comp, return_inverse=True)
-    comp = comp - comp[0]
-    return comp[labels], int(comp.max())
+    return comp[labels], comp[0]
 
 
 def ascent_roots(bright) -> np.ndarray:
@@ -163,11 +158,16 @@ def guard_cores(bright, include, ratio=GUARD_RATIO, quantile=GUARD_QUANTILE) -> 
     over = bright > thr
     if not over.any():
         return over
-    labels, n = _components(over)
-    touched = np.zeros(n + 1, dtype=bool)
-    touched[labels[include]] = True
-    touched[0] = True                               # the background is never a core
-    return ~touched[labels]
+    # only the rows holding a bright pixel (the sun: a few rows)
+    rows = np.flatnonzero(over.any(axis=1))
+    r0, r1 = rows[0], rows[-1] + 1
+    ids, off = _components(over[r0:r1])
+    touched = np.zeros(int(ids.max()) + 1, dtype=bool)
+    touched[ids[include[r0:r1]]] = True
+    touched[off] = True                             # off the mask is never a core
+    out = np.zeros(bright.shape, dtype=bool)
+    out[r0:r1] = ~touched[ids]
+    return out
 
 
 def guarded_pixels(bright, include, ratio=GUARD_RATIO, quantile=GUARD_QUANTILE, roots=None,
