@@ -16,6 +16,7 @@ from envydepth_usd.pipeline import compute_selections
 from envydepth_usd.probe import read_probe
 from envydepth_usd.resources import sample_annotations
 from envydepth_usd.selection import GUARD_RATIO, SelectionSession, partition
+from envydepth_usd.selection import range_guide as sel_range_guide
 from envydepth_usd.selection import guard as G
 from envydepth_usd.strokes import rasterize_strokes
 
@@ -30,9 +31,18 @@ def _off(doc):
 
 # ---------------------------------------------------------------- closed form
 
-def test_brightness_is_the_channel_mean():
+def test_brightness_is_the_channel_mean_above_the_range_encodings_delta():
     rgb = np.array([[[1.0, 2.0, 6.0], [-3.0, 0.0, 0.0]]])
-    np.testing.assert_array_equal(G.brightness(rgb), [[3.0, 0.0]])
+    # one row: the solid-angle-weighted mean is the plain mean, (3 - 1) / 2
+    np.testing.assert_allclose(G.brightness(rgb), [[3.0, 1e-3]], rtol=1e-6)
+    rad = np.random.default_rng(2).random((8, 16, 3)).astype(np.float32)
+    rad[:4] = 0.0
+    delta = 10.0 ** sel_range_guide(rad).min()
+    np.testing.assert_allclose(G.brightness(rad)[:4], delta, rtol=1e-5)
+    # strokes on black: only what is 1000 x the delta counts as bright
+    inc = np.zeros((8, 16), dtype=bool)
+    inc[1, :] = True
+    assert G.guard_threshold(G.brightness(rad), inc) == pytest.approx(1000 * delta, rel=1e-5)
 
 
 def test_threshold_is_ratio_times_the_quantile_under_the_strokes():

@@ -34,6 +34,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from ..latlong import row_solid_angles
+
 __all__ = ["GUARD_RATIO", "GUARD_QUANTILE", "brightness", "guard_threshold", "guard_cores",
            "ascent_roots", "guarded_pixels", "guard_seeds"]
 
@@ -49,10 +51,17 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 
 
 def brightness(radiance) -> np.ndarray:
-    """Brightness the guard compares: the mean of the linear channels,
-    ``(H, W)`` float32, negative values taken as 0."""
+    """Brightness the guard compares: the mean of the linear channels, at
+    least the ``delta`` of :func:`.exact.range_guide` (1e-3 of the probe's
+    solid-angle-weighted mean), below which the range encoding tells no
+    pixels apart; so a stroke on black does not make every lit pixel
+    "infinitely brighter". ``(H, W)`` float32."""
     rgb = np.asarray(radiance, dtype=np.float32)
-    return np.maximum(rgb.mean(axis=-1, dtype=np.float32), 0.0)
+    b = rgb.mean(axis=-1, dtype=np.float32)
+    h, w = b.shape
+    mean = float(np.dot(b.sum(axis=1, dtype=np.float64), row_solid_angles(h, w))
+                 / (row_solid_angles(h, w).sum() * w))
+    return np.maximum(b, np.float32(max(1e-3 * max(mean, 0.0), 1e-12)))
 
 
 def guard_threshold(bright, include, ratio=GUARD_RATIO, quantile=GUARD_QUANTILE):
