@@ -9,6 +9,11 @@ same scene can be rendered as a lat-long probe from any position; so the true
 irradiance anywhere in the room is known (:meth:`Room.irradiance`), and so is
 the true hit distance of every probe pixel (:meth:`Room.render`).
 
+Open scenes use the same ray caster: walls may end at a roof height and
+polygon edges may be open, so :func:`street_canyon` is a street between two
+facades under a sky with a :class:`Sun` (a distant disk with a halo), and
+:func:`canyon_probe` renders it with masks of the sun's pixels.
+
 Used by the tests, the benchmarks and ``envydepth demo``; pure numpy.
 """
 
