@@ -124,27 +124,27 @@ def ascent_roots(bright) -> np.ndarray:
 
     Returns
     -------
-    (H * W,) ndarray of int64
+    (H * W,) ndarray of int32 (int64 beyond 2**31 pixels)
         The flat index of the local maximum each pixel's ascent reaches (its
         own where no neighbour is brighter). Depends on the probe only.
     """
     h, w = bright.shape
     b = np.asarray(bright, dtype=np.float32)
+    itype = np.int32 if h * w < 2 ** 31 else np.int64
     pad = np.full((h + 2, w), -np.inf, dtype=np.float32)
     pad[1:-1] = b
-    idx = np.full((h + 2, w), -1, dtype=np.int64)
-    idx[1:-1] = np.arange(h * w).reshape(h, w)
     best = b.copy()
-    ptr = np.arange(h * w).reshape(h, w)
+    ptr = np.arange(h * w, dtype=itype).reshape(h, w)
+    rows = np.arange(h, dtype=itype)[:, None] * itype(w)
     for dr in (-1, 0, 1):
         for dc in (-1, 0, 1):
             if dr == 0 and dc == 0:
                 continue
             nb = np.roll(pad, -dc, axis=1)[1 + dr:h + 1 + dr]
-            ni = np.roll(idx, -dc, axis=1)[1 + dr:h + 1 + dr]
             up = nb > best
-            best[up] = nb[up]
-            ptr[up] = ni[up]
+            np.maximum(best, nb, out=best)
+            cols = ((np.arange(w, dtype=itype) + dc) % w)[None, :]
+            ptr = np.where(up, rows + itype(dr * w) + cols, ptr)
     ptr = ptr.ravel()
     # pointer jumping: each pass doubles the length of the paths followed
     while True:
