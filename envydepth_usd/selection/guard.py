@@ -7,24 +7,32 @@ to pixels orders of magnitude brighter than anything a stroke covered. With
 the paper's threshold (``S > epsilon``, 1e-4) a layer then takes the sun
 beside its wall, and the sun becomes grazing VPLs on a surface metres away.
 
-The guard is part of the seeds (eq. 6). For each layer with include
-strokes, let ``B`` be the pixels' brightness (the mean of the three linear
-channels, as :func:`.exact.range_guide` measures the probe) and ``b_k`` a
-robust high statistic of ``B`` under the layer's include pixels, the
-:data:`GUARD_QUANTILE` quantile. Every 8-connected region (wrapping at the
-lat-long seam) of pixels with ``B > ratio * b_k`` that no include pixel of
-the layer touches becomes held exclude seeds of that layer. A stroke
-touching any part of such a region gives the whole region back (a lamp the
-ceiling's stroke brushes stays in the ceiling); pixels between the layer's
-level and the threshold (the halo's outer part) are left to the
-propagation, which now runs into the held exclude seeds at the core and
-comes back negative.
+The guard is part of the seeds (eq. 6), so the extraction and the panel
+build the same ones. For each layer with include strokes, let ``B`` be the
+pixels' brightness (the mean of the three linear channels, at least the
+range encoding's ``delta``) and ``b_k`` a robust high statistic of ``B``
+under the layer's include pixels, the :data:`GUARD_QUANTILE` quantile.
 
-The ratio's default :data:`GUARD_RATIO` (two decades) comes from
-measurements documented in ARCHITECTURE.md ("Decisions: the selection
-engine"): above the brightest legitimate part of a layer relative to its
-strokes (sunlit against shaded wall, about 30 at most outdoors), far below
-the sun against a sunlit facade (10^3 to 10^5). Pure numpy/scipy.
+* **Cores**: every 8-connected region (wrapping at the lat-long seam) of
+  pixels with ``B > ratio * b_k`` that no include pixel of the layer
+  touches. A stroke touching any part of a region gives all of it back (a
+  lamp the ceiling's stroke brushes stays in the ceiling).
+* **Slopes**: the pixels brighter than every include pixel of the layer
+  whose steepest ascent (to the brightest 8-neighbour, while it is
+  brighter) ends in a core: the halo around the sun, down to the layer's
+  own level, which is what the propagation climbs; not a surface beside it
+  that rises to maxima of its own.
+
+Both become held exclude seeds of that layer; pixels of the halo dimmer
+than the layer's strokes are left to the propagation. The default
+:data:`GUARD_RATIO` (three decades) comes from measurements documented in
+ARCHITECTURE.md ("Decisions: the selection engine"): far above what a layer
+legitimately holds relative to its strokes (13 at most in the bundled
+samples; sunlit against shaded wall about 30 at most) and above the
+bundled samples' brightest pixels (296 times the room's floor strokes, 891
+times the courtyard's roof strokes), below the sun
+against a sunlit facade (1,600 to 8,700 in the street canyon; 4,700 to
+14,000 times the 99th percentile of real sunny probes). Pure numpy/scipy.
 """
 
 from __future__ import annotations
@@ -158,7 +166,8 @@ def guard_cores(bright, include, ratio=GUARD_RATIO, quantile=GUARD_QUANTILE) -> 
     """The guard's cores for a layer: the 8-connected regions (across the
     seam too) of pixels brighter than :func:`guard_threshold` that hold no
     include pixel, ``(H, W)`` bool (all False where the layer has no include
-    pixel)."""
+    pixel). Regions join across the seam, not across the poles (a region
+    around a pole spans the top or bottom row's columns anyway)."""
     bright = np.asarray(bright)
     include = np.asarray(include, dtype=bool)
     thr = guard_threshold(bright, include, ratio, quantile)
