@@ -167,7 +167,7 @@ def guard_cores(bright, include, ratio=GUARD_RATIO, quantile=GUARD_QUANTILE) -> 
     seam too) of pixels brighter than :func:`guard_threshold` that hold no
     include pixel, ``(H, W)`` bool (all False where the layer has no include
     pixel). Regions join across the seam, not across the poles (a region
-    around a pole spans the top or bottom row's columns anyway)."""
+    over a pole is two halves, each touched or not on its own)."""
     bright = np.asarray(bright)
     include = np.asarray(include, dtype=bool)
     thr = guard_threshold(bright, include, ratio, quantile)
