@@ -75,8 +75,8 @@ STROKE_MODES = ("include", "exclude")
 #: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
 #: the float32 arithmetic of the engines.
 #: ``guard_ratio`` below 2 would guard pixels hardly brighter than a
-#: layer's strokes; 1e30 is above any radiance a probe may hold (it turns the
-#: guard off).
+#: layer's strokes; 1e30 turns the guard off in practice (radiance is at
+#: most 1e20, and the guard's brightness at least 1e-3 of the probe's mean).
 SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
                     "iterations": (1, 100000), "epsilon": (1e-30, 1.0),
                     "guard_ratio": (2.0, 1e30)}
