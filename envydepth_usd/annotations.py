@@ -159,13 +159,20 @@ class Primitive:
 
 @dataclass(frozen=True)
 class Layer:
+    """One layer; ``colour`` is how the panel shows it (``"#rrggbb"`` as
+    written, or None: not given, the panel picks one by position)."""
+
     name: str
     primitive: Primitive
     strokes: tuple[Stroke, ...] = ()
+    colour: str | None = None
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "primitive": self.primitive.to_dict(),
-                "strokes": [s.to_dict() for s in self.strokes]}
+        d = {"name": self.name, "primitive": self.primitive.to_dict(),
+             "strokes": [s.to_dict() for s in self.strokes]}
+        if self.colour is not None:
+            d["colour"] = self.colour
+        return d
 
 
 @dataclass(frozen=True)
@@ -222,7 +229,7 @@ class Annotations:
 
     def required_version(self) -> int:
         """The lowest version that holds every field this document uses."""
-        return 1
+        return 2 if any(lay.colour is not None for lay in self.layers) else 1
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {"format": FORMAT,
@@ -295,6 +302,17 @@ def _string(value, where: str, what: str, limit: int = MAX_NAME_LENGTH) -> str:
         _fail(where, f"expected {what}, found {_show(value)}")
     if len(value) > limit:
         _fail(where, f"at most {limit} characters, found {len(value)}")
+    return value
+
+
+_COLOUR = re.compile(r"#[0-9a-fA-F]{6}")
+
+
+def _parse_colour(value, where: str, version: int) -> str:
+    """A layer's display colour, ``"#rrggbb"`` (version 2), kept as written."""
+    _needs_version(version, 2, where)
+    if not isinstance(value, str) or not _COLOUR.fullmatch(value):
+        _fail(where, f"expected a colour as \"#rrggbb\" (six hex digits), found {_show(value)}")
     return value
 
 
@@ -476,7 +494,7 @@ def parse_annotations(doc, source=None) -> Annotations:
         w = f"layers[{i}]"
         if not isinstance(lo, dict):
             _fail(w, f"expected an object, found {_show(lo)}")
-        _check_keys(lo, w, ("name", "primitive", "strokes"))
+        _check_keys(lo, w, ("name", "primitive", "strokes", "colour"))
         name = lo.get("name")
         if not isinstance(name, str) or not name.strip():
             _fail(f"{w}.name", f"layer names must be non-empty strings, found {_show(name)}")
@@ -513,7 +531,8 @@ def parse_annotations(doc, source=None) -> Annotations:
         if not isinstance(strokes_obj, list):
             _fail(f"{w}.strokes", f"expected a list, found {_show(strokes_obj)}")
         strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(strokes_obj))
-        layers.append(Layer(name=name, primitive=prim, strokes=strokes))
+        colour = _parse_colour(lo["colour"], f"{w}.colour", version) if "colour" in lo else None
+        layers.append(Layer(name=name, primitive=prim, strokes=strokes, colour=colour))
     _check_stroke_work(layers)
 
     return Annotations(probe=probe, layers=tuple(layers), probe_colorspace=cs,

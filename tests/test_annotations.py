@@ -539,3 +539,31 @@ def test_sanitized_names_are_valid_usd_identifiers():
     from pxr import Sdf
     for name in ["a b", "2nd", "wall-east", "café", "x/y", "ok"]:
         assert Sdf.Path.IsValidIdentifier(sanitize_prim_name(name))
+
+
+# ---------------------------------------------------------------- layer colour (version 2)
+
+def test_layer_colour_round_trips_and_needs_version_2():
+    d = _minimal(colour="#1A2b3c")
+    d["version"] = 2
+    ann = parse_annotations(copy.deepcopy(d))
+    assert ann.layers[0].colour == "#1A2b3c"
+    assert ann.required_version() == 2
+    assert ann.to_dict()["layers"] == d["layers"] and ann.to_dict()["version"] == 2
+    # omitted stays omitted, and such a document needs only version 1
+    plain = parse_annotations(_minimal())
+    assert plain.layers[0].colour is None and "colour" not in plain.to_dict()["layers"][0]
+    assert plain.required_version() == 1
+    # a version-1 document refuses it, naming the field and the version
+    e = _raises(_minimal(colour="#102030"), "layers[0].colour", "new in version 2",
+                '"version": 2')
+    assert e.where == "layers[0].colour"
+
+
+@pytest.mark.parametrize("colour", ["red", "#12345", "#1234567", "123456", "#ggg000", 0x102030,
+                                    None, ["#102030"]])
+def test_bad_layer_colour(colour):
+    d = _minimal(colour=colour)
+    d["version"] = 2
+    e = _raises(d, "layers[0].colour", "#rrggbb", f"found {colour!r}")
+    assert e.where == "layers[0].colour"

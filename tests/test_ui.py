@@ -325,23 +325,46 @@ def test_parameters_are_validated_as_you_type(qtbot, make_panel, room_probe):
     assert lp.error.text() == "" and height.styleSheet() == ""
     qtbot.keyClick(height, Qt.Key_Return)
     assert p.doc.layers[0].primitive.params["height"] == -2.25
-    # extrusion: the reference must be an earlier horizontal plane
+    # extrusion: the reference is chosen from the earlier horizontal planes
     qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    lp.type_box.setCurrentText("vertical_plane")          # layer_2: not a candidate
+    lp.fields["distance"].setText("2")
+    lp.type_box.activated.emit(lp.type_box.currentIndex())
+    assert p.doc.layers[2].primitive.type == "vertical_plane"
+    lp.list.setCurrentRow(0)
+    assert not lp.reference.isVisible()                   # a plane has no reference
+    lp.list.setCurrentRow(2)
     lp.type_box.setCurrentText("extrusion")
     lp.type_box.activated.emit(lp.type_box.currentIndex())
-    assert "reference: required by extrusion" in lp.error.text()
-    ref = lp.fields["reference"]
-    qtbot.keyClicks(ref, "nowhere")
-    qtbot.keyClick(ref, Qt.Key_Return)
-    assert "no layer named 'nowhere'" in p.last_error
-    assert p.doc.layers[1].primitive.type == "horizontal_plane"
-    ref.selectAll()
-    qtbot.keyClicks(ref, "floor")
-    qtbot.keyClick(ref, Qt.Key_Return)
-    assert p.doc.layers[1].primitive == Primitive("extrusion", {"reference": "floor"})
+    ref = lp.reference
+    assert [ref.itemText(i) for i in range(ref.count())] == ["floor", "layer"]
+    assert p.doc.layers[2].primitive == Primitive("extrusion", {"reference": "floor"})
+    ref.setCurrentIndex(1)
+    ref.activated.emit(1)
+    assert p.doc.layers[2].primitive == Primitive("extrusion", {"reference": "layer"})
+    # the first layer has no earlier plane: the message says what to do
+    lp.list.setCurrentRow(0)
+    lp.type_box.setCurrentText("extrusion")
+    lp.type_box.activated.emit(lp.type_box.currentIndex())
+    assert ref.count() == 0
+    assert "reference: required by extrusion: choose the horizontal plane" in lp.error.text()
+    assert p.doc.layers[0].primitive.type == "horizontal_plane"   # not applied
+    # removing a referenced layer says who stands on it, in the panel's words
+    lp.list.setCurrentRow(1)
+    qtbot.mouseClick(lp.buttons["remove"], Qt.LeftButton)
+    assert p.last_error.startswith("Layer 'layer': used by 'layer_2' (the extrusion's "
+                                   "reference)"), p.last_error
+    dismiss_errors(qtbot, p)
+    assert len(p.doc.layers) == 3
+    ref.setCurrentIndex(0)
+    lp.list.setCurrentRow(2)
+    ref.setCurrentIndex(0)
+    ref.activated.emit(0)
+    assert p.doc.layers[2].primitive.params["reference"] == "floor"
     lp.list.setCurrentRow(0)
     lp.list.item(0).setText("ground")                     # the extrusion follows the rename
-    assert p.doc.layers[1].primitive.params["reference"] == "ground"
+    assert p.doc.layers[2].primitive.params["reference"] == "ground"
 
 
 # ------------------------------------------------------------------ files
@@ -869,7 +892,7 @@ def test_strokes_drawn_once_per_change_are_the_strokes_drawn_live(
     drag(qtbot, view, line(0.93, 1.07, 0.8, 8))          # across the seam
     drag(qtbot, view, line(0.3, 0.45, 0.3, 8))
     wait_preview(qtbot, p)
-    view.zoom_at(QtCore.QPointF(300.0, 200.0), zoom)
+    view.zoom_at(view.pos_at(0.38, 0.45), zoom)          # the second stroke stays in view
     cached = _grab(view)
     assert view._stroke_tile is not None
     with monkeypatch.context() as mp:

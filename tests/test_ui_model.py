@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from pathlib import Path
+
 import pytest
 
 from envydepth_usd import colour, synthetic
@@ -17,6 +19,7 @@ from envydepth_usd.selection import partition
 from envydepth_usd.selection import SelectionSession
 from envydepth_usd.ui import display, files
 from envydepth_usd.ui import model as m
+from envydepth_usd.ui import words
 from envydepth_usd.ui.engine import PropagationEngine
 
 FLOOR = Primitive("horizontal_plane", {"height": -1.5})
@@ -43,8 +46,10 @@ def test_edits_are_before_after_snapshots_and_validated():
     ext = m.set_primitive(e2.after, 1, Primitive("extrusion", {"reference": "floor"})).after
     with pytest.raises(AnnotationError, match="comes later"):
         m.move_layer(ext, 1, -1)
-    with pytest.raises(AnnotationError, match="no layer named 'floor'"):
-        m.remove_layer(ext, 0)
+    with pytest.raises(AnnotationError, match="used by 'layer'") as err:
+        m.remove_layer(ext, 0)         # the layer standing on it is named
+    assert words.artist_message(err.value.where, err.value.detail, err.value.layer_names) \
+        .startswith("Layer 'floor': used by 'layer' (the extrusion's reference)")
     renamed = m.rename_layer(ext, 0, "ground").after
     assert renamed[1].primitive.params == {"reference": "ground"}
 
@@ -186,3 +191,54 @@ def test_engine_follows_edits_like_a_fresh_session():
     assert len(res.points) > 50 and res.point_colour.dtype == np.uint8
     np.testing.assert_allclose(res.points[:, 1], -1.5, atol=1e-4)
     assert res.outlines and np.allclose(res.outlines[0].points[:, 1], -1.5)
+
+
+def test_messages_name_layers_and_fields_as_the_panel_shows_them():
+    names = ["floor", "ceiling", "walls"]
+    assert words.field_words("layers[2].primitive.reference", names) == "Layer 'walls': reference"
+    assert words.field_words("layers[1].primitive.max_distance", names) == \
+        "Layer 'ceiling': max distance"
+    assert words.field_words("layers[0].strokes[3].radius_deg", names) == \
+        "Layer 'floor': stroke 4 brush radius"
+    assert words.field_words("layers[7]", names) == "Layer 8"            # beyond the list
+    assert words.field_words("max_distance") == "max distance"
+    assert words.field_words(None) == ""
+    assert words.artist_message("layers[2].primitive.reference",
+                                "reference 'ceiling' is layers[1], which comes later", names) == \
+        "Layer 'walls': reference: reference 'ceiling' is layer 'ceiling', which comes later"
+    # an edit's error carries the names of the document its path indexes
+    ls = layers("floor", "walls")
+    ext = m.set_primitive(ls, 1, Primitive("extrusion", {"reference": "floor"})).after
+    with pytest.raises(AnnotationError) as err:
+        m.move_layer(ext, 1, -1)
+    assert err.value.where == "layers[0].primitive.reference"       # the loader's own path
+    text = words.artist_message(err.value.where, err.value.detail, err.value.layer_names)
+    assert text.startswith("Layer 'walls': reference: reference 'floor' is layer 'floor', "
+                           "which comes later"), text
+    assert "layers[" not in text
+
+
+def test_layer_colours_go_into_the_document_and_come_back():
+    ls = (m.LayerState("floor", FLOOR, (), (18, 52, 86)),)
+    assert ls[0].to_layer().colour == "#123456"
+    doc = m.Document(probe=Path("/tmp/p.exr"), layers=ls)
+    ann = doc.to_annotations()
+    assert ann.layers[0].colour == "#123456" and ann.required_version() == 2
+    back = m.Document.from_annotations(ann)
+    assert back.layers[0].colour == (18, 52, 86)
+    # a document without colours gets the palette by position
+    plain = m.Document.from_annotations(ann.__class__(probe="p.exr", layers=(
+        ann.layers[0].__class__("a", FLOOR), ann.layers[0].__class__("b", FLOOR))))
+    assert [lay.colour for lay in plain.layers] == [m.PALETTE[0], m.PALETTE[1]]
+
+
+def test_exclude_strokes_of_another_layer():
+    inc = Stroke("include", 2.0, ((0.1, 0.1), (0.2, 0.1)))
+    exc = Stroke("exclude", 1.0, ((0.5, 0.5),))
+    ls = (m.LayerState("floor", FLOOR, (Stroke("include", 3.0, ((0.1, 0.9),)),), m.PALETTE[0]),
+          m.LayerState("ceiling", FLOOR, (inc, exc), m.PALETTE[1]))
+    e = m.exclude_strokes_of(ls, 0, 1)
+    assert e.after[0].strokes[1:] == (Stroke("exclude", 2.0, inc.points),)   # includes only
+    assert e.after[1] == ls[1]
+    with pytest.raises(AnnotationError, match="already exclude"):
+        m.exclude_strokes_of(e.after, 0, 1)                 # twice adds nothing

@@ -279,3 +279,15 @@ class SelectionSession:
         return select(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
                       sigma_s=self.params["sigma_s"], iterations=int(self.params["iterations"]),
                       epsilon=self.params["epsilon"])
+
+    # ------------------------------------------------------------ read-outs
+    def preview_seeds(self) -> np.ndarray:
+        """Seeds (eq. 6) of all layers at :attr:`preview_shape`, ``(K, h, w)``
+        (the pixels :meth:`update` pins)."""
+        return self._seeds[:, self._pr][:, :, self._pc]
+
+    def work_values(self) -> np.ndarray:
+        """Each layer's propagated value on the preview work grid, ``(K, hc,
+        wc)``, as of the last :meth:`update`: what the threshold ε reads,
+        before the upsampling."""
+        return self._coarse.T.reshape(self.n_layers, self.hc, self.wc).copy()

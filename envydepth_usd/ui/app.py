@@ -49,13 +49,41 @@ class MainWindow(QtWidgets.QMainWindow):
         edit = self.menuBar().addMenu("&Edit")
         undo = self.panel.undo.createUndoAction(self, "&Undo")
         redo = self.panel.undo.createRedoAction(self, "&Redo")
+        # the menu shows the keys: the actions own them here, the panel's
+        # own shortcuts for them step aside (two for one key fire neither)
+        undo.setShortcuts([QtGui.QKeySequence(sc.key()) for sc in self.panel.shortcuts["undo"]])
+        redo.setShortcuts([QtGui.QKeySequence(sc.key()) for sc in self.panel.shortcuts["redo"]])
+        for sc in self.panel.shortcuts["undo"] + self.panel.shortcuts["redo"]:
+            sc.setEnabled(False)
         edit.addAction(undo)
         edit.addAction(redo)
+        self.actions.update(undo=undo, redo=redo)
+        self._key_menus()
         # The panel is the whole window here: its keys work wherever the
         # focus is. With the panel's own context they were dead after a menu
         # closed with Esc, which leaves the focus on the menu bar (keyboard
         # navigation) until a second Esc.
         self.panel.set_shortcut_context(Qt.WindowShortcut)
+
+    def _key_menus(self):
+        """Menus that list the panel's keys (the panel's shortcuts do the
+        work, so they work in usdview's dock too; here they are shown)."""
+        p = self.panel
+        for title, items in (
+                ("&Paint", (("Include", "include", lambda: p.set_tool("include")),
+                            ("Exclude", "exclude", lambda: p.set_tool("exclude")),
+                            ("Eraser", "erase", lambda: p.set_tool("erase")),
+                            ("Smaller brush", "smaller", None), ("Larger brush", "larger", None))),
+                ("&View", (("Partition on/off", "overlay", None), ("Fit the probe", "fit", None))),
+                ("&Layer", (("Add layer", "add_layer", None), ("Next layer", "next_layer", None),
+                            ("Previous layer", "prev_layer", None)))):
+            menu = self.menuBar().addMenu(title)
+            for text, key, fn in items:
+                sc = p.shortcuts[key]
+                a = QAction(f"{text}\t{sc.key().toString(QtGui.QKeySequence.NativeText)}", self)
+                a.triggered.connect(fn or sc.activated.emit)
+                menu.addAction(a)
+                self.actions[key] = a
 
     def closeEvent(self, event):
         if self.panel.maybe_save():

@@ -61,6 +61,13 @@ class PreviewResult:
         Warnings and errors of the 3D extraction (empty selections, missed
         rays, an extrusion without contact), for the status bar.
     seconds : dict
+    selections, seeds : (K, h, w) ndarray or None
+        Each layer's preview selection (bool) and seeds (+1 include, -1
+        exclude) at the partition's resolution; None before any stroke.
+    values : (K, hc, wc) ndarray or None
+        Each layer's propagated value on the preview work grid.
+    ownership : list of :class:`~.ownership.LayerOwnership`
+        Per layer: pixels, power share, warning.
     """
 
     owner: np.ndarray
@@ -71,6 +78,10 @@ class PreviewResult:
     messages: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     overlay: object = None           # the owner as a QImage, made by the worker
+    selections: np.ndarray | None = None
+    seeds: np.ndarray | None = None
+    values: np.ndarray | None = None
+    ownership: list = field(default_factory=list)
 
 
 def _box(radiance, width):
@@ -140,6 +151,7 @@ class PropagationEngine:
         self._strokes: list[tuple] = []
         self._small = None
         self._small_display = None
+        self._selections = None
 
     def _sync(self, strokes_per_layer) -> SelectionSession:
         strokes_per_layer = [tuple(s) for s in strokes_per_layer]
@@ -165,7 +177,8 @@ class PropagationEngine:
             h = self.preview_width // 2
             return np.full((h, self.preview_width), -1, dtype=np.int16)
         ses = self._sync(strokes_per_layer)
-        return partition(ses.update(), dtype=np.int16)
+        self._selections = ses.update()
+        return partition(self._selections, dtype=np.int16)
 
     def small_probe(self):
         if self._small is None:
@@ -179,8 +192,26 @@ class PropagationEngine:
     def preview(self, strokes_per_layer) -> PreviewResult:
         """The preview partition (quick: what the overlay shows)."""
         t0 = time.perf_counter()
+        self._selections = None
         res = PreviewResult(owner=self.owner(strokes_per_layer))
         res.seconds["selection"] = time.perf_counter() - t0
+        return res
+
+    def describe(self, res: PreviewResult, names) -> PreviewResult:
+        """Add what the layer list and the hover read to ``res`` (of the
+        last :meth:`preview`): selections, seeds, work-grid values and each
+        layer's ownership (:func:`~.ownership.layer_ownership`)."""
+        from .ownership import layer_ownership, preview_weights
+        if self._selections is not None:
+            res.selections = self._selections
+            res.seeds = self._session.preview_seeds()
+            res.values = self._session.work_values()
+        key = res.owner.shape
+        if getattr(self, "_weights_key", None) != key:
+            self._weights = preview_weights(self.radiance, key)
+            self._weights_key = key
+        res.ownership = layer_ownership(res.owner, res.selections, res.seeds, *self._weights,
+                                        names)
         return res
 
     def preview3d(self, annotations, res: PreviewResult) -> PreviewResult:

@@ -32,7 +32,7 @@ from ..strokes import sample_polyline
 __all__ = ["LayerState", "Edit", "Document", "PALETTE", "Event",
            "add_stroke", "remove_stroke", "add_layer", "remove_layer", "rename_layer",
            "move_layer", "set_primitive", "set_colour", "parse_primitive_fields",
-           "stroke_at"]
+           "stroke_at", "exclude_strokes_of", "colour_text", "colour_value", "references_to"]
 
 #: Layer colours (RGB 0-255), reused in order; distinct on a grey probe.
 PALETTE = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (240, 200, 40),
@@ -66,7 +66,18 @@ class LayerState:
     colour: tuple[int, int, int] = PALETTE[0]
 
     def to_layer(self) -> Layer:
-        return Layer(name=self.name, primitive=self.primitive, strokes=self.strokes)
+        return Layer(name=self.name, primitive=self.primitive, strokes=self.strokes,
+                     colour=colour_text(self.colour))
+
+
+def colour_text(colour) -> str:
+    """``(r, g, b)`` 0-255 as the document writes it, ``"#rrggbb"``."""
+    return "#{:02x}{:02x}{:02x}".format(*(int(c) for c in colour))
+
+
+def colour_value(text: str) -> tuple[int, int, int]:
+    """``"#rrggbb"`` as ``(r, g, b)`` 0-255."""
+    return tuple(int(text[i:i + 2], 16) for i in (1, 3, 5))
 
 
 @dataclass(frozen=True)
@@ -86,8 +97,17 @@ def _validate(layers: tuple[LayerState, ...]) -> None:
     parse_annotations(doc)
 
 
+def _named(layers, err: AnnotationError) -> AnnotationError:
+    err.layer_names = [lay.name for lay in layers]
+    return err
+
+
 def _edit(label, before, after) -> Edit:
-    _validate(after)
+    try:
+        _validate(after)
+    except AnnotationError as e:
+        e.layer_names = [lay.name for lay in after]     # what the field path indexes
+        raise
     return Edit(label, before, tuple(after))
 
 
@@ -100,6 +120,21 @@ def add_stroke(layers, k: int, stroke: Stroke) -> Edit:
     new = list(layers)
     new[k] = replace(new[k], strokes=new[k].strokes + (stroke,))
     return _edit(f"{stroke.mode.capitalize()} stroke on {new[k].name}", layers, new)
+
+
+def exclude_strokes_of(layers, k: int, source: int) -> Edit:
+    """Give layer ``k`` an exclude stroke over each include stroke of layer
+    ``source``: where an earlier layer ``k`` (selecting nearly everything)
+    takes what ``source`` is painted on, this stops ``k`` there."""
+    extra = tuple(replace(s, mode="exclude") for s in layers[source].strokes
+                  if s.mode == "include" and replace(s, mode="exclude") not in layers[k].strokes)
+    if not extra:
+        raise _named(layers, AnnotationError(
+            f"{layers[source].name!r} has no include strokes {layers[k].name!r} does not "
+            "already exclude", f"layers[{k}].strokes"))
+    new = list(layers)
+    new[k] = replace(new[k], strokes=new[k].strokes + extra)
+    return _edit(f"Exclude {layers[source].name}'s strokes from {layers[k].name}", layers, new)
 
 
 def remove_stroke(layers, k: int, i: int) -> Edit:
@@ -132,8 +167,20 @@ def add_layer(layers, name: str = "layer", primitive: Primitive | None = None,
     return _edit(f"Add layer {lay.name}", layers, new)
 
 
+def references_to(layers, k: int) -> list[str]:
+    """Names of the extrusion layers that stand on layer ``k``."""
+    name = layers[k].name
+    return [lay.name for lay in layers if lay.primitive.type == "extrusion"
+            and lay.primitive.params.get("reference") == name]
+
+
 def remove_layer(layers, k: int) -> Edit:
-    """Remove layer ``k`` (refused while an extrusion stands on it)."""
+    """Remove layer ``k`` (refused while an extrusion stands on it, naming it)."""
+    users = references_to(layers, k)
+    if users:
+        raise _named(layers, AnnotationError(
+            f"used by {', '.join(repr(n) for n in users)} (the extrusion's reference): "
+            f"choose another reference for {users[0]!r}, or remove it first", f"layers[{k}]"))
     new = list(layers)
     gone = new.pop(k)
     return _edit(f"Remove layer {gone.name}", layers, new)
@@ -157,8 +204,8 @@ def move_layer(layers, k: int, delta: int) -> Edit:
     """Move layer ``k`` by ``delta`` places (earlier layers win pixels)."""
     j = k + delta
     if not 0 <= j < len(layers):
-        raise AnnotationError(f"cannot move layer {layers[k].name!r} past the end of the list",
-                              f"layers[{k}]")
+        raise _named(layers, AnnotationError("cannot move it past the end of the list",
+                                             f"layers[{k}]"))
     new = list(layers)
     new.insert(j, new.pop(k))
     return _edit(f"Move layer {layers[k].name}", layers, new)
@@ -199,6 +246,10 @@ def parse_primitive_fields(ptype: str, fields: dict[str, str]) -> Primitive:
     for key in required + optional:
         text = (fields.get(key) or "").strip()
         if not text:
+            if key == "reference":
+                raise AnnotationError(f"required by {ptype}: choose the horizontal plane it "
+                                      "stands on (an earlier layer; add one first if there "
+                                      "is none)", key)
             if key in required:
                 raise AnnotationError(f"required by {ptype}; type a value", key)
             continue
@@ -274,7 +325,8 @@ class Document:
     @classmethod
     def from_annotations(cls, ann: Annotations, *, path=None, stage_path=None) -> Document:
         """A document holding ``ann`` (its probe path made absolute)."""
-        layers = tuple(LayerState(l.name, l.primitive, l.strokes, PALETTE[i % len(PALETTE)])
+        layers = tuple(LayerState(l.name, l.primitive, l.strokes,
+                                  colour_value(l.colour) if l.colour else PALETTE[i % len(PALETTE)])
                        for i, l in enumerate(ann.layers))
         return cls(probe=ann.probe_path().resolve(), layers=layers,
                    probe_colorspace=ann.probe_colorspace, selection=ann.selection,

@@ -26,7 +26,10 @@ from .layers_panel import LayersPanel
 from .preview3d import Preview3D
 from .probe_view import ProbeView, overlay_image
 from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
+from .ownership import hover_text
 from .toolbar import ToolBar
+from .widgets import ElidedLabel
+from .words import artist_message
 from .worker import ExportWorker, LatestJobThread, LatestWins, PreviewRequest, PropagationWorker
 
 __all__ = ["EnvyDepthPanel", "LayersCommand", "AUTOSAVE_MS"]
@@ -91,6 +94,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.current_layer = 0
         self.last_error = ""
         self.last_result = None
+        self.hidden: set[str] = set()       # layers not shown over the probe (view state)
         self._applied_gen = 0
         self.preview3d_gen = 0
         self._expects_preview3d = False
@@ -126,16 +130,31 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.toolbar.brushChanged.connect(self._brush_changed)
         self.toolbar.displayChanged.connect(self._refresh_image)
         self.toolbar.overlayToggled.connect(self._overlay_toggled)
+        self.toolbar.opacityChanged.connect(lambda o: self.view.set_overlay_opacity(o))
+        self.toolbar.notice.connect(lambda text: self.status.setText(text))
         self.brush, self.progress = self.toolbar.brush, self.toolbar.progress
         outer.addWidget(self.toolbar)
 
         split = QtWidgets.QSplitter(Qt.Horizontal)
+        left = QtWidgets.QWidget()
+        left_lay = QtWidgets.QVBoxLayout(left)
+        left_lay.setContentsMargins(0, 0, 0, 0)
         self.view = ProbeView()
         self.view.strokePainted.connect(self._on_stroke)
         self.view.eraseRequested.connect(self._on_erase)
         self.view.hovered.connect(self._on_hover)
-        split.addWidget(self.view)
-        side = QtWidgets.QSplitter(Qt.Vertical)
+        left_lay.addWidget(self.view, 1)
+        self.hover = ElidedLabel("")
+        self.hover.setObjectName("hoverInfo")
+        left_lay.addWidget(self.hover)
+        # left: the probe over its 3D preview; right: the layers (a dock is
+        # short as well as narrow: the 2:1 probe leaves height to the preview)
+        views = QtWidgets.QSplitter(Qt.Vertical)
+        views.addWidget(left)
+        self.preview3d = Preview3D()
+        views.addWidget(self.preview3d)
+        views.setSizes([300, 200])
+        split.addWidget(views)
         self.layers_panel = LayersPanel()
         self.layers_panel.currentChanged.connect(self._on_current_changed)
         self.layers_panel.addRequested.connect(lambda: self.edit(m.add_layer, select="new"))
@@ -145,16 +164,17 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.layers_panel.renameRequested.connect(lambda k, n: self.edit(m.rename_layer, k, n))
         self.layers_panel.colourRequested.connect(lambda k, c: self.edit(m.set_colour, k, c))
         self.layers_panel.primitiveEdited.connect(self._on_primitive)
-        side.addWidget(self.layers_panel)
-        self.preview3d = Preview3D()
-        side.addWidget(self.preview3d)
-        split.addWidget(side)
+        self.layers_panel.visibilityChanged.connect(self._set_visible)
+        self.layers_panel.excludeRequested.connect(
+            lambda k, j: self.edit(m.exclude_strokes_of, k, j))
+        split.addWidget(self.layers_panel)
         split.setStretchFactor(0, 3)
-        split.setStretchFactor(1, 1)
+        split.setStretchFactor(1, 2)
+        split.setCollapsible(0, False)
+        split.setCollapsible(1, False)
         outer.addWidget(split, 1)
-        self.status = QtWidgets.QLabel("Open a probe, an annotation document or a stage")
+        self.status = ElidedLabel("Open a probe, an annotation document or a stage")
         self.status.setObjectName("status")
-        self.status.setWordWrap(True)
         outer.addWidget(self.status)
 
     def _shortcuts(self):
@@ -392,8 +412,10 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         try:
             e = fn(self.doc.layers, *args)
         except AnnotationError as err:
-            self.layers_panel.show_error(f"{err.where}: {err.detail}")
-            self.show_error(f"{err.where}: {err.detail}")
+            names = getattr(err, "layer_names", [lay.name for lay in self.doc.layers])
+            message = artist_message(err.where, err.detail, names)
+            self.layers_panel.show_error(message)
+            self.show_error(message)
             if refresh_on_error:         # e.g. put a refused name back in the list
                 self._refresh_layers()
             return False
@@ -442,7 +464,32 @@ class EnvyDepthPanel(QtWidgets.QWidget):
             self.view.set_layers(self.doc.layers if self.doc else (), k)
 
     def _on_hover(self, u, v):
-        pass
+        r = self.last_result
+        if r is None or self.doc is None or len(r.ownership) != len(self.doc.layers):
+            return
+        h, w = r.owner.shape
+        row, col = min(int(v * h), h - 1), min(int(u * w), w - 1)
+        self.hover.setText(hover_text(r.owner, r.selections, r.values, r.seeds,
+                                      [lay.name for lay in self.doc.layers], row, col))
+
+    def _set_visible(self, k, visible):
+        name = self.doc.layers[k].name
+        (self.hidden.discard if visible else self.hidden.add)(name)
+        self.view.set_hidden(self.hidden)
+        self._show_overlay()
+
+    def _show_overlay(self, ready=None):
+        """The partition over the probe, without the hidden layers (drawn
+        here when any is hidden; else the worker's)."""
+        r = self.last_result
+        if r is None or self.doc is None:
+            return
+        colours = [lay.colour for lay in self.doc.layers]
+        hidden = {k for k, lay in enumerate(self.doc.layers) if lay.name in self.hidden}
+        if ready is not None and not hidden:
+            self.view.set_overlay(ready)
+        elif len(colours) >= int(r.owner.max()) + 1:
+            self.view.set_overlay(overlay_image(r.owner, colours, hidden=hidden))
 
     def _brush_changed(self, value):
         self.view.radius_deg = float(value)
@@ -461,7 +508,9 @@ class EnvyDepthPanel(QtWidgets.QWidget):
 
     def _refresh_layers(self):
         layers = self.doc.layers if self.doc else ()
-        self.layers_panel.set_layers(layers, self.current_layer)
+        self.hidden &= {lay.name for lay in layers}
+        self.view.set_hidden(self.hidden)
+        self.layers_panel.set_layers(layers, self.current_layer, self.hidden)
         self.view.set_layers(layers, self.current_layer)
 
     def _refresh_image(self):
@@ -527,7 +576,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         params = tuple(sorted(self.doc.selection.resolved().items()))
         req = PreviewRequest(self.probe.radiance, params,
                              tuple(l.strokes for l in self.doc.layers), ann,
-                             tuple(l.colour for l in self.doc.layers))
+                             tuple(l.colour for l in self.doc.layers),
+                             tuple(l.name for l in self.doc.layers))
         gen = self.generations.next()
         self._expects_preview3d = ann is not None      # the worker skips it without
         self.worker.submit(gen, req)
@@ -549,10 +599,9 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.last_result = result
         self._applied_gen = gen
         colours = [l.colour for l in self.doc.layers]
-        if result.overlay is not None:
-            self.view.set_overlay(result.overlay)
-        elif len(colours) >= int(result.owner.max()) + 1:
-            self.view.set_overlay(overlay_image(result.owner, colours))
+        self._show_overlay(result.overlay)
+        if len(result.ownership) == len(self.doc.layers):
+            self.layers_panel.set_ownership(result.ownership)
         if not any(l.strokes for l in self.doc.layers):
             self.preview3d.set_data([], [], [], [], colours,
                                     "No reconstruction yet: paint include strokes")

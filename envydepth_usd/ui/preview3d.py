@@ -61,6 +61,7 @@ class Preview3D(QtWidgets.QWidget):
         self.outlines = []
         self.message = "No reconstruction yet: paint include strokes"
         self._drag = None
+        self.setToolTip("VPLs of the preview: drag to turn, wheel to zoom")
 
     def set_data(self, points, point_colour, point_layer, outlines, layer_colours,
                  message: str = "") -> None:
@@ -70,6 +71,7 @@ class Preview3D(QtWidgets.QWidget):
         self.outlines = list(outlines)
         self.layer_colours = list(layer_colours)
         self.message = message
+        self.setToolTip(message or "VPLs of the preview: drag to turn, wheel to zoom")
         if len(self.points):
             r = float(np.percentile(np.linalg.norm(self.points, axis=1), 95))
             self.distance = max(2.5 * r, 1.0)
@@ -90,10 +92,23 @@ class Preview3D(QtWidgets.QWidget):
             p.setPen(QtGui.QPen(QtGui.QColor(*colour), 1.5))
             p.drawPolyline(QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in xy]))
         self._paint_centre(p, w, h)
-        if self.message:
-            p.setPen(QtGui.QColor(200, 200, 200))
-            p.drawText(QtCore.QRectF(6, 4, w - 12, 40), Qt.TextWordWrap, self.message)
+        self._paint_message(p, w, h)
         p.end()
+
+    def _paint_message(self, p, w: int, h: int):
+        """The message, wrapped, on a dark band as high as it needs (at most
+        half the view; the tooltip holds all of it)."""
+        if not self.message:
+            return
+        flags = int(Qt.TextWordWrap | Qt.AlignLeft | Qt.AlignTop)
+        need = p.boundingRect(QtCore.QRectF(6, 4, w - 12, h), flags, self.message)
+        rect = QtCore.QRectF(6, 4, w - 12, min(need.height(), h / 2))
+        p.fillRect(rect.adjusted(-4, -2, 4, 2), QtGui.QColor(0, 0, 0, 150))
+        p.setPen(QtGui.QColor(220, 220, 220))
+        p.save()
+        p.setClipRect(rect)
+        p.drawText(rect, flags, self.message)
+        p.restore()
 
     def _splat(self, w: int, h: int):
         """The points as one image (2x2 pixels each, nearest in front),

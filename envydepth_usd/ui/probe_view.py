@@ -20,10 +20,11 @@ import math
 
 import numpy as np
 
+from ..strokes import sample_polyline
 from .geometry import footprint_outline, unwrap_u
 from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
 
-__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image"]
+__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image", "footprint_path", "centre_path"]
 
 TOOLS = ("include", "exclude", "erase")
 
@@ -35,12 +36,14 @@ def qimage_from_rgb(rgb: np.ndarray) -> QtGui.QImage:
     return QtGui.QImage(rgb.tobytes(), w, h, 3 * w, QtGui.QImage.Format_RGB888).copy()
 
 
-def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
-    """The partition as an RGBA image: each pixel in its owner's colour."""
+def overlay_image(owner: np.ndarray, colours, alpha: int = 255, hidden=()) -> QtGui.QImage:
+    """The partition as an RGBA image: each pixel in its owner's colour
+    (transparent where the owner's index is in ``hidden``); the view draws
+    it at its :attr:`ProbeView.overlay_opacity`."""
     h, w = owner.shape
     lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # row 0: no owner
     for k, c in enumerate(colours):
-        lut[k + 1] = (*c, alpha)
+        lut[k + 1] = (*c, 0 if k in hidden else alpha)
     # one 4-byte gather per pixel into the image's own buffer (a gather of
     # RGBA rows and two copies took 14 ms at 800x400); a 32-bit format's
     # rows are never padded
@@ -48,6 +51,62 @@ def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
     out = np.frombuffer(img.bits(), dtype=np.uint32, count=w * h).reshape(h, w)
     np.take(lut.view(np.uint32)[:, 0], owner.astype(np.intp) + 1, out=out)
     return img
+
+
+def footprint_path(points, radius_deg: float) -> QtGui.QPainterPath:
+    """The union of the brush caps along a polyline, in (u, v) with u
+    unwrapped: the pixels the stroke seeds, as :mod:`~envydepth_usd.strokes`
+    fills them (caps half a radius apart; the cursor's own outline)."""
+    radius = np.deg2rad(max(radius_deg, 0.05))
+    samples = unwrap_u(sample_polyline(points, 2.0 * radius))
+    path = QtGui.QPainterPath()
+    path.setFillRule(Qt.WindingFill)
+    for u, v in samples:
+        path.addPolygon(QtGui.QPolygonF([QtCore.QPointF(a, b) for a, b in
+                                         footprint_outline(u, v, radius_deg, n=16)]))
+    return path.simplified()
+
+
+def centre_path(points) -> QtGui.QPainterPath:
+    """A stroke's polyline in (u, v), u unwrapped."""
+    uv = unwrap_u(points)
+    path = QtGui.QPainterPath(QtCore.QPointF(*uv[0]))
+    for u, v in uv[1:]:
+        path.lineTo(u, v)
+    if len(uv) == 1:
+        path.lineTo(uv[0][0] + 1e-4, uv[0][1])
+    return path
+
+
+class _StrokeLook:
+    """How one stroke is drawn: its footprint filled in the layer's colour
+    (hatched for an exclude stroke) with a dark edge, so it shows over the
+    partition and over its own colour; the current layer's strokes stronger."""
+
+    def __init__(self, colour, exclude: bool, current: bool, footprint, centre):
+        self.footprint, self.centre = footprint, centre
+        c = QtGui.QColor(*colour)
+        fill = QtGui.QColor(c)
+        fill.setAlpha(150 if current else 90)
+        self.brush = QtGui.QBrush(fill, Qt.BDiagPattern if exclude else Qt.SolidPattern)
+        self.edge = QtGui.QPen(QtGui.QColor(0, 0, 0, 200 if current else 130), 1.5)
+        self.edge.setCosmetic(True)
+        line = QtGui.QColor(c)
+        line.setAlpha(255 if current else 170)
+        self.line = QtGui.QPen(line, 2.0 if current else 1.2)
+        self.line.setCosmetic(True)            # width in screen pixels at any zoom
+        self.line.setCapStyle(Qt.RoundCap)
+        if exclude:
+            self.line.setStyle(Qt.DashLine)
+            self.edge.setStyle(Qt.DashLine)
+
+    def paint(self, p) -> None:
+        p.setPen(self.edge)
+        p.setBrush(self.brush)
+        p.drawPath(self.footprint)
+        p.setBrush(Qt.NoBrush)
+        p.setPen(self.line)
+        p.drawPath(self.centre)
 
 
 class ProbeView(QtWidgets.QWidget):
@@ -75,6 +134,9 @@ class ProbeView(QtWidgets.QWidget):
         self._image: QtGui.QImage | None = None
         self._overlay: QtGui.QImage | None = None
         self.show_overlay = True
+        self.overlay_opacity = 0.35
+        self.hidden: frozenset = frozenset()      # names of the layers not shown
+        self._footprints: dict = {}               # Stroke -> its footprint path in (u, v)
         self.layers = ()
         self.current_layer = 0
         self.tool = "include"
@@ -100,6 +162,15 @@ class ProbeView(QtWidgets.QWidget):
     def set_layers(self, layers, current: int) -> None:
         self.layers = layers
         self.current_layer = current
+        self.update()
+
+    def set_hidden(self, names) -> None:
+        """Layers (by name) whose strokes are not drawn."""
+        self.hidden = frozenset(names)
+        self.update()
+
+    def set_overlay_opacity(self, opacity: float) -> None:
+        self.overlay_opacity = min(max(float(opacity), 0.0), 1.0)
         self.update()
 
     def set_tool(self, tool: str) -> None:
@@ -208,11 +279,12 @@ class ProbeView(QtWidgets.QWidget):
             self._base = (base_key, QtGui.QPixmap.fromImage(img))
             self._composite = None
         overlay = self._overlay if self.show_overlay else None
-        key = base_key + (id(overlay),)
+        key = base_key + (id(overlay), self.overlay_opacity)
         if self._composite is None or self._composite[0] != key:
             pm = QtGui.QPixmap(self._base[1])
             if overlay is not None:
                 q = QtGui.QPainter(pm)
+                q.setOpacity(self.overlay_opacity)
                 q.drawImage(QtCore.QRectF(0, 0, w, h), overlay)
                 q.end()
             self._composite = (key, pm)
@@ -228,30 +300,33 @@ class ProbeView(QtWidgets.QWidget):
             else:
                 p.drawPolyline(poly)
 
+    def _footprint(self, stroke) -> QtGui.QPainterPath:
+        """A stroke's footprint on the sphere in (u, v), u unwrapped: the
+        union of its brush caps (what it seeds), cached per stroke."""
+        path = self._footprints.get(stroke)
+        if path is None:
+            if len(self._footprints) > 4000:
+                self._footprints.clear()
+            path = footprint_path(stroke.points, stroke.radius_deg)
+            self._footprints[stroke] = path
+        return path
+
     def _stroke_paths(self):
-        """Per stroke, its pen and polyline as a path in (u, v), built once
-        per change of the layers (drawing is then one transform per copy)."""
+        """Per stroke of a shown layer: its footprint path, its centre line
+        and how to draw them, built once per change of the layers (drawing
+        is then one transform per copy)."""
         # (the key holds the layers themselves: an id alone can be reused)
-        key = (self.layers, self.current_layer)
+        key = (self.layers, self.current_layer, self.hidden)
         old = getattr(self, "_paths_key", None)
-        if old is None or old[0] is not key[0] or old[1] != key[1]:
+        if old is None or old[0] is not key[0] or old[1:] != key[1:]:
             out = []
             for k, lay in enumerate(self.layers):
+                if lay.name in self.hidden:
+                    continue
                 current = k == self.current_layer
                 for s in lay.strokes:
-                    pen = QtGui.QPen(QtGui.QColor(*lay.colour, 255 if current else 90),
-                                     2.5 if current else 1.5)
-                    pen.setCosmetic(True)           # width in screen pixels at any zoom
-                    pen.setCapStyle(Qt.RoundCap)
-                    if s.mode == "exclude":
-                        pen.setStyle(Qt.DashLine)
-                    uv = unwrap_u(s.points)
-                    path = QtGui.QPainterPath(QtCore.QPointF(*uv[0]))
-                    for u, v in uv[1:]:
-                        path.lineTo(u, v)
-                    if len(uv) == 1:
-                        path.lineTo(uv[0][0] + 1e-4, uv[0][1])
-                    out.append((pen, path))
+                    out.append(_StrokeLook(lay.colour, s.mode == "exclude", current,
+                                           self._footprint(s), centre_path(s.points)))
             self._paths, self._paths_key = out, key
         return self._paths
 
@@ -262,14 +337,8 @@ class ProbeView(QtWidgets.QWidget):
         p.save()
         for k in self._copies() if copies is None else copies:
             p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
-            for pen, path in paths:
-                under = QtGui.QPen(pen)          # dark edge: a stroke shows on its own colour
-                under.setColor(QtGui.QColor(0, 0, 0, pen.color().alpha() * 2 // 3))
-                under.setWidthF(pen.widthF() + 2.0)
-                p.setPen(under)
-                p.drawPath(path)
-                p.setPen(pen)
-                p.drawPath(path)
+            for look in paths:
+                look.paint(p)
         p.restore()
 
     def _paint_drawing(self, p, su, sv, ox, oy):
@@ -314,7 +383,8 @@ class ProbeView(QtWidgets.QWidget):
         pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
         self._cursor = pos if self.on_image(pos) or self._drawing is not None else None
         u, v = self.uv_at(pos)
-        self.hovered.emit(u % 1.0, v)
+        if self.on_image(pos):
+            self.hovered.emit(u % 1.0, v)
         if self._drawing is not None and e.buttons() & Qt.LeftButton:
             last = self.pos_at(*self._drawing[-1])
             if (pos - last).manhattanLength() >= 3.0:       # skip sub-pixel jitter

@@ -86,6 +86,7 @@ class PreviewRequest:
     strokes: tuple                   # per layer, a tuple of Stroke
     annotations: object = None       # Annotations for the 3D preview, or None
     colours: tuple = ()              # layer colours: the overlay is drawn here, not on the UI thread
+    names: tuple = ()                # layer names, for the ownership warnings
 
 
 class LatestWins:
@@ -201,6 +202,7 @@ class PropagationWorker(_LatestPendingThread):
                 self._engine_key = key
             self.progress.emit(gen, "selection", 0.1)
             result = self._engine.preview(req.strokes)
+            self._engine.describe(result, req.names)
             if req.colours and len(req.colours) >= int(result.owner.max()) + 1:
                 # QImage (unlike QPixmap) may be made off the GUI thread
                 result.overlay = overlay_image(result.owner, req.colours)
