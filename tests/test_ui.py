@@ -25,6 +25,7 @@ from envydepth_usd.ui import model as m                               # noqa: E4
 from envydepth_usd.ui.app import MainWindow                           # noqa: E402
 from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E402
 from envydepth_usd.ui.qt import QtCore, QtGui, QtWidgets, Qt          # noqa: E402
+from envydepth_usd.ui.widgets import STATS_ROLE                       # noqa: E402
 
 H, W = 128, 256
 
@@ -941,3 +942,232 @@ def test_the_panel_imports_pxr_before_its_threads_run():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=900,
                        env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr
+
+
+# ------------------------------------------------- the selection model made visible
+
+def test_a_layer_behind_one_that_takes_everything_says_why_and_what_to_do(
+        qtbot, make_panel, interior_exr):
+    """The first-time user's case on a real interior: a floor include
+    stroke selects nearly the whole sphere, so a ceiling layer painted next
+    owns (almost) nothing; the list says so, names the floor, and its
+    button stops the floor there."""
+    from envydepth_usd.ui.widgets import WARNING_ROLE
+    p = make_panel(interior_exr)
+    lp = p.layers_panel
+    drag(qtbot, p.view, line(0.02, 0.98, 0.9, 16))
+    wait_preview(qtbot, p)
+    floor = p.last_result.ownership[0]
+    total = p.last_result.owner.size
+    assert floor.pixels > 0.9 * total and floor.warning is None     # alone, all is well
+    qtbot.mouseClick(lp.buttons["add"], Qt.LeftButton)
+    lp.list.item(1).setText("ceiling")
+    drag(qtbot, p.view, line(0.02, 0.98, 0.07, 16))
+    wait_preview(qtbot, p)
+    floor, ceiling = p.last_result.ownership
+    assert [l.name for l in p.doc.layers] == ["floor", "ceiling"]
+    assert ceiling.include > 500 and ceiling.taken == ceiling.include and ceiling.taken_by == 0
+    assert ceiling.pixels < 0.01 * ceiling.include
+    # the list shows the counts and badges, the current layer's warning in words
+    assert lp.list.item(1).data(WARNING_ROLE) == ceiling.warning
+    assert lp.list.item(0).data(WARNING_ROLE).startswith("selects 99% of the sphere") or \
+        lp.list.item(0).data(WARNING_ROLE).startswith("selects 100% of the sphere")
+    assert f"{ceiling.pixels:,} px" in lp.list.item(1).data(STATS_ROLE)
+    assert p.current_layer == 1
+    text = lp.warning.text()
+    assert text.startswith("ceiling: owns ") and \
+        "layer 'floor', earlier in the list, takes all of what its include strokes touch" in text
+    assert "Paint exclude strokes on 'floor' over 'ceiling'" in text
+    # hovering the ceiling tells who owns it and each layer's value there
+    hover(qtbot, p.view, 0.5, 0.07)
+    assert p.hover.text().startswith("owner: 'floor'") and "ceiling: include stroke" in p.hover.text()
+    # what to do, in one click: the floor gets exclude strokes over the ceiling's
+    assert lp.fix_button.isVisible() and lp.fix_button.text() == "Stop 'floor' here"
+    qtbot.mouseClick(lp.fix_button, Qt.LeftButton)
+    assert [s.mode for s in p.doc.layers[0].strokes] == ["include", "exclude"]
+    wait_preview(qtbot, p)
+    floor, ceiling = p.last_result.ownership
+    assert ceiling.pixels > 0.2 * total and ceiling.taken == 0 and ceiling.warning is None
+    assert not lp.fix_button.isVisible() and lp.warning.text() == ""
+    p.undo.undo()                                          # one undoable edit
+    assert [s.mode for s in p.doc.layers[0].strokes] == ["include"]
+
+
+def hover(qtbot, view, u, v):
+    """Move the mouse onto (u, v), from a pixel beside it (a move to where
+    the cursor already is sends no event)."""
+    pos = view.pos_at(u, v).toPoint()
+    qtbot.mouseMove(view, pos=pos + QtCore.QPoint(3, 0))
+    qtbot.mouseMove(view, pos=pos)
+
+
+def _inside(widget, panel):
+    r = QtCore.QRect(widget.mapTo(panel, QtCore.QPoint(0, 0)), widget.size())
+    return panel.rect().contains(r)
+
+
+def test_the_panel_is_usable_at_900x600(qtbot, tmp_path):
+    """At a usdview dock's size (the screenshots' size) every control is in
+    the panel, none is squeezed below its own minimum, the views keep a
+    working size, and the rows under the layer list do not move with the
+    primitive type nor the view with a long status line."""
+    from envydepth_usd.ui.screenshots import DOCK_SIZE, write_screenshots
+    paths = write_screenshots(tmp_path)
+    shot = QtGui.QImage(str(paths[0]))
+    assert (shot.width(), shot.height()) == DOCK_SIZE == (900, 600)
+    p = EnvyDepthPanel(autosave_ms=10 ** 8)
+    qtbot.addWidget(p)
+    try:
+        p.resize(*DOCK_SIZE)
+        p.show()
+        qtbot.waitExposed(p)
+        assert p.minimumSizeHint().width() <= 900 and p.minimumSizeHint().height() <= 600
+        assert (p.width(), p.height()) == DOCK_SIZE
+        controls = [w for w in p.findChildren(QtWidgets.QWidget)
+                    if isinstance(w, (QtWidgets.QAbstractButton, QtWidgets.QComboBox,
+                                      QtWidgets.QAbstractSpinBox, QtWidgets.QSlider,
+                                      QtWidgets.QLineEdit, QtWidgets.QProgressBar))
+                    and w.isVisible()
+                    and not isinstance(w.parent(), (QtWidgets.QAbstractSpinBox, QtWidgets.QComboBox))]
+        assert len(controls) > 15
+        for w in controls:
+            assert _inside(w, p), (w.objectName() or w.metaObject().className(), w.geometry())
+            hint = w.minimumSizeHint()
+            assert w.width() >= min(hint.width(), 40) and w.height() >= hint.height() - 1, \
+                (w.objectName(), w.size(), hint)
+        assert p.view.width() >= 400 and p.view.height() >= 200
+        assert p.preview3d.height() >= 150 and p.layers_panel.list.height() >= 100
+        lp = p.layers_panel
+        from envydepth_usd.ui import model as mm
+        doc = mm.Document(probe=None, layers=(
+            mm.LayerState("floor", Primitive("horizontal_plane", {"height": -1.5})),
+            mm.LayerState("walls", Primitive("vertical_plane", {"distance": 2.0}))))
+        lp.set_layers(doc.layers, 0)
+        rows = set()
+        for ptype in ("horizontal_plane", "vertical_plane", "extrusion", "distant"):
+            lp.type_box.setCurrentText(ptype)
+            lp._show_fields(ptype)
+            QtWidgets.QApplication.processEvents()
+            rows.add((lp.buttons["add"].mapTo(p, QtCore.QPoint(0, 0)).y(),
+                      lp.primitive_box.height()))
+        assert len(rows) == 1, rows
+        before = (p.view.height(), p.status.height())
+        p.status.setText("a long message " * 40)
+        QtWidgets.QApplication.processEvents()
+        assert (p.view.height(), p.status.height()) == before
+        assert p.status.toolTip() == p.status.text() == "a long message " * 40
+    finally:
+        p.shutdown()
+
+
+def test_every_control_has_a_tooltip_and_the_menus_show_the_keys(qtbot):
+    win = MainWindow(EnvyDepthPanel(autosave_ms=10 ** 8))
+    qtbot.addWidget(win)
+    try:
+        kinds = (QtWidgets.QAbstractButton, QtWidgets.QComboBox, QtWidgets.QAbstractSpinBox,
+                 QtWidgets.QSlider, QtWidgets.QLineEdit, QtWidgets.QProgressBar,
+                 QtWidgets.QAbstractItemView)
+        missing = [w.objectName() or f"{w.metaObject().className()} {getattr(w, 'text', str)()}"
+                   for w in win.panel.findChildren(QtWidgets.QWidget)
+                   if isinstance(w, kinds) and not w.toolTip()
+                   # a spin box's inner line edit and a combo box's list are its own
+                   and not isinstance(w.parent(), (QtWidgets.QAbstractSpinBox, QtWidgets.QComboBox))
+                   and not isinstance(w.parent().parent() if w.parent() else None,
+                                      QtWidgets.QComboBox)
+                   and w.metaObject().className() != "QComboBoxListView"]
+        assert missing == []
+        assert win.panel.preview3d.toolTip()
+        # each key of the panel is in a menu, beside the command
+        menus = {a.text().replace("&", ""): a.menu() for a in win.menuBar().actions()}
+        assert {"File", "Edit", "Paint", "View", "Layer"} <= set(menus)
+        shown = {a.text() for m in menus.values() for a in m.actions()}
+        for text in ("Include\tI", "Exclude\tX", "Eraser\tE", "Smaller brush\t[",
+                     "Larger brush\t]", "Partition on/off\tO", "Fit the probe\tF",
+                     "Add layer\tCtrl+L", "Next layer\tAlt+Down", "Previous layer\tAlt+Up"):
+            assert text in shown, text
+        assert win.actions["undo"].shortcut().toString() == "Ctrl+Z"
+        assert "Ctrl+Y" in [k.toString() for k in win.actions["redo"].shortcuts()]
+        win.actions["exclude"].trigger()
+        assert win.panel.view.tool == "exclude"
+    finally:
+        win.panel.shutdown()
+
+
+def test_layer_colours_round_trip_through_save_export_and_reopen(
+        qtbot, make_panel, room_probe, tmp_path):
+    path, _ = room_probe
+    p = make_panel(path)
+    drag(qtbot, p.view, line(0.05, 0.95, 0.85, 16))
+    qtbot.mouseClick(p.layers_panel.buttons["add"], Qt.LeftButton)
+    assert p.edit(m.set_colour, 0, (18, 52, 86)) and p.edit(m.set_colour, 1, (250, 10, 200))
+    colours = [l.colour for l in p.doc.layers]
+    doc_path = tmp_path / "room.json"
+    assert p.save(doc_path)
+    saved = json.loads(doc_path.read_text())
+    assert saved["version"] == 2
+    assert [l["colour"] for l in saved["layers"]] == ["#123456", "#fa0ac8"]
+    q = make_panel(doc_path)
+    assert [l.colour for l in q.doc.layers] == colours
+    stage = tmp_path / "room.usda"
+    with qtbot.waitSignal(q.exported, timeout=WAIT_MS):
+        assert q.export_stage(stage) is not None
+    r = make_panel(stage)
+    assert [l.colour for l in r.doc.layers] == colours
+    # the overlay shows them: a floor pixel in the floor's colour
+    img = r.view._overlay
+    k = tuple(np.argwhere(r.last_result.owner == 0)[0])
+    c = img.pixelColor(int(k[1]), int(k[0]))
+    assert (c.red(), c.green(), c.blue(), c.alpha()) == (18, 52, 86, 255)
+
+
+def test_visibility_opacity_and_the_stroke_footprint(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    view = p.view
+    view.setFixedSize(600, 500)                 # the image 600x300, margins above and below
+    qtbot.waitUntil(lambda: view.size() == QtCore.QSize(600, 500), timeout=WAIT_MS)
+    p.brush.setValue(6.0)
+    drag(qtbot, view, line(0.3, 0.5, 0.5, 8))            # on the equator
+    wait_preview(qtbot, p)
+    p.toolbar.overlay_box.setChecked(False)
+    with_strokes = _grab(view)
+    p.layers_panel.list.item(0).setCheckState(Qt.Unchecked)
+    assert p.hidden == {"floor"} and view.hidden == {"floor"}
+    bare = _grab(view)
+    on = np.abs(with_strokes - bare).max(axis=2) > 30
+    # the stroke is drawn as its footprint: 2 x 6 degrees high on the equator
+    x = int(view.pos_at(0.4, 0.5).x())
+    rows = np.flatnonzero(on[:, x])
+    expected = 2 * 6.0 / 180.0 * view._frame()[1]
+    assert abs((rows.max() - rows.min() + 1) - expected) <= 3, (rows.min(), rows.max(), expected)
+    # a hidden layer leaves the partition transparent where it owns
+    p.toolbar.overlay_box.setChecked(True)
+    k = tuple(np.argwhere(p.last_result.owner == 0)[0])
+    assert view._overlay.pixelColor(int(k[1]), int(k[0])).alpha() == 0
+    p.layers_panel.list.item(0).setCheckState(Qt.Checked)
+    assert view._overlay.pixelColor(int(k[1]), int(k[0])).alpha() == 255
+    # the opacity slider: none shows the bare probe
+    p.toolbar.opacity.setValue(0)
+    assert view.overlay_opacity == 0.0
+    none = _grab(view)
+    p.toolbar.overlay_box.setChecked(False)
+    np.testing.assert_array_equal(none, _grab(view))
+    p.toolbar.opacity.setValue(80)
+    p.toolbar.overlay_box.setChecked(True)
+    assert np.abs(_grab(view) - none).max() > 50
+    # the hover tells nothing outside the image, and a press there paints nothing
+    p.hover.setText("")
+    qtbot.mouseMove(view, pos=QtCore.QPoint(300, 30))
+    assert p.hover.text() == ""
+    hover(qtbot, view, 0.4, 0.5)
+    assert p.hover.text().startswith("owner: 'floor'")
+
+
+def test_reinhard_says_which_view_it_switched_to(qtbot, make_panel, room_probe):
+    path, _ = room_probe
+    p = make_panel(path)
+    before = p.toolbar.view_box.currentText()
+    p.toolbar.reinhard.setChecked(False)
+    after = p.toolbar.view_box.currentText()
+    if after != before:
+        assert p.status.text() == f"Reinhard off: view set to {after!r} (was {before!r})"

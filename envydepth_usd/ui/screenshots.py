@@ -54,6 +54,8 @@ def write_screenshots(folder, sample=SAMPLE, timeout: float = 120.0,
         return paths
     finally:
         panel.shutdown()
+        panel.close()            # a window left open would take later mouse events
+        panel.deleteLater()
 
 
 if __name__ == "__main__":   # pragma: no cover
