@@ -883,35 +883,45 @@ def _grab(view):
 
 
 @pytest.mark.parametrize("zoom", [1.0, 1.7])
-def test_strokes_drawn_once_per_change_are_the_strokes_drawn_live(
+def test_strokes_drawn_once_per_change_show_the_pixels_they_seed(
         qtbot, make_panel, room_probe, monkeypatch, zoom):
     """The view draws the strokes into a tile once per change; on screen
-    they must be where the live drawing puts them, across the seam too."""
+    each footprint covers the pixels the rasteriser seeds (stroke_mask at
+    the screen's scale) and a dark ring of one pixel around them, across the
+    seam too."""
+    from scipy.ndimage import binary_dilation
+    from envydepth_usd.strokes import stroke_mask
     path, _ = room_probe
     p = make_panel(path)
     view = p.view
     drag(qtbot, view, line(0.93, 1.07, 0.8, 8))          # across the seam
     drag(qtbot, view, line(0.3, 0.45, 0.3, 8))
     wait_preview(qtbot, p)
+    p.toolbar.overlay_box.setChecked(False)
     view.zoom_at(view.pos_at(0.38, 0.45), zoom)          # the second stroke stays in view
-    cached = _grab(view)
+    shown = _grab(view)
     assert view._stroke_tile is not None
     with monkeypatch.context() as mp:
-        mp.setattr(view, "_strokes_tile", lambda su, sv: None)
-        live = _grab(view)
         mp.setattr(view, "_stroke_paths", lambda: [])
         bare = _grab(view)
-    on_cached = np.abs(cached - bare).max(axis=2) > 40
-    on_live = np.abs(live - bare).max(axis=2) > 40
-    assert on_live.sum() > 200
-    # within a pixel of each other (the tile is blitted at the fractional
-    # screen scale and offset: anti-aliased edges shift by a sub-pixel)
-    from scipy.ndimage import binary_dilation
+    on = np.abs(shown - bare).max(axis=2) > 40
+    # the truth: each screen pixel's (u, v) in the strokes' masks at the tile's size
+    su, sv, ox, oy = view._frame()
+    w, h = view._tile_size(su, sv)
+    mask = np.zeros((h, w), bool)
+    for s in p.doc.layers[0].strokes:
+        mask |= stroke_mask(s, h, w)
+    ys, xs = np.mgrid[0:on.shape[0], 0:on.shape[1]]
+    u, v = ((xs + 0.5 - ox) / su) % 1.0, (ys + 0.5 - oy) / sv
+    inside = (v >= 0) & (v < 1)
+    truth = np.zeros_like(on)
+    truth[inside] = mask[(v[inside] * h).astype(int), (u[inside] * w).astype(int) % w]
+    assert truth.sum() > 200
     near = np.ones((3, 3), bool)
-    assert (on_cached & ~binary_dilation(on_live, near)).sum() <= 0.02 * on_cached.sum()
-    assert (on_live & ~binary_dilation(on_cached, near)).sum() <= 0.02 * on_live.sum()
+    assert (truth & ~on).sum() <= 0.02 * truth.sum()               # every seeded pixel shows
+    assert (on & ~binary_dilation(truth, near)).sum() <= 0.02 * on.sum()   # and the ring only
     if zoom == 1.0:      # the seam stroke: both ends of the image hold a part of it
-        _both_ends_hold(view, on_cached)
+        _both_ends_hold(view, on)
     # a new stroke redraws the tile
     before = view._stroke_tile
     drag(qtbot, view, line(0.6, 0.7, 0.5, 6))

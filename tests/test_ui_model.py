@@ -242,3 +242,34 @@ def test_exclude_strokes_of_another_layer():
     assert e.after[1] == ls[1]
     with pytest.raises(AnnotationError, match="already exclude"):
         m.exclude_strokes_of(e.after, 0, 1)                 # twice adds nothing
+
+
+def test_the_stroke_tile_fills_exactly_the_seeded_pixels_with_a_ring_around():
+    from envydepth_usd.strokes import stroke_mask
+    from envydepth_usd.ui.geometry import footprint_block, paint_footprints
+    h, w = 100, 200
+    strokes = [Stroke("include", 4.0, ((0.9, 0.5), (1.05, 0.5))),       # across the seam
+               Stroke("exclude", 6.0, ((0.3, 0.05),)),                  # holds the pole
+               Stroke("include", 2.0, ((0.5, 0.7), (0.6, 0.75)))]
+    for s in strokes:
+        mask = stroke_mask(s, h, w)
+        r0, c0, m = footprint_block(s, h, w)
+        whole = np.zeros((h, w), bool)
+        whole[r0:r0 + m.shape[0], c0:c0 + m.shape[1]] = m
+        np.testing.assert_array_equal(whole, mask)
+        rgba = paint_footprints(np.zeros((h, w, 4), np.uint8),
+                                [((r0, c0, m), (10, 20, 30), 150, 200, s.mode == "exclude")])
+        filled = (rgba[..., :3] == (10, 20, 30)).all(axis=2) & (rgba[..., 3] == 150)
+        ring = (rgba[..., :3] == 0).all(axis=2) & (rgba[..., 3] == 200)
+        if s.mode == "include":
+            np.testing.assert_array_equal(filled, mask)
+        else:                                           # hatched: about half, inside it
+            assert (filled <= mask).all() and 0.3 < filled.sum() / mask.sum() < 0.7
+        # the ring: outside the mask, each pixel beside it, all around it
+        assert not (ring & mask).any()
+        from scipy.ndimage import binary_dilation
+        cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
+        outer = binary_dilation(mask, cross) & ~mask
+        inside_block = np.zeros((h, w), bool)
+        inside_block[max(r0 - 1, 0):r0 + m.shape[0] + 1, max(c0 - 1, 0):c0 + m.shape[1] + 1] = True
+        np.testing.assert_array_equal(ring, outer & inside_block)

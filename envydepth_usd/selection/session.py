@@ -281,9 +281,11 @@ class SelectionSession:
                       epsilon=self.params["epsilon"])
 
     # ------------------------------------------------------------ read-outs
-    def preview_seeds(self) -> np.ndarray:
-        """Seeds (eq. 6) of all layers at :attr:`preview_shape`, ``(K, h, w)``
-        (the pixels :meth:`update` pins)."""
+    def preview_seeds(self, k: int | None = None) -> np.ndarray:
+        """Seeds (eq. 6) at :attr:`preview_shape` (the pixels :meth:`update`
+        pins): of layer ``k``, ``(h, w)``, or of all layers, ``(K, h, w)``."""
+        if k is not None:
+            return self._seeds[k][np.ix_(self._pr, self._pc)]
         return self._seeds[:, self._pr][:, :, self._pc]
 
     def work_values(self) -> np.ndarray:

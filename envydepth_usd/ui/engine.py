@@ -197,6 +197,22 @@ class PropagationEngine:
         res.seconds["selection"] = time.perf_counter() - t0
         return res
 
+    def _preview_seeds(self) -> np.ndarray:
+        """The session's seeds at the preview resolution, each layer's kept
+        while its strokes are (a stroke changes one layer)."""
+        ses = self._session
+        cache = getattr(self, "_seed_cache", None)
+        if cache is None or cache[0] is not ses:
+            cache = self._seed_cache = (ses, {})
+        out = np.empty((ses.n_layers,) + ses.preview_shape, np.float32)
+        for k in range(ses.n_layers):
+            strokes = self._strokes[k]
+            hit = cache[1].get(k)
+            if hit is None or hit[0] != strokes:
+                hit = cache[1][k] = (strokes, ses.preview_seeds(k))
+            out[k] = hit[1]
+        return out
+
     def describe(self, res: PreviewResult, names) -> PreviewResult:
         """Add what the layer list and the hover read to ``res`` (of the
         last :meth:`preview`): selections, seeds, work-grid values and each
@@ -204,7 +220,7 @@ class PropagationEngine:
         from .ownership import layer_ownership, preview_weights
         if self._selections is not None:
             res.selections = self._selections
-            res.seeds = self._session.preview_seeds()
+            res.seeds = self._preview_seeds()
             res.values = self._session.work_values()
         key = res.owner.shape
         if getattr(self, "_weights_key", None) != key:

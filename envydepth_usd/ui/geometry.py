@@ -14,8 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..latlong import cap_half_width, v_to_latitude
+from ..strokes import stroke_mask
 
-__all__ = ["footprint_outline", "unwrap_u", "footprint_half_width"]
+__all__ = ["footprint_outline", "unwrap_u", "footprint_half_width", "footprint_block",
+           "paint_footprints"]
 
 
 def footprint_half_width(v_centre: float, radius_deg: float, v):
@@ -56,3 +58,45 @@ def unwrap_u(points) -> np.ndarray:
         du = (np.diff(p[:, 0]) + 0.5) % 1.0 - 0.5
         p[1:, 0] = p[0, 0] + np.cumsum(du)
     return p
+
+
+def footprint_block(stroke, height: int, width: int):
+    """A stroke's pixels on a ``height x width`` lat-long (the rasteriser's
+    own :func:`~envydepth_usd.strokes.stroke_mask`, so exactly the footprint
+    it seeds), as ``(row0, col0, mask)``: the mask's bounding block."""
+    m = stroke_mask(stroke, height, width)
+    rows = np.flatnonzero(m.any(axis=1))
+    if rows.size == 0:
+        return 0, 0, np.zeros((0, 0), bool)
+    r0, r1 = rows[0], rows[-1] + 1
+    cols = np.flatnonzero(m[r0:r1].any(axis=0))
+    c0, c1 = cols[0], cols[-1] + 1
+    return int(r0), int(c0), m[r0:r1, c0:c1].copy()
+
+
+def paint_footprints(rgba: np.ndarray, blocks) -> np.ndarray:
+    """Paint footprint blocks into an ``(h, w, 4)`` uint8 image, in order.
+
+    ``blocks``: ``((row0, col0, mask), (r, g, b), fill_alpha, edge_alpha,
+    hatched)`` each; the fill covers the mask (every other diagonal band of
+    3 pixels when hatched: an exclude stroke), the edge is the mask's
+    ring just outside it (the pixels a 4-neighbour of it that it does not
+    hold), drawn dark: the fill is exactly the stroke's pixels."""
+    H, W = rgba.shape[:2]
+    for (r0, c0, m), colour, fill_alpha, edge_alpha, hatched in blocks:
+        if m.size == 0:
+            continue
+        hh, ww = m.shape
+        fill = m
+        if hatched:
+            diag = (np.arange(r0, r0 + hh)[:, None] + np.arange(c0, c0 + ww)[None, :]) // 3
+            fill = m & (diag % 2 == 0)
+        rgba[r0:r0 + hh, c0:c0 + ww][fill] = (*colour, fill_alpha)
+        p = np.pad(m, 2)
+        grown = p[1:-1, 1:-1] | p[:-2, 1:-1] | p[2:, 1:-1] | p[1:-1, :-2] | p[1:-1, 2:]
+        ring = grown & ~p[1:-1, 1:-1]               # the block plus one pixel around it
+        a, b = max(r0 - 1, 0), min(r0 + hh + 1, H)
+        c, d = max(c0 - 1, 0), min(c0 + ww + 1, W)
+        ring = ring[a - (r0 - 1):b - (r0 - 1), c - (c0 - 1):d - (c0 - 1)]
+        rgba[a:b, c:d][ring] = (0, 0, 0, edge_alpha)
+    return rgba

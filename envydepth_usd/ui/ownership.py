@@ -108,16 +108,23 @@ def layer_ownership(owner, selections, seeds, power, area, names) -> list[LayerO
     K = len(names)
     total_power = max(float(power.sum()), 1e-300)
     total_area = float(area.sum())
+    # one pass over the partition for every layer's pixels, power and area
+    idx = owner.ravel().astype(np.intp) + 1
+    counts = np.bincount(idx, minlength=K + 1)
+    powers = np.bincount(idx, power.ravel(), minlength=K + 1) / total_power
+    areas = np.bincount(idx, area.ravel(), minlength=K + 1) / total_area
+    # a preview row's pixels have one solid angle (when the probe's width is a
+    # multiple of the preview's; else within one probe column of it)
+    row_area = area.mean(axis=1)
     out = []
     for k in range(K):
-        mine = owner == k
-        pixels = int(mine.sum())
-        pw = float(power[mine].sum()) / total_power
-        ar = float(area[mine].sum()) / total_area
-        inc = seeds[k] > 0 if seeds is not None else np.zeros(owner.shape, bool)
-        has_exclude = seeds is not None and bool((seeds[k] < 0).any())
-        n_inc = int(inc.sum())
-        taken_owner = owner[inc]
+        pixels = int(counts[k + 1])
+        pw, ar = float(powers[k + 1]), float(areas[k + 1])
+        flat = seeds[k].ravel() if seeds is not None else None
+        inc = np.flatnonzero(flat > 0) if flat is not None else np.zeros(0, np.intp)
+        has_exclude = flat is not None and bool((flat < 0).any())
+        n_inc = int(inc.size)
+        taken_owner = owner.ravel()[inc]
         earlier = taken_owner[(taken_owner >= 0) & (taken_owner < k)]
         taken = int(earlier.size)
         by = int(np.bincount(earlier).argmax()) if taken else None
@@ -135,7 +142,7 @@ def layer_ownership(owner, selections, seeds, power, area, names) -> list[LayerO
         elif pixels == 0:
             warning = "owns nothing: its selection is empty"
         if warning is None and selections is not None and k < K - 1 and not has_exclude:
-            sel_area = float(area[selections[k]].sum()) / total_area
+            sel_area = float(np.count_nonzero(selections[k], axis=1) @ row_area) / total_area
             if sel_area > SWALLOW_SHARE:
                 warning = (f"selects {sel_area:.0%} of the sphere: with include strokes only, "
                            "it spreads until something stops it, and later layers get only what "

@@ -372,7 +372,8 @@ class EnvyDepthPanel(QtWidgets.QWidget):
 
     def _on_export_failed(self, message):
         self.progress.setValue(0)
-        self.show_error(f"export failed: {message}")
+        names = [lay.name for lay in self.doc.layers] if self.doc else []
+        self.show_error(f"export failed: {artist_message(None, message, names)}")
         self.exportFailed.emit(message)
 
     def autosave(self) -> Path | None:
@@ -614,12 +615,14 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         if gen != self.generations.latest or self.doc is None:
             return                      # stale: a newer edit is on its way
         colours = [l.colour for l in self.doc.layers]
+        names = [lay.name for lay in self.doc.layers]
+        messages = [artist_message(None, text, names) for text in result.messages]
         if result.points is not None:
-            msg = "; ".join(result.messages[:2])
+            msg = "; ".join(messages[:2])
             self.preview3d.set_data(result.points, result.point_colour, result.point_layer,
                                     result.outlines, colours,
                                     msg or f"{len(result.points)} VPLs (preview resolution)")
-        self.status.setText("; ".join(result.messages[:3]) if result.messages else
+        self.status.setText("; ".join(messages[:3]) if messages else
                             f"{sum(len(l.strokes) for l in self.doc.layers)} strokes, "
                             f"{len(self.doc.layers)} layers")
         self.progress.setValue(100)

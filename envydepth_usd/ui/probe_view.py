@@ -20,11 +20,10 @@ import math
 
 import numpy as np
 
-from ..strokes import sample_polyline
-from .geometry import footprint_outline, unwrap_u
+from .geometry import footprint_block, footprint_outline, paint_footprints, unwrap_u
 from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
 
-__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image", "footprint_path", "centre_path"]
+__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image", "centre_path"]
 
 TOOLS = ("include", "exclude", "erase")
 
@@ -53,20 +52,6 @@ def overlay_image(owner: np.ndarray, colours, alpha: int = 255, hidden=()) -> Qt
     return img
 
 
-def footprint_path(points, radius_deg: float) -> QtGui.QPainterPath:
-    """The union of the brush caps along a polyline, in (u, v) with u
-    unwrapped: the pixels the stroke seeds, as :mod:`~envydepth_usd.strokes`
-    fills them (caps half a radius apart; the cursor's own outline)."""
-    radius = np.deg2rad(max(radius_deg, 0.05))
-    samples = unwrap_u(sample_polyline(points, 2.0 * radius))
-    path = QtGui.QPainterPath()
-    path.setFillRule(Qt.WindingFill)
-    for u, v in samples:
-        path.addPolygon(QtGui.QPolygonF([QtCore.QPointF(a, b) for a, b in
-                                         footprint_outline(u, v, radius_deg, n=16)]))
-    return path.simplified()
-
-
 def centre_path(points) -> QtGui.QPainterPath:
     """A stroke's polyline in (u, v), u unwrapped."""
     uv = unwrap_u(points)
@@ -79,31 +64,28 @@ def centre_path(points) -> QtGui.QPainterPath:
 
 
 class _StrokeLook:
-    """How one stroke is drawn: its footprint filled in the layer's colour
-    (hatched for an exclude stroke) with a dark edge, so it shows over the
-    partition and over its own colour; the current layer's strokes stronger."""
+    """How one stroke is drawn: its footprint (the pixels it seeds,
+    :func:`~.geometry.footprint_block`) filled in the layer's colour, hatched
+    for an exclude stroke, with a dark ring, so it shows over the partition
+    and over its own colour; and its centre line. The current layer's
+    strokes are stronger."""
 
-    def __init__(self, colour, exclude: bool, current: bool, footprint, centre):
-        self.footprint, self.centre = footprint, centre
-        c = QtGui.QColor(*colour)
-        fill = QtGui.QColor(c)
-        fill.setAlpha(150 if current else 90)
-        self.brush = QtGui.QBrush(fill, Qt.BDiagPattern if exclude else Qt.SolidPattern)
-        self.edge = QtGui.QPen(QtGui.QColor(0, 0, 0, 200 if current else 130), 1.5)
-        self.edge.setCosmetic(True)
-        line = QtGui.QColor(c)
+    def __init__(self, stroke, colour, current: bool):
+        self.stroke, self.colour = stroke, tuple(colour)
+        exclude = stroke.mode == "exclude"
+        self.hatched = exclude
+        self.fill_alpha = 150 if current else 90
+        self.edge_alpha = 200 if current else 130
+        self.centre = centre_path(stroke.points)
+        line = QtGui.QColor(*colour)
         line.setAlpha(255 if current else 170)
         self.line = QtGui.QPen(line, 2.0 if current else 1.2)
         self.line.setCosmetic(True)            # width in screen pixels at any zoom
         self.line.setCapStyle(Qt.RoundCap)
         if exclude:
             self.line.setStyle(Qt.DashLine)
-            self.edge.setStyle(Qt.DashLine)
 
-    def paint(self, p) -> None:
-        p.setPen(self.edge)
-        p.setBrush(self.brush)
-        p.drawPath(self.footprint)
+    def paint_centre(self, p) -> None:
         p.setBrush(Qt.NoBrush)
         p.setPen(self.line)
         p.drawPath(self.centre)
@@ -136,7 +118,7 @@ class ProbeView(QtWidgets.QWidget):
         self.show_overlay = True
         self.overlay_opacity = 0.35
         self.hidden: frozenset = frozenset()      # names of the layers not shown
-        self._footprints: dict = {}               # Stroke -> its footprint path in (u, v)
+        self._footprints: dict = {}               # Stroke -> its pixels on the stroke tile
         self.layers = ()
         self.current_layer = 0
         self.tool = "include"
@@ -230,7 +212,7 @@ class ProbeView(QtWidgets.QWidget):
                 p.drawPixmap(QtCore.QRectF(ox + k * su, oy, su, sv), strokes,
                              QtCore.QRectF(strokes.rect()))
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
-        if strokes is None:
+        if strokes is None or not self._stroke_tile[4]:      # the centre lines, unscaled
             self._paint_strokes(p, su, sv, ox, oy)
         self._paint_drawing(p, su, sv, ox, oy)
         self._paint_cursor(p, su, sv, ox, oy)
@@ -241,26 +223,35 @@ class ProbeView(QtWidgets.QWidget):
         return max(int(min(round(su), cap)), 1), max(int(min(round(sv), cap // 2)), 1)
 
     def _strokes_tile(self, su, sv):
-        """The painted strokes over one copy of the image at the screen
-        scale, drawn once per change of the strokes or of the scale: a
-        repaint (every mouse move while painting) is then a blit, not two
-        anti-aliased paths per stroke and copy (15 ms for 33 strokes).
-        None when the tile would be scaled on screen (zoomed past its cap)
-        or there are no strokes: the strokes are then drawn as they are."""
+        """The painted strokes over one copy of the image, drawn once per
+        change of the strokes or of the scale: a repaint (every mouse move
+        while painting) is then a blit. The footprints are rasterised as the
+        seeds are (filled paths took 190 ms for 42 strokes), each stroke's
+        pixels once per tile size; the centre lines are in the tile at the
+        screen scale, else (zoomed past the tile's cap, the tile scaled on
+        screen) drawn live. None when there are no strokes."""
         w, h = self._tile_size(su, sv)
         paths = self._stroke_paths()          # a new list whenever the strokes change
-        if not paths or w != round(su) or h != round(sv):
+        if not paths:
             return None
+        lines = w == round(su) and h == round(sv)
         old = self._stroke_tile
-        if old is None or old[:2] != (w, h) or old[2] is not paths:
-            pm = QtGui.QPixmap(w, h)
-            pm.fill(Qt.transparent)
-            q = QtGui.QPainter(pm)
-            q.setRenderHint(QtGui.QPainter.Antialiasing, True)
-            # a stroke unwrapped past u = 0 or 1 shows in part on this copy
-            self._paint_strokes(q, w, h, 0.0, 0.0, copies=(-1, 0, 1))
-            q.end()
-            self._stroke_tile = (w, h, paths, pm)
+        if old is None or old[:2] != (w, h) or old[2] is not paths or old[4] != lines:
+            # the rasteriser wraps a footprint across the seam by itself
+            rgba = paint_footprints(np.zeros((h, w, 4), np.uint8), [
+                (self._footprint_block(look.stroke, w, h), look.colour, look.fill_alpha,
+                 look.edge_alpha, look.hatched) for look in paths])
+            img = QtGui.QImage(rgba.data, w, h, 4 * w, QtGui.QImage.Format_RGBA8888)
+            pm = QtGui.QPixmap.fromImage(img)
+            if lines:
+                q = QtGui.QPainter(pm)
+                q.setRenderHint(QtGui.QPainter.Antialiasing, True)
+                for k in (-1, 0, 1):  # a line unwrapped past u = 0 or 1 shows in part here
+                    q.setTransform(QtGui.QTransform(w, 0, 0, h, k * w, 0))
+                    for look in paths:
+                        look.paint_centre(q)
+                q.end()
+            self._stroke_tile = (w, h, paths, pm, lines)
         return self._stroke_tile[3]
 
     def _tile(self, su, sv):
@@ -300,16 +291,14 @@ class ProbeView(QtWidgets.QWidget):
             else:
                 p.drawPolyline(poly)
 
-    def _footprint(self, stroke) -> QtGui.QPainterPath:
-        """A stroke's footprint on the sphere in (u, v), u unwrapped: the
-        union of its brush caps (what it seeds), cached per stroke."""
-        path = self._footprints.get(stroke)
-        if path is None:
-            if len(self._footprints) > 4000:
-                self._footprints.clear()
-            path = footprint_path(stroke.points, stroke.radius_deg)
-            self._footprints[stroke] = path
-        return path
+    def _footprint_block(self, stroke, w: int, h: int):
+        """A stroke's pixels on the tile (cached per stroke and tile size)."""
+        if self._footprints.get("size") != (w, h) or len(self._footprints) > 4000:
+            self._footprints = {"size": (w, h)}
+        block = self._footprints.get(stroke)
+        if block is None:
+            block = self._footprints[stroke] = footprint_block(stroke, h, w)
+        return block
 
     def _stroke_paths(self):
         """Per stroke of a shown layer: its footprint path, its centre line
@@ -325,12 +314,12 @@ class ProbeView(QtWidgets.QWidget):
                     continue
                 current = k == self.current_layer
                 for s in lay.strokes:
-                    out.append(_StrokeLook(lay.colour, s.mode == "exclude", current,
-                                           self._footprint(s), centre_path(s.points)))
+                    out.append(_StrokeLook(s, lay.colour, current))
             self._paths, self._paths_key = out, key
         return self._paths
 
     def _paint_strokes(self, p, su, sv, ox, oy, copies=None):
+        """The strokes' centre lines, drawn live (when the tile is scaled)."""
         paths = self._stroke_paths()
         if not paths:
             return
@@ -338,7 +327,7 @@ class ProbeView(QtWidgets.QWidget):
         for k in self._copies() if copies is None else copies:
             p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
             for look in paths:
-                look.paint(p)
+                look.paint_centre(p)
         p.restore()
 
     def _paint_drawing(self, p, su, sv, ox, oy):
