@@ -128,3 +128,29 @@ def test_stroke_by_stroke_state_is_what_a_fresh_session_computes():
         np.testing.assert_array_equal(getattr(ses._taps, name), getattr(fresh._taps, name))
     ses._dirty = {0, 1}
     np.testing.assert_array_equal(ses.update(), fresh.update())
+
+
+def test_read_outs_preview_seeds_and_work_values():
+    room = synthetic.box_room()
+    rad, _, _ = room.render(64, 128, supersample=1)
+    ses = SelectionSession(rad, 2, preview_width=64)
+    floor = Stroke("include", 4.0, ((0.1, 0.85), (0.4, 0.85)))
+    wall = Stroke("exclude", 3.0, ((0.2, 0.5),))
+    ses.add_stroke(0, floor)
+    ses.add_stroke(0, wall)
+    ses.add_stroke(1, Stroke("include", 3.0, ((0.6, 0.15),)))
+    preview = ses.update()
+    # the seeds at the preview: the probe's seeds at the nearest pixel of each preview pixel
+    full = rasterize_strokes((floor, wall), 64, 128)
+    rows = ((np.arange(32) + 0.5) * 64 / 32).astype(int)
+    cols = ((np.arange(64) + 0.5) * 128 / 64).astype(int)
+    np.testing.assert_array_equal(ses.preview_seeds(0), full[rows][:, cols])
+    np.testing.assert_array_equal(ses.preview_seeds()[0], ses.preview_seeds(0))
+    # what update pins: a seeded preview pixel is selected exactly where it is +1
+    s = ses.preview_seeds()
+    np.testing.assert_array_equal(preview[s != 0], s[s != 0] > 0)
+    v = ses.work_values()
+    assert v.shape == (2, ses.hc, ses.wc)
+    # a cell holding only include pixels of a layer has that layer's value near 1
+    r, c = np.argwhere(full > 0)[len(np.argwhere(full > 0)) // 2]
+    assert v[0, r * ses.hc // 64, c * ses.wc // 128] > 0.5

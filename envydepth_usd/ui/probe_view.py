@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from ..strokes import fill_row_intervals
 from .geometry import footprint_block, footprint_outline, paint_footprints, unwrap_u
 from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
 
@@ -119,6 +120,7 @@ class ProbeView(QtWidgets.QWidget):
         self.overlay_opacity = 0.35
         self.hidden: frozenset = frozenset()      # names of the layers not shown
         self._footprints: dict = {}               # Stroke -> its pixels on the stroke tile
+        self._kernel_waits = 0
         self.layers = ()
         self.current_layer = 0
         self.tool = "include"
@@ -233,6 +235,14 @@ class ProbeView(QtWidgets.QWidget):
         w, h = self._tile_size(su, sv)
         paths = self._stroke_paths()          # a new list whenever the strokes change
         if not paths:
+            return None
+        if not fill_row_intervals.signatures and self._kernel_waits < 30:
+            # the rasteriser's compiled loop is still being loaded (by the
+            # propagation thread, just after a probe is opened): waiting for
+            # it here froze the window for a second; the lines until then
+            # (for 3 s at most: with no propagation thread, load it here)
+            self._kernel_waits += 1
+            QtCore.QTimer.singleShot(100, self.update)
             return None
         lines = w == round(su) and h == round(sv)
         old = self._stroke_tile
