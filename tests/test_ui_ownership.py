@@ -78,7 +78,8 @@ def test_owned_counts_and_power_shares():
     sel[0, :3] = True
     owner = np.where(sel[0], 0, np.where(sel[1], 1, -1))
     own = layer_ownership(owner, sel, seeds, power, area, ["floor", "ceiling"])
-    assert own[1].warning.startswith("owns little: layer 'floor', earlier in the list, takes all")
+    assert own[1].warning.startswith("owns only 80 px: layer 'floor', earlier in the list, "
+                                     "takes all")
 
 
 def test_layers_without_include_strokes():

@@ -134,7 +134,7 @@ def layer_ownership(owner, selections, seeds, power, area, names) -> list[LayerO
                        "surface") if has_exclude else "no strokes yet: paint include strokes on its surface"
         elif by is not None and taken > TAKEN_SHARE * n_inc:
             share = taken / n_inc
-            what = "owns nothing:" if pixels == 0 else "owns little:"
+            what = "owns nothing:" if pixels == 0 else f"owns only {pixels:,} px:"
             warning = (f"{what} layer {names[by]!r}, earlier in the list, takes "
                        f"{'all' if taken == n_inc else f'{share:.0%}'} of what its include "
                        f"strokes touch (earlier layers win a pixel). Paint exclude strokes on "
