@@ -1065,7 +1065,8 @@ def test_the_panel_is_usable_at_900x600(qtbot, tmp_path):
         p.status.setText("a long message " * 40)
         QtWidgets.QApplication.processEvents()
         assert (p.view.height(), p.status.height()) == before
-        assert p.status.toolTip() == p.status.text() == "a long message " * 40
+        assert p.status.text() == "a long message " * 40
+        assert p.status.toolTip() == f"<p>{p.status.text()}</p>"         # wrapped, whole
     finally:
         p.shutdown()
 
@@ -1086,6 +1087,11 @@ def test_every_control_has_a_tooltip_and_the_menus_show_the_keys(qtbot):
                                       QtWidgets.QComboBox)
                    and w.metaObject().className() != "QComboBoxListView"]
         assert missing == []
+        # a long tooltip is rich text, which Qt wraps (a plain one is one line)
+        long_plain = [w.objectName() or w.metaObject().className()
+                      for w in win.panel.findChildren(QtWidgets.QWidget)
+                      if len(w.toolTip()) > 80 and not QtGui.Qt.mightBeRichText(w.toolTip())]
+        assert long_plain == []
         assert win.panel.preview3d.toolTip()
         # each key of the panel is in a menu, beside the command
         menus = {a.text().replace("&", ""): a.menu() for a in win.menuBar().actions()}

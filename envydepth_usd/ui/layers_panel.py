@@ -23,7 +23,7 @@ from ..annotations import PRIMITIVE_TYPES
 from ..errors import AnnotationError
 from .model import parse_primitive_fields
 from .qt import QtGui, QtWidgets, Qt, Signal, blocked
-from .widgets import STATS_ROLE, WARNING_ROLE, LayerRowDelegate
+from .widgets import STATS_ROLE, WARNING_ROLE, LayerRowDelegate, rich_tip
 from .words import field_words
 
 __all__ = ["LayersPanel", "TYPE_TIPS", "FIELD_TIPS", "stats_text"]
@@ -215,7 +215,7 @@ class LayersPanel(QtWidgets.QWidget):
 
     def show_error(self, message: str, field: str | None = None) -> None:
         self.error.setText(message)
-        self.error.setToolTip(message)
+        self.error.setToolTip(rich_tip(message))
         for key, edit in self.fields.items():
             edit.setStyleSheet(_ERROR_STYLE if key == field else "")
 
@@ -234,14 +234,14 @@ class LayersPanel(QtWidgets.QWidget):
             tip = (f"{self._layers[k].name}: owns {o.pixels:,} preview pixels, "
                    f"{o.area:.1%} of the sphere, {o.power:.1%} of the probe's power"
                    + (f"\n{o.warning}" if o.warning else "")) if o else self._layers[k].name
-            item.setToolTip(tip)
+            item.setToolTip(rich_tip(tip))
         self.list.blockSignals(old)
         self.list.viewport().update()
         k = self.current()
         o = own[k] if own and 0 <= k < len(own) else None
         text = f"{self._layers[k].name}: {o.warning}" if o and o.warning else ""
         self.warning.setText(text)
-        self.warning.setToolTip(text)
+        self.warning.setToolTip(rich_tip(text))
         self._fix_target = (o.taken_by, k) if o and o.warning and o.taken_by is not None else None
         if self._fix_target:
             self.fix_button.setText(f"Stop {self._layers[o.taken_by].name!r} here")

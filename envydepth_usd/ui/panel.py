@@ -28,7 +28,7 @@ from .probe_view import ProbeView, overlay_image
 from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
 from .ownership import hover_text
 from .toolbar import ToolBar
-from .widgets import ElidedLabel
+from .widgets import ElidedLabel, wrap_tooltips
 from .words import artist_message
 from .worker import ExportWorker, LatestJobThread, LatestWins, PreviewRequest, PropagationWorker
 
@@ -176,6 +176,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.status = ElidedLabel("Open a probe, an annotation document or a stage")
         self.status.setObjectName("status")
         outer.addWidget(self.status)
+        wrap_tooltips(self)
 
     def _shortcuts(self):
         # Context: the panel and its children (inside usdview its keys must

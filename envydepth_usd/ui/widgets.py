@@ -10,9 +10,30 @@ aligned, what the layer owns (``STATS_ROLE``) and a warning badge
 
 from __future__ import annotations
 
+import html
+
 from .qt import QtCore, QtGui, QtWidgets, Qt
 
-__all__ = ["ElidedLabel", "LayerRowDelegate", "STATS_ROLE", "WARNING_ROLE", "BADGE"]
+__all__ = ["ElidedLabel", "LayerRowDelegate", "STATS_ROLE", "WARNING_ROLE", "BADGE", "rich_tip",
+           "wrap_tooltips", "PLAIN_TIP_LENGTH"]
+
+#: A plain tooltip longer than this is shown as rich text, which Qt wraps
+#: (a plain one is one line, however long).
+PLAIN_TIP_LENGTH = 80
+
+
+def rich_tip(text: str) -> str:
+    """``text`` as a tooltip Qt wraps: rich text when it is long."""
+    if len(text) <= PLAIN_TIP_LENGTH or QtGui.Qt.mightBeRichText(text):
+        return text
+    return "<p>" + html.escape(text).replace("\n", "<br>") + "</p>"
+
+
+def wrap_tooltips(root) -> None:
+    """Make every long plain tooltip under ``root`` (itself included) wrap."""
+    for w in [root] + root.findChildren(QtWidgets.QWidget):
+        if w.toolTip():
+            w.setToolTip(rich_tip(w.toolTip()))
 
 #: Item data roles of the layer list: the stats text and the warning (or None).
 STATS_ROLE = int(Qt.UserRole) + 1
@@ -35,7 +56,7 @@ class ElidedLabel(QtWidgets.QLabel):
 
     def setText(self, text: str) -> None:     # noqa: N802 - Qt's name
         self._full = str(text)
-        self.setToolTip(self._full)
+        self.setToolTip(rich_tip(self._full))
         self._elide()
 
     def text(self) -> str:
