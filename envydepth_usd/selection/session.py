@@ -310,3 +310,17 @@ class SelectionSession:
         return select(self.guide, self._seeds, sigma_r=self.params["sigma_r"],
                       sigma_s=self.params["sigma_s"], iterations=int(self.params["iterations"]),
                       epsilon=self.params["epsilon"])
+
+    # ------------------------------------------------------------ read-outs
+    def preview_seeds(self, k: int | None = None) -> np.ndarray:
+        """Seeds (eq. 6) at :attr:`preview_shape` (the pixels :meth:`update`
+        pins): of layer ``k``, ``(h, w)``, or of all layers, ``(K, h, w)``."""
+        if k is not None:
+            return self._seeds[k][np.ix_(self._pr, self._pc)]
+        return self._seeds[:, self._pr][:, :, self._pc]
+
+    def work_values(self) -> np.ndarray:
+        """Each layer's propagated value on the preview work grid, ``(K, hc,
+        wc)``, as of the last :meth:`update`: what the threshold ε reads,
+        before the upsampling."""
+        return self._coarse.T.reshape(self.n_layers, self.hc, self.wc).copy()

@@ -20,10 +20,11 @@ import math
 
 import numpy as np
 
-from .geometry import footprint_outline, unwrap_u
+from ..strokes import fill_row_intervals
+from .geometry import footprint_block, footprint_outline, paint_footprints, unwrap_u
 from .qt import QtCore, QtGui, QtWidgets, Qt, Signal
 
-__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image"]
+__all__ = ["ProbeView", "qimage_from_rgb", "overlay_image", "centre_path"]
 
 TOOLS = ("include", "exclude", "erase")
 
@@ -35,12 +36,14 @@ def qimage_from_rgb(rgb: np.ndarray) -> QtGui.QImage:
     return QtGui.QImage(rgb.tobytes(), w, h, 3 * w, QtGui.QImage.Format_RGB888).copy()
 
 
-def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
-    """The partition as an RGBA image: each pixel in its owner's colour."""
+def overlay_image(owner: np.ndarray, colours, alpha: int = 255, hidden=()) -> QtGui.QImage:
+    """The partition as an RGBA image: each pixel in its owner's colour
+    (transparent where the owner's index is in ``hidden``); the view draws
+    it at its :attr:`ProbeView.overlay_opacity`."""
     h, w = owner.shape
     lut = np.zeros((len(colours) + 1, 4), dtype=np.uint8)     # row 0: no owner
     for k, c in enumerate(colours):
-        lut[k + 1] = (*c, alpha)
+        lut[k + 1] = (*c, 0 if k in hidden else alpha)
     # one 4-byte gather per pixel into the image's own buffer (a gather of
     # RGBA rows and two copies took 14 ms at 800x400); a 32-bit format's
     # rows are never padded
@@ -48,6 +51,45 @@ def overlay_image(owner: np.ndarray, colours, alpha: int = 90) -> QtGui.QImage:
     out = np.frombuffer(img.bits(), dtype=np.uint32, count=w * h).reshape(h, w)
     np.take(lut.view(np.uint32)[:, 0], owner.astype(np.intp) + 1, out=out)
     return img
+
+
+def centre_path(points) -> QtGui.QPainterPath:
+    """A stroke's polyline in (u, v), u unwrapped."""
+    uv = unwrap_u(points)
+    path = QtGui.QPainterPath(QtCore.QPointF(*uv[0]))
+    for u, v in uv[1:]:
+        path.lineTo(u, v)
+    if len(uv) == 1:
+        path.lineTo(uv[0][0] + 1e-4, uv[0][1])
+    return path
+
+
+class _StrokeLook:
+    """How one stroke is drawn: its footprint (the pixels it seeds,
+    :func:`~.geometry.footprint_block`) filled in the layer's colour, hatched
+    for an exclude stroke, with a dark ring, so it shows over the partition
+    and over its own colour; and its centre line. The current layer's
+    strokes are stronger."""
+
+    def __init__(self, stroke, colour, current: bool):
+        self.stroke, self.colour = stroke, tuple(colour)
+        exclude = stroke.mode == "exclude"
+        self.hatched = exclude
+        self.fill_alpha = 150 if current else 90
+        self.edge_alpha = 200 if current else 130
+        self.centre = centre_path(stroke.points)
+        line = QtGui.QColor(*colour)
+        line.setAlpha(255 if current else 170)
+        self.line = QtGui.QPen(line, 2.0 if current else 1.2)
+        self.line.setCosmetic(True)            # width in screen pixels at any zoom
+        self.line.setCapStyle(Qt.RoundCap)
+        if exclude:
+            self.line.setStyle(Qt.DashLine)
+
+    def paint_centre(self, p) -> None:
+        p.setBrush(Qt.NoBrush)
+        p.setPen(self.line)
+        p.drawPath(self.centre)
 
 
 class ProbeView(QtWidgets.QWidget):
@@ -75,6 +117,10 @@ class ProbeView(QtWidgets.QWidget):
         self._image: QtGui.QImage | None = None
         self._overlay: QtGui.QImage | None = None
         self.show_overlay = True
+        self.overlay_opacity = 0.35
+        self.hidden: frozenset = frozenset()      # names of the layers not shown
+        self._footprints: dict = {}               # Stroke -> its pixels on the stroke tile
+        self._kernel_waits = 0
         self.layers = ()
         self.current_layer = 0
         self.tool = "include"
@@ -100,6 +146,15 @@ class ProbeView(QtWidgets.QWidget):
     def set_layers(self, layers, current: int) -> None:
         self.layers = layers
         self.current_layer = current
+        self.update()
+
+    def set_hidden(self, names) -> None:
+        """Layers (by name) whose strokes are not drawn."""
+        self.hidden = frozenset(names)
+        self.update()
+
+    def set_overlay_opacity(self, opacity: float) -> None:
+        self.overlay_opacity = min(max(float(opacity), 0.0), 1.0)
         self.update()
 
     def set_tool(self, tool: str) -> None:
@@ -159,7 +214,7 @@ class ProbeView(QtWidgets.QWidget):
                 p.drawPixmap(QtCore.QRectF(ox + k * su, oy, su, sv), strokes,
                              QtCore.QRectF(strokes.rect()))
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
-        if strokes is None:
+        if strokes is None or not self._stroke_tile[4]:      # the centre lines, unscaled
             self._paint_strokes(p, su, sv, ox, oy)
         self._paint_drawing(p, su, sv, ox, oy)
         self._paint_cursor(p, su, sv, ox, oy)
@@ -170,26 +225,43 @@ class ProbeView(QtWidgets.QWidget):
         return max(int(min(round(su), cap)), 1), max(int(min(round(sv), cap // 2)), 1)
 
     def _strokes_tile(self, su, sv):
-        """The painted strokes over one copy of the image at the screen
-        scale, drawn once per change of the strokes or of the scale: a
-        repaint (every mouse move while painting) is then a blit, not two
-        anti-aliased paths per stroke and copy (15 ms for 33 strokes).
-        None when the tile would be scaled on screen (zoomed past its cap)
-        or there are no strokes: the strokes are then drawn as they are."""
+        """The painted strokes over one copy of the image, drawn once per
+        change of the strokes or of the scale: a repaint (every mouse move
+        while painting) is then a blit. The footprints are rasterised as the
+        seeds are (filled paths took 190 ms for 42 strokes), each stroke's
+        pixels once per tile size; the centre lines are in the tile at the
+        screen scale, else (zoomed past the tile's cap, the tile scaled on
+        screen) drawn live. None when there are no strokes."""
         w, h = self._tile_size(su, sv)
         paths = self._stroke_paths()          # a new list whenever the strokes change
-        if not paths or w != round(su) or h != round(sv):
+        if not paths:
             return None
+        if not fill_row_intervals.signatures and self._kernel_waits < 30:
+            # the rasteriser's compiled loop is still being loaded (by the
+            # propagation thread, just after a probe is opened): waiting for
+            # it here froze the window for a second; the lines until then
+            # (for 3 s at most: with no propagation thread, load it here)
+            self._kernel_waits += 1
+            QtCore.QTimer.singleShot(100, self.update)
+            return None
+        lines = w == round(su) and h == round(sv)
         old = self._stroke_tile
-        if old is None or old[:2] != (w, h) or old[2] is not paths:
-            pm = QtGui.QPixmap(w, h)
-            pm.fill(Qt.transparent)
-            q = QtGui.QPainter(pm)
-            q.setRenderHint(QtGui.QPainter.Antialiasing, True)
-            # a stroke unwrapped past u = 0 or 1 shows in part on this copy
-            self._paint_strokes(q, w, h, 0.0, 0.0, copies=(-1, 0, 1))
-            q.end()
-            self._stroke_tile = (w, h, paths, pm)
+        if old is None or old[:2] != (w, h) or old[2] is not paths or old[4] != lines:
+            # the rasteriser wraps a footprint across the seam by itself
+            rgba = paint_footprints(np.zeros((h, w, 4), np.uint8), [
+                (self._footprint_block(look.stroke, w, h), look.colour, look.fill_alpha,
+                 look.edge_alpha, look.hatched) for look in paths])
+            img = QtGui.QImage(rgba.data, w, h, 4 * w, QtGui.QImage.Format_RGBA8888)
+            pm = QtGui.QPixmap.fromImage(img)
+            if lines:
+                q = QtGui.QPainter(pm)
+                q.setRenderHint(QtGui.QPainter.Antialiasing, True)
+                for k in (-1, 0, 1):  # a line unwrapped past u = 0 or 1 shows in part here
+                    q.setTransform(QtGui.QTransform(w, 0, 0, h, k * w, 0))
+                    for look in paths:
+                        look.paint_centre(q)
+                q.end()
+            self._stroke_tile = (w, h, paths, pm, lines)
         return self._stroke_tile[3]
 
     def _tile(self, su, sv):
@@ -208,11 +280,12 @@ class ProbeView(QtWidgets.QWidget):
             self._base = (base_key, QtGui.QPixmap.fromImage(img))
             self._composite = None
         overlay = self._overlay if self.show_overlay else None
-        key = base_key + (id(overlay),)
+        key = base_key + (id(overlay), self.overlay_opacity)
         if self._composite is None or self._composite[0] != key:
             pm = QtGui.QPixmap(self._base[1])
             if overlay is not None:
                 q = QtGui.QPainter(pm)
+                q.setOpacity(self.overlay_opacity)
                 q.drawImage(QtCore.QRectF(0, 0, w, h), overlay)
                 q.end()
             self._composite = (key, pm)
@@ -228,48 +301,43 @@ class ProbeView(QtWidgets.QWidget):
             else:
                 p.drawPolyline(poly)
 
+    def _footprint_block(self, stroke, w: int, h: int):
+        """A stroke's pixels on the tile (cached per stroke and tile size)."""
+        if self._footprints.get("size") != (w, h) or len(self._footprints) > 4000:
+            self._footprints = {"size": (w, h)}
+        block = self._footprints.get(stroke)
+        if block is None:
+            block = self._footprints[stroke] = footprint_block(stroke, h, w)
+        return block
+
     def _stroke_paths(self):
-        """Per stroke, its pen and polyline as a path in (u, v), built once
-        per change of the layers (drawing is then one transform per copy)."""
+        """Per stroke of a shown layer: its footprint path, its centre line
+        and how to draw them, built once per change of the layers (drawing
+        is then one transform per copy)."""
         # (the key holds the layers themselves: an id alone can be reused)
-        key = (self.layers, self.current_layer)
+        key = (self.layers, self.current_layer, self.hidden)
         old = getattr(self, "_paths_key", None)
-        if old is None or old[0] is not key[0] or old[1] != key[1]:
+        if old is None or old[0] is not key[0] or old[1:] != key[1:]:
             out = []
             for k, lay in enumerate(self.layers):
+                if lay.name in self.hidden:
+                    continue
                 current = k == self.current_layer
                 for s in lay.strokes:
-                    pen = QtGui.QPen(QtGui.QColor(*lay.colour, 255 if current else 90),
-                                     2.5 if current else 1.5)
-                    pen.setCosmetic(True)           # width in screen pixels at any zoom
-                    pen.setCapStyle(Qt.RoundCap)
-                    if s.mode == "exclude":
-                        pen.setStyle(Qt.DashLine)
-                    uv = unwrap_u(s.points)
-                    path = QtGui.QPainterPath(QtCore.QPointF(*uv[0]))
-                    for u, v in uv[1:]:
-                        path.lineTo(u, v)
-                    if len(uv) == 1:
-                        path.lineTo(uv[0][0] + 1e-4, uv[0][1])
-                    out.append((pen, path))
+                    out.append(_StrokeLook(s, lay.colour, current))
             self._paths, self._paths_key = out, key
         return self._paths
 
     def _paint_strokes(self, p, su, sv, ox, oy, copies=None):
+        """The strokes' centre lines, drawn live (when the tile is scaled)."""
         paths = self._stroke_paths()
         if not paths:
             return
         p.save()
         for k in self._copies() if copies is None else copies:
             p.setTransform(QtGui.QTransform(su, 0, 0, sv, ox + k * su, oy))
-            for pen, path in paths:
-                under = QtGui.QPen(pen)          # dark edge: a stroke shows on its own colour
-                under.setColor(QtGui.QColor(0, 0, 0, pen.color().alpha() * 2 // 3))
-                under.setWidthF(pen.widthF() + 2.0)
-                p.setPen(under)
-                p.drawPath(path)
-                p.setPen(pen)
-                p.drawPath(path)
+            for look in paths:
+                look.paint_centre(p)
         p.restore()
 
     def _paint_drawing(self, p, su, sv, ox, oy):
@@ -314,7 +382,8 @@ class ProbeView(QtWidgets.QWidget):
         pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
         self._cursor = pos if self.on_image(pos) or self._drawing is not None else None
         u, v = self.uv_at(pos)
-        self.hovered.emit(u % 1.0, v)
+        if self.on_image(pos):
+            self.hovered.emit(u % 1.0, v)
         if self._drawing is not None and e.buttons() & Qt.LeftButton:
             last = self.pos_at(*self._drawing[-1])
             if (pos - last).manhattanLength() >= 3.0:       # skip sub-pixel jitter
