@@ -26,7 +26,9 @@ probe, i.e. the angular size seen from the centre) is split in two at the
 weighted mean of its most spread feature, until the budget is spent or no
 cluster can be split (statistics of clusters above :data:`STATS_SAMPLE`
 members come from an even stride of them). The result depends only on the
-input (no random seeds). Lightcuts (Walter et al. 2005) bounds the error of a cluster by its
+input (no random seeds). The split runs compiled (:mod:`.lightcuts`), with
+numpy's very arithmetic wherever rounding could change a decision.
+Lightcuts (Walter et al. 2005) bounds the error of a cluster by its
 intensity times its geometric spread; this cost is that bound's shape for
 receivers near the probe.
 
@@ -48,11 +50,11 @@ cluster size and is measured (``benchmarks/bench_lights.py``).
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
 
+from .lightcuts import split_clusters
 from .reconstruction import VPLSet
 from .vpl import point_light_factors, receivers
 
@@ -141,27 +143,6 @@ def _features(positions, normals, intensity):
                            chroma * np.sqrt(W_COLOUR)], axis=1)
 
 
-def _stats(f, w, d):
-    """(cost, axis, threshold) of a cluster; cost -1 when it cannot split."""
-    n = len(w)
-    if n < 2:
-        return -1.0, 0, 0.0
-    wt = w.sum()
-    if wt <= 0:
-        w = np.ones(n)
-        wt = float(n)
-    mean = (w @ f) / wt
-    var = (w @ (f * f)) / wt - mean * mean
-    var = np.maximum(var, 0.0)
-    dm = max(float((w @ d) / wt), 1e-3)
-    var[:3] /= dm * dm
-    axis = int(np.argmax(var))
-    col = f[:, axis]
-    if col.max() - col.min() <= 1e-12 * max(1.0, abs(col).max()):
-        return -1.0, 0, 0.0
-    return float(wt * var.sum()), axis, float(mean[axis])
-
-
 def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     """Reduce one layer's VPLs to at most ``budget`` cluster lights.
 
@@ -188,40 +169,12 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     f = _features(p, nrm, I)
     budget = max(1, int(budget))
 
-    clusters: list[np.ndarray] = [np.arange(n_vpl)]
-    heap: list[tuple] = []
-
-    def push(j):
-        idx = clusters[j]
-        # Large clusters: statistics from an even stride of STATS_SAMPLE
-        # members (the split itself still sees every member): O(N log K).
-        step = max(1, len(idx) // STATS_SAMPLE)
-        sub = idx[::step]
-        cost, axis, thr = _stats(f[sub], w[sub], d[sub])
-        cost *= step
-        if cost > 0:
-            heapq.heappush(heap, (-cost, j, axis, thr))
-
-    push(0)
-    while len(clusters) < budget and heap:
-        _, j, axis, thr = heapq.heappop(heap)
-        idx = clusters[j]
-        left = f[idx, axis] <= thr
-        if left.all() or not left.any():
-            continue
-        clusters[j] = idx[left]
-        clusters.append(idx[~left])
-        push(j)
-        push(len(clusters) - 1)
-
-    labels = np.empty(n_vpl, dtype=np.int64)
-    for j, idx in enumerate(clusters):
-        labels[idx] = j
+    labels, k = split_clusters(np.ascontiguousarray(f), w, d, budget, STATS_SAMPLE)
     dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = -np.einsum("ij,ij->i", nrm, p) / d
     area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
-    return _cluster_lights(p, nrm, I, e_rgb, labels, len(clusters), area)
+    return _cluster_lights(p, nrm, I, e_rgb, labels, int(k), area)
 
 
 def _cluster_lights(p, nrm, I, e_rgb, labels, k, area) -> LightSet:

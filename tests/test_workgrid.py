@@ -151,9 +151,9 @@ def test_the_set_up_compiles_the_kernels_into_the_cache(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "selection kernels compiled and cached" in r.stdout
-    from envydepth_usd import strokes
+    from envydepth_usd import lightcuts, strokes
     from envydepth_usd.selection import kernels
-    compiled = {n for m in (kernels, strokes) for n in dir(m)
+    compiled = {n for m in (kernels, strokes, lightcuts) for n in dir(m)
                 if hasattr(getattr(m, n), "signatures")
                 and not n.startswith("_")}              # (helpers inlined into the kernels)
     indexed = {p.name.split(".")[1].split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}

@@ -1,8 +1,9 @@
 """Compile every numba kernel into numba's cache once per install.
 
 ``python -m envydepth_usd.selection.warmup`` (the set-up runs it) takes
-about 8 s, so that neither the first selection of ``envydepth extract`` nor
-the panel's first stroke waits for the compiler. It lives apart from
+about 12 s, so that neither the first selection of ``envydepth extract``, its
+light-budget reduction (:mod:`envydepth_usd.lightcuts`) nor the panel's first
+stroke waits for the compiler. It lives apart from
 :mod:`.kernels` because it runs the engine, which imports the kernels.
 """
 
@@ -10,8 +11,12 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from .. import synthetic
 from ..annotations import Stroke
+from ..lights import reduce_vpls
+from ..reconstruction import VPLSet
 from ..strokes import rasterize_strokes
 from .engine import select
 from .exact import propagate_exact, range_guide
@@ -22,9 +27,9 @@ __all__ = ["warm_up"]
 
 def warm_up() -> float:
     """Run the engines on a small synthetic probe (the fine and fast node
-    models, the exact filter, a session stroke and its preview, the strokes' rasterisation)
-    so that every kernel is compiled into the cache. Returns the seconds it
-    took."""
+    models, the exact filter, a session stroke and its preview, the strokes'
+    rasterisation) and the light-budget reduction, so that every kernel is
+    compiled into the cache. Returns the seconds it took."""
     t0 = time.perf_counter()
     rad = synthetic.box_room().render(128, 256)[0]
     strokes = [Stroke("include", 4.0, ((0.2, 0.85), (0.3, 0.85))),
@@ -38,6 +43,12 @@ def warm_up() -> float:
     session.update()
     session.add_stroke(0, strokes[1])
     session.update()
+    # the light-budget reduction, on mirrored VPLs (whose ties take every path)
+    x = np.linspace(-1.0, 1.0, 64)
+    p = np.stack([x, np.full(64, -1.5), np.abs(x)], axis=1)
+    n = np.tile([0.0, 1.0, 0.0], (64, 1))
+    reduce_vpls(VPLSet(p, n, np.ones((64, 3)), np.ones((64, 3)), np.ones(64), np.ones(64),
+                       np.zeros((64, 2), np.int64)), 16)
     return time.perf_counter() - t0
 
 

@@ -1,0 +1,131 @@
+"""The compiled light-budget reduction gives numpy's clusters, to the bit.
+
+The reference is the reduction as first written (numpy, a Python heap),
+frozen in ``tests/reference_lights.py``; the product runs the same split
+compiled (``envydepth_usd.lightcuts``), falling back to numpy's statistics
+where a decision is within rounding. Compared on the bundled samples (the
+stage must stay the same, value for value) and on large synthetic sets: a
+random one, a mirror-symmetric one (whose clusters tie) and degenerate ones.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from envydepth_usd import lightcuts
+from envydepth_usd import lights as L
+from envydepth_usd.annotations import load_annotations
+from envydepth_usd.errors import EnvyDepthWarning
+from envydepth_usd.pipeline import extract
+from envydepth_usd.reconstruction import VPLSet
+from envydepth_usd.resources import sample_annotations
+
+from reference_lights import reference_reduce_vpls
+
+
+def _assert_same(got, want):
+    np.testing.assert_array_equal(got.labels, want.labels)
+    np.testing.assert_array_equal(got.counts, want.counts)
+    for name in ("positions", "axes", "intensity", "radii"):
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=0,
+                                   err_msg=name)
+
+
+def _vpls(p, n, intensity):
+    k = len(p)
+    return VPLSet(positions=p, normals=n, intensity=intensity, radiance=intensity,
+                  solid_angle=np.full(k, 1e-5), distance=np.linalg.norm(p, axis=1),
+                  pixels=np.zeros((k, 2), np.int64))
+
+
+def _planes(n, rng, symmetric=False):
+    """VPLs on a floor and a wall; ``symmetric``: mirrored in x, in the
+    probe's pixel order (row by row, each row mirrored), with mirrored colours."""
+    half = n // 2
+    x = rng.uniform(0.05, 3.0, half)
+    z = rng.uniform(-3.0, 3.0, half)
+    floor = np.stack([x, np.full(half, -1.5), z], 1)
+    col = rng.uniform(0.1, 5.0, (half, 3))
+    if symmetric:
+        p = np.empty((2 * half, 3))
+        p[0::2] = floor
+        p[1::2] = floor * [-1, 1, 1]
+        c = np.repeat(col, 2, axis=0)
+        nrm = np.tile([0.0, 1.0, 0.0], (2 * half, 1))
+        return _vpls(p, nrm, c)
+    wall = np.stack([np.full(half, 2.5), rng.uniform(-1.5, 2.0, half), z], 1)
+    p = np.concatenate([floor, wall])
+    nrm = np.concatenate([np.tile([0.0, 1.0, 0.0], (half, 1)), np.tile([-1.0, 0, 0], (half, 1))])
+    return _vpls(p, nrm, np.concatenate([col, rng.uniform(0.0, 2.0, (half, 3))]))
+
+
+@pytest.fixture(scope="module")
+def sample_sets():
+    sets = []
+    for name in ("room", "courtyard"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", EnvyDepthWarning)
+            rec = extract(load_annotations(sample_annotations(name)))
+        sets.append([lr.vpls for lr in rec.layers if len(lr.vpls)])
+    return sets
+
+
+@pytest.mark.parametrize("sample", [0, 1], ids=["room", "courtyard"])
+def test_the_bundled_samples_reduce_as_the_reference_does(sample_sets, sample):
+    sets = sample_sets[sample]
+    assert sum(len(v) for v in sets) > 100_000
+    for v, budget in zip(sets, L.allocate_budget(sets, L.DEFAULT_BUDGET)):
+        _assert_same(L.reduce_vpls(v, budget), reference_reduce_vpls(v, budget))
+
+
+@pytest.mark.parametrize("symmetric", [False, True], ids=["random", "mirrored"])
+def test_large_synthetic_sets_reduce_as_the_reference_does(symmetric, monkeypatch):
+    v = _planes(300_000, np.random.default_rng(7), symmetric)
+    calls = []
+    numpy_stats = lightcuts.exact_stats
+    monkeypatch.setattr(lightcuts, "exact_stats",
+                        lambda *a: calls.append(1) or numpy_stats(*a))
+    got = L.reduce_vpls(v, 4096)
+    assert len(got) == 4096
+    _assert_same(got, reference_reduce_vpls(v, 4096))
+    if symmetric:
+        # mirrored clusters tie within rounding: numpy had to decide them
+        assert len(calls) > 100
+    else:
+        assert len(calls) < 100
+
+
+def test_degenerate_sets_reduce_as_the_reference_does():
+    rng = np.random.default_rng(3)
+    v = _planes(20_000, rng)
+    away = _vpls(v.positions, -v.normals, v.intensity)          # every weight 0
+    grey = _vpls(v.positions, v.normals, np.ones_like(v.intensity))  # one colour
+    dup = _vpls(np.repeat(v.positions[:50], 40, 0), np.repeat(v.normals[:50], 40, 0),
+                np.repeat(v.intensity[:50], 40, 0))               # few distinct VPLs
+    for s in (away, grey, dup):
+        for budget in (1, 2, 37, 5000):
+            _assert_same(L.reduce_vpls(s, budget), reference_reduce_vpls(s, budget))
+
+
+def test_the_compiled_statistics_are_within_their_error_bounds():
+    # the bound is what lets the loop trust its own numbers; check it
+    # against numpy's on clusters of every size, far and near the probe
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 9, 100, 2047, 5000, 40_000):
+        scale = rng.choice([1e-3, 1.0, 1e3])
+        v = _planes(n + n % 2, rng)
+        p = v.positions + [50.0 * scale, 0, 0]
+        d, e = np.linalg.norm(p, axis=1), rng.uniform(0.0, 1.0, len(p))
+        nrm = rng.normal(size=(len(p), 3))
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        f = np.ascontiguousarray(np.concatenate([p, nrm * 0.5, rng.uniform(0, 1, (len(p), 3))], 1))
+        members = np.arange(len(p))
+        cost, axis, thr = lightcuts.exact_stats(f, e, d, members, 2048)
+        scratch = [np.empty(9) for _ in range(4)]
+        c, a, t, cerr, terr, sure = lightcuts.stats_with_bounds(f, e, d, members, 0, len(p), 2048,
+                                                                *scratch)
+        assert sure                     # no tie in random features
+        assert a == axis
+        assert abs(c - cost) <= cerr and 0 < cerr < 1e-6 * cost
+        assert abs(t - thr) <= terr
