@@ -188,7 +188,7 @@ _pixels = _integer(16, 4096)
 
 
 def _add_lights_option(parser) -> None:
-    from .lights import DEFAULT_BUDGET
+    from .defaults import DEFAULT_BUDGET
     parser.add_argument("--lights", type=_light_budget, default=None, metavar="N",
                         help=("renderer-facing light budget of the whole stage "
                               f"(default: {DEFAULT_BUDGET})"))
@@ -253,7 +253,7 @@ def cmd_preview(args, progress) -> int:
 
 
 def _add_preview_parser(sub):
-    from .preview import PREVIEW_LIGHTS
+    from .defaults import PREVIEW_LIGHTS
     v = sub.add_parser("preview", help="test objects under plain IBL vs the stage's local lights")
     v.add_argument("stage")
     v.add_argument("-o", "--output", required=True, help="PNG to write")
@@ -269,7 +269,7 @@ def _add_preview_parser(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .selection import DEFAULT_ENGINE, ENGINES
+    from .defaults import DEFAULT_ENGINE, ENGINES
 
     p = argparse.ArgumentParser(prog="envydepth", description=(
         "Local lighting from one HDR lat-long probe (EnvyDepth): strokes -> selections -> "

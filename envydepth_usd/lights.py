@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lightcuts import split_clusters
+from .defaults import DEFAULT_BUDGET
 from .reconstruction import VPLSet
 from .vpl import point_light_factors, receivers
 
@@ -63,8 +63,6 @@ __all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
            "receivers_in_front", "relative_errors", "LUMINANCE", "PALETTE_SIZE",
            "LEVEL_RATIO", "Palette", "palette"]
 
-#: Default light budget of a whole stage (``envydepth extract --lights``).
-DEFAULT_BUDGET = 4096
 #: Weight of the normal spread (unit vectors) against the angular spread.
 W_NORMAL = 0.25
 #: Weight of the chromaticity spread (r, g, b / sum) against the angular spread.
@@ -168,6 +166,8 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     w = e_rgb @ LUMINANCE
     f = _features(p, nrm, I)
     budget = max(1, int(budget))
+
+    from .lightcuts import split_clusters    # numba: only where a reduction runs
 
     labels, k = split_clusters(np.ascontiguousarray(f), w, d, budget, STATS_SAMPLE)
     dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .colour import display_encode, reinhard_tonemap
+from .defaults import PREVIEW_LIGHTS
 from .errors import InputError
 from .lights import LightSet, allocate_budget, reduce_vpls
 from .render import Lighting, default_camera, default_scene, render
@@ -28,8 +29,6 @@ from .render import Lighting, default_camera, default_scene, render
 __all__ = ["PREVIEW_LIGHTS", "PreviewInput", "original_probe", "floor_height",
            "render_panels", "compare_picture", "preview_stage"]
 
-#: Cluster lights the preview renders by default (all layers together).
-PREVIEW_LIGHTS = 1024
 #: Dome samples: the probe (IBL panel) and the residual (local panel).
 IBL_SAMPLES = 1024
 RESIDUAL_SAMPLES = 256

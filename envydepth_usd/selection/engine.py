@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..defaults import DEFAULT_ENGINE, ENGINES
 from .exact import as_stack, check_inputs, propagate_exact
 from .final_pass import fill_away_from_boundaries, final_pass
 from .nodes import NODE_MODELS, NodeModel, cell_nodes, representatives
@@ -36,11 +37,8 @@ from .workgrid import work_grid
 __all__ = ["propagate", "select", "threshold", "partition", "work_shape", "ENGINES",
            "DEFAULT_ENGINE", "PITCH_RATIO", "REDUCED_GRID"]
 
-ENGINES = ("fast", "fine", "exact")
-#: What extract, the CLI and the panel's export use unless told otherwise
-#: (with the passes in a Krylov space, the fine node model meets the
-#: interactive targets; benchmarks/README.md).
-DEFAULT_ENGINE = "fine"
+# ENGINES and DEFAULT_ENGINE live in ..defaults (the CLI's help names them
+# without importing the engine)
 
 #: The work grid's pitch is the spatial standard deviation divided by this.
 PITCH_RATIO = 1.5
