@@ -2,7 +2,7 @@
 
 ::
 
-    envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact]
+    envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact] [--profile]
     envydepth demo [-o FOLDER] [--sample room|courtyard] [--no-preview]
     envydepth info STAGE
     envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
@@ -42,8 +42,11 @@ def summary_line(recon, seconds: float) -> str:
 
 def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None):
     """Check the output, load the document, extract, write (:mod:`.export`)."""
-    from .annotations import load_annotations
-    from .export import check_output_paths, export_stage
+    from .timing import step
+    with step("imports"):           # the engine (numba) and pxr: counted apart
+        from . import pipeline, usd  # noqa: F401
+        from .annotations import load_annotations
+        from .export import check_output_paths, export_stage
 
     # Checks of the output alone first, so a typo costs no loading.
     check_output_paths(output, lights=lights)
@@ -52,11 +55,26 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None, l
                         work_height=work_height, lights=lights)
 
 
+def _profiled(args):
+    """A :func:`.timing.collect` when ``--profile`` was given, else a no-op."""
+    import contextlib
+    from .timing import collect
+    return collect() if getattr(args, "profile", False) else contextlib.nullcontext()
+
+
+def _print_profile(prof, recon, seconds) -> None:
+    if prof is not None:
+        from .timing import profile_table
+        sys.stderr.write(profile_table(prof, recon.timings, seconds))
+
+
 def cmd_extract(args, progress) -> int:
     t0 = time.perf_counter()
-    result = _run_extract(args.annotations, args.output, args.selection, progress,
-                          work_height=args.work_height, lights=args.lights)
+    with _profiled(args) as prof:
+        result = _run_extract(args.annotations, args.output, args.selection, progress,
+                              work_height=args.work_height, lights=args.lights)
     print(summary_line(result.recon, time.perf_counter() - t0))
+    _print_profile(prof, result.recon, time.perf_counter() - t0)
     return 0
 
 
@@ -95,11 +113,16 @@ def cmd_demo(args, progress) -> int:
         raise InputError(f"cannot create the output folder ({e.strerror or e})", str(folder)) from None
     t0 = time.perf_counter()
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
-    result = _run_extract(sample, stage, args.selection, progress)
-    pics = write_pictures(result.recon, folder, args.sample)
-    if args.preview:
-        pics.append(write_preview(stage, folder, args.sample, progress))
+    with _profiled(args) as prof:
+        from .timing import step
+        result = _run_extract(sample, stage, args.selection, progress)
+        with step("pictures"):
+            pics = write_pictures(result.recon, folder, args.sample)
+        if args.preview:
+            with step("preview"):
+                pics.append(write_preview(stage, folder, args.sample, progress))
     print(summary_line(result.recon, time.perf_counter() - t0))
+    _print_profile(prof, result.recon, time.perf_counter() - t0)
     print(f"wrote {stage}, {result.residual.name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
     return 0
@@ -268,6 +291,13 @@ def _add_preview_parser(sub):
     return v
 
 
+def _add_profile_option(parser) -> None:
+    parser.add_argument("--profile", action="store_true",
+                        help="print on stderr where the time went, step by step (imports, "
+                             "probe read, selection, primitives, light reduction, authoring, "
+                             "writes)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .defaults import DEFAULT_ENGINE, ENGINES
 
@@ -289,6 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--work-height", type=_work_height, default=None, metavar="ROWS",
                    help="rows of the selection's work grid (default: from sigma_s); fewer "
                         "rows need less memory and time, at coarser selection edges")
+    _add_profile_option(e)
     e.set_defaults(func=cmd_extract)
 
     d = sub.add_parser("demo", help="run the bundled sample and write pictures")
@@ -299,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-preview", dest="preview", action="store_false",
                    help="skip the IBL / local lighting contact sheet (<sample>_preview.png), "
                         "the slowest step")
+    _add_profile_option(d)
     d.set_defaults(func=cmd_demo)
 
     i = sub.add_parser("info", help="what a stage holds")

@@ -56,6 +56,7 @@ import numpy as np
 
 from .defaults import DEFAULT_BUDGET
 from .reconstruction import VPLSet
+from .timing import step
 from .vpl import point_light_factors, receivers
 
 __all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
@@ -156,6 +157,11 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     LightSet
         Deterministic for a given input (module docstring).
     """
+    with step("reduction"):
+        return _reduce(vpls, budget)
+
+
+def _reduce(vpls, budget):
     p = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     n_vpl = len(p)
     if n_vpl == 0:

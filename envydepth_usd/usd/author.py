@@ -122,6 +122,7 @@ from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
+from ..timing import step
 from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
                        residual_path_for, same_residual)
@@ -250,9 +251,10 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
 
     report(0.0, "building the stage")
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"), step("authoring"):
         stage = _build_stage(recon, path, residual, report, int(lights))
-    bad = non_finite_attributes(stage)
+    with step("finite check"):
+        bad = non_finite_attributes(stage)
     if bad:
         raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
                          "times a squared distance beyond float32); lower the probe's "
@@ -271,9 +273,11 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
             # (A file of that name with other pixels is damaged, or a 1 in
             # 4e9 hash collision: it is replaced, not removed on failure.)
             created = not residual.exists()
-            _write_residual(residual, pixels, colorspace)
+            with step("residual write"):
+                _write_residual(residual, pixels, colorspace)
         report(0.95, f"writing {path.name}")
-        _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
+        with step("layer write"):
+            _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
         try:
             with atomic.deferred_signals():
                 atomic.replace(tmp_stage, path)              # the commit
