@@ -23,8 +23,14 @@ split at all -- the loop hands the clusters concerned back and
 :func:`exact_stats` computes their statistics with numpy's very calls. So
 the clusters, their numbering and the lights are numpy's
 (``tests/reference_lights.py`` is that first version, compared on the
-bundled samples and on large synthetic sets). Compiled once per install
-(``cache=True``; :mod:`envydepth_usd.selection.warmup`).
+bundled samples and on large synthetic sets).
+
+The passes over every VPL around the split -- the features, and the
+per-cluster sums of the lights (a dozen ``np.bincount`` passes) -- are
+compiled too, as the same operations in the same order: numpy's bits. The
+sums numpy does through BLAS or einsum (the weights, the normals' dot
+products) stay numpy's. Compiled once per install (``cache=True``;
+:mod:`envydepth_usd.selection.warmup`).
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["split_clusters", "exact_stats", "stats_with_bounds"]
+__all__ = ["split_clusters", "exact_stats", "stats_with_bounds", "features", "cluster_sums"]
 
 _EPS = float(np.finfo(np.float64).eps)
 
@@ -362,3 +368,75 @@ def split_clusters(f, w, d, budget: int, sample: int):
                      pending, drop)
     k = int(state[0])
     return _labels(order, start, length, k), k
+
+
+# --------------------------------------------------------------------------
+# the passes over every VPL before and after the split, numpy's sums to the bit
+
+@numba.njit(cache=True, nogil=True)
+def features(positions, normals, intensity, w_normal, w_colour):
+    """``[position, normal sqrt(W_NORMAL), chromaticity sqrt(W_COLOUR)]``
+    per VPL, as :mod:`..lights` wrote it with numpy (the same operations in
+    the same order: the same bits). ``w_normal``, ``w_colour``: the square
+    roots."""
+    n = positions.shape[0]
+    f = np.empty((n, 9))
+    for i in range(n):
+        s = (intensity[i, 0] + intensity[i, 1]) + intensity[i, 2]
+        if not (s >= 1e-30):            # np.maximum: NaN stays NaN
+            s = s if s != s else 1e-30
+        for c in range(3):
+            f[i, c] = positions[i, c]
+            f[i, 3 + c] = normals[i, c] * w_normal
+            f[i, 6 + c] = (intensity[i, c] / s) * w_colour
+    return f
+
+
+@numba.njit(cache=True, nogil=True)
+def cluster_sums(labels, k, p, nrm, intensity, e_rgb, lum, cos_i, area):
+    """The per-cluster sums of :func:`~envydepth_usd.lights.reduce_vpls`'s
+    lights in two passes over the VPLs, each a sequential sum in VPL order
+    (as ``np.bincount`` sums: the same bits).
+
+    Returns
+    -------
+    counts : (k,) int64
+    norm : (k,) float64
+        The luminance sum, or the count where it is not positive (``flat``).
+    centre_sum, axis_sum : (k, 3)
+        Positions and normals times the weight (luminance; 1 where flat).
+    e_c, power : (k, 3)
+        Irradiance at the centre and intensity, summed.
+    cos_sum : (k,)
+        ``weight * cos_i`` summed.
+    area_sum : (k,)
+    """
+    n = labels.shape[0]
+    wsum = np.zeros(k)
+    counts = np.zeros(k, dtype=np.int64)
+    e_c = np.zeros((k, 3))
+    power = np.zeros((k, 3))
+    area_sum = np.zeros(k)
+    for i in range(n):
+        lab = labels[i]
+        wsum[lab] += lum[i]
+        counts[lab] += 1
+        for c in range(3):
+            e_c[lab, c] += e_rgb[i, c]
+            power[lab, c] += intensity[i, c]
+        area_sum[lab] += area[i]
+    flat = wsum <= 0
+    centre_sum = np.zeros((k, 3))
+    axis_sum = np.zeros((k, 3))
+    cos_sum = np.zeros(k)
+    for i in range(n):
+        lab = labels[i]
+        wt = 1.0 if flat[lab] else lum[i]
+        for c in range(3):
+            centre_sum[lab, c] += p[i, c] * wt
+            axis_sum[lab, c] += nrm[i, c] * wt
+        cos_sum[lab] += wt * cos_i[i]
+    norm = np.empty(k)
+    for c in range(k):
+        norm[c] = float(counts[c]) if flat[c] else wsum[c]
+    return counts, norm, centre_sum, axis_sum, e_c, power, cos_sum, area_sum

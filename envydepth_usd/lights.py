@@ -126,20 +126,14 @@ class LightSet:
                    np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64), radii)
 
 
-def _centre_weights(positions, normals, intensity):
+def _centre_weights(positions, normals, intensity, dot=None):
     d = np.linalg.norm(positions, axis=1)
+    if dot is None:
+        dot = np.einsum("ij,ij->i", normals, positions)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", normals, positions) / d
+        cos = -dot / d
         e_rgb = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
     return d, np.nan_to_num(e_rgb, nan=0.0, posinf=0.0)
-
-
-def _features(positions, normals, intensity):
-    """Per-VPL features scaled so that a unit of variance costs the same."""
-    s = np.maximum(intensity.sum(axis=1, keepdims=True), 1e-30)
-    chroma = intensity / s
-    return np.concatenate([positions, normals * np.sqrt(W_NORMAL),
-                           chroma * np.sqrt(W_COLOUR)], axis=1)
 
 
 def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
@@ -162,60 +156,50 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
 
 
 def _reduce(vpls, budget):
-    p = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    # numba: only where a reduction runs (not for ``envydepth info``)
+    from .lightcuts import features, split_clusters
+
+    p = np.ascontiguousarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     n_vpl = len(p)
     if n_vpl == 0:
         return LightSet.empty()
-    nrm = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
     I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
-    d, e_rgb = _centre_weights(p, nrm, I)
+    dot = np.einsum("ij,ij->i", nrm, p)
+    d, e_rgb = _centre_weights(p, nrm, I, dot)
     w = e_rgb @ LUMINANCE
-    f = _features(p, nrm, I)
+    f = features(p, nrm, I, float(np.sqrt(W_NORMAL)), float(np.sqrt(W_COLOUR)))
     budget = max(1, int(budget))
-
-    from .lightcuts import split_clusters    # numba: only where a reduction runs
-
-    labels, k = split_clusters(np.ascontiguousarray(f), w, d, budget, STATS_SAMPLE)
+    labels, k = split_clusters(f, w, d, budget, STATS_SAMPLE)
     dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", nrm, p) / d
+        cos = -dot / d
     area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
-    return _cluster_lights(p, nrm, I, e_rgb, labels, int(k), area)
+    cos_i = np.maximum(-dot / np.maximum(d, 1e-12), 0.0)
+    return _cluster_lights(p, nrm, I, e_rgb, cos_i, labels, k, area)
 
 
-def _cluster_lights(p, nrm, I, e_rgb, labels, k, area) -> LightSet:
+def _cluster_lights(p, nrm, I, e_rgb, cos_i, labels, k, area) -> LightSet:
+    from .lightcuts import cluster_sums
+
     lum = I @ LUMINANCE
-    wsum = np.bincount(labels, weights=lum, minlength=k)
-    counts = np.bincount(labels, minlength=k)
-
-    def wmean(x, weights, norm):
-        return np.stack([np.bincount(labels, weights=x[:, a] * weights, minlength=k)
-                         for a in range(x.shape[1])], axis=1) / norm[:, None]
-
-    flat = wsum <= 0
-    wt = np.where(flat[labels], 1.0, lum)
-    norm = np.where(flat, counts, wsum).astype(np.float64)
-    centre = wmean(p, wt, norm)
-    axis = wmean(nrm, wt, norm)
+    counts, norm, centre, axis, e_c, power, cos_sum, area_sum = cluster_sums(
+        labels, k, p, nrm, I, e_rgb, np.ascontiguousarray(lum), cos_i, area)
+    centre /= norm[:, None]
+    axis /= norm[:, None]
     axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
-    e_c = np.stack([np.bincount(labels, weights=e_rgb[:, a], minlength=k) for a in range(3)],
-                   axis=1)
     dc = np.linalg.norm(centre, axis=1)
     cos_c = -np.einsum("ij,ij->i", axis, centre) / np.maximum(dc, 1e-12)
     # On a plane cos_c is the clusters' own (small far away, legitimately);
     # only a cluster bent round a corner has a mean normal much more grazing
     # than its members: limit the gain there to 1 / MIN_COS_RATIO.
-    cos_i = np.maximum(-np.einsum("ij,ij->i", nrm, p) / np.maximum(np.linalg.norm(p, axis=1),
-                                                                   1e-12), 0.0)
-    cos_mean = np.bincount(labels, weights=wt * cos_i, minlength=k) / np.maximum(norm, 1e-300)
+    cos_mean = cos_sum / np.maximum(norm, 1e-300)
     intensity = e_c * (dc * dc / np.maximum(cos_c, MIN_COS_RATIO * cos_mean))[:, None]
     # a cluster facing away from the probe sends nothing there: keep its power
-    power = np.stack([np.bincount(labels, weights=I[:, a], minlength=k) for a in range(3)],
-                     axis=1)
     away = e_c.sum(axis=1) <= 0
     intensity[away] = power[away]
-    radii = np.sqrt(np.bincount(labels, weights=area, minlength=k) / np.pi)
-    return LightSet(centre, axis, intensity, counts.astype(np.int64), labels, radii)
+    radii = np.sqrt(area_sum / np.pi)
+    return LightSet(centre, axis, intensity, counts, labels, radii)
 
 
 def allocate_budget(layer_vpls, total: int) -> list[int]:
