@@ -1,163 +1,205 @@
-"""Per-stage time of the extraction at 1024x512 and 2048x1024 (median of 3).
+"""Where ``envydepth extract``'s time goes, step by step, and its ratio to the selection.
 
-    .venv/bin/python benchmarks/bench_extract.py [--runs 3] [--sizes 1024 2048]
+    .venv/bin/python benchmarks/bench_extract.py [--runs 3] [--sizes 1600 2048 4096]
+        [--lights 4096] [--tree PATH] [--start-runs 5]
 
-Probes: the synthetic box room (6 layers: window, lamp, floor, ceiling, walls,
-and a distant catch-all) and Debian blender-data's CC0 courtyard (4 layers),
-resampled to each size; and a fully local 1024x512 case (every pixel a VPL on
-a floor or a ceiling, 524,288 VPLs, built without the pipeline) for the USD
-write alone. Stages: strokes + selection (sub-sampled engine), primitives
-and VPLs, residual, USD write (.usdc). The baseline printed beside the fast
-selection is the paper's straightforward filter (same kernel and iteration
-count, vectorised numpy, full resolution) timed on a 64x32 probe, where it
-is feasible, scaled by its O(N^2) cost (an estimate, labelled as such).
+For each width W the synthetic box room is rendered at W x W/2 and written
+as an EXR with a six-layer annotation document (window, lamp, floor,
+ceiling, walls and a distant ``rest``); then, in a fresh process per size
+(so that its peak resident memory, ``ru_maxrss``, is that size's alone), the
+export the CLI runs (``export.export_stage``: probe read, selection,
+primitives and VPLs, light-budget reduction, authoring, finite check,
+residual and layer writes) runs ``--runs`` times under ``timing.collect``.
+Printed per size: each step's median, the whole's median, the median ratio
+whole / selection (each run's own), and the peak RSS. The imports a cold
+``envydepth extract`` pays before any work (numba, the engine, pxr) are
+timed once per process, apart. Then the start-up of ``envydepth --help``
+and ``envydepth info STAGE`` (median of ``--start-runs`` fresh processes,
+beside a bare ``python -c pass``).
+
+``--tree PATH`` runs the same on another checkout of the project (an older
+commit, ``git worktree add``), its steps timed by wrapping its functions
+(``reduce_vpls``, ``non_finite_attributes``, the residual and layer writes)
+where it has no ``timing`` module: the before / after of a change, on the
+same machine under the same load.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
-import warnings
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from envydepth_usd import synthetic  # noqa: E402
-from envydepth_usd.annotations import load_annotations, parse_annotations  # noqa: E402
-from envydepth_usd.errors import EnvyDepthWarning  # noqa: E402
-from envydepth_usd.pipeline import extract  # noqa: E402
-from envydepth_usd.probe import probe_from_array, read_probe  # noqa: E402
-from envydepth_usd import selection as sel  # noqa: E402
-from envydepth_usd import usd  # noqa: E402
+STEPS = ("probe read", "selection", "primitives + VPLs", "residual (copy)", "reduction",
+         "authoring", "finite check", "residual write", "layer write", "other")
 
 
-def room_case(width):
-    room = synthetic.box_room()
-    rad, _, _ = room.render(width // 2, width)
-    doc = synthetic.room_annotation(room, window_distance=3.0)
+def prepare(folder: Path, width: int) -> Path:
+    """The room probe (EXR) and its six-layer document in ``folder``."""
+    from envydepth_usd.imagefile import write_exr
+    from envydepth_usd.synthetic import box_room, room_annotation
+
+    room = box_room()
+    write_exr(folder / "probe.exr", room.render(width // 2, width)[0])
+    doc = room_annotation(room, probe="probe.exr", window_distance=3.0)
     doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0, "points": [[0.5, 0.5]]}]})
-    return "room (6 layers)", probe_from_array(rad), parse_annotations(doc)
+                          "strokes": [{"mode": "include", "radius_deg": 2.0,
+                                       "points": [[0.5, 0.5]]}]})
+    path = folder / "ann.json"
+    path.write_text(json.dumps(doc), encoding="utf-8")
+    return path
 
 
-def courtyard_case(width):
-    from skimage.transform import resize
-    path = Path("/usr/share/blender/datafiles/studiolights/world/courtyard.exr")
-    if not path.is_file():
-        return None
-    p = read_probe(path)
-    rad = np.asarray(p.radiance)
-    if rad.shape[1] != width:
-        rad = resize(rad, (width // 2, width), order=1, anti_aliasing=width < rad.shape[1]).astype(np.float32)
-    from envydepth_usd.resources import sample_annotations
-    ann = load_annotations(sample_annotations("courtyard"))
-    return f"courtyard ({len(ann.layers)} layers, real)", probe_from_array(rad), ann
+def _wrap_old_tree(prof):
+    """Step timers on a checkout without ``timing``: wrap its functions."""
+    from envydepth_usd import lights
+    from envydepth_usd.usd import author
+
+    def timed(module, name, step):
+        fn = getattr(module, name)
+
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                prof[step] = prof.get(step, 0.0) + time.perf_counter() - t0
+        setattr(module, name, wrapper)
+
+    for module in (author, lights):
+        if hasattr(module, "reduce_vpls"):
+            timed(module, "reduce_vpls", "reduction")
+    timed(author, "_build_stage", "authoring (with reduction)")
+    timed(author, "non_finite_attributes", "finite check")
+    timed(author, "_write_residual", "residual write")
+    timed(author, "_export_layer", "layer write")
 
 
-def time_case(name, probe, ann, runs):
-    stages = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(runs):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", EnvyDepthWarning)
-                t0 = time.perf_counter()
-                rec = extract(ann, probe=probe)
-                total = time.perf_counter() - t0
-                t1 = time.perf_counter()
-                usd.write_stage(rec, Path(tmp) / "bench.usdc")
-                t_usd = time.perf_counter() - t1
-            for k, v in rec.timings.items():
-                stages.setdefault(k, []).append(v)
-            stages.setdefault("usd write", []).append(t_usd)
-            stages.setdefault("total", []).append(total + t_usd)
-    return stages, rec.vpl_count()
+def child(folder: str, runs: int, lights: int) -> None:
+    """Run the exports in this (fresh) process; print the figures as JSON."""
+    import resource
+    import warnings
+
+    t0 = time.perf_counter()
+    from envydepth_usd import pipeline, usd  # noqa: F401  (numba, the engine, pxr)
+    from envydepth_usd.annotations import load_annotations
+    from envydepth_usd.errors import EnvyDepthWarning
+    from envydepth_usd.export import export_stage
+    imports = time.perf_counter() - t0
+    try:
+        from envydepth_usd import timing
+    except ImportError:
+        timing = None
+    folder = Path(folder)
+    ann = load_annotations(folder / "ann.json")
+    old = {}
+    if timing is None:
+        _wrap_old_tree(old)
+    results = []
+    for _ in range(runs):
+        old.clear()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", EnvyDepthWarning)
+            t1 = time.perf_counter()
+            if timing is not None:
+                with timing.collect() as prof:
+                    res = export_stage(ann, folder / "stage.usdc", lights=lights)
+                steps = dict(prof.seconds)
+            else:
+                res = export_stage(ann, folder / "stage.usdc", lights=lights)
+                steps = dict(old)
+                steps["authoring"] = steps.pop("authoring (with reduction)") - steps["reduction"]
+            whole = time.perf_counter() - t1
+        labels = {"probe": "probe read", "selection": "selection",
+                  "primitives": "primitives + VPLs", "residual": "residual (copy)"}
+        for k, label in labels.items():
+            steps[label] = res.recon.timings[k]
+        steps["other"] = whole - sum(steps.values())
+        results.append({"steps": steps, "whole": whole, "vpls": res.recon.vpl_count(),
+                        "load": os.getloadavg()[0]})
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
+    print(json.dumps({"imports": imports, "runs": results, "peak": peak}))
 
 
-def fully_local_case(h=512, w=1024):
-    """A reconstruction whose every pixel is a VPL: the top half on a
-    ceiling, the bottom half on a floor (the stage write's worst case)."""
-    from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
-    from envydepth_usd.reconstruction import LayerResult, Reconstruction
-    from envydepth_usd.vpl import make_vpls
-    rng = np.random.default_rng(0)
-    radiance = rng.uniform(0.1, 2.0, size=(h, w, 3)).astype(np.float32)
-    ann = parse_annotations({
-        "format": "envydepth-annotations", "version": 1, "probe": "p.exr",
-        "layers": [{"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 2.0}},
-                   {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5}}]})
-    dirs, omega = pixel_directions(h, w), pixel_solid_angles(h, w)
-    top = np.zeros((h, w), bool)
-    top[: h // 2] = True
-    layers = []
-    for lay, mask, height in ((ann.layers[0], top, 2.0), (ann.layers[1], ~top, -1.5)):
-        r, c = np.nonzero(mask)
-        d = dirs[r, c]
-        n = np.broadcast_to((0.0, -np.sign(height), 0.0), d.shape).copy()
-        vpls = make_vpls(d, height / d[:, 1], n, radiance[r, c].astype(np.float64),
-                         omega[r, c], np.stack([r, c], axis=1))
-        layers.append(LayerResult(layer=lay, selection=mask, local=mask, vpls=vpls))
-    return Reconstruction(annotations=ann, radiance=radiance, residual=np.zeros_like(radiance),
-                          owner=np.where(top, 0, 1), layers=layers)
-
-
-def time_fully_local(runs):
-    rec = fully_local_case()
-    times = []
-    with tempfile.TemporaryDirectory() as tmp:
+def start_up(tree: Path, stage: Path, runs: int) -> dict:
+    """Median wall seconds of fresh processes: bare Python, --help, info."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cases = {"python -c pass": ["-c", "pass"],
+             "envydepth --help": ["-m", "envydepth_usd.cli", "--help"],
+             "envydepth info STAGE": ["-m", "envydepth_usd.cli", "info", str(stage)]}
+    out = {}
+    for name, args in cases.items():
+        times = []
         for _ in range(runs):
             t0 = time.perf_counter()
-            usd.write_stage(rec, Path(tmp) / "big.usdc")
+            subprocess.run([sys.executable, *args], env=env, cwd=tree, capture_output=True,
+                           check=True)
             times.append(time.perf_counter() - t0)
-    return times, rec.vpl_count()
+        out[name] = statistics.median(times)
+    return out
 
 
-def baseline_exact_per_iteration():
-    """Seconds per pass of the paper's filter with the full kernel, per N^2."""
-    rad, _, _ = synthetic.box_room().render(32, 64)
-    g = sel.range_guide(rad)
-    s = np.zeros((32, 64))
-    s[28, :] = 1
-    s[16, :] = -1
-    t0 = time.perf_counter()
-    sel.propagate_exact(g, s, iterations=200)
-    return (time.perf_counter() - t0) / (2048 ** 2)
-
-
-def main(argv=None):
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 2048])
+    ap.add_argument("--runs", type=int, default=3, help="exports per size (median)")
+    ap.add_argument("--large-runs", type=int, default=1,
+                    help="exports at widths above 2048 (default 1)")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1600, 2048, 4096])
+    ap.add_argument("--lights", type=int, default=4096, help="light budget (the default)")
+    ap.add_argument("--tree", type=Path, default=ROOT, help="checkout to measure")
+    ap.add_argument("--start-runs", type=int, default=5)
+    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    times, nvpl = time_fully_local(args.runs)
-    print(f"1024x512 fully local ({nvpl:,} VPLs), USD write alone: "
-          f"{statistics.median(times):.3f} s (spread {max(times) - min(times):.3f} s)\n")
-    per_n2 = baseline_exact_per_iteration()
-    print(f"baseline (paper's filter, full kernel, 200 passes): {per_n2 * 1e9:.3f} s per 10^9 pixel pairs")
-    for width in args.sizes:
-        for make in (room_case, courtyard_case):
-            case = make(width)
-            if case is None:
-                print(f"{width}x{width // 2}: courtyard skipped (apt-get install blender-data)")
-                continue
-            name, probe, ann = case
-            stages, nvpl = time_case(name, probe, ann, args.runs)
-            print(f"\n{width}x{width // 2} {name}: {nvpl} VPLs, median of {args.runs} runs")
-            for k, v in stages.items():
-                med = statistics.median(v)
-                spread = max(v) - min(v)
-                print(f"  {k:<12} {med:8.3f} s  (spread {spread:.3f} s)")
-            n = width * width // 2
-            est = per_n2 * n * n
-            sel_t = statistics.median(stages["selection"])
-            print(f"  baseline selection estimate at this size: {est:,.0f} s "
-                  f"-> sub-sampled engine speed-up about {est / sel_t:,.0f}x (estimated)")
+    if args.child:
+        child(args.child[0], int(args.child[1]), int(args.child[2]))
+        return 0
+    tree = args.tree.resolve()
+    sys.path.insert(0, str(tree))
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    print(f"tree {tree}, light budget {args.lights}")
+    stage_for_info = None
+    with tempfile.TemporaryDirectory() as tmp:
+        for width in args.sizes:
+            folder = Path(tmp) / str(width)
+            folder.mkdir()
+            prepare(folder, width)
+            runs = args.runs if width <= 2048 else args.large_runs
+            p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child",
+                                str(folder), str(runs), str(args.lights)],
+                               capture_output=True, text=True, env=env, cwd=tree)
+            if p.returncode != 0:
+                print(p.stderr[-3000:])
+                return 1
+            r = json.loads(p.stdout.strip().splitlines()[-1])
+            whole = [x["whole"] for x in r["runs"]]
+            ratio = [x["whole"] / x["steps"]["selection"] for x in r["runs"]]
+            print(f"\n{width}x{width // 2}, six layers, {r['runs'][0]['vpls']:,} VPLs: median of "
+                  f"{runs} (imports before the first, once: {r['imports']:.2f} s)")
+            names = [s for s in STEPS if any(s in x["steps"] for x in r["runs"])]
+            for s in names:
+                v = statistics.median(x["steps"].get(s, 0.0) for x in r["runs"])
+                print(f"  {s:<18} {v:7.3f} s  {100 * v / statistics.median(whole):5.1f} %")
+            print(f"  {'whole':<18} {statistics.median(whole):7.3f} s  "
+                  f"(spread {max(whole) - min(whole):.3f} s; the first run {whole[0]:.3f} s)")
+            print(f"  whole / selection {statistics.median(ratio):.2f}x (each run's: "
+                  f"{', '.join(f'{x:.2f}' for x in ratio)}); peak RSS {r['peak'] / 2 ** 30:.2f} GiB; "
+                  f"load average {statistics.median(x['load'] for x in r['runs']):.1f}", flush=True)
+            if stage_for_info is None:
+                stage_for_info = folder / "stage.usdc"
+        if stage_for_info is not None and args.start_runs > 0:
+            print(f"\nstart-up, median of {args.start_runs} fresh processes:")
+            for name, v in start_up(tree, stage_for_info, args.start_runs).items():
+                print(f"  {name:<22} {v:6.3f} s")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

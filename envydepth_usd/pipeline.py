@@ -37,8 +37,12 @@ def _progress(progress, stage, fraction, message=""):
 
 
 def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENGINE,
-                       progress=None, work_height=None):
+                       progress=None, work_height=None, selections=None):
     """Seeds and binary selections of every layer (before the partition).
+
+    ``selections``, if given (``(K, H, W)`` bool at the probe's size), are
+    taken as they are (the panel's interactive session, resampled for its 3D
+    preview): only the seeds are rasterised.
 
     Returns
     -------
@@ -60,6 +64,13 @@ def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENG
         if lay.strokes:
             seeds[k] = rasterize_strokes(lay.strokes, h, w)
         _progress(progress, "strokes", (k + 1) / max(len(layers), 1))
+    if selections is not None:
+        selections = np.asarray(selections, dtype=bool)
+        if selections.shape != (len(layers), h, w):
+            raise ValueError(f"selections of shape {selections.shape}, expected "
+                             f"{(len(layers), h, w)}")
+        _progress(progress, "selection", 1.0)
+        return seeds, selections
     active = [k for k in range(len(layers)) if (seeds[k] > 0).any()]
     selections = np.zeros((len(layers), h, w), dtype=bool)
     if active:
@@ -84,7 +95,7 @@ def _layer_where(annotations, k, lay):
 
 
 def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGINE,
-            progress=None, work_height=None) -> Reconstruction:
+            progress=None, work_height=None, selections=None) -> Reconstruction:
     """Run the whole extraction.
 
     Parameters
@@ -99,6 +110,8 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
         sub-sampled engine with that node model).
     progress : callable, optional
         ``progress(stage, fraction, message)``; ``stage`` is one of :data:`STAGES`.
+    selections : (K, H, W) bool ndarray, optional
+        Selections already computed (see :func:`compute_selections`).
 
     Returns
     -------
@@ -123,7 +136,8 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
 
     t0 = time.perf_counter()
     seeds, selections = compute_selections(annotations, radiance, engine=engine,
-                                           progress=progress, work_height=work_height)
+                                           progress=progress, work_height=work_height,
+                                           selections=selections)
     timings["selection"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -7,7 +7,11 @@ erase, reorder - resets that layer's strokes; a change in the number of
 layers starts a new session) and returns the preview partition. For the 3D
 preview it runs the real extraction (:func:`~envydepth_usd.pipeline.extract`)
 on the probe box-averaged to :data:`PREVIEW3D_WIDTH`, so the point cloud is
-what ``envydepth extract`` builds, at a coarser pixel pitch.
+what ``envydepth extract`` builds, at a coarser pixel pitch; the selections
+are the session's (the overlay's, sampled at the small probe's pixel
+centres), not a second propagation: the 3D preview's extraction is then the
+primitives and VPLs alone (the propagation was nine tenths of its time,
+benchmarks/README.md), and the point cloud shows the overlay's selections.
 
 Not thread-safe: one worker thread owns an engine.
 """
@@ -140,6 +144,7 @@ class PropagationEngine:
         self._strokes: list[tuple] = []
         self._small = None
         self._small_display = None
+        self._selections = None         # the session's last (K, h, w) selections
 
     def _sync(self, strokes_per_layer) -> SelectionSession:
         strokes_per_layer = [tuple(s) for s in strokes_per_layer]
@@ -161,11 +166,13 @@ class PropagationEngine:
 
     def owner(self, strokes_per_layer) -> np.ndarray:
         """Preview partition ``(h, w)`` int16 of the given strokes."""
+        self._selections = None
         if not strokes_per_layer:
             h = self.preview_width // 2
             return np.full((h, self.preview_width), -1, dtype=np.int16)
         ses = self._sync(strokes_per_layer)
-        return partition(ses.update(), dtype=np.int16)
+        self._selections = ses.update()
+        return partition(self._selections, dtype=np.int16)
 
     def small_probe(self):
         if self._small is None:
@@ -175,6 +182,17 @@ class PropagationEngine:
             self._small = probe_from_array(small)
             self._small_display = display_image(small)
         return self._small
+
+    def _small_selections(self, n_layers: int):
+        """The session's last selections at the small probe's size (nearest
+        pixel centre), or None (no session, or other layers: extract anew)."""
+        sel = self._selections
+        if sel is None or sel.shape[0] != n_layers:
+            return None
+        h, w = np.asarray(self._small.radiance).shape[:2]
+        rows = ((np.arange(h) + 0.5) * sel.shape[1] / h).astype(np.intp)
+        cols = ((np.arange(w) + 0.5) * sel.shape[2] / w).astype(np.intp)
+        return sel[:, rows[:, None], cols[None, :]]
 
     def preview(self, strokes_per_layer) -> PreviewResult:
         """The preview partition (quick: what the overlay shows)."""
@@ -194,10 +212,11 @@ class PropagationEngine:
     def _preview3d(self, annotations, res: PreviewResult) -> None:
         from ..pipeline import extract
         probe = self.small_probe()
+        selections = self._small_selections(len(annotations.layers))
         with WARNINGS_LOCK, warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", EnvyDepthWarning)
             try:
-                recon = extract(annotations, probe=probe)
+                recon = extract(annotations, probe=probe, selections=selections)
             except InputError as e:
                 res.messages.append(str(e))
                 return
