@@ -94,27 +94,26 @@ def child(folder: str, runs: int, lights: int) -> None:
     from envydepth_usd.errors import EnvyDepthWarning
     from envydepth_usd.export import export_stage
     imports = time.perf_counter() - t0
-    try:
+    timing = None
+    if (Path.cwd() / "envydepth_usd" / "timing.py").is_file():    # the tree measured
         from envydepth_usd import timing
-    except ImportError:
-        timing = None
     folder = Path(folder)
     ann = load_annotations(folder / "ann.json")
     old = {}
     if timing is None:
         _wrap_old_tree(old)
     results = []
-    for _ in range(runs):
+    for i in range(runs):
         old.clear()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", EnvyDepthWarning)
             t1 = time.perf_counter()
             if timing is not None:
                 with timing.collect() as prof:
-                    res = export_stage(ann, folder / "stage.usdc", lights=lights)
+                    res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(prof.seconds)
             else:
-                res = export_stage(ann, folder / "stage.usdc", lights=lights)
+                res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(old)
                 steps["authoring"] = steps.pop("authoring (with reduction)") - steps["reduction"]
             whole = time.perf_counter() - t1
@@ -125,6 +124,9 @@ def child(folder: str, runs: int, lights: int) -> None:
         steps["other"] = whole - sum(steps.values())
         results.append({"steps": steps, "whole": whole, "vpls": res.recon.vpl_count(),
                         "load": os.getloadavg()[0]})
+        if i + 1 < runs:            # a new stage name each run: its residual is written too
+            res.stage.unlink()
+            res.residual.unlink()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
     print(json.dumps({"imports": imports, "runs": results, "peak": peak}))
 
@@ -193,7 +195,7 @@ def main(argv=None) -> int:
                   f"{', '.join(f'{x:.2f}' for x in ratio)}); peak RSS {r['peak'] / 2 ** 30:.2f} GiB; "
                   f"load average {statistics.median(x['load'] for x in r['runs']):.1f}", flush=True)
             if stage_for_info is None:
-                stage_for_info = folder / "stage.usdc"
+                stage_for_info = folder / f"stage{runs - 1}.usdc"
         if stage_for_info is not None and args.start_runs > 0:
             print(f"\nstart-up, median of {args.start_runs} fresh processes:")
             for name, v in start_up(tree, stage_for_info, args.start_runs).items():

@@ -12,6 +12,11 @@ Measured on the real panel (offscreen Qt), with the synthetic room:
 * **stroke-to-overlay latency**: from the stroke's edit (what the mouse
   release triggers) until the updated partition overlay is on screen
   (``previewApplied``), and until the 3D preview is (``preview3dApplied``).
+  Targets: 60 ms and 300 ms.
+* **Export stage against the CLI**: the panel's *Export stage* (its export
+  thread, the probe already loaded) until ``exported``, and ``envydepth
+  extract`` of the same document and probe (written as an EXR) through
+  ``cli.main`` in the same process, taking turns (``--export-runs``).
 
 Each run paints one more stroke on a document that already has the room's
 layers; the figures are the median (and max) over the runs.
@@ -87,6 +92,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--width", type=int, default=1600)
+    ap.add_argument("--export-runs", type=int, default=2,
+                    help="Export stage / CLI extract pairs (0: none)")
     ap.add_argument("--switch-interval", type=float, default=None,
                     help="sys.setswitchinterval for the run (seconds; Python's default 0.005)")
     args = ap.parse_args(argv)
@@ -147,6 +154,7 @@ def main(argv=None):
         full.append(time.perf_counter() - t0)
         stalls.append(beat.max_gap - beat.period)
         busy.append(beat.max_cpu)
+    exports = time_exports(app, panel, rad, args.export_runs)
     panel.shutdown()
 
     def fmt(xs):
@@ -157,8 +165,48 @@ def main(argv=None):
     print(f"one stroke ({args.runs} runs): longest UI-thread stall {fmt(stalls)} (target <= 50 ms)")
     print(f"  most UI-thread CPU between two ticks: {fmt(busy)}")
     print(f"  stroke -> partition overlay on screen: {fmt(overlay)}")
-    print(f"  stroke -> 3D preview on screen:        {fmt(full)}")
+    print(f"  stroke -> 3D preview on screen:        {fmt(full)} (target <= 300 ms)")
+    if exports:
+        gui, cli = (np.median(x) for x in exports)
+        print(f"Export stage ({len(exports[0])} runs): median {gui:.2f} s; envydepth extract "
+              f"(cli.main, same process, probe read from EXR): {cli:.2f} s; "
+              f"Export stage / CLI {gui / cli:.2f}x")
     return 0
+
+
+def time_exports(app, panel, rad, runs):
+    """(panel seconds, CLI seconds) of ``runs`` exports each, taking turns."""
+    import json
+    import tempfile
+
+    from envydepth_usd.cli import main as cli_main
+    from envydepth_usd.imagefile import write_exr
+
+    if runs <= 0:
+        return None
+    gui, cli = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        write_exr(tmp / "room.exr", rad)
+        doc = panel.doc.to_annotations().to_dict()
+        doc["probe"] = "room.exr"
+        (tmp / "room.json").write_text(json.dumps(doc), encoding="utf-8")
+        for i in range(runs):
+            done = []
+            panel.exported.connect(done.append)
+            panel.exportFailed.connect(done.append)
+            t0 = time.perf_counter()
+            panel.export_stage(str(tmp / f"panel{i}.usdc"))
+            wait(app, lambda done=done: done, timeout=900)
+            gui.append(time.perf_counter() - t0)
+            panel.exported.disconnect(done.append)
+            panel.exportFailed.disconnect(done.append)
+            assert Path(done[0]).name == f"panel{i}.usdc", done
+            t0 = time.perf_counter()
+            assert cli_main(["-q", "extract", str(tmp / "room.json"), "-o",
+                             str(tmp / f"cli{i}.usdc")]) == 0
+            cli.append(time.perf_counter() - t0)
+    return gui, cli
 
 
 if __name__ == "__main__":
