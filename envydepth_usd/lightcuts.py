@@ -258,23 +258,17 @@ def _run(f, w, d, budget, sample, order, scratch, start, length,
                 return npend
         j, axis, thr, terr, exact = hj[0], ha[0], ht[0], hte[0], hx[0]
         s, m = start[j], length[j]
-        if not exact:
-            for q in range(s, s + m):
-                if abs(f[order[q], axis] - thr) <= terr:
-                    drop[0] = True      # a VPL too near the threshold
-                    for r in range(1, size):
-                        drop[r] = False
-                    size, npend = _hand_back(hc, hj, ha, ht, he, hte, hx, size, drop,
-                                             pending)
-                    state[0], state[1] = k, size
-                    return npend
         size = _heap_pop(hc, hj, ha, ht, he, hte, hx, size)
         # stable partition: members at or below the threshold first
         nl = 0
         nr = 0
+        near = False
         for q in range(s, s + m):
             i = order[q]
-            if f[i, axis] <= thr:
+            x = f[i, axis]
+            if not exact and abs(x - thr) <= terr:
+                near = True
+            if x <= thr:
                 order[s + nl] = i
                 nl += 1
             else:
@@ -282,6 +276,23 @@ def _run(f, w, d, budget, sample, order, scratch, start, length,
                 nr += 1
         for q in range(nr):
             order[s + nl + q] = scratch[q]
+        if near:
+            # a VPL within rounding of the threshold: back to increasing
+            # order (merge the two runs) and to numpy for this cluster
+            for q in range(nl):
+                scratch[q] = order[s + q]
+            a, b, o = 0, s + nl, s
+            while a < nl:
+                if b < s + m and order[b] < scratch[a]:
+                    order[o] = order[b]
+                    b += 1
+                else:
+                    order[o] = scratch[a]
+                    a += 1
+                o += 1
+            pending[0] = j
+            state[0], state[1] = k, size
+            return 1
         if nl == 0 or nr == 0:
             continue
         length[j] = nl

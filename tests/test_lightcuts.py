@@ -129,3 +129,28 @@ def test_the_compiled_statistics_are_within_their_error_bounds():
         assert a == axis
         assert abs(c - cost) <= cerr and 0 < cerr < 1e-6 * cost
         assert abs(t - thr) <= terr
+
+
+def test_decisions_within_rounding_go_to_numpy_and_agree():
+    # every weight 0 (facing away): plain means, so a member can sit exactly
+    # on a child's threshold (-2 of -3, -2, -1), the case the compiled split
+    # hands back; and two normals' spreads that tie (a floor and a wall VPL)
+    x = np.array([-3.0, -2, -1, 5, 7, 9.5])
+    on_threshold = _vpls(np.stack([x, np.full(6, -1.5), np.ones(6)], 1),
+                         np.tile([0.0, -1.0, 0.0], (6, 1)), np.ones((6, 3)))
+    scratch = [np.empty(9) for _ in range(4)]
+    f = np.concatenate([on_threshold.positions, on_threshold.normals * 0.5,
+                        np.full((6, 3), 1 / 3)], 1)
+    _, axis, thr, _, terr, sure = lightcuts.stats_with_bounds(
+        f, np.zeros(6), np.linalg.norm(on_threshold.positions, axis=1), np.arange(3), 0, 3,
+        2048, *scratch)
+    assert sure and axis == 0 and abs(-2.0 - thr) <= terr
+    tie = _vpls(np.tile([0.0, -1.5, 1.0], (2, 1)), np.array([[0.0, 1, 0], [-1.0, 0, 0]]),
+                np.ones((2, 3)))
+    f = np.concatenate([tie.positions, tie.normals * 0.5, np.full((2, 3), 1 / 3)], 1)
+    assert not lightcuts.stats_with_bounds(f, np.ones(2), np.linalg.norm(tie.positions, axis=1),
+                                           np.arange(2), 0, 2, 2048, *scratch)[5]
+    with np.errstate(all="ignore"):
+        for v in (on_threshold, tie, _planes(40, np.random.default_rng(5))):
+            for budget in range(1, len(v) + 1):
+                _assert_same(L.reduce_vpls(v, budget), reference_reduce_vpls(v, budget))
