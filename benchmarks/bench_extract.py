@@ -134,9 +134,13 @@ def child(folder: str, runs: int, lights: int) -> None:
 def start_up(tree: Path, stage: Path, runs: int) -> dict:
     """Median wall seconds of fresh processes: bare Python, --help, info."""
     env = dict(os.environ, PYTHONPATH=str(tree))
+    small = tree / "sample_stages" / "room" / "room_256.usdc"
     cases = {"python -c pass": ["-c", "pass"],
              "envydepth --help": ["-m", "envydepth_usd.cli", "--help"],
-             "envydepth info STAGE": ["-m", "envydepth_usd.cli", "info", str(stage)]}
+             "envydepth info (bundled 256x128 stage)": ["-m", "envydepth_usd.cli", "info",
+                                                        str(small)],
+             "envydepth info (this 1600x800 stage)": ["-m", "envydepth_usd.cli", "info",
+                                                      str(stage)]}
     out = {}
     for name, args in cases.items():
         times = []
@@ -199,7 +203,7 @@ def main(argv=None) -> int:
         if stage_for_info is not None and args.start_runs > 0:
             print(f"\nstart-up, median of {args.start_runs} fresh processes:")
             for name, v in start_up(tree, stage_for_info, args.start_runs).items():
-                print(f"  {name:<22} {v:6.3f} s")
+                print(f"  {name:<40} {v:6.3f} s")
     return 0
 
 
