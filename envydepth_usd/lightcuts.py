@@ -38,7 +38,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["split_clusters", "exact_stats", "stats_with_bounds", "features", "cluster_sums"]
+__all__ = ["split_clusters", "exact_stats", "stats_with_bounds", "features", "cluster_sums",
+           "centre_terms"]
 
 _EPS = float(np.finfo(np.float64).eps)
 
@@ -264,16 +265,16 @@ def _run(f, w, d, budget, sample, order, scratch, start, length,
         nr = 0
         near = False
         for q in range(s, s + m):
+            # branch-free: a VPL's side is a coin toss to the branch predictor
             i = order[q]
             x = f[i, axis]
-            if not exact and abs(x - thr) <= terr:
-                near = True
-            if x <= thr:
-                order[s + nl] = i
-                nl += 1
-            else:
-                scratch[nr] = i
-                nr += 1
+            near |= abs(x - thr) <= terr
+            left = x <= thr
+            order[s + nl] = i
+            scratch[nr] = i
+            nl += left
+            nr += not left
+        near = near and not exact
         for q in range(nr):
             order[s + nl + q] = scratch[q]
         if near:
@@ -384,7 +385,7 @@ def split_clusters(f, w, d, budget: int, sample: int):
 # --------------------------------------------------------------------------
 # the passes over every VPL before and after the split, numpy's sums to the bit
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def features(positions, normals, intensity, w_normal, w_colour):
     """``[position, normal sqrt(W_NORMAL), chromaticity sqrt(W_COLOUR)]``
     per VPL, as :mod:`..lights` wrote it with numpy (the same operations in
@@ -451,3 +452,52 @@ def cluster_sums(labels, k, p, nrm, intensity, e_rgb, lum, cos_i, area):
     for c in range(k):
         norm[c] = float(counts[c]) if flat[c] else wsum[c]
     return counts, norm, centre_sum, axis_sum, e_c, power, cos_sum, area_sum
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def centre_terms(p, nrm, intensity, dot, solid_angle):
+    """Per VPL, numpy's elementwise terms of the reduction, to the bit.
+
+    ``dot`` is ``einsum("ij,ij->i", nrm, p)`` (numpy's: its sums are not
+    sequential). Returns ``d = |p|``; ``e_rgb = I max(cos, 0) / d^2`` with
+    ``cos = -dot / d`` (NaN and +inf as 0, as ``np.nan_to_num``); the
+    surface area ``dOmega d^2 / max(cos, 1e-3)`` (a NaN cos as 1); and
+    ``cos_i = max(-dot / max(d, 1e-12), 0)``. ``solid_angle`` may be empty
+    (no area then).
+    """
+    n = p.shape[0]
+    d = np.empty(n)
+    e = np.empty((n, 3))
+    with_area = solid_angle.shape[0] == n
+    area = np.empty(n if with_area else 0)
+    cos_i = np.empty(n)
+    big = np.finfo(np.float64).max
+    for i in range(n):
+        di = np.sqrt((p[i, 0] * p[i, 0] + p[i, 1] * p[i, 1]) + p[i, 2] * p[i, 2])
+        d[i] = di
+        cos = -dot[i] / di
+        # np.maximum(cos, 0.0): NaN stays NaN, and -0.0 becomes 0.0
+        q = cos if (cos > 0.0 or cos != cos) else 0.0
+        q = q / (di * di)
+        for c in range(3):
+            x = intensity[i, c] * q
+            if x != x or x == np.inf:
+                x = 0.0
+            elif x == -np.inf:
+                x = -big
+            e[i, c] = x
+        if with_area:
+            cc = cos
+            if cc != cc:
+                cc = 1.0
+            elif cc == np.inf:
+                cc = big
+            elif cc == -np.inf:
+                cc = -big
+            if not (cc >= 1e-3):
+                cc = 1e-3
+            area[i] = solid_angle[i] * di * di / cc
+        dd = di if di >= 1e-12 else (di if di != di else 1e-12)
+        ci = -dot[i] / dd
+        cos_i[i] = ci if (ci > 0.0 or ci != ci) else 0.0
+    return d, e, area, cos_i

@@ -126,10 +126,10 @@ class LightSet:
                    np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64), radii)
 
 
-def _centre_weights(positions, normals, intensity, dot=None):
+def _centre_weights(positions, normals, intensity):
+    # (the reduction computes these compiled: lightcuts.centre_terms)
     d = np.linalg.norm(positions, axis=1)
-    if dot is None:
-        dot = np.einsum("ij,ij->i", normals, positions)
+    dot = np.einsum("ij,ij->i", normals, positions)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = -dot / d
         e_rgb = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
@@ -157,7 +157,7 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
 
 def _reduce(vpls, budget):
     # numba: only where a reduction runs (not for ``envydepth info``)
-    from .lightcuts import features, split_clusters
+    from .lightcuts import centre_terms, features, split_clusters
 
     p = np.ascontiguousarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     n_vpl = len(p)
@@ -166,16 +166,13 @@ def _reduce(vpls, budget):
     nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
     I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
     dot = np.einsum("ij,ij->i", nrm, p)
-    d, e_rgb = _centre_weights(p, nrm, I, dot)
+    # _centre_weights' terms, the lights' areas and cosines, in one pass
+    dw = np.ascontiguousarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
+    d, e_rgb, area, cos_i = centre_terms(p, nrm, I, dot, dw)
     w = e_rgb @ LUMINANCE
     f = features(p, nrm, I, float(np.sqrt(W_NORMAL)), float(np.sqrt(W_COLOUR)))
     budget = max(1, int(budget))
     labels, k = split_clusters(f, w, d, budget, STATS_SAMPLE)
-    dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -dot / d
-    area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
-    cos_i = np.maximum(-dot / np.maximum(d, 1e-12), 0.0)
     return _cluster_lights(p, nrm, I, e_rgb, cos_i, labels, k, area)
 
 

@@ -154,3 +154,25 @@ def test_decisions_within_rounding_go_to_numpy_and_agree():
         for v in (on_threshold, tie, _planes(40, np.random.default_rng(5))):
             for budget in range(1, len(v) + 1):
                 _assert_same(L.reduce_vpls(v, budget), reference_reduce_vpls(v, budget))
+
+
+def test_the_compiled_per_vpl_terms_are_numpys_to_the_bit():
+    rng = np.random.default_rng(2)
+    p = np.concatenate([rng.normal(size=(5000, 3)), [[0, 0, 0.0], [0, 0, 1], [np.inf, 0, 0]]])
+    n = np.concatenate([rng.normal(size=(5000, 3)), [[0, 1, 0.0], [1, 0, 0], [1, 0, 0]]])
+    intensity = np.concatenate([rng.uniform(0, 3, (5000, 3)), np.ones((3, 3))])
+    dw = rng.uniform(1e-6, 1e-4, len(p))
+    dot = np.einsum("ij,ij->i", n, p)
+    with np.errstate(all="ignore"):
+        d = np.linalg.norm(p, axis=1)
+        cos = -dot / d
+        e = np.nan_to_num(intensity * (np.maximum(cos, 0.0) / (d * d))[:, None], nan=0.0,
+                          posinf=0.0)
+        area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
+        cos_i = np.maximum(-dot / np.maximum(d, 1e-12), 0.0)
+        f = np.concatenate([p, n * 0.5, intensity / np.maximum(intensity.sum(1, keepdims=True),
+                                                                1e-30)], 1)
+    for got, want in zip(lightcuts.centre_terms(p, n, intensity, dot, dw), (d, e, area, cos_i)):
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+    np.testing.assert_array_equal(lightcuts.features(p, n, intensity, 0.5, 1.0), f)
