@@ -43,13 +43,15 @@ def summary_line(recon, seconds: float) -> str:
 def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None):
     """Check the output, load the document, extract, write (:mod:`.export`)."""
     from .timing import step
-    with step("imports"):           # the engine (numba) and pxr: counted apart
-        from . import pipeline, usd  # noqa: F401
+    with step("imports"):           # pxr, and below the engine (numba): counted apart
+        from . import usd  # noqa: F401
         from .annotations import load_annotations
         from .export import check_output_paths, export_stage
 
     # Checks of the output alone first, so a typo costs no loading.
     check_output_paths(output, lights=lights)
+    with step("imports"):
+        from . import pipeline  # noqa: F401
     ann = load_annotations(annotations_path)
     return export_stage(ann, output, engine=engine, progress=progress,
                         work_height=work_height, lights=lights)
