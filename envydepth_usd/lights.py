@@ -126,14 +126,17 @@ class LightSet:
                    np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64), radii)
 
 
-def _centre_weights(positions, normals, intensity):
-    # (the reduction computes these compiled: lightcuts.centre_terms)
-    d = np.linalg.norm(positions, axis=1)
-    dot = np.einsum("ij,ij->i", normals, positions)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -dot / d
-        e_rgb = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
-    return d, np.nan_to_num(e_rgb, nan=0.0, posinf=0.0)
+def _centre_irradiance(vpls) -> float:
+    """A layer's luminance irradiance toward the probe centre (> 0): the sum
+    of its VPLs' weights ``e`` (module docstring), as the reduction weighs them."""
+    from .lightcuts import centre_terms
+
+    p = np.ascontiguousarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
+    dot = np.einsum("ij,ij->i", nrm, p)
+    _, e, _, _ = centre_terms(p, nrm, I, dot, np.zeros(0))
+    return max(float((e @ LUMINANCE).sum()), 1e-30)
 
 
 def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
@@ -166,7 +169,7 @@ def _reduce(vpls, budget):
     nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
     I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
     dot = np.einsum("ij,ij->i", nrm, p)
-    # _centre_weights' terms, the lights' areas and cosines, in one pass
+    # the weights' terms, the lights' areas and cosines, in one pass
     dw = np.ascontiguousarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
     d, e_rgb, area, cos_i = centre_terms(p, nrm, I, dot, dw)
     w = e_rgb @ LUMINANCE
@@ -225,10 +228,7 @@ def allocate_budget(layer_vpls, total: int) -> list[int]:
     weight = np.zeros(len(sizes))
     for i, v in enumerate(layer_vpls):
         if sizes[i]:
-            p = np.asarray(v.positions, dtype=np.float64).reshape(-1, 3)
-            _, e = _centre_weights(p, np.asarray(v.normals, dtype=np.float64).reshape(-1, 3),
-                                   np.maximum(np.asarray(v.intensity, dtype=np.float64), 0))
-            weight[i] = max(float((e @ LUMINANCE).sum()), 1e-30)
+            weight[i] = _centre_irradiance(v)
     out[live] = 1
     left = int(total) - int(live.sum())
     while left > 0:

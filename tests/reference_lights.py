@@ -16,7 +16,7 @@ import numpy as np
 from envydepth_usd.lights import LightSet
 from envydepth_usd.reconstruction import VPLSet
 
-__all__ = ["reference_reduce_vpls"]
+__all__ = ["reference_reduce_vpls", "reference_allocate_budget"]
 
 # the constants as they were (envydepth_usd.lights)
 W_NORMAL = 0.25
@@ -158,3 +158,57 @@ def _cluster_lights(p, nrm, I, e_rgb, labels, k, area) -> LightSet:
     intensity[away] = power[away]
     radii = np.sqrt(np.bincount(labels, weights=area, minlength=k) / np.pi)
     return LightSet(centre, axis, intensity, counts.astype(np.int64), labels, radii)
+
+
+def reference_allocate_budget(layer_vpls, total: int) -> list[int]:
+    """Split a stage's light budget over its layers.
+
+    Each non-empty layer gets at least one light and at most one per VPL; the
+    rest goes in proportion to the layer's luminance irradiance at the probe
+    centre (largest remainders first, then to layers still below their VPL
+    count).
+
+    Parameters
+    ----------
+    layer_vpls : sequence of VPLSet
+    total : int
+        The stage's budget (>= 1).
+
+    Returns
+    -------
+    list of int
+    """
+    sizes = np.array([len(v) for v in layer_vpls], dtype=np.int64)
+    out = np.zeros(len(sizes), dtype=np.int64)
+    live = sizes > 0
+    if not live.any():
+        return out.tolist()
+    weight = np.zeros(len(sizes))
+    for i, v in enumerate(layer_vpls):
+        if sizes[i]:
+            p = np.asarray(v.positions, dtype=np.float64).reshape(-1, 3)
+            _, e = _centre_weights(p, np.asarray(v.normals, dtype=np.float64).reshape(-1, 3),
+                                   np.maximum(np.asarray(v.intensity, dtype=np.float64), 0))
+            weight[i] = max(float((e @ LUMINANCE).sum()), 1e-30)
+    out[live] = 1
+    left = int(total) - int(live.sum())
+    while left > 0:
+        room = sizes - out
+        open_ = room > 0
+        if not open_.any():
+            break
+        share = np.where(open_, weight, 0.0)
+        share = share / share.sum() * left
+        add = np.minimum(np.floor(share).astype(np.int64), room)
+        if add.sum() == 0:
+            order = np.argsort(-(share - np.floor(share)), kind="stable")
+            for i in order:
+                if left == 0:
+                    break
+                if room[i] > 0:
+                    out[i] += 1
+                    left -= 1
+            continue
+        out += add
+        left -= int(add.sum())
+    return out.tolist()

@@ -1,7 +1,7 @@
 """The compiled light-budget reduction gives numpy's clusters, to the bit.
 
-The reference is the reduction as first written (numpy, a Python heap),
-frozen in ``tests/reference_lights.py``; the product runs the same split
+The reference is the reduction as first written (numpy, a Python heap) and
+the budget's split over layers, frozen in ``tests/reference_lights.py``; the product runs the same split
 compiled (``envydepth_usd.lightcuts``), falling back to numpy's statistics
 where a decision is within rounding. Compared on the bundled samples (the
 stage must stay the same, value for value) and on large synthetic sets: a
@@ -21,7 +21,7 @@ from envydepth_usd.pipeline import extract
 from envydepth_usd.reconstruction import VPLSet
 from envydepth_usd.resources import sample_annotations
 
-from reference_lights import reference_reduce_vpls
+from reference_lights import reference_allocate_budget, reference_reduce_vpls
 
 
 def _assert_same(got, want):
@@ -75,7 +75,9 @@ def sample_sets():
 def test_the_bundled_samples_reduce_as_the_reference_does(sample_sets, sample):
     sets = sample_sets[sample]
     assert sum(len(v) for v in sets) > 100_000
-    for v, budget in zip(sets, L.allocate_budget(sets, L.DEFAULT_BUDGET)):
+    shares = L.allocate_budget(sets, L.DEFAULT_BUDGET)
+    assert shares == reference_allocate_budget(sets, L.DEFAULT_BUDGET)
+    for v, budget in zip(sets, shares):
         _assert_same(L.reduce_vpls(v, budget), reference_reduce_vpls(v, budget))
 
 
