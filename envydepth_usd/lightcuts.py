@@ -356,7 +356,8 @@ def split_clusters(f, w, d, budget: int, sample: int):
     w = np.ascontiguousarray(w, dtype=np.float64)
     d = np.ascontiguousarray(d, dtype=np.float64)
     n = f.shape[0]
-    budget = max(1, int(budget))
+    # no more clusters than VPLs: the arrays below are the budget's size
+    budget = max(1, min(int(budget), n))
     order = np.arange(n, dtype=np.int64)
     scratch = np.empty(n, dtype=np.int64)
     start = np.zeros(budget, dtype=np.int64)

@@ -106,7 +106,7 @@ def test_degenerate_sets_reduce_as_the_reference_does():
     dup = _vpls(np.repeat(v.positions[:50], 40, 0), np.repeat(v.normals[:50], 40, 0),
                 np.repeat(v.intensity[:50], 40, 0))               # few distinct VPLs
     for s in (away, grey, dup):
-        for budget in (1, 2, 37, 5000):
+        for budget in (1, 2, 37, 5000, 10 ** 12):      # (a budget beyond the VPLs: all of them)
             _assert_same(L.reduce_vpls(s, budget), reference_reduce_vpls(s, budget))
 
 
