@@ -59,7 +59,7 @@ from .reconstruction import VPLSet
 from .timing import step
 from .vpl import point_light_factors, receivers
 
-__all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
+__all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls", "reduce_layers",
            "allocate_budget", "light_irradiance", "fibonacci_directions",
            "receivers_in_front", "relative_errors", "LUMINANCE", "PALETTE_SIZE",
            "LEVEL_RATIO", "Palette", "palette"]
@@ -156,6 +156,37 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     """
     with step("reduction"):
         return _reduce(vpls, budget)
+
+
+def reduce_layers(layer_vpls, budgets, threads: int | None = None) -> list[LightSet]:
+    """:func:`reduce_vpls` of each layer, the layers on ``threads`` threads
+    (default: the CPUs, at most 4); the same lights as one after the other.
+
+    The compiled loops release the GIL, so layers reduce side by side; a
+    stage's large layers (floor, ceiling, walls) are each about a third.
+
+    Parameters
+    ----------
+    layer_vpls : sequence of VPLSet
+    budgets : sequence of int
+        Each layer's budget (:func:`allocate_budget`).
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = list(zip(layer_vpls, budgets))
+    threads = min(4, os.cpu_count() or 1) if threads is None else max(1, int(threads))
+    with step("reduction"):
+        if threads == 1 or sum(len(v) > 10_000 for v, _ in jobs) < 2:
+            return [_reduce(v, b) for v, b in jobs]
+        # largest first, so that the last to start is a small one
+        order = sorted(range(len(jobs)), key=lambda i: -len(jobs[i][0]))
+        out: list = [None] * len(jobs)
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            done = {i: pool.submit(_reduce, *jobs[i]) for i in order}
+            for i, fut in done.items():
+                out[i] = fut.result()
+        return out
 
 
 def _reduce(vpls, budget):

@@ -178,3 +178,12 @@ def test_the_compiled_per_vpl_terms_are_numpys_to_the_bit():
         np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
     np.testing.assert_array_equal(lightcuts.features(p, n, intensity, 0.5, 1.0), f)
+
+
+def test_layers_reduced_side_by_side_are_the_same_lights(sample_sets):
+    sets = sample_sets[0]
+    shares = L.allocate_budget(sets, L.DEFAULT_BUDGET)
+    alone = [L.reduce_vpls(v, b) for v, b in zip(sets, shares)]
+    for threads in (1, 2, 3):
+        for a, b in zip(L.reduce_layers(sets, shares, threads=threads), alone):
+            _assert_same(a, b)
