@@ -17,6 +17,10 @@ timed once per process, apart. Then the start-up of ``envydepth --help``
 and ``envydepth info STAGE`` (median of ``--start-runs`` fresh processes,
 beside a bare ``python -c pass``).
 
+``--fully-local RUNS`` also times ``usd.write_stage`` of a fully local
+1024x512 reconstruction (every pixel a VPL on a floor or a ceiling, 524,288
+VPLs, built without the pipeline): the stage write's worst case.
+
 ``--tree PATH`` runs the same on another checkout of the project (an older
 commit, ``git worktree add``), its steps timed by wrapping its functions
 (``reduce_vpls``, ``non_finite_attributes``, the residual and layer writes)
@@ -81,6 +85,49 @@ def _wrap_old_tree(prof):
     timed(author, "non_finite_attributes", "finite check")
     timed(author, "_write_residual", "residual write")
     timed(author, "_export_layer", "layer write")
+
+
+def fully_local_case(h=512, w=1024):
+    import numpy as np
+
+    from envydepth_usd.annotations import parse_annotations
+    """A reconstruction whose every pixel is a VPL: the top half on a
+    ceiling, the bottom half on a floor (the stage write's worst case)."""
+    from envydepth_usd.latlong import pixel_directions, pixel_solid_angles
+    from envydepth_usd.reconstruction import LayerResult, Reconstruction
+    from envydepth_usd.vpl import make_vpls
+    rng = np.random.default_rng(0)
+    radiance = rng.uniform(0.1, 2.0, size=(h, w, 3)).astype(np.float32)
+    ann = parse_annotations({
+        "format": "envydepth-annotations", "version": 1, "probe": "p.exr",
+        "layers": [{"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": 2.0}},
+                   {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5}}]})
+    dirs, omega = pixel_directions(h, w), pixel_solid_angles(h, w)
+    top = np.zeros((h, w), bool)
+    top[: h // 2] = True
+    layers = []
+    for lay, mask, height in ((ann.layers[0], top, 2.0), (ann.layers[1], ~top, -1.5)):
+        r, c = np.nonzero(mask)
+        d = dirs[r, c]
+        n = np.broadcast_to((0.0, -np.sign(height), 0.0), d.shape).copy()
+        vpls = make_vpls(d, height / d[:, 1], n, radiance[r, c].astype(np.float64),
+                         omega[r, c], np.stack([r, c], axis=1))
+        layers.append(LayerResult(layer=lay, selection=mask, local=mask, vpls=vpls))
+    return Reconstruction(annotations=ann, radiance=radiance, residual=np.zeros_like(radiance),
+                          owner=np.where(top, 0, 1), layers=layers)
+
+
+def time_fully_local(runs):
+    from envydepth_usd import usd
+
+    rec = fully_local_case()
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            usd.write_stage(rec, Path(tmp) / "big.usdc")
+            times.append(time.perf_counter() - t0)
+    return times, rec.vpl_count()
 
 
 def child(folder: str, runs: int, lights: int) -> None:
@@ -158,10 +205,13 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=3, help="exports per size (median)")
     ap.add_argument("--large-runs", type=int, default=1,
                     help="exports at widths above 2048 (default 1)")
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1600, 2048, 4096])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1600, 2048, 4096])
     ap.add_argument("--lights", type=int, default=4096, help="light budget (the default)")
     ap.add_argument("--tree", type=Path, default=ROOT, help="checkout to measure")
     ap.add_argument("--start-runs", type=int, default=5)
+    ap.add_argument("--fully-local", type=int, default=0, metavar="RUNS",
+                    help="also time write_stage of a fully local 1024x512 reconstruction "
+                         "(524,288 VPLs on a floor and a ceiling, built without the pipeline)")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -171,6 +221,10 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(tree))
     env = dict(os.environ, PYTHONPATH=str(tree))
     print(f"tree {tree}, light budget {args.lights}")
+    if args.fully_local > 0:
+        times, nvpl = time_fully_local(args.fully_local)
+        print(f"1024x512 fully local ({nvpl:,} VPLs), write_stage alone: median "
+              f"{statistics.median(times):.3f} s (spread {max(times) - min(times):.3f} s)")
     stage_for_info = None
     with tempfile.TemporaryDirectory() as tmp:
         for width in args.sizes:
