@@ -1,5 +1,6 @@
 """The light-budget reduction as it was first written (numpy, a Python heap),
-frozen as the reference of :func:`envydepth_usd.lights.reduce_vpls`.
+frozen as the reference of :func:`envydepth_usd.lights.reduce_vpls`, and the
+budget's split over layers (:func:`~envydepth_usd.lights.allocate_budget`).
 
 The product's reduction runs the same top-down split compiled
 (:mod:`envydepth_usd.lightcuts`); the tests check that it gives the same
