@@ -26,7 +26,9 @@ probe, i.e. the angular size seen from the centre) is split in two at the
 weighted mean of its most spread feature, until the budget is spent or no
 cluster can be split (statistics of clusters above :data:`STATS_SAMPLE`
 members come from an even stride of them). The result depends only on the
-input (no random seeds). Lightcuts (Walter et al. 2005) bounds the error of a cluster by its
+input (no random seeds). The split runs compiled (:mod:`.lightcuts`), with
+numpy's very arithmetic wherever rounding could change a decision.
+Lightcuts (Walter et al. 2005) bounds the error of a cluster by its
 intensity times its geometric spread; this cost is that bound's shape for
 receivers near the probe.
 
@@ -48,21 +50,20 @@ cluster size and is measured (``benchmarks/bench_lights.py``).
 
 from __future__ import annotations
 
-import heapq
 from dataclasses import dataclass
 
 import numpy as np
 
+from .defaults import DEFAULT_BUDGET
 from .reconstruction import VPLSet
+from .timing import step
 from .vpl import point_light_factors, receivers
 
-__all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls",
+__all__ = ["DEFAULT_BUDGET", "W_NORMAL", "W_COLOUR", "LightSet", "reduce_vpls", "reduce_layers",
            "allocate_budget", "light_irradiance", "fibonacci_directions",
            "receivers_in_front", "relative_errors", "LUMINANCE", "PALETTE_SIZE",
            "LEVEL_RATIO", "Palette", "palette"]
 
-#: Default light budget of a whole stage (``envydepth extract --lights``).
-DEFAULT_BUDGET = 4096
 #: Weight of the normal spread (unit vectors) against the angular spread.
 W_NORMAL = 0.25
 #: Weight of the chromaticity spread (r, g, b / sum) against the angular spread.
@@ -125,41 +126,17 @@ class LightSet:
                    np.concatenate([s.counts for s in sets]), np.zeros(0, np.int64), radii)
 
 
-def _centre_weights(positions, normals, intensity):
-    d = np.linalg.norm(positions, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", normals, positions) / d
-        e_rgb = intensity * (np.maximum(cos, 0.0) / (d * d))[:, None]
-    return d, np.nan_to_num(e_rgb, nan=0.0, posinf=0.0)
+def _centre_irradiance(vpls) -> float:
+    """A layer's luminance irradiance toward the probe centre (> 0): the sum
+    of its VPLs' weights ``e`` (module docstring), as the reduction weighs them."""
+    from .lightcuts import centre_terms
 
-
-def _features(positions, normals, intensity):
-    """Per-VPL features scaled so that a unit of variance costs the same."""
-    s = np.maximum(intensity.sum(axis=1, keepdims=True), 1e-30)
-    chroma = intensity / s
-    return np.concatenate([positions, normals * np.sqrt(W_NORMAL),
-                           chroma * np.sqrt(W_COLOUR)], axis=1)
-
-
-def _stats(f, w, d):
-    """(cost, axis, threshold) of a cluster; cost -1 when it cannot split."""
-    n = len(w)
-    if n < 2:
-        return -1.0, 0, 0.0
-    wt = w.sum()
-    if wt <= 0:
-        w = np.ones(n)
-        wt = float(n)
-    mean = (w @ f) / wt
-    var = (w @ (f * f)) / wt - mean * mean
-    var = np.maximum(var, 0.0)
-    dm = max(float((w @ d) / wt), 1e-3)
-    var[:3] /= dm * dm
-    axis = int(np.argmax(var))
-    col = f[:, axis]
-    if col.max() - col.min() <= 1e-12 * max(1.0, abs(col).max()):
-        return -1.0, 0, 0.0
-    return float(wt * var.sum()), axis, float(mean[axis])
+    p = np.ascontiguousarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
+    dot = np.einsum("ij,ij->i", nrm, p)
+    _, e, _, _ = centre_terms(p, nrm, I, dot, np.zeros(0))
+    return max(float((e @ LUMINANCE).sum()), 1e-30)
 
 
 def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
@@ -177,86 +154,83 @@ def reduce_vpls(vpls: VPLSet, budget: int) -> LightSet:
     LightSet
         Deterministic for a given input (module docstring).
     """
-    p = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
+    with step("reduction"):
+        return _reduce(vpls, budget)
+
+
+def reduce_layers(layer_vpls, budgets, threads: int | None = None) -> list[LightSet]:
+    """:func:`reduce_vpls` of each layer, the layers on ``threads`` threads
+    (default: the CPUs, at most 4); the same lights as one after the other.
+
+    The compiled loops release the GIL, so layers reduce side by side; a
+    stage's large layers (floor, ceiling, walls) are each about a third.
+
+    Parameters
+    ----------
+    layer_vpls : sequence of VPLSet
+    budgets : sequence of int
+        Each layer's budget (:func:`allocate_budget`).
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = list(zip(layer_vpls, budgets))
+    threads = min(4, os.cpu_count() or 1) if threads is None else max(1, int(threads))
+    with step("reduction"):
+        if threads == 1 or sum(len(v) > 10_000 for v, _ in jobs) < 2:
+            return [_reduce(v, b) for v, b in jobs]
+        # largest first, so that the last to start is a small one
+        order = sorted(range(len(jobs)), key=lambda i: -len(jobs[i][0]))
+        out: list = [None] * len(jobs)
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            done = {i: pool.submit(_reduce, *jobs[i]) for i in order}
+            for i, fut in done.items():
+                out[i] = fut.result()
+        return out
+
+
+def _reduce(vpls, budget):
+    # numba: only where a reduction runs (not for ``envydepth info``)
+    from .lightcuts import centre_terms, features, split_clusters
+
+    p = np.ascontiguousarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     n_vpl = len(p)
     if n_vpl == 0:
         return LightSet.empty()
-    nrm = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
+    nrm = np.ascontiguousarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
     I = np.maximum(np.asarray(vpls.intensity, dtype=np.float64).reshape(-1, 3), 0.0)
-    d, e_rgb = _centre_weights(p, nrm, I)
+    dot = np.einsum("ij,ij->i", nrm, p)
+    # the weights' terms, the lights' areas and cosines, in one pass
+    dw = np.ascontiguousarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
+    d, e_rgb, area, cos_i = centre_terms(p, nrm, I, dot, dw)
     w = e_rgb @ LUMINANCE
-    f = _features(p, nrm, I)
+    f = features(p, nrm, I, float(np.sqrt(W_NORMAL)), float(np.sqrt(W_COLOUR)))
     budget = max(1, int(budget))
-
-    clusters: list[np.ndarray] = [np.arange(n_vpl)]
-    heap: list[tuple] = []
-
-    def push(j):
-        idx = clusters[j]
-        # Large clusters: statistics from an even stride of STATS_SAMPLE
-        # members (the split itself still sees every member): O(N log K).
-        step = max(1, len(idx) // STATS_SAMPLE)
-        sub = idx[::step]
-        cost, axis, thr = _stats(f[sub], w[sub], d[sub])
-        cost *= step
-        if cost > 0:
-            heapq.heappush(heap, (-cost, j, axis, thr))
-
-    push(0)
-    while len(clusters) < budget and heap:
-        _, j, axis, thr = heapq.heappop(heap)
-        idx = clusters[j]
-        left = f[idx, axis] <= thr
-        if left.all() or not left.any():
-            continue
-        clusters[j] = idx[left]
-        clusters.append(idx[~left])
-        push(j)
-        push(len(clusters) - 1)
-
-    labels = np.empty(n_vpl, dtype=np.int64)
-    for j, idx in enumerate(clusters):
-        labels[idx] = j
-    dw = np.asarray(vpls.solid_angle, dtype=np.float64).reshape(-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", nrm, p) / d
-    area = dw * d * d / np.maximum(np.nan_to_num(cos, nan=1.0), 1e-3)
-    return _cluster_lights(p, nrm, I, e_rgb, labels, len(clusters), area)
+    labels, k = split_clusters(f, w, d, budget, STATS_SAMPLE)
+    return _cluster_lights(p, nrm, I, e_rgb, cos_i, labels, k, area)
 
 
-def _cluster_lights(p, nrm, I, e_rgb, labels, k, area) -> LightSet:
+def _cluster_lights(p, nrm, I, e_rgb, cos_i, labels, k, area) -> LightSet:
+    from .lightcuts import cluster_sums
+
     lum = I @ LUMINANCE
-    wsum = np.bincount(labels, weights=lum, minlength=k)
-    counts = np.bincount(labels, minlength=k)
-
-    def wmean(x, weights, norm):
-        return np.stack([np.bincount(labels, weights=x[:, a] * weights, minlength=k)
-                         for a in range(x.shape[1])], axis=1) / norm[:, None]
-
-    flat = wsum <= 0
-    wt = np.where(flat[labels], 1.0, lum)
-    norm = np.where(flat, counts, wsum).astype(np.float64)
-    centre = wmean(p, wt, norm)
-    axis = wmean(nrm, wt, norm)
+    counts, norm, centre, axis, e_c, power, cos_sum, area_sum = cluster_sums(
+        labels, k, p, nrm, I, e_rgb, np.ascontiguousarray(lum), cos_i, area)
+    centre /= norm[:, None]
+    axis /= norm[:, None]
     axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
-    e_c = np.stack([np.bincount(labels, weights=e_rgb[:, a], minlength=k) for a in range(3)],
-                   axis=1)
     dc = np.linalg.norm(centre, axis=1)
     cos_c = -np.einsum("ij,ij->i", axis, centre) / np.maximum(dc, 1e-12)
     # On a plane cos_c is the clusters' own (small far away, legitimately);
     # only a cluster bent round a corner has a mean normal much more grazing
     # than its members: limit the gain there to 1 / MIN_COS_RATIO.
-    cos_i = np.maximum(-np.einsum("ij,ij->i", nrm, p) / np.maximum(np.linalg.norm(p, axis=1),
-                                                                   1e-12), 0.0)
-    cos_mean = np.bincount(labels, weights=wt * cos_i, minlength=k) / np.maximum(norm, 1e-300)
+    cos_mean = cos_sum / np.maximum(norm, 1e-300)
     intensity = e_c * (dc * dc / np.maximum(cos_c, MIN_COS_RATIO * cos_mean))[:, None]
     # a cluster facing away from the probe sends nothing there: keep its power
-    power = np.stack([np.bincount(labels, weights=I[:, a], minlength=k) for a in range(3)],
-                     axis=1)
     away = e_c.sum(axis=1) <= 0
     intensity[away] = power[away]
-    radii = np.sqrt(np.bincount(labels, weights=area, minlength=k) / np.pi)
-    return LightSet(centre, axis, intensity, counts.astype(np.int64), labels, radii)
+    radii = np.sqrt(area_sum / np.pi)
+    return LightSet(centre, axis, intensity, counts, labels, radii)
 
 
 def allocate_budget(layer_vpls, total: int) -> list[int]:
@@ -285,10 +259,7 @@ def allocate_budget(layer_vpls, total: int) -> list[int]:
     weight = np.zeros(len(sizes))
     for i, v in enumerate(layer_vpls):
         if sizes[i]:
-            p = np.asarray(v.positions, dtype=np.float64).reshape(-1, 3)
-            _, e = _centre_weights(p, np.asarray(v.normals, dtype=np.float64).reshape(-1, 3),
-                                   np.maximum(np.asarray(v.intensity, dtype=np.float64), 0))
-            weight[i] = max(float((e @ LUMINANCE).sum()), 1e-30)
+            weight[i] = _centre_irradiance(v)
     out[live] = 1
     left = int(total) - int(live.sum())
     while left > 0:
