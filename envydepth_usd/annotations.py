@@ -28,7 +28,8 @@ __all__ = ["FORMAT", "VERSION", "READ_VERSIONS", "PRIMITIVE_TYPES", "SELECTION_D
            "MAX_STROKES_PER_LAYER", "MAX_POINTS_PER_STROKE", "MAX_POINTS",
            "MAX_STROKE_SAMPLES", "MAX_STROKE_LENGTH",
            "MAX_NAME_LENGTH", "MAX_PATH_LENGTH",
-           "Stroke", "Primitive", "Layer", "SelectionParams", "Annotations",
+           "SUN_ANGLE_RANGE", "Stroke", "Primitive", "Layer", "SelectionParams", "SunSource",
+           "SunParams", "Annotations",
            "load_annotations", "parse_annotations", "parse_primitive", "save_annotations",
            "decode_json",
            "sanitize_prim_name"]
@@ -56,54 +57,10 @@ SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
 
 STROKE_MODES = ("include", "exclude")
 
-# --------------------------------------------------------------------------
-# Ranges and limits (docs/formats/annotations.md, "Ranges and limits"). Every
-# valid document parses in well under a second and extracts without an
-# overflow; anything outside is refused with a message naming the field.
-
-#: Selection parameter -> (lowest, highest) accepted; ``epsilon`` must also
-#: stay below its highest, 1. ``sigma_r`` divides squared differences of
-#: log10 radiance: below 1e-6 no two pixels are alike, above 1e3 all are.
-#: ``sigma_s`` is in squared radians of great-circle distance: its standard
-#: deviation sqrt(sigma_s / 2) runs from 0.004 degrees to about pi radians
-#: (the whole sphere). The propagated values lie in [0, 1], so a threshold
-#: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
-#: the float32 arithmetic of the engines.
-SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
-                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0)}
-
-#: (lowest, highest) magnitude of every length (``height``, ``distance``,
-#: ``max_distance``), metres: a millimetre to 100 km. Beyond that a VPL's
-#: intensity (radiance x squared distance) could leave float32.
-LENGTH_RANGE = (1e-3, 1e5)
-
-#: Largest brush radius, degrees (a hemisphere).
-MAX_RADIUS_DEG = 90.0
-
-#: Largest annotation document read, bytes (16 MiB; the bundled ones are a
-#: few kB, a dense hand-painted one a few hundred kB).
-MAX_DOCUMENT_BYTES = 16 * 1024 * 1024
-#: Most layers in a document.
-MAX_LAYERS = 64
-#: Most strokes in one layer.
-MAX_STROKES_PER_LAYER = 1000
-#: Most points in one stroke.
-MAX_POINTS_PER_STROKE = 10000
-#: Most points in the whole document.
-MAX_POINTS = 200000
-#: Most brush samples of all strokes together: a stroke is rasterised as one
-#: spherical cap every quarter brush radius along its polyline (strokes.py),
-#: so this bounds the rasterisation time (about 3 us a sample at 2048x1024)
-#: whatever the points.
-MAX_STROKE_SAMPLES = 1000000
-#: Longest total polyline length of all strokes, radians of the (u, v)
-#: bound of strokes.py (about 160 great circles): bounds the rows filled by
-#: large brushes.
-MAX_STROKE_LENGTH = 1000.0
-#: Longest layer name and colour space name (characters).
-MAX_NAME_LENGTH = 256
-#: Longest probe path (characters).
-MAX_PATH_LENGTH = 4096
+# Ranges and limits: limits.py (re-exported here).
+from .limits import (LENGTH_RANGE, MAX_DOCUMENT_BYTES, MAX_LAYERS, MAX_NAME_LENGTH, MAX_PATH_LENGTH,  # noqa: E402
+                     MAX_POINTS, MAX_POINTS_PER_STROKE, MAX_RADIUS_DEG, MAX_STROKE_LENGTH,
+                     MAX_STROKE_SAMPLES, MAX_STROKES_PER_LAYER, SELECTION_RANGES, SUN_ANGLE_RANGE)
 
 _repr = reprlib.Repr()
 _repr.maxstring = 60
@@ -191,6 +148,44 @@ class SelectionParams:
 
 
 @dataclass(frozen=True)
+class SunSource:
+    """A compact distant source the document declares (version 2): by
+    direction (``azimuth``, ``elevation``, ``angle`` in degrees, see
+    :func:`envydepth_usd.sun.direction_from_angles`) or by include ``strokes``."""
+
+    azimuth: float | None = None
+    elevation: float | None = None
+    angle: float | None = None
+    strokes: tuple[Stroke, ...] = ()
+
+    def to_dict(self) -> dict:
+        if self.strokes:
+            return {"strokes": [s.to_dict() for s in self.strokes]}
+        return {"azimuth": self.azimuth, "elevation": self.elevation, "angle": self.angle}
+
+
+@dataclass(frozen=True)
+class SunParams:
+    """The document's ``sun`` object (version 2); ``None`` means "not given"
+    (``detect`` then defaults to true). ``keep_local`` holds (azimuth,
+    elevation) pairs in degrees."""
+
+    detect: bool | None = None
+    sources: tuple[SunSource, ...] | None = None
+    keep_local: tuple[tuple[float, float], ...] | None = None
+
+    def to_dict(self) -> dict:
+        d: dict[str, Any] = {}
+        if self.detect is not None:
+            d["detect"] = self.detect
+        if self.sources is not None:
+            d["sources"] = [s.to_dict() for s in self.sources]
+        if self.keep_local is not None:
+            d["keep_local"] = [{"azimuth": a, "elevation": e} for a, e in self.keep_local]
+        return d
+
+
+@dataclass(frozen=True)
 class Annotations:
     """A validated annotation document.
 
@@ -207,6 +202,8 @@ class Annotations:
     #: The version the document was read with; a document saves as that version, or as the
     #: lowest later one that holds the fields it uses, so a version-1 document round-trips.
     version: int = VERSION
+    #: The ``sun`` object (version 2), None when the document has none.
+    sun: SunParams | None = None
 
     def probe_path(self) -> Path:
         p = Path(self.probe)
@@ -222,7 +219,7 @@ class Annotations:
 
     def required_version(self) -> int:
         """The lowest version that holds every field this document uses."""
-        return 1
+        return 2 if self.sun is not None else 1
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {"format": FORMAT,
@@ -232,6 +229,8 @@ class Annotations:
         if self.has_selection:
             d["selection"] = self.selection.to_dict()
         d["layers"] = [lay.to_dict() for lay in self.layers]
+        if self.sun is not None:
+            d["sun"] = self.sun.to_dict()
         return d
 
     def to_json(self) -> str:
@@ -334,6 +333,67 @@ def _parse_stroke(obj, where: str) -> Stroke:
     return Stroke(mode=mode, radius_deg=radius, points=tuple(out))
 
 
+def _angle(value, where: str, lo: float, hi: float) -> float:
+    value = _number(value, where)
+    if not lo <= value <= hi:
+        _fail(where, f"must be in [{lo:g}, {hi:g}] degrees, found {_show(value)}")
+    return value
+
+
+def _parse_direction(obj, where: str, keys: tuple[str, ...]) -> tuple:
+    if not isinstance(obj, dict):
+        _fail(where, f"expected an object with {' and '.join(keys)}, found {_show(obj)}")
+    _check_keys(obj, where, keys)
+    for k in keys:
+        if k not in obj:
+            _fail(f"{where}.{k}", "missing")
+    az = _angle(obj["azimuth"], f"{where}.azimuth", -180.0, 180.0)
+    el = _angle(obj["elevation"], f"{where}.elevation", -90.0, 90.0)
+    if "angle" not in keys:
+        return az, el
+    a = _number(obj["angle"], f"{where}.angle", positive=True)
+    return az, el, _angle(a, f"{where}.angle", *SUN_ANGLE_RANGE)
+
+
+def _parse_sun(obj, version: int) -> SunParams:
+    """The version-2 ``sun`` object (docs/formats/annotations.md, "sun")."""
+    _needs_version(version, 2, "sun")
+    if not isinstance(obj, dict):
+        _fail("sun", f"expected an object, found {_show(obj)}")
+    _check_keys(obj, "sun", ("detect", "sources", "keep_local"))
+    detect = obj.get("detect")
+    if "detect" in obj and not isinstance(detect, bool):
+        _fail("sun.detect", f"expected true or false, found {_show(detect)}")
+    for key in ("sources", "keep_local"):
+        if key in obj and (not isinstance(obj[key], list) or len(obj[key]) > MAX_LAYERS):
+            _fail(f"sun.{key}", f"expected a list of at most {MAX_LAYERS} objects, found "
+                                f"{_show(obj[key])}")
+    sources = keep = None
+    if "sources" in obj:
+        sources = []
+        for i, so in enumerate(obj["sources"]):
+            w = f"sun.sources[{i}]"
+            if not isinstance(so, dict) or "strokes" not in so:
+                sources.append(SunSource(*_parse_direction(so, w, ("azimuth", "elevation", "angle"))))
+                continue
+            _check_keys(so, w, ("strokes",))
+            st = so["strokes"]
+            if not isinstance(st, list) or not st or len(st) > MAX_STROKES_PER_LAYER:
+                _fail(f"{w}.strokes", f"expected a list of 1 to {MAX_STROKES_PER_LAYER} "
+                                      f"include strokes, found {_show(st)}")
+            strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(st))
+            for j, s in enumerate(strokes):
+                if s.mode != "include":
+                    _fail(f"{w}.strokes[{j}].mode", "a source's strokes paint its pixels: "
+                                                    f"expected 'include', found {_show(s.mode)}")
+            sources.append(SunSource(strokes=strokes))
+        sources = tuple(sources)
+    if "keep_local" in obj:
+        keep = tuple(_parse_direction(ko, f"sun.keep_local[{i}]", ("azimuth", "elevation"))
+                     for i, ko in enumerate(obj["keep_local"]))
+    return SunParams(detect=detect, sources=sources, keep_local=keep)
+
+
 def parse_primitive(obj, where: str = "primitive") -> Primitive:
     """Validate one primitive object (the ``primitive`` of a layer) by the
     document's rules; errors are :class:`AnnotationError` naming ``where``."""
@@ -428,7 +488,7 @@ def parse_annotations(doc, source=None) -> Annotations:
         _fail("version", f"this tool reads versions {' and '.join(map(str, READ_VERSIONS))}, "
                          f"found {_show(version)}")
     _check_keys(doc, "(document)", ("format", "version", "probe", "probe_colorspace",
-                                    "selection", "layers"))
+                                    "selection", "layers", "sun"))
     probe = _string(doc.get("probe"), "probe", "the path of the probe image", MAX_PATH_LENGTH)
     cs = doc.get("probe_colorspace")
     if cs is not None:
@@ -514,11 +574,14 @@ def parse_annotations(doc, source=None) -> Annotations:
             _fail(f"{w}.strokes", f"expected a list, found {_show(strokes_obj)}")
         strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(strokes_obj))
         layers.append(Layer(name=name, primitive=prim, strokes=strokes))
-    _check_stroke_work(layers)
+    sun = _parse_sun(doc["sun"], version) if "sun" in doc else None
+    sun_strokes = [s for so in (sun.sources or ()) for s in so.strokes] if sun else []
+    _check_stroke_work(layers + [Layer("sun", Primitive("distant"), tuple(sun_strokes))])
 
     return Annotations(probe=probe, layers=tuple(layers), probe_colorspace=cs,
                        selection=SelectionParams(**sel), has_selection=has_sel,
-                       source=Path(source) if source is not None else None, version=version)
+                       source=Path(source) if source is not None else None, version=version,
+                       sun=sun)
 
 
 def load_annotations(path) -> Annotations:

@@ -23,6 +23,7 @@ from .reconstruction import LayerResult, Reconstruction, VPLSet
 from .selection import (DEFAULT_ENGINE, ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
                         select, threshold)
 from .strokes import rasterize_strokes
+from .sun import sources_for
 from .vpl import make_vpls
 
 __all__ = ["extract", "compute_selections", "STAGES"]
@@ -37,8 +38,11 @@ def _progress(progress, stage, fraction, message=""):
 
 
 def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENGINE,
-                       progress=None, work_height=None):
+                       progress=None, work_height=None, excluded=None):
     """Seeds and binary selections of every layer (before the partition).
+
+    ``excluded`` (``(H, W)`` bool, optional): pixels held as exclude seeds of
+    every layer (a distant source's, :mod:`.sun`), so no layer selects them.
 
     Returns
     -------
@@ -60,6 +64,8 @@ def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENG
         if lay.strokes:
             seeds[k] = rasterize_strokes(lay.strokes, h, w)
         _progress(progress, "strokes", (k + 1) / max(len(layers), 1))
+    if excluded is not None:
+        seeds[:, np.asarray(excluded, dtype=bool)] = -1.0
     active = [k for k in range(len(layers)) if (seeds[k] > 0).any()]
     selections = np.zeros((len(layers), h, w), dtype=bool)
     if active:
@@ -122,8 +128,16 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     timings["probe"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    suns = sources_for(annotations, radiance)
+    excluded = np.zeros((h, w), dtype=bool)
+    for s in suns:
+        excluded |= s.pixels
+    timings["sun"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     seeds, selections = compute_selections(annotations, radiance, engine=engine,
-                                           progress=progress, work_height=work_height)
+                                           progress=progress, work_height=work_height,
+                                           excluded=excluded if suns else None)
     timings["selection"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -192,7 +206,9 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     t0 = time.perf_counter()
     residual = radiance.copy()
     residual[local_union] = 0.0
+    for s in suns:                      # the sky the dome keeps where a source was
+        residual[s.pixels] = s.fill[s.pixels]
     timings["residual"] = time.perf_counter() - t0
     _progress(progress, "residual", 1.0)
     return Reconstruction(annotations=annotations, radiance=radiance, residual=residual,
-                          owner=owner, layers=results, timings=timings)
+                          owner=owner, layers=results, timings=timings, suns=suns)

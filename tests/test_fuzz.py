@@ -237,7 +237,7 @@ def _edit_stage(text: str, rng: random.Random, documents) -> str:
         return text[:m.start()] + "[(" + "), (".join(keep) + ")]" + text[m.end():]
     if op == "format":
         return re.sub(r'int "envydepth:format" = \d+', rng.choice(
-            ['int "envydepth:format" = 2', 'string "envydepth:format" = "1"',
+            ['int "envydepth:format" = 3', 'string "envydepth:format" = "1"',
              'double "envydepth:format" = 1.5']), text, count=1)
     i = rng.randrange(len(text))
     return text[:i] + rng.choice(["{", "}", "(", ")", "\"", "@", "\x00", "[", "]"]) + text[i:]

@@ -293,7 +293,7 @@ def test_layout(written):
         assert mesh.GetExtentAttr().Get() is not None
 
     data = layer.customLayerData
-    assert data["envydepth:format"] == 1
+    assert data["envydepth:format"] == author.FORMAT_VERSION == 2
     assert data["envydepth:workingColorspace"] == recon.colorspace
     doc = json.loads(data["envydepth:annotations"])
     assert doc["probe"] == "../probes/room.exr"
@@ -395,7 +395,7 @@ def test_read_stage_round_trip(written):
     contents = read_stage(path)
     assert contents.stage_path == path.resolve()
     assert contents.residual_path == (path.parent / _residual_name(recon)).resolve()
-    assert contents.format == 1
+    assert contents.format == author.FORMAT_VERSION == 2
     assert contents.working_colorspace == recon.colorspace
     # the document comes back with its probe rebased on the stage's folder ...
     expected = recon.annotations.to_dict()

@@ -1,4 +1,4 @@
-"""Write a reconstruction as an output stage, format 1.
+"""Write a reconstruction as an output stage, format 2.
 
 :func:`write_stage` turns a :class:`~envydepth_usd.reconstruction.Reconstruction`
 into the stage that docs/formats/output-stage.md specifies, plus the distant
@@ -13,6 +13,8 @@ prim                                type         content
                                                  @./<stem>_residual.<hash8>.exr@``,
                                                  ``inputs:texture:format = "latlong"``,
                                                  ``inputs:intensity = 1``
+``/EnvyDepth/Sun``, ``Sun1``, ...   DistantLight a compact distant source, when there is
+                                                 one (:mod:`.sun`)
 ``/EnvyDepth/Layers``               Scope        groups the local layers
 ``/EnvyDepth/Layers/<name>``        Xform        ``EnvyDepthLayerAPI`` applied
                                                  (schemas/schema.usda)
@@ -34,7 +36,7 @@ prim                                type         content
 ``<name>`` is :func:`~envydepth_usd.annotations.sanitize_prim_name` of the
 layer's name; the original is kept in ``envydepth:layerName``. The root layer
 has ``upAxis = "Y"``, ``metersPerUnit = 1`` and ``customLayerData`` with
-``envydepth:format`` (1), ``envydepth:workingColorspace`` (the colour space of
+``envydepth:format`` (2), ``envydepth:workingColorspace`` (the colour space of
 every radiance and intensity in the stage) and ``envydepth:annotations``: the
 annotation document as JSON, its ``probe`` path rewritten relative to the
 stage's folder (absolute when no relative path exists; a document without
@@ -123,17 +125,20 @@ from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
 from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
+from .sun import author_suns
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
                        residual_path_for, same_residual)
 
-__all__ = ["FORMAT_VERSION", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
+__all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
            "SCHEMA_ATTRIBUTES", "GUIDE_PURPOSE", "WrittenStage", "write_stage",
            "write_stage_files", "residual_path_for", "residual_digest", "is_residual_name",
            "proxy_faces", "non_finite_attributes", "tf_message"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Formats :mod:`.read` reads (a format-1 stage is a format-2 stage without a sun).
+READ_FORMATS = (1, 2)
 
 ROOT_PATH = Sdf.Path("/EnvyDepth")
 DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
@@ -187,7 +192,7 @@ class WrittenStage:
 
 def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
                 lights: int = DEFAULT_BUDGET, protect=()) -> Path:
-    """Write ``recon`` as an output stage (format 1) and its residual EXR.
+    """Write ``recon`` as an output stage (format 2) and its residual EXR.
 
     Parameters
     ----------
@@ -371,7 +376,7 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     stage = Usd.Stage.CreateInMemory(path.name)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
-        "EnvyDepth output stage, format 1 (docs/formats/output-stage.md): "
+        f"EnvyDepth output stage, format {FORMAT_VERSION} (docs/formats/output-stage.md): "
         "local lighting reconstructed from one HDR lat-long probe.")
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -383,6 +388,8 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     dome.CreateTextureFileAttr(Sdf.AssetPath(f"./{residual.name}"))
     dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
     dome.CreateIntensityAttr(1.0)
+
+    author_suns(stage, ROOT_PATH, recon.suns)
 
     UsdGeom.Scope.Define(stage, LAYERS_PATH)
     height, width = np.asarray(recon.residual).shape[:2]

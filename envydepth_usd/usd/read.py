@@ -36,10 +36,11 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
 
 from ..annotations import Annotations, decode_json, parse_annotations
 from ..errors import EnvyDepthWarning, InputError
-from ..reconstruction import VPLSet
-from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE,
+from ..reconstruction import DistantSource, VPLSet
+from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, READ_FORMATS,
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
                      VARIANTS, tf_message)
+from .sun import read_suns, sun_path
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
 
@@ -74,6 +75,9 @@ class StageContents:
     working_colorspace : str or None
         ``envydepth:workingColorspace``: the colour space of all radiance and
         intensity values.
+    suns : list of DistantSource
+        The DistantLights ``/EnvyDepth/Sun``, ``Sun1``, ... (format 2; none in
+        a format-1 stage), ``pixels`` and ``fill`` None.
     """
 
     stage_path: Path
@@ -84,6 +88,7 @@ class StageContents:
     prim_paths: dict[str, str] = field(default_factory=dict)
     format: int = FORMAT_VERSION
     working_colorspace: str | None = None
+    suns: list[DistantSource] = field(default_factory=list)
 
 
 def read_stage(path) -> StageContents:
@@ -183,8 +188,9 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
     if KEY_ANNOTATIONS not in data:
         raise _not_envydepth(path, f"no {KEY_ANNOTATIONS!r} in the layer's customLayerData")
     fmt = data.get(KEY_FORMAT)
-    if fmt != FORMAT_VERSION:
-        raise InputError(f"this tool reads output stages of format {FORMAT_VERSION}, "
+    if type(fmt) is not int or fmt not in READ_FORMATS:
+        raise InputError(f"this tool reads output stages of formats "
+                         f"{' and '.join(map(str, READ_FORMATS))}, "
                          f"found {KEY_FORMAT} = {fmt!r}", str(path))
     text = data[KEY_ANNOTATIONS]
     if not isinstance(text, str):
@@ -215,7 +221,8 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
                          layer_attributes=attributes,
                          residual_path=_residual_path(stage, path),
                          prim_paths=prim_paths, format=int(fmt),
-                         working_colorspace=data.get(KEY_COLORSPACE))
+                         working_colorspace=data.get(KEY_COLORSPACE),
+                         suns=read_suns(stage, ROOT_PATH) if fmt >= 2 else [])
 
 
 def _has_layer_api(prim: Usd.Prim) -> bool:
@@ -375,6 +382,22 @@ def _lights_summary(stage: Usd.Stage, layer_path: str, path=None) -> str:
     return f"{VARIANT_SET} = {selected or '(none selected)'} ({what}); variants: {', '.join(names)}"
 
 
+def _sun_lines(suns) -> list[str]:
+    """``envydepth info``'s lines for the distant sources: direction as
+    azimuth (0 toward +Z, the probe image's centre column; +90 toward +X, a
+    quarter from its left) and elevation (+90 up), degrees; angular
+    diameter; irradiance (working-space RGB); share of the probe's power."""
+    from ..sun import angles_of_direction
+
+    lines = [f"  distant sources (DistantLight): {len(suns)}"]
+    for i, s in enumerate(suns):
+        az, el = angles_of_direction(s.direction)
+        lines.append(f"    {sun_path(ROOT_PATH, i).name} [{s.origin}]: azimuth {az:.2f} deg, "
+                     f"elevation {el:.2f} deg, angle {s.angle:.3g} deg, irradiance (R, G, B) "
+                     f"{_triple(s.irradiance)}, {100 * s.power_share:.1f} % of the probe's power")
+    return lines
+
+
 def describe_stage(path) -> str:
     """A multi-line human summary of an output stage (``envydepth info``).
 
@@ -430,6 +453,7 @@ def _describe(path) -> str:
                      f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
         lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
         lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name], path)}")
+    lines.extend(_sun_lines(c.suns))
     distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]
     if distant:
         lines.append(f"  distant layers (in the residual): {', '.join(distant)}")
