@@ -229,6 +229,15 @@ def cmd_export_vpls(args, progress) -> int:
         pos, nrm, inten = red.positions, red.axes, red.intensity
     write_vpls(out, pos, nrm, inten)
     print(f"wrote {len(pos)} VPLs from {len(sets)} layers to {out}")
+    if contents.suns:
+        import sys
+        from .sun import angles_of_direction
+        for s in contents.suns:
+            az, el = angles_of_direction(s.direction)
+            print(f"note: the stage's distant source (azimuth {az:.2f} deg, elevation {el:.2f} "
+                  f"deg, irradiance {', '.join(f'{e:.4g}' for e in s.irradiance)}) is not in "
+                  f"{out.name}: the VPL format has no distant light (nor the dome); its energy "
+                  "is in the stage's DistantLight /EnvyDepth/Sun*", file=sys.stderr)
     return 0
 
 

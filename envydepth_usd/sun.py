@@ -29,41 +29,52 @@ pixel, or the sun itself, cannot move.
    (``Y dOmega``). Below that its shadows are too faint to matter and the dome
    carries it as well.
 
-Measured with ``tests/test_sun.py``'s probes (blender-data 1k, bulk and
-largest source): ``city`` (one source, 24 % of the power), ``sunrise`` (60 %),
-``sunset`` (the hazy sun low on the horizon, 2 %), ``interior`` (the sun
-through the window and its bright spot beside it), ``forest`` (the sun
-through the leaves, 6 %) and ``night`` (its floodlights, compact and 1000x
-the dark bulk) get sources; ``courtyard`` (no pixel 1000x its bulk) and
-``studio`` (softboxes larger than 5 degrees) get none. Whether a compact
-source is 30 m or 150 million km away is not in the pixels: a source treated
-as distant is what the dome already did with it, and an include stroke of a
-local layer keeps it local (a lamp on a ceiling).
+Measured on blender-data's 1k probes (``tests/test_sun.py`` pins it):
+``city`` (the sun, 24 % of the power), ``sunrise`` (the sun, 59 %),
+``sunset`` (the hazy sun on the horizon, 2 %) and ``forest`` (the sun through
+the leaves, 6 %) get one source each; ``interior`` gets its two ceiling
+downlights and a wall lamp (23, 13 and 4.5 %; its window is curtained) and
+``night`` six floodlights (1 to 17 %); ``courtyard`` (no pixel 1000x its
+bulk: 770 at most) and ``studio`` (softboxes of 6-14 degrees) get none.
+Whether a compact source is 3 m or 150 million km away is not in the pixels:
+a source treated as distant is what the dome already did with it (only
+sharper), and an include stroke of a local layer keeps it local (a lamp on a
+ceiling), as does ``sun.keep_local`` in the document.
 
 Measurement and exactness
 -------------------------
 The dome keeps, at a source's pixels, the sky around them: the harmonic
-(Laplace) fill of the pixels from the ring of pixels around the region, so it
-is continuous at the border and never outside the ring's range (no black
-disk, no overshoot). What the pixels hold above the fill, ``x_c = L_c - F_c``,
-is the source's; it is taken with one colour ``k`` (the chromaticity of the
-summed excess): ``w = min_c(x_c / k_c)``, the source takes ``k_c w`` and the
-dome keeps the rest (never negative). With the first moment
-``M = sum w dOmega omega``, the light's direction is ``d = M / |M|`` and its
-irradiance ``E_c = k_c |M|``: for every receiver normal ``n`` whose horizon does
-not cut the region, the pixels gave ``sum k_c w dOmega (omega . n) = E_c (d . n)``,
-exactly what the DistantLight gives, so sun + dome + layers keep the probe's
-irradiance at the centre. Where the horizon cuts the region the DistantLight
-(taken as a point) errs by at most ``2 a / (3 pi)`` of ``E`` for a uniform disk
-of angular radius ``a`` (0.1 % for the real sun, 0.9 % for a 5-degree source;
-renderers that sample the disk of ``inputs:angle`` err less).
+(Laplace) fill ``F`` of the pixels from the ring of pixels around the region,
+continuous at the border and never outside the ring's range (no black disk,
+no overshoot). What the pixels hold above it, ``x_c = max(L_c - F_c, 0)``, is
+the source's. Its direction is ``d = M / |M|``, ``M = sum Y(x) dOmega omega``
+the first moment of the excess luminance. A channel's own moment can point a
+few hundredths of a degree aside (the halo's colour is not symmetric) and one
+light has one direction, so per channel the source takes the largest part
+``r_c <= x_c`` whose moment is parallel to ``d`` (the leftover, a linear
+programme's least-power solution, stays in the dome at the region's rim:
+0.2 % of the luminance in ``city``, 1.4 % in ``sunrise``, mostly blue). Its
+irradiance is ``E_c = d . sum r_c dOmega omega``. For every receiver normal
+``n`` whose horizon does not cut the region, the pixels gave
+``sum r_c dOmega (omega . n) = E_c (d . n)``, exactly what the DistantLight
+gives, so sun + dome + layers keep the probe's irradiance at the centre.
+
+Where a normal's horizon cuts the region, the DistantLight (one direction)
+misses what the pixels beyond the horizon cancelled: the error is
+``sum r max(0, -omega . n) dOmega``, largest for ``n`` at right angles to ``d``,
+where it is half the ``r dOmega``-weighted mean of ``|omega . n|``: at most
+``E sin(rho) / 2`` for pixels within ``rho`` of ``d``, and ``2 a / (3 pi)`` of
+``E`` for a uniform disk of angular radius ``a`` (0.1 % for the real sun, 0.9 %
+for a 5-degree source; renderers that sample the disk of ``inputs:angle``
+err less).
 
 The angular diameter is ``2 sqrt(2 <theta^2>)``, with ``<theta^2>`` the
-``w``-weighted mean squared angle from ``d`` plus each pixel's own footprint
-variance: exact for a uniform disk, it measures the spread of the energy (the
-penumbra a renderer should draw) and hardly moves with the extent threshold,
-unlike the region's solid angle, which counts the dim halo as fully as the
-core.
+``Y(r) dOmega``-weighted mean squared angle of the pixel centres from ``d``
+less each pixel's own footprint variance (a pixel holds the disk convolved
+with its footprint, whose second moment adds): exact for a uniform disk, it
+measures the spread of the energy (the penumbra a renderer should draw) and
+hardly moves with the extent threshold, unlike the region's solid angle,
+which counts the dim halo as fully as the core.
 """
 
 from __future__ import annotations
@@ -315,7 +326,7 @@ def measure_source(radiance: np.ndarray, mask: np.ndarray, *, origin: str = "det
     theta = great_circle_distance(dirs, d)
     lat = np.pi / 2 - np.pi * (rows + 0.5) / h
     footprint = ((2 * np.pi / w * np.cos(lat)) ** 2 + (np.pi / h) ** 2) / 12.0
-    mean_sq = float(((theta ** 2 + footprint) * weight).sum()) / wsum
+    mean_sq = max(float(((theta ** 2 - footprint) * weight).sum()) / wsum, 0.0)
     dome = np.zeros((h, w, 3), dtype=np.float32)
     dome[rows, cols] = np.maximum(L[rows, cols] - taken, 0.0)
     if total_power is None:

@@ -7,7 +7,11 @@ erase, reorder - resets that layer's strokes; a change in the number of
 layers starts a new session) and returns the preview partition. For the 3D
 preview it runs the real extraction (:func:`~envydepth_usd.pipeline.extract`)
 on the probe box-averaged to :data:`PREVIEW3D_WIDTH`, so the point cloud is
-what ``envydepth extract`` builds, at a coarser pixel pitch.
+what ``envydepth extract`` builds, at a coarser pixel pitch. The preview
+partition leaves out the compact distant sources the sun rule finds
+(:mod:`~envydepth_usd.sun`) that no include stroke touches, as the extraction
+does (it also reads the document's ``sun`` object and which layers are local;
+the 3D preview runs it and is exact there).
 
 Not thread-safe: one worker thread owns an engine.
 """
@@ -140,6 +144,7 @@ class PropagationEngine:
         self._strokes: list[tuple] = []
         self._small = None
         self._small_display = None
+        self._regions = None
 
     def _sync(self, strokes_per_layer) -> SelectionSession:
         strokes_per_layer = [tuple(s) for s in strokes_per_layer]
@@ -165,7 +170,29 @@ class PropagationEngine:
             h = self.preview_width // 2
             return np.full((h, self.preview_width), -1, dtype=np.int16)
         ses = self._sync(strokes_per_layer)
-        return partition(ses.update(), dtype=np.int16)
+        owner = partition(ses.update(), dtype=np.int16)
+        taken = self.excluded(ses.include.any(axis=0))
+        if taken is not None:           # every preview pixel that holds one of its pixels
+            r, c = np.nonzero(taken)
+            owner[r * owner.shape[0] // taken.shape[0], c * owner.shape[1] // taken.shape[1]] = -1
+        return owner
+
+    def detected_sources(self) -> list:
+        """The extents (``(H, W)`` bool) of the compact distant sources the
+        sun rule finds in the probe (computed once)."""
+        if self._regions is None:
+            from ..sun import candidate_regions
+            self._regions = candidate_regions(self.radiance)
+        return self._regions
+
+    def excluded(self, include) -> np.ndarray | None:
+        """The detected sources' pixels that no pixel of ``include`` (``(H, W)``
+        bool, every layer's include strokes) touches, or None."""
+        out = None
+        for m in self.detected_sources():
+            if not (m & include).any():
+                out = m.copy() if out is None else out | m
+        return out
 
     def small_probe(self):
         if self._small is None:
