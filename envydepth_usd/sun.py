@@ -126,12 +126,13 @@ def direction_from_angles(azimuth_deg, elevation_deg) -> np.ndarray:
 
 def angles_of_direction(d) -> tuple[float, float]:
     """(azimuth, elevation) in degrees of a direction (the inverse of
-    :func:`direction_from_angles`; azimuth in (-180, 180])."""
+    :func:`direction_from_angles`; azimuth in (-180, 180], within 1e-4
+    degrees of -180 reads 180)."""
     d = np.asarray(d, dtype=np.float64)
     d = d / np.linalg.norm(d)
     az = float(np.degrees(np.arctan2(d[0], d[2])))
     el = float(np.degrees(np.arcsin(np.clip(d[1], -1.0, 1.0))))
-    return (180.0 if az == -180.0 else az), el
+    return (180.0 if az <= -180.0 + 1e-4 else az), el
 
 
 def small_disk_error_bound(angle_deg: float) -> float:

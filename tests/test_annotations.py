@@ -539,3 +539,83 @@ def test_sanitized_names_are_valid_usd_identifiers():
     from pxr import Sdf
     for name in ["a b", "2nd", "wall-east", "café", "x/y", "ok"]:
         assert Sdf.Path.IsValidIdentifier(sanitize_prim_name(name))
+
+
+# --------------------------------------------------------------------------
+# the sun object (version 2)
+
+SUN = {"detect": False,
+       "sources": [{"azimuth": -36.0, "elevation": 47.8, "angle": 1.5},
+                   {"strokes": [{"mode": "include", "radius_deg": 1.0, "points": [[0.6, 0.23]]}]}],
+       "keep_local": [{"azimuth": 120, "elevation": 10}]}
+
+
+@pytest.mark.parametrize("sun", [SUN, {}, {"detect": True}, {"keep_local": []},
+                                 {"sources": [SUN["sources"][1]]}])
+def test_the_sun_object_round_trips_and_needs_version_2(doc, sun):
+    doc["version"] = 2
+    doc["sun"] = copy.deepcopy(sun)
+    ann = parse_annotations(copy.deepcopy(doc))
+    assert ann.required_version() == 2
+    assert ann.to_dict() == doc                       # what was left out stays out
+    assert json.loads(ann.to_json()) == doc
+
+
+def test_a_version_1_document_refuses_the_sun_object(doc):
+    doc["sun"] = {"detect": False}
+    e = _raises(doc, "sun", "new in version 2", '"version": 2')
+    assert e.where == "sun"
+
+
+def test_without_a_sun_object_none_is_written(doc):
+    ann = parse_annotations(copy.deepcopy(doc))
+    assert ann.sun is None and ann.required_version() == 1
+    assert "sun" not in ann.to_dict()
+
+
+@pytest.mark.parametrize("sun, where, fragments", [
+    ([], "sun", ["expected an object", "[]"]),
+    ({"detekt": True}, "sun", ["unknown field", "'detekt'"]),
+    ({"detect": 1}, "sun.detect", ["true or false", "1"]),
+    ({"detect": "no"}, "sun.detect", ["true or false", "'no'"]),
+    ({"sources": {}}, "sun.sources", ["a list", "{}"]),
+    ({"keep_local": "here"}, "sun.keep_local", ["a list", "'here'"]),
+    ({"sources": [[0, 0]]}, "sun.sources[0]", ["expected an object", "[0, 0]"]),
+    ({"sources": [{"azimuth": 0, "elevation": 0}]}, "sun.sources[0].angle", ["missing"]),
+    ({"sources": [{"azimuth": 0, "elevation": 0, "angle": 1, "x": 1}]}, "sun.sources[0]",
+     ["unknown field", "'x'"]),
+    ({"sources": [{"azimuth": 181, "elevation": 0, "angle": 1}]}, "sun.sources[0].azimuth",
+     ["[-180, 180]", "181"]),
+    ({"sources": [{"azimuth": 0, "elevation": -90.5, "angle": 1}]}, "sun.sources[0].elevation",
+     ["[-90, 90]", "-90.5"]),
+    ({"sources": [{"azimuth": "east", "elevation": 0, "angle": 1}]}, "sun.sources[0].azimuth",
+     ["expected a number", "'east'"]),
+    ({"sources": [{"azimuth": 0, "elevation": 0, "angle": 0}]}, "sun.sources[0].angle",
+     ["greater than 0", "0"]),
+    ({"sources": [{"azimuth": 0, "elevation": 0, "angle": 12}]}, "sun.sources[0].angle",
+     ["[0.01, 10]", "12"]),
+    ({"sources": [{"azimuth": 0, "elevation": float("nan"), "angle": 1}]},
+     "sun.sources[0].elevation", ["finite", "nan"]),
+    ({"sources": [{"strokes": []}]}, "sun.sources[0].strokes", ["include strokes", "[]"]),
+    ({"sources": [{"strokes": [{"mode": "exclude", "radius_deg": 1, "points": [[0.5, 0.5]]}]}]},
+     "sun.sources[0].strokes[0].mode", ["expected 'include'", "'exclude'"]),
+    ({"sources": [{"strokes": [{"mode": "include", "radius_deg": 1, "points": [[1.5, 0.5]]}]}]},
+     "sun.sources[0].strokes[0].points[0][0]", ["[0, 1)", "1.5"]),
+    ({"sources": [{"strokes": [], "azimuth": 0}]}, "sun.sources[0]", ["unknown field", "'azimuth'"]),
+    ({"keep_local": [{"azimuth": 0}]}, "sun.keep_local[0].elevation", ["missing"]),
+    ({"keep_local": [{"azimuth": 0, "elevation": 0, "angle": 1}]}, "sun.keep_local[0]",
+     ["unknown field", "'angle'"]),
+    ({"keep_local": [3]}, "sun.keep_local[0]", ["expected an object", "3"]),
+])
+def test_bad_sun_fields_name_the_field_and_the_value(doc, sun, where, fragments):
+    doc["version"] = 2
+    doc["sun"] = sun
+    e = _raises(doc, *fragments)
+    assert e.where == where
+
+
+def test_sun_strokes_count_toward_the_stroke_work(doc):
+    doc["version"] = 2
+    doc["sun"] = {"sources": [{"strokes": [{"mode": "include", "radius_deg": 1e-3,
+                                             "points": [[0.0, 0.0], [0.99, 1.0]] * 20}]}]}
+    _raises(doc, "brush samples")

@@ -299,7 +299,7 @@ def _set(doc, path, value):
 # (id, edit path, new value, needles in the message)
 DOC_CASES = [
     ("unknown-format", ["format"], "blender-scene", ["format", "'blender-scene'"]),
-    ("version-2", ["version"], 2, ["version", "found 2"]),
+    ("version-3", ["version"], 3, ["version", "found 3"]),
     ("version-string", ["version"], "1", ["version", "'1'"]),
     ("duplicate-name", ["layers", 1, "name"], "window",
      ["layers[1].name", "duplicate", "'window'", "layers[0]"]),

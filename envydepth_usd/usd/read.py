@@ -391,7 +391,7 @@ def _sun_lines(suns) -> list[str]:
 
     lines = [f"  distant sources (DistantLight): {len(suns)}"]
     for i, s in enumerate(suns):
-        az, el = angles_of_direction(s.direction)
+        az, el = (round(a, 2) + 0.0 for a in angles_of_direction(s.direction))   # no "-0.00"
         lines.append(f"    {sun_path(ROOT_PATH, i).name} [{s.origin}]: azimuth {az:.2f} deg, "
                      f"elevation {el:.2f} deg, angle {s.angle:.3g} deg, irradiance (R, G, B) "
                      f"{_triple(s.irradiance)}, {100 * s.power_share:.1f} % of the probe's power")
