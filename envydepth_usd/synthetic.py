@@ -20,7 +20,8 @@ import numpy as np
 
 from .latlong import pixel_directions, pixel_solid_angles
 
-__all__ = ["Window", "Room", "box_room", "polygon_room", "outdoor_scene"]
+__all__ = ["Window", "Sun", "Room", "box_room", "polygon_room", "outdoor_scene", "street_canyon",
+           "canyon_probe", "canyon_annotation", "CanyonProbe"]
 
 FLOOR, CEILING = 0, 1          # surface ids; walls are 2 + wall index
 SKY = -1
@@ -41,6 +42,35 @@ class Window:
 
 
 @dataclass
+class Sun:
+    """A distant disk in the sky along ``direction`` (toward the sun), of
+    angular ``diameter_deg`` and uniform ``radiance``, with a soft halo
+    (aureole) outside it: ``halo_radiance * exp(-(theta - r) / halo_deg)``
+    added to the sky at angle ``theta`` from the centre, ``r`` the disk's
+    angular radius."""
+
+    direction: tuple
+    diameter_deg: float = 1.0
+    radiance: tuple = (4.0e4, 3.7e4, 3.3e4)
+    halo_radiance: tuple = (60.0, 55.0, 48.0)
+    halo_deg: float = 1.5
+
+    def unit(self) -> np.ndarray:
+        """The unit direction toward the sun."""
+        d = np.asarray(self.direction, dtype=np.float64)
+        return d / np.linalg.norm(d)
+
+    def solid_angle(self) -> float:
+        """Solid angle of the disk, ``2 pi (1 - cos r)`` sr."""
+        return float(2.0 * np.pi * (1.0 - np.cos(np.radians(0.5 * self.diameter_deg))))
+
+    def irradiance(self) -> np.ndarray:
+        """The disk's irradiance at normal incidence (radiance times solid
+        angle; the halo not included), ``(3,)``."""
+        return np.asarray(self.radiance, dtype=np.float64) * self.solid_angle()
+
+
+@dataclass
 class Room:
     floor_y: float
     ceiling_y: float | None
@@ -51,6 +81,17 @@ class Room:
     windows: list = field(default_factory=list)
     lamp: tuple | None = None              # (x, z, radius, (r, g, b)) on the ceiling
     sky_rgb: tuple = (1.0, 1.2, 1.6)       # for rooms without ceiling / walls (outdoor)
+    # Open scenes (a street canyon): walls that end at ``wall_top`` (above
+    # it, sky), polygon edges with no wall (``open_walls``), a colour per
+    # wall, a grid of darker windows on the walls ``(pitch along the wall m,
+    # pitch in y m, factor)``, a sky from ``sky_rgb`` at the horizon to
+    # ``sky_zenith_rgb`` overhead, and a sun.
+    wall_top: float | None = None
+    open_walls: tuple = ()
+    wall_rgbs: tuple | None = None
+    facade_grid: tuple | None = None
+    sky_zenith_rgb: tuple | None = None
+    sun: Sun | None = None
 
     # --- geometry --------------------------------------------------------
     def _walls(self):
@@ -84,12 +125,24 @@ class Room:
                 t[m], sid[m] = tc[m], CEILING
             if len(self.wall_xz):
                 _, _, n, off = self._walls()
+                # The ray leaves the convex prism through the wall it meets
+                # first; an open edge or a point above wall_top lets it out
+                # (to the ground beyond or the sky).
+                t_exit = np.full(d.shape[:-1], np.inf)
+                i_exit = np.full(d.shape[:-1], -1, dtype=np.int64)
                 for i in range(len(n)):
                     dn = d[..., 0] * n[i, 0] + d[..., 2] * n[i, 1]
                     on = o[..., 0] * n[i, 0] + o[..., 2] * n[i, 1]
                     tw = (off[i] - on) / dn
-                    m = (dn > 0) & (tw > 0) & (tw < t)
-                    t[m], sid[m] = tw[m], 2 + i
+                    m = (dn > 0) & (tw > 0) & (tw < t_exit)
+                    t_exit[m], i_exit[m] = tw[m], i
+                solid = i_exit >= 0
+                for i in self.open_walls:
+                    solid &= i_exit != i
+                if self.wall_top is not None:
+                    solid &= o[..., 1] + d[..., 1] * np.where(solid, t_exit, 0.0) <= self.wall_top
+                m = solid & (t_exit < t)
+                t[m], sid[m] = t_exit[m], 2 + i_exit[m]
         pts = o + d * np.where(np.isfinite(t), t, 0.0)[..., None]
         return t, sid, pts
 
@@ -110,7 +163,19 @@ class Room:
             out[lm] = np.asarray(lrgb)
         walls = sid >= 2
         wtex = 1.0 + 0.06 * np.sin(2.1 * y + 0.9 * (x + z))
-        out[walls] = np.asarray(self.wall_rgb) * wtex[walls][:, None]
+        if self.facade_grid is not None:
+            # windows: the middle half of each grid cell, darker
+            ps, py, factor = self.facade_grid
+            fs = np.mod((x + z) / ps, 1.0)
+            fy = np.mod(y / py, 1.0)
+            win = (np.abs(fs - 0.5) < 0.25) & (np.abs(fy - 0.5) < 0.25)
+            wtex = wtex * np.where(win, factor, 1.0)
+        if self.wall_rgbs is None:
+            out[walls] = np.asarray(self.wall_rgb) * wtex[walls][:, None]
+        else:
+            for i, rgb in enumerate(self.wall_rgbs):
+                m = sid == 2 + i
+                out[m] = np.asarray(rgb) * wtex[m][:, None]
         if self.windows:
             a, b, _, _ = self._walls()
             for win in self.windows:
@@ -125,7 +190,25 @@ class Room:
         sky = sid == SKY
         if sky.any():
             dy = np.clip(np.asarray(dirs)[..., 1], 0.0, 1.0)
-            out[sky] = np.asarray(self.sky_rgb) * (0.6 + 0.4 * dy[sky])[:, None]
+            if self.sky_zenith_rgb is None:
+                out[sky] = np.asarray(self.sky_rgb) * (0.6 + 0.4 * dy[sky])[:, None]
+            else:
+                a = np.sqrt(dy[sky])[:, None]
+                out[sky] = (1 - a) * np.asarray(self.sky_rgb) + a * np.asarray(self.sky_zenith_rgb)
+            if self.sun is not None:
+                out[sky] += self._sun_radiance(np.asarray(dirs)[sky])
+        return out
+
+    def _sun_radiance(self, dirs):
+        """The sun's disk and halo along sky directions ``(N, 3)``."""
+        sun = self.sun
+        cosang = np.clip(dirs @ sun.unit() / np.linalg.norm(dirs, axis=-1), -1.0, 1.0)
+        theta = np.degrees(np.arccos(cosang))
+        r = 0.5 * sun.diameter_deg
+        halo = np.exp(-np.maximum(theta - r, 0.0) / sun.halo_deg)
+        out = halo[:, None] * np.asarray(sun.halo_radiance)
+        disk = theta <= r
+        out[disk] = np.asarray(sun.radiance)
         return out
 
     # --- rendering -------------------------------------------------------
@@ -239,6 +322,119 @@ def room_annotation(room: Room, probe: str = "room.exr", window_distance: float 
     else:
         layers.append({"name": "sky", "primitive": {"type": "distant"},
                        "strokes": [{"mode": "include", "radius_deg": 3.0, "points": _line(0.2)}]})
+    return {"format": "envydepth-annotations", "version": 1, "probe": probe,
+            "probe_colorspace": None,
+            "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},
+            "layers": layers}
+
+
+def _sun_direction(azimuth_deg, elevation_deg):
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    return (float(np.cos(e) * np.sin(a)), float(np.sin(e)), float(np.cos(e) * np.cos(a)))
+
+
+def street_canyon(half_width=3.0, half_length=25.0, ground_y=-1.6, roof_y=9.0,
+                  sun_azimuth_deg=4.5, sun_elevation_deg=7.0, sun_diameter_deg=1.0) -> Room:
+    """A street running along Z between two facades, open at both ends.
+
+    The ground ``y = ground_y`` extends to the horizon; the facades are the
+    planes ``x = +half_width`` (sunlit: bright, with a grid of darker windows)
+    and ``x = -half_width`` (in shade), from ``z = -half_length`` to
+    ``+half_length`` and up to ``roof_y``; above and beyond them a sky from a
+    pale horizon to a blue zenith. The sun, a disk of ``sun_diameter_deg``
+    with a soft halo, stands low in the gap at the street's +Z end, at the
+    given azimuth (degrees from +Z toward +X) and elevation, a couple of
+    degrees from the sunlit facade's end edge in the image (at azimuth
+    ``atan(half_width / half_length)``, 6.8 degrees by default).
+
+    The surfaces are emitters of chosen radiance, like every :class:`Room`
+    (the sunlit facade's brightness is not derived from the sun); the truth
+    away from the probe is :meth:`Room.irradiance` as for the rooms.
+    """
+    poly = np.array([[-half_width, -half_length], [half_width, -half_length],
+                     [half_width, half_length], [-half_width, half_length]])
+    # edges: 0 the -Z end (open), 1 x = +half_width, 2 the +Z end (open), 3 x = -half_width
+    return Room(floor_y=ground_y, ceiling_y=None, wall_xz=poly, floor_rgb=(0.5, 0.45, 0.38),
+                wall_top=roof_y, open_walls=(0, 2),
+                wall_rgbs=((0.2, 0.2, 0.2), (3.2, 2.8, 2.2), (0.2, 0.2, 0.2), (0.16, 0.19, 0.26)),
+                facade_grid=(2.0, 3.0, 0.55),
+                sky_rgb=(1.1, 1.2, 1.35), sky_zenith_rgb=(0.35, 0.55, 1.0),
+                sun=Sun(direction=_sun_direction(sun_azimuth_deg, sun_elevation_deg),
+                        diameter_deg=sun_diameter_deg))
+
+
+@dataclass
+class CanyonProbe:
+    """A rendered :func:`street_canyon` probe: ``radiance (H, W, 3)``, the
+    true hit ``distance (H, W)`` (inf for sky), the ``surface`` id per pixel
+    (:data:`FLOOR`, ``2 + wall``, :data:`SKY`), the ``sun`` mask (pixels whose
+    centre lies in the sun's disk or within ``halo_cut_deg`` of its rim, where
+    the halo is above the sky) and the ``scene`` (a :class:`Room`, for the
+    truth away from the centre)."""
+
+    radiance: np.ndarray
+    distance: np.ndarray
+    surface: np.ndarray
+    sun: np.ndarray
+    halo: np.ndarray
+    scene: Room
+
+
+def canyon_probe(height: int = 128, scene: Room | None = None, supersample: int = 4) -> CanyonProbe:
+    """Render :func:`street_canyon` (or ``scene``) at ``height x 2 height``.
+
+    ``sun`` marks the pixels that hold any of the disk (the disk's
+    coverage, from the supersampled render, above a thousandth) and ``halo``
+    the sky pixels where the halo adds at least the sky's own radiance
+    (within ``halo_deg * ln(halo / sky)`` of the rim).
+    """
+    scene = scene if scene is not None else street_canyon()
+    rad, t, sid = scene.render(height, 2 * height, supersample=supersample)
+    sun = scene.sun
+    d = pixel_directions(height, 2 * height)
+    theta = np.degrees(np.arccos(np.clip(d @ sun.unit(), -1.0, 1.0)))
+    r = 0.5 * sun.diameter_deg
+    # a pixel holds part of the disk if its centre is within half a pixel's
+    # diagonal of the rim (and it is not behind a facade)
+    px = 180.0 / height
+    visible = sid == SKY
+    disk = visible & (theta <= r + 0.75 * px)
+    halo_rgb = np.asarray(sun.halo_radiance)
+    bright = theta - r <= sun.halo_deg * np.log(halo_rgb.mean() / 1.2)
+    return CanyonProbe(rad, t, sid, disk, visible & bright & ~disk, scene)
+
+
+def canyon_annotation(probe: str = "canyon.exr", ground_y: float = -1.6, half_width: float = 3.0) -> dict:
+    """The annotation (format 1) an artist paints on :func:`street_canyon`:
+    the ground, the sunlit facade, the facade in shade, each a plane, and the
+    sky; include strokes through each region and exclude strokes on its
+    neighbours. No stroke touches the sun or its halo."""
+    def stroke(mode, pts, radius=2.0):
+        return {"mode": mode, "radius_deg": radius, "points": [[round(u, 4), round(v, 4)] for u, v in pts]}
+
+    def vline(u, v0, v1, n=7):
+        return [(u, float(v)) for v in np.linspace(v0, v1, n)]
+
+    ground = _line(0.82)
+    sky_top = _line(0.05)
+    # +X facade around u = 0.25, -X facade around u = 0.75; from ~30 degrees
+    # below to ~50 above the horizon at their nearest
+    sunlit = vline(0.22, 0.25, 0.6) + vline(0.28, 0.25, 0.6)
+    shaded = vline(0.72, 0.25, 0.6) + vline(0.78, 0.25, 0.6)
+    layers = [
+        {"name": "ground", "primitive": {"type": "horizontal_plane", "height": ground_y},
+         "strokes": [stroke("include", ground, 3.0), stroke("exclude", _line(0.4), 3.0)]},
+        {"name": "sunlit facade", "primitive": {"type": "vertical_plane", "distance": half_width},
+         "strokes": [stroke("include", sunlit[:7]), stroke("include", sunlit[7:]),
+                     stroke("exclude", ground, 3.0), stroke("exclude", sky_top, 3.0)]},
+        {"name": "shaded facade", "primitive": {"type": "vertical_plane", "distance": half_width},
+         "strokes": [stroke("include", shaded[:7]), stroke("include", shaded[7:]),
+                     stroke("exclude", ground, 3.0), stroke("exclude", sky_top, 3.0)]},
+        {"name": "sky", "primitive": {"type": "distant"},
+         "strokes": [stroke("include", sky_top, 3.0),
+                     stroke("include", vline(0.02, 0.4, 0.48, 3)),
+                     stroke("include", vline(0.98, 0.4, 0.48, 3))]},
+    ]
     return {"format": "envydepth-annotations", "version": 1, "probe": probe,
             "probe_colorspace": None,
             "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},
