@@ -19,9 +19,11 @@ pixel, or the sun itself, cannot move.
    about 32000). Sunlit walls, clouds and bright skies stay within a few
    hundred times the median (``courtyard.exr``: 770 at its brightest pixel).
 2. **Extent**: the pixels with ``Y > 100 x bulk`` connected (8-neighbours,
-   across the u seam and through the poles) to a core: the source's glow
-   goes with it, so no propagation can carry the halo into a layer.
-3. **Compact**: the extent's equal-solid-angle diameter is at most 5 degrees.
+   across the u seam and through the poles) to a core, and the ring of
+   pixels around them (they hold the disk's anti-aliased rim): the source's
+   glow goes with it, so no propagation can carry it into a layer.
+3. **Compact**: the extent's equal-solid-angle diameter (before the ring) is
+   at most 5 degrees.
    The sun is 0.53 degrees; capture blur and compression spread it to 1-4
    degrees in blender-data's 1k probes (0.35 degrees a pixel); a studio's
    softboxes (6-14 degrees) are area lights, not distant sources.
@@ -211,7 +213,14 @@ def candidate_regions(radiance: np.ndarray, rule: SunRule = RULE) -> list[np.nda
     share = ndimage.sum(y * dw, labels, idx) / max(float((y * dw).sum()), 1e-300)
     keep = core & (diameter <= rule.max_diameter_deg) & (share >= rule.min_share)
     order = [int(i) for i in np.argsort(-share) if keep[i]]
-    return [labels == idx[i] for i in order]
+    return [_with_ring(labels == idx[i]) for i in order]
+
+
+def _with_ring(mask: np.ndarray) -> np.ndarray:
+    """``mask`` and its 8-neighbours, across the u seam."""
+    padded = np.concatenate([mask[:, -1:], mask, mask[:, :1]], axis=1)
+    grown = ndimage.binary_dilation(padded, structure=np.ones((3, 3), dtype=bool))
+    return grown[:, 1:-1]
 
 
 def cap_mask(height: int, width: int, direction, angle_deg: float) -> np.ndarray:

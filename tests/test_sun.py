@@ -245,7 +245,7 @@ def test_sun_dome_and_layers_keep_the_probe_irradiance_at_the_centre():
     assert len(recon.suns) == 1
     n = fibonacci_normals(512)
     keep = ~_cuts(recon.suns, n)
-    assert keep.sum() >= 500
+    assert keep.sum() >= 480
     truth = envmap_irradiance(recon.radiance, n)
     got = envmap_irradiance(recon.residual, n)
     for lr in recon.local_layers:
@@ -319,3 +319,59 @@ def test_declared_and_kept_sources():
         {"mode": "include", "radius_deg": 2.0, "points": [[u, v]]}]}]}), L)
     assert len(recon.suns) == 1
     assert np.degrees(great_circle_distance(recon.suns[0].direction, direction(az, el))) < 0.5
+
+
+# --------------------------------------------------------------------------
+# end to end: the street canyon with the sun beside a facade
+
+def test_the_canyon_sun_is_a_distant_light_and_beats_plain_ibl_at_every_normal():
+    """Strokes on the ground, both facades and the sky, none on the sun
+    (synthetic.canyon_annotation): the sun becomes a DistantLight, no local
+    layer holds any of its pixels, and at receivers 0.3-1.5 m from the probe
+    the irradiance error is well below plain IBL's for each of 26 normals
+    (the RMS over the receivers of the relative luminance error; truth: the
+    scene rendered at each receiver). With detection off the sun stays in the
+    sunlit facade's layer and is worse than IBL (the failure this fixes)."""
+    from envydepth_usd import synthetic
+
+    canyon = synthetic.canyon_probe(256)
+    doc = synthetic.canyon_annotation()
+    recon = _extract(parse_annotations(doc), canyon.radiance)
+    assert len(recon.suns) == 1
+    s = recon.suns[0]
+    assert np.degrees(great_circle_distance(s.direction, canyon.scene.sun.unit())) < 0.1
+    np.testing.assert_allclose(s.irradiance, canyon.scene.sun.irradiance(), rtol=0.05)
+    assert (s.pixels >= canyon.sun).all()                # every pixel of the disk
+    for lr in recon.local_layers:
+        assert not (lr.selection & canyon.sun).any(), lr.name
+    old = _extract(parse_annotations({**doc, "version": 2, "sun": {"detect": False}}),
+                   canyon.radiance)
+    assert old.suns == [] and (old.owner[canyon.sun] >= 0).any()
+
+    g = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                  if (i, j, k) != (0, 0, 0)], dtype=np.float64)
+    n = g / np.linalg.norm(g, axis=1)[:, None]
+    # receivers that see the sun (a metre toward +X the sunlit facade hides it)
+    points = [(-0.3, 0, 0), (-1.5, 0, 0), (0.5, 0, 0), (0, 1.5, 0), (0, -1.0, 0), (0, 0, 1.0),
+              (0, 0, -1.5), (-0.7, 0.7, 0.7)]
+    y = np.array([0.2126, 0.7152, 0.0722])
+
+    def local(r, x):
+        e = envmap_irradiance(r.residual, n)
+        for lr in r.local_layers:
+            e += vpl_irradiance(lr.vpls, np.broadcast_to(x, n.shape), n)
+        for src in r.suns:
+            e += np.maximum(n @ src.direction, 0)[:, None] * src.irradiance[None]
+        return e @ y
+
+    ibl = envmap_irradiance(canyon.radiance, n) @ y
+    errors = {"ours": [], "ibl": [], "old": []}
+    for x in points:
+        truth = canyon.scene.irradiance(np.array(x, dtype=np.float64), n, height=512) @ y
+        errors["ours"].append(local(recon, x) / truth - 1)
+        errors["old"].append(local(old, x) / truth - 1)
+        errors["ibl"].append(ibl / truth - 1)
+    rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in errors.items()}
+    ratio = rms["ours"] / rms["ibl"]
+    assert (ratio < 0.5).all(), np.round(ratio, 2)
+    assert (rms["old"] > rms["ibl"]).sum() >= 5
