@@ -375,3 +375,26 @@ def test_the_canyon_sun_is_a_distant_light_and_beats_plain_ibl_at_every_normal()
     ratio = rms["ours"] / rms["ibl"]
     assert (ratio < 0.5).all(), np.round(ratio, 2)
     assert (rms["old"] > rms["ibl"]).sum() >= 5
+
+
+def test_the_panel_preview_leaves_a_detected_source_to_no_layer():
+    from envydepth_usd import synthetic
+    from envydepth_usd.annotations import SELECTION_DEFAULTS, Stroke
+    from envydepth_usd.ui.engine import PropagationEngine
+
+    canyon = synthetic.canyon_probe(256)
+    ann = parse_annotations(synthetic.canyon_annotation())
+    strokes = [lay.strokes for lay in ann.layers]
+    engine = PropagationEngine(canyon.radiance, SELECTION_DEFAULTS, preview_width=512)
+    assert len(engine.detected_sources()) == 1
+    owner = engine.owner(strokes)
+    assert owner.shape == canyon.sun.shape
+    assert (owner[canyon.sun] == -1).all()
+    # the plain propagation would have given it to the sunlit facade
+    _, sel = compute_selections(ann, canyon.radiance)
+    assert (partition(sel)[canyon.sun] >= 0).any()
+    # an include stroke on it: the layers decide again
+    r, c = np.argwhere(canyon.sun)[0]
+    on_sun = Stroke("include", 0.5, (((c + 0.5) / 512, (r + 0.5) / 256),))
+    strokes[1] = strokes[1] + (on_sun,)
+    assert (engine.owner(strokes)[canyon.sun] == 1).any()

@@ -1,4 +1,4 @@
-"""The output stage, format 1 (docs/formats/output-stage.md): layout, schema,
+"""The output stage, format 2 (docs/formats/output-stage.md): layout, schema,
 round trip through :func:`read_stage`, proxy mesh, renderer-facing lights,
 atomic writes and USD validation.
 
