@@ -90,7 +90,8 @@ from scipy import ndimage
 from scipy.optimize import linprog
 
 from .colour import luminance
-from .latlong import great_circle_distance, pixel_directions, pixel_solid_angles, uv_to_direction
+from .latlong import (great_circle_distance, pixel_directions_at, pixel_solid_angles,
+                      row_latitudes, row_solid_angles, uv_to_direction)
 from .reconstruction import DistantSource
 
 __all__ = ["SunRule", "RULE", "bulk_luminance", "wrapped_labels", "candidate_regions",
@@ -144,19 +145,31 @@ def small_disk_error_bound(angle_deg: float) -> float:
     return 2.0 * np.radians(angle_deg / 2.0) / (3.0 * np.pi)
 
 
-def bulk_luminance(y: np.ndarray, solid_angle: np.ndarray) -> float:
-    """The probe's bulk luminance: the solid-angle-weighted median of ``y``.
+def bulk_luminance(y: np.ndarray) -> float:
+    """The probe's bulk luminance: the solid-angle-weighted median of the
+    lat-long luminance map ``y`` (``(H, W)``), the smallest value ``v`` with
+    half the sphere's solid angle at or below it.
 
-    Floored at 1e-6 of the weighted mean, so a probe that is black over half
-    the sphere still has a positive bulk (only then can one bright pixel
-    raise the floor, and only by a millionth of its power)."""
-    flat = y.ravel()
-    w = solid_angle.ravel()
-    order = np.argsort(flat, kind="stable")
-    cw = np.cumsum(w[order])
-    med = float(flat[order][min(np.searchsorted(cw, 0.5 * cw[-1]), flat.size - 1)])
-    mean = float((flat * w).sum() / w.sum())
-    return max(med, 1e-6 * mean, np.finfo(np.float32).tiny)
+    Found by bisection on the float32 bit patterns (monotonic for values >= 0):
+    32 counting passes, a few times faster than a sort. Floored at 1e-6 of the
+    weighted mean, so a probe that is black over half the sphere still has a
+    positive bulk (only then can one bright pixel raise the floor, and only by
+    a millionth of its power)."""
+    y = np.ascontiguousarray(np.maximum(y, 0.0), dtype=np.float32)
+    h, w = y.shape
+    dw = row_solid_angles(h, w)
+    half = 0.5 * float(dw.sum()) * w
+    bits = y.view(np.int32)
+    lo, hi = 0, int(bits.max())
+    while lo < hi:                      # smallest pattern whose lower part holds half
+        mid = (lo + hi) // 2
+        if float(dw @ (bits <= mid).sum(axis=1)) >= half:
+            hi = mid
+        else:
+            lo = mid + 1
+    med = float(np.array([lo], dtype=np.int32).view(np.float32)[0])
+    mean = float(dw @ y.sum(axis=1, dtype=np.float64)) / (half * 2.0)
+    return max(med, 1e-6 * mean, float(np.finfo(np.float32).tiny))
 
 
 def wrapped_labels(mask: np.ndarray) -> tuple[np.ndarray, int]:
@@ -200,9 +213,9 @@ def candidate_regions(radiance: np.ndarray, rule: SunRule = RULE) -> list[np.nda
     """The extents of the sources the rule finds, ``(H, W)`` bool masks,
     largest luminance power first."""
     h, w = radiance.shape[:2]
-    y = luminance(np.asarray(radiance, dtype=np.float64))
+    y = luminance(radiance)
     dw = pixel_solid_angles(h, w)
-    bulk = bulk_luminance(y, dw)
+    bulk = bulk_luminance(y)
     labels, n = wrapped_labels(y > rule.extent_ratio * bulk)
     if n == 0:
         return []
@@ -228,7 +241,13 @@ def cap_mask(height: int, width: int, direction, angle_deg: float) -> np.ndarray
     and always the pixel that holds it."""
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
-    mask = great_circle_distance(pixel_directions(height, width), d) <= np.radians(angle_deg) / 2.0
+    mask = np.zeros((height, width), dtype=bool)
+    r = np.radians(angle_deg) / 2.0
+    lat = np.arcsin(np.clip(d[1], -1.0, 1.0))
+    band = np.nonzero(np.abs(row_latitudes(height) - lat) <= r + np.pi / height)[0]
+    rr, cc = np.repeat(band, width), np.tile(np.arange(width), band.size)
+    near = great_circle_distance(pixel_directions_at(height, width, rr, cc), d) <= r
+    mask[rr[near], cc[near]] = True
     u = np.mod(0.5 - np.arctan2(d[0], d[2]) / (2.0 * np.pi), 1.0)
     v = np.arccos(np.clip(d[1], -1.0, 1.0)) / np.pi
     mask[min(int(v * height), height - 1), int(u * width) % width] = True
@@ -254,35 +273,33 @@ def harmonic_fill(radiance: np.ndarray, mask: np.ndarray) -> np.ndarray:
     Solves the discrete Laplace equation on the mask's pixels (4-neighbours,
     across the seam and the poles) with the pixels around it as boundary
     values: continuous at the border and within the ring's range (the
-    maximum principle). Returns ``(H, W, 3)`` float64, zero outside the mask.
+    maximum principle). Returns ``(N, 3)`` float64, the fill at the mask's
+    pixels in ``np.nonzero(mask)`` order.
     """
-    L = np.asarray(radiance, dtype=np.float64)
     h, w = mask.shape
     rows, cols = np.nonzero(mask)
     n = rows.size
-    out = np.zeros((h, w, 3))
+    out = np.zeros((n, 3))
     if n == 0:
         return out
     index = -np.ones((h, w), dtype=np.int64)
     index[rows, cols] = np.arange(n)
-    a_rows, a_cols, a_vals = [], [], []
+    a_rows, a_cols = [], []
     b = np.zeros((n, 3))
-    diag = np.zeros(n)
     for r, c in _neighbours(rows, cols, h, w):
         inside = index[r, c] >= 0
-        diag += 1.0
         a_rows.append(np.arange(n)[inside])
         a_cols.append(index[r, c][inside])
-        a_vals.append(-np.ones(int(inside.sum())))
-        b[~inside] += L[r[~inside], c[~inside]]
-    a = sp.csr_matrix((np.concatenate(a_vals + [diag]),
-                       (np.concatenate(a_rows + [np.arange(n)]),
+        b[~inside] += np.asarray(radiance[r[~inside], c[~inside]], dtype=np.float64)
+    ii = np.concatenate(a_rows)
+    a = sp.csr_matrix((np.concatenate([-np.ones(ii.size), np.full(n, 4.0)]),
+                       (np.concatenate([ii, np.arange(n)]),
                         np.concatenate(a_cols + [np.arange(n)]))), shape=(n, n))
     if not np.any(b):
         return out
     solve = spla.factorized(a.tocsc())
     for ch in range(3):
-        out[rows, cols, ch] = solve(b[:, ch])
+        out[:, ch] = solve(b[:, ch])
     return np.maximum(out, 0.0)
 
 
@@ -315,13 +332,12 @@ def measure_source(radiance: np.ndarray, mask: np.ndarray, *, origin: str = "det
     """The distant source held by ``mask``'s pixels above their fill
     (module docstring, "Measurement and exactness"), or None when they hold
     nothing above it."""
-    L = np.asarray(radiance, dtype=np.float64)
     h, w = mask.shape
-    fill = harmonic_fill(L, mask)
     rows, cols = np.nonzero(mask)
-    dw = pixel_solid_angles(h, w)[rows, cols]
+    here = np.asarray(radiance[rows, cols], dtype=np.float64)
+    dw = row_solid_angles(h, w)[rows]
     dirs = uv_to_direction((cols + 0.5) / w, (rows + 0.5) / h)
-    excess = np.maximum(L[rows, cols] - fill[rows, cols], 0.0)
+    excess = np.maximum(here - harmonic_fill(radiance, mask), 0.0)
     moment = (luminance(excess) * dw) @ dirs
     norm = float(np.linalg.norm(moment))
     if not norm > 0.0:
@@ -338,9 +354,9 @@ def measure_source(radiance: np.ndarray, mask: np.ndarray, *, origin: str = "det
     footprint = ((2 * np.pi / w * np.cos(lat)) ** 2 + (np.pi / h) ** 2) / 12.0
     mean_sq = max(float(((theta ** 2 - footprint) * weight).sum()) / wsum, 0.0)
     dome = np.zeros((h, w, 3), dtype=np.float32)
-    dome[rows, cols] = np.maximum(L[rows, cols] - taken, 0.0)
+    dome[rows, cols] = np.maximum(here - taken, 0.0)
     if total_power is None:
-        total_power = float((luminance(L) * pixel_solid_angles(h, w)).sum())
+        total_power = _power(radiance)
     return DistantSource(direction=d, angle=float(np.degrees(2.0 * np.sqrt(2.0 * mean_sq))),
                          irradiance=np.maximum(irradiance, 0.0), pixels=mask.copy(), fill=dome,
                          power_share=float(wsum / max(total_power, 1e-300)), origin=origin)
@@ -350,9 +366,9 @@ def take_sources(radiance: np.ndarray, masks, origins=None) -> list[DistantSourc
     """Measure sources one after the other, each on the probe with the
     earlier ones already taken out (so a fill never reads another source's
     pixels); a pixel belongs to the first mask that has it."""
-    L = np.array(radiance, dtype=np.float64)
+    L = radiance
     h, w = L.shape[:2]
-    power = float((luminance(L) * pixel_solid_angles(h, w)).sum())
+    power = _power(L)
     taken = np.zeros((h, w), dtype=bool)
     out = []
     for i, m in enumerate(masks):
@@ -363,9 +379,18 @@ def take_sources(radiance: np.ndarray, masks, origins=None) -> list[DistantSourc
         if s is None:
             continue
         taken |= m
-        L[m] = s.fill[m]
+        if i + 1 < len(masks):
+            if L is radiance:
+                L = np.array(radiance, dtype=np.float32)       # one copy, only for a second source
+            L[m] = s.fill[m]
         out.append(s)
     return out
+
+
+def _power(radiance) -> float:
+    """The probe's luminance power ``sum Y dOmega``."""
+    h, w = radiance.shape[:2]
+    return float(row_solid_angles(h, w) @ luminance(radiance).sum(axis=1, dtype=np.float64))
 
 
 def detect_sources(radiance: np.ndarray, rule: SunRule = RULE) -> list[DistantSource]:
@@ -378,8 +403,11 @@ def detect_sources(radiance: np.ndarray, rule: SunRule = RULE) -> list[DistantSo
 KEEP_LOCAL_DEG = 3.0
 
 
-def _centroid(y, dw, dirs, mask):
-    m = (y * dw)[mask] @ dirs[mask]
+def _centroid(radiance, mask):
+    h, w = mask.shape
+    rows, cols = np.nonzero(mask)
+    m = (luminance(radiance[rows, cols]) * row_solid_angles(h, w)[rows]) @ \
+        pixel_directions_at(h, w, rows, cols)
     return m / np.linalg.norm(m)
 
 
@@ -413,14 +441,11 @@ def sources_for(annotations, radiance: np.ndarray, rule: SunRule = RULE) -> list
             if lay.primitive.is_local and inc:
                 claimed |= rasterize_strokes(inc, h, w) > 0
         keep = [direction_from_angles(a, e) for a, e in ((params.keep_local or ()) if params else ())]
-        y = luminance(np.asarray(radiance, dtype=np.float64))
-        dw = pixel_solid_angles(h, w)
-        dirs = pixel_directions(h, w)
         for m in candidate_regions(radiance, rule):
             if (m & claimed).any():
                 continue
-            c = _centroid(y, dw, dirs, m)
-            if any(np.degrees(great_circle_distance(c, k)) <= KEEP_LOCAL_DEG for k in keep):
+            c = _centroid(radiance, m) if keep else None
+            if keep and any(np.degrees(great_circle_distance(c, k)) <= KEEP_LOCAL_DEG for k in keep):
                 continue
             masks.append(m)
             origins.append("detected")

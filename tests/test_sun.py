@@ -88,12 +88,11 @@ def test_a_uniform_disk_is_found_and_measured(az, el):
 def test_one_hot_pixel_does_not_move_the_bulk_and_is_no_source():
     h, w = 512, 1024
     L = disk_probe(h, w, direction(0, 30), 2.0, sun_rgb=SKY)        # no disk
-    dw = pixel_solid_angles(h, w)
     y = luminance(L)
-    before = sun.bulk_luminance(y, dw)
+    before = sun.bulk_luminance(y)
     L[200, 100] = 2000 * SKY                    # a core, but 0.4 % of the power
     assert luminance(L[200, 100]) > sun.RULE.core_ratio * before
-    assert sun.bulk_luminance(luminance(L), dw) == before
+    assert sun.bulk_luminance(luminance(L)) == before
     assert sun.detect_sources(L) == []
     L[200, 100] = 20000 * SKY                   # 4 %: a source
     assert len(sun.detect_sources(L)) == 1
@@ -115,8 +114,8 @@ def test_the_fill_is_harmonic_and_within_the_ring():
     mask = (abs(rows - 30) < 4) & (abs(cols - 60) < 5)
     F = sun.harmonic_fill(L, mask)
     # a linear function is harmonic on the grid: the fill reproduces it
-    np.testing.assert_allclose(F[mask], L[mask], rtol=1e-9)
-    assert not F[~mask].any()
+    assert F.shape == (mask.sum(), 3)
+    np.testing.assert_allclose(F, L[mask], rtol=1e-9)
 
 
 def test_a_wide_softbox_is_not_compact():
@@ -173,8 +172,13 @@ def test_the_sun_of_a_real_probe(name):
     dw = pixel_solid_angles(h, w)
     dirs = pixel_directions(h, w)
     y = luminance(L)
+    # the bulk is the solid-angle-weighted median, as a sort finds it
+    order = np.argsort(y, axis=None)
+    cw = np.cumsum(dw.ravel()[order])
+    assert sun.bulk_luminance(y) == pytest.approx(y.ravel()[order][np.searchsorted(cw, 0.5 * cw[-1])],
+                                                  rel=1e-6)
     # independently: the brightest region's luminance centroid
-    labels, n = ndimage.label(y > 1000 * np.median(y[dw > np.median(dw)]))
+    labels, n = ndimage.label(y > 1000 * np.median(y[dw > np.median(dw)]))     # a rough bulk
     power = ndimage.sum(y * dw, labels, np.arange(1, n + 1))
     region = labels == 1 + int(np.argmax(power))
     c = (y * dw)[region] @ dirs[region]
@@ -187,7 +191,7 @@ def test_the_sun_of_a_real_probe(name):
     np.testing.assert_allclose(s.irradiance, removed, rtol=1e-2)
     np.testing.assert_allclose(s.irradiance, removed, rtol=1e-4)
     # and all but a little of the excess over the fill (the off-axis colour)
-    excess = (np.maximum(L - sun.harmonic_fill(L, s.pixels), 0)[s.pixels]
+    excess = (np.maximum(L[s.pixels] - sun.harmonic_fill(L, s.pixels), 0)
               * dw[s.pixels][:, None]).sum(axis=0)
     assert luminance(s.irradiance) == pytest.approx(luminance(excess), rel=0.02)
     assert s.pixels.sum() < 200 and 0.2 < s.power_share < 0.7
