@@ -44,7 +44,8 @@ def _fmt_power(p):
 
 
 def summary_line(recon, seconds: float) -> str:
-    """One line: pixels per layer, VPL count, total power, time."""
+    """One line: pixels per layer, VPL count, total power, the distant
+    sources (the sun), time."""
     parts = []
     for lr in recon.layers:
         kind = "distant" if not lr.is_local else f"{len(lr.vpls)} VPLs"
@@ -52,8 +53,12 @@ def summary_line(recon, seconds: float) -> str:
         parts.append(f"{lr.name}: {int(lr.selection.sum())} px ({kind}{miss})")
     power = sum((lr.vpls.total_power() for lr in recon.layers if len(lr.vpls)),
                 np.zeros(3))
+    suns = ""
+    if recon.suns:
+        share = 100 * sum(s.power_share for s in recon.suns)
+        suns = f" | {len(recon.suns)} distant source(s) as DistantLight ({share:.1f} % of the power)"
     return (f"{'; '.join(parts) or 'no layers'} | {recon.vpl_count()} VPLs, "
-            f"total power {_fmt_power(power)} | {seconds:.2f} s")
+            f"total power {_fmt_power(power)}{suns} | {seconds:.2f} s")
 
 
 def same_file(a: Path, b: Path) -> bool:

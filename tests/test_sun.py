@@ -276,6 +276,9 @@ def test_no_layer_owns_a_source_and_the_residual_holds_its_fill():
     for lr in recon.layers:
         assert not (lr.selection & s.pixels).any()
     np.testing.assert_array_equal(recon.residual[s.pixels], s.fill[s.pixels])
+    from envydepth_usd.export import summary_line
+    assert (f"1 distant source(s) as DistantLight ({100 * s.power_share:.1f} % of the power)"
+            in summary_line(recon, 1.0))
 
 
 def test_an_include_stroke_of_a_local_layer_keeps_a_source_local():
