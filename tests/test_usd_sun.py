@@ -145,3 +145,20 @@ def test_the_bundled_room_is_unchanged_apart_from_the_format(tmp_path):
     lights_new = [p.GetPath() for p in stage_new.Traverse() if p.HasAPI(UsdLux.LightAPI)]
     assert lights_old == lights_new
     assert eusd.author.FORMAT_VERSION == 2
+
+
+@pytest.mark.parametrize("edit, needle", [
+    ('float inputs:angle = 0.9', 'float inputs:angle = nan'),
+    ('float inputs:intensity = 3.2', 'float inputs:intensity = inf'),
+])
+def test_a_hand_edited_sun_is_an_input_error(tmp_path, edit, needle, capsys):
+    recon = base.make_recon(tmp_path)
+    recon.suns = SUNS[:1]
+    path = tmp_path / "s.usda"
+    write_stage(recon, path)
+    text = path.read_text(encoding="utf-8")
+    assert edit in text
+    path.write_text(text.replace(edit, needle), encoding="utf-8")
+    assert main(["info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "/EnvyDepth/Sun.inputs:" in err and "finite number" in err and str(path) in err

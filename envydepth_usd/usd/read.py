@@ -222,7 +222,7 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
                          residual_path=_residual_path(stage, path),
                          prim_paths=prim_paths, format=int(fmt),
                          working_colorspace=data.get(KEY_COLORSPACE),
-                         suns=read_suns(stage, ROOT_PATH) if fmt >= 2 else [])
+                         suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [])
 
 
 def _has_layer_api(prim: Usd.Prim) -> bool:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
+from ..errors import InputError
 from ..reconstruction import DistantSource
 
 __all__ = ["SUN_NAME", "ATTR_SHARE", "ATTR_ORIGIN", "sun_path", "author_suns", "read_suns"]
@@ -78,9 +79,22 @@ def _value(prim, name, default):
     return default if v is None else v
 
 
-def read_suns(stage: Usd.Stage, root: Sdf.Path) -> list[DistantSource]:
+def _number(prim, name, default, where) -> float:
+    v = _value(prim, name, default)
+    try:
+        x = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        x = np.array(np.nan)
+    if not np.all(np.isfinite(x)):
+        raise InputError(f"{prim.GetPath()}.{name} is {v!r}; expected a finite number", where)
+    return x
+
+
+def read_suns(stage: Usd.Stage, root: Sdf.Path, where: str = "") -> list[DistantSource]:
     """The DistantLights ``Sun``, ``Sun1``, ... under ``root``, in order, as
-    :class:`DistantSource` (``pixels`` and ``fill`` None)."""
+    :class:`DistantSource` (``pixels`` and ``fill`` None). A value that is not
+    a finite number is an :class:`InputError` naming the attribute and ``where``
+    (the stage)."""
     out = []
     i = 0
     while True:
@@ -90,12 +104,16 @@ def read_suns(stage: Usd.Stage, root: Sdf.Path) -> list[DistantSource]:
         m = UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode.Default())
         z = m.TransformDir(Gf.Vec3d(0.0, 0.0, 1.0))
         d = np.array([z[0], z[1], z[2]], dtype=np.float64)
+        if not (np.all(np.isfinite(d)) and np.linalg.norm(d) > 0):
+            raise InputError(f"{prim.GetPath()} has no usable transform", where)
         d /= np.linalg.norm(d)
-        intensity = float(_value(prim, "inputs:intensity", 1.0))
-        exposure = float(_value(prim, "inputs:exposure", 0.0))
-        colour = np.array(_value(prim, "inputs:color", Gf.Vec3f(1, 1, 1)), dtype=np.float64)
-        out.append(DistantSource(direction=d, angle=float(_value(prim, "inputs:angle", 0.53)),
+        intensity = _number(prim, "inputs:intensity", 1.0, where)
+        exposure = _number(prim, "inputs:exposure", 0.0, where)
+        colour = _number(prim, "inputs:color", (1.0, 1.0, 1.0), where)
+        if colour.shape != (3,):
+            raise InputError(f"{prim.GetPath()}.inputs:color is not a colour", where)
+        out.append(DistantSource(direction=d, angle=float(_number(prim, "inputs:angle", 0.53, where)),
                                  irradiance=intensity * 2.0 ** exposure * colour,
-                                 power_share=float(_value(prim, ATTR_SHARE, 0.0)),
+                                 power_share=float(_number(prim, ATTR_SHARE, 0.0, where)),
                                  origin=str(_value(prim, ATTR_ORIGIN, "detected"))))
         i += 1
