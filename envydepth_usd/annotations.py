@@ -52,8 +52,13 @@ PRIMITIVE_TYPES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 #: The project's documented defaults (paper, section 4.1). ``sigma_r`` divides
 #: the squared range distance (log10 radiance, see selection/exact.py) and
 #: ``sigma_s`` the squared great-circle distance in radians, as in eq. 8.
+#: ``guard_ratio`` (version 2) is the brightness guard's ratio
+#: (selection/guard.py, its GUARD_RATIO).
 SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
-                      "epsilon": 1e-4}
+                      "epsilon": 1e-4, "guard_ratio": 1000.0}
+
+#: Selection parameters new in version 2.
+SELECTION_VERSION_2 = ("guard_ratio",)
 
 STROKE_MODES = ("include", "exclude")
 
@@ -133,6 +138,7 @@ class SelectionParams:
     sigma_s: float | None = None
     iterations: int | None = None
     epsilon: float | None = None
+    guard_ratio: float | None = None
 
     def resolved(self) -> dict:
         """The parameters with the documented defaults filled in."""
@@ -219,7 +225,10 @@ class Annotations:
 
     def required_version(self) -> int:
         """The lowest version that holds every field this document uses."""
-        return 2 if self.sun is not None else 1
+        if self.sun is not None or any(getattr(self.selection, k) is not None
+                                       for k in SELECTION_VERSION_2):
+            return 2
+        return 1
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {"format": FORMAT,
@@ -502,6 +511,8 @@ def parse_annotations(doc, source=None) -> Annotations:
     sel = {}
     for k in SELECTION_DEFAULTS:
         if k in sel_obj:
+            if k in SELECTION_VERSION_2:
+                _needs_version(version, 2, f"selection.{k}")
             sel[k] = _number(sel_obj[k], f"selection.{k}", positive=True,
                              integer=(k == "iterations"), between=SELECTION_RANGES[k],
                              below=(k == "epsilon"))

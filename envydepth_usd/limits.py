@@ -18,8 +18,12 @@ __all__ = ["SELECTION_RANGES", "LENGTH_RANGE", "MAX_RADIUS_DEG", "SUN_ANGLE_RANG
 #: (the whole sphere). The propagated values lie in [0, 1], so a threshold
 #: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
 #: the float32 arithmetic of the engines.
+#: ``guard_ratio`` below 2 would guard pixels hardly brighter than a
+#: layer's strokes; 1e30 turns the guard off in practice (radiance is at
+#: most 1e20, and the guard's brightness at least 1e-3 of the probe's mean).
 SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
-                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0)}
+                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0),
+                    "guard_ratio": (2.0, 1e30)}
 
 #: (lowest, highest) magnitude of every length (``height``, ``distance``,
 #: ``max_distance``), metres: a millimetre to 100 km. Beyond that a VPL's

@@ -337,8 +337,9 @@ def test_the_canyon_sun_is_a_distant_light_and_beats_plain_ibl_at_every_normal()
     layer holds any of its pixels, and at receivers 0.3-1.5 m from the probe
     the irradiance error is well below plain IBL's for each of 26 normals
     (the RMS over the receivers of the relative luminance error; truth: the
-    scene rendered at each receiver). With detection off the sun stays in the
-    sunlit facade's layer and is worse than IBL (the failure this fixes)."""
+    scene rendered at each receiver). With detection and the brightness guard
+    off the sun goes to the sunlit facade's layer and is worse than IBL (the
+    failure this fixes)."""
     from envydepth_usd import synthetic
 
     canyon = synthetic.canyon_probe(256)
@@ -351,7 +352,9 @@ def test_the_canyon_sun_is_a_distant_light_and_beats_plain_ibl_at_every_normal()
     assert (s.pixels >= canyon.sun).all()                # every pixel of the disk
     for lr in recon.local_layers:
         assert not (lr.selection & canyon.sun).any(), lr.name
-    old = _extract(parse_annotations({**doc, "version": 2, "sun": {"detect": False}}),
+    # before: no sun detection and no brightness guard (selection/guard.py)
+    old = _extract(parse_annotations({**doc, "version": 2, "sun": {"detect": False},
+                                      "selection": {**doc["selection"], "guard_ratio": 1e30}}),
                    canyon.radiance)
     assert old.suns == [] and (old.owner[canyon.sun] >= 0).any()
 
@@ -386,13 +389,16 @@ def test_the_canyon_sun_is_a_distant_light_and_beats_plain_ibl_at_every_normal()
 
 def test_the_panel_preview_leaves_a_detected_source_to_no_layer():
     from envydepth_usd import synthetic
-    from envydepth_usd.annotations import SELECTION_DEFAULTS, Stroke
+    from envydepth_usd.annotations import Stroke
     from envydepth_usd.ui.engine import PropagationEngine
 
     canyon = synthetic.canyon_probe(256)
-    ann = parse_annotations(synthetic.canyon_annotation())
+    # the brightness guard off, to see the sun rule alone
+    doc = synthetic.canyon_annotation()
+    doc = {**doc, "version": 2, "selection": {**doc["selection"], "guard_ratio": 1e30}}
+    ann = parse_annotations(doc)
     strokes = [lay.strokes for lay in ann.layers]
-    engine = PropagationEngine(canyon.radiance, SELECTION_DEFAULTS, preview_width=512)
+    engine = PropagationEngine(canyon.radiance, ann.selection.resolved(), preview_width=512)
     assert len(engine.detected_sources()) == 1
     owner = engine.owner(strokes)
     assert owner.shape == canyon.sun.shape
