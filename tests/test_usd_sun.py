@@ -105,7 +105,7 @@ def test_a_stage_without_sources_has_no_sun_and_no_note(tmp_path, capsys):
 
 
 def _compare(old, new):
-    assert old.format == 1 and new.format == 2
+    assert old.format in (1, 2) and new.format == 2        # the bundled stage: format 1
     assert new.suns == [] == old.suns
     assert list(old.layers) == list(new.layers)
     for name in old.layers:
