@@ -314,6 +314,11 @@ def test_declared_and_kept_sources():
     # keep_local leaves the detected sun to the layers
     recon = _extract(_street({"keep_local": [{"azimuth": az + 1, "elevation": el}]}), L)
     assert recon.suns == []
+    far = az + 1.5 * sun.KEEP_LOCAL_DEG / np.cos(np.radians(el))
+    assert len(_extract(_street({"keep_local": [{"azimuth": far, "elevation": el}]}), L).suns) == 1
+    # a declared source over the detected one replaces it
+    recon = _extract(_street({"sources": [{"azimuth": az, "elevation": el, "angle": 4.0}]}), L)
+    assert [s.origin for s in recon.suns] == ["sun.sources[0]"]
     # a source pinned by direction, detection off: a cap of the given angle
     recon = _extract(_street({"detect": False, "sources": [{"azimuth": az, "elevation": el,
                                                             "angle": 4.0}]}), L)
