@@ -29,7 +29,8 @@ pixel, or the sun itself, cannot move.
    softboxes (6-14 degrees) are area lights, not distant sources.
 4. **Significant**: it holds at least 1 % of the probe's luminance power
    (``Y dOmega``). Below that its shadows are too faint to matter and the dome
-   carries it as well.
+   carries it as well. At most 8 sources are taken, the most powerful first
+   (each costs a fill image; blender-data's ``night`` has 6).
 
 Measured on blender-data's 1k probes (``tests/test_sun.py`` pins it):
 ``city`` (the sun, 24 % of the power), ``sunrise`` (the sun, 59 %),
@@ -108,6 +109,9 @@ class SunRule:
     extent_ratio: float = 100.0
     max_diameter_deg: float = 5.0
     min_share: float = 0.01
+    #: At most this many detected sources, the most powerful (each holds an
+    #: ``(H, W, 3)`` float32 fill: 12 bytes a probe pixel).
+    max_sources: int = 8
 
 
 #: The documented rule.
@@ -225,7 +229,7 @@ def candidate_regions(radiance: np.ndarray, rule: SunRule = RULE) -> list[np.nda
     diameter = np.degrees(2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0)))
     share = ndimage.sum(y * dw, labels, idx) / max(float((y * dw).sum()), 1e-300)
     keep = core & (diameter <= rule.max_diameter_deg) & (share >= rule.min_share)
-    order = [int(i) for i in np.argsort(-share) if keep[i]]
+    order = [int(i) for i in np.argsort(-share) if keep[i]][:rule.max_sources]
     return [_with_ring(labels == idx[i]) for i in order]
 
 

@@ -118,6 +118,13 @@ def test_the_fill_is_harmonic_and_within_the_ring():
     np.testing.assert_allclose(F, L[mask], rtol=1e-9)
 
 
+def test_at_most_max_sources_are_taken():
+    L = np.asarray(read_probe(blender_world("night.exr")).radiance)
+    assert len(sun.candidate_regions(L)) == 6
+    few = sun.candidate_regions(L, sun.SunRule(max_sources=2))
+    assert [m.sum() for m in few] == [m.sum() for m in sun.candidate_regions(L)[:2]]
+
+
 def test_a_wide_softbox_is_not_compact():
     L = disk_probe(128, 256, direction(0, 30), 4.0)                # 8 degrees across
     assert sun.detect_sources(L) == []
