@@ -186,3 +186,16 @@ def test_engine_follows_edits_like_a_fresh_session():
     assert len(res.points) > 50 and res.point_colour.dtype == np.uint8
     np.testing.assert_allclose(res.points[:, 1], -1.5, atol=1e-4)
     assert res.outlines and np.allclose(res.outlines[0].points[:, 1], -1.5)
+
+
+def test_the_document_keeps_the_sun_object(tmp_path):
+    doc = {"format": "envydepth-annotations", "version": 2, "probe": "p.exr",
+           "sun": {"detect": False, "keep_local": [{"azimuth": 10, "elevation": 20}]},
+           "layers": [{"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5},
+                       "strokes": []}]}
+    ann = parse_annotations(doc, source=tmp_path / "d.json")
+    d = m.Document.from_annotations(ann)
+    again = d.to_annotations(source=tmp_path / "d.json")
+    assert again.sun == ann.sun and again.to_dict()["sun"] == doc["sun"]
+    assert not d.same_content(m.Document.from_annotations(parse_annotations(
+        {**doc, "sun": {"detect": True}}, source=tmp_path / "d.json")))

@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..annotations import (FORMAT, VERSION, PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
-                           Stroke, parse_annotations, parse_primitive)
+                           Stroke, SunParams, parse_annotations, parse_primitive)
 from ..errors import AnnotationError
 from ..latlong import great_circle_distance, uv_to_direction
 from ..strokes import sample_polyline
@@ -264,6 +264,8 @@ class Document:
     probe_colorspace: str | None = None
     selection: SelectionParams = SelectionParams()
     has_selection: bool = True
+    #: The document's ``sun`` object (version 2), kept as read (None: none).
+    sun: SunParams | None = None
     path: Path | None = None
     stage_path: Path | None = None
     revision: int = 0
@@ -278,7 +280,7 @@ class Document:
                        for i, l in enumerate(ann.layers))
         return cls(probe=ann.probe_path().resolve(), layers=layers,
                    probe_colorspace=ann.probe_colorspace, selection=ann.selection,
-                   has_selection=ann.has_selection,
+                   has_selection=ann.has_selection, sun=ann.sun,
                    path=Path(path) if path else None,
                    stage_path=Path(stage_path) if stage_path else None)
 
@@ -308,8 +310,8 @@ class Document:
         """Whether ``other`` holds what this document holds: probe, colour
         space, selection parameters and layers (strokes and colours)."""
         return (self.probe, self.probe_colorspace, self.selection, self.has_selection,
-                self.layers) == (other.probe, other.probe_colorspace, other.selection,
-                                 other.has_selection, other.layers)
+                self.sun, self.layers) == (other.probe, other.probe_colorspace, other.selection,
+                                           other.has_selection, other.sun, other.layers)
 
     def apply(self, edit: Edit) -> None:
         self.set_layers(edit.after, edit.label)
@@ -333,4 +335,6 @@ class Document:
                "layers": [lay.to_layer().to_dict() for lay in self.layers]}
         if self.has_selection:
             doc["selection"] = self.selection.to_dict()
+        if self.sun is not None:
+            doc["sun"] = self.sun.to_dict()
         return parse_annotations(doc, source=source)
