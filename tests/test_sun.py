@@ -107,6 +107,18 @@ def test_a_region_across_the_seam_and_the_poles_is_one_component():
     assert labels[5, 0] == labels[6, 31] != labels[0, 3] == labels[0, 20]
 
 
+@pytest.mark.parametrize("az, el, angle", [(180.0, 0.0, 6.0), (20.0, 88.0, 8.0), (-60.0, -30.0, 0.01)])
+def test_a_declared_cap_is_the_pixels_within_half_its_angle(az, el, angle):
+    h, w = 64, 128
+    d = direction(az, el)
+    truth = great_circle_distance(pixel_directions(h, w), d) <= np.radians(angle) / 2
+    got = sun.cap_mask(h, w, d, angle)
+    extra = got & ~truth
+    assert (got >= truth).all() and extra.sum() <= 1          # and the pixel holding d
+    if truth.sum() == 0:
+        assert got.sum() == 1
+
+
 def test_the_fill_is_harmonic_and_within_the_ring():
     h, w = 64, 128
     rows, cols = np.mgrid[0:h, 0:w]
@@ -116,6 +128,12 @@ def test_the_fill_is_harmonic_and_within_the_ring():
     # a linear function is harmonic on the grid: the fill reproduces it
     assert F.shape == (mask.sum(), 3)
     np.testing.assert_allclose(F, L[mask], rtol=1e-9)
+    # any ring: the fill stays within the ring's range (the maximum principle)
+    R = np.random.default_rng(3).uniform(0.5, 2.0, (h, w, 3))
+    R[mask] = 1e4                                   # what the region held does not matter
+    ring = ndimage.binary_dilation(mask) & ~mask
+    F = sun.harmonic_fill(R, mask)
+    assert (F >= R[ring].min(axis=0) - 1e-12).all() and (F <= R[ring].max(axis=0) + 1e-12).all()
 
 
 def test_at_most_max_sources_are_taken():
