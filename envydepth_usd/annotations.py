@@ -1,4 +1,4 @@
-"""The annotation document, format 1 (docs/formats/annotations.md).
+"""The annotation document: load, validate and save (docs/formats/annotations.md).
 
 An annotation document is everything a user decided about one probe: the
 strokes, the propagation parameters and the primitive of each layer. This
@@ -17,10 +17,11 @@ import json
 import math
 import re
 import reprlib
-from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
+from .document import (FORMAT, PRIMITIVE_TYPES, READ_VERSIONS, SELECTION_DEFAULTS,  # noqa: F401
+                       SELECTION_VERSION_2, STROKE_MODES, VERSION, Annotations, Layer, Primitive,
+                       SelectionParams, Stroke, SunParams, SunSource)
 from .errors import AnnotationError, InputError
 
 __all__ = ["FORMAT", "VERSION", "READ_VERSIONS", "PRIMITIVE_TYPES", "SELECTION_DEFAULTS", "SELECTION_RANGES",
@@ -28,91 +29,17 @@ __all__ = ["FORMAT", "VERSION", "READ_VERSIONS", "PRIMITIVE_TYPES", "SELECTION_D
            "MAX_STROKES_PER_LAYER", "MAX_POINTS_PER_STROKE", "MAX_POINTS",
            "MAX_STROKE_SAMPLES", "MAX_STROKE_LENGTH",
            "MAX_NAME_LENGTH", "MAX_PATH_LENGTH",
-           "Stroke", "Primitive", "Layer", "SelectionParams", "Annotations",
+           "SUN_ANGLE_RANGE", "Stroke", "Primitive", "Layer", "SelectionParams", "SunSource",
+           "SunParams", "Annotations",
            "load_annotations", "parse_annotations", "parse_primitive", "save_annotations",
            "decode_json",
            "sanitize_prim_name"]
 
-FORMAT = "envydepth-annotations"
-#: The version this tool writes.
-VERSION = 2
-#: The versions it reads: a version-1 document reads as version 2 with none of
-#: version 2's fields (docs/formats/annotations.md, "Format history").
-READ_VERSIONS = (1, 2)
 
-#: Primitive type -> (required parameters, optional parameters).
-PRIMITIVE_TYPES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "horizontal_plane": (("height",), ("max_distance",)),
-    "vertical_plane": (("distance",), ("max_distance",)),
-    "extrusion": (("reference",), ("max_distance",)),
-    "distant": ((), ()),
-}
-
-#: The project's documented defaults (paper, section 4.1). ``sigma_r`` divides
-#: the squared range distance (log10 radiance, see selection/exact.py) and
-#: ``sigma_s`` the squared great-circle distance in radians, as in eq. 8.
-#: ``guard_ratio`` (version 2) is the brightness guard's ratio
-#: (selection/guard.py, its GUARD_RATIO).
-SELECTION_DEFAULTS = {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200,
-                      "epsilon": 1e-4, "guard_ratio": 1000.0}
-
-#: Selection parameters new in version 2.
-SELECTION_VERSION_2 = ("guard_ratio",)
-
-STROKE_MODES = ("include", "exclude")
-
-# --------------------------------------------------------------------------
-# Ranges and limits (docs/formats/annotations.md, "Ranges and limits"). Every
-# valid document parses in well under a second and extracts without an
-# overflow; anything outside is refused with a message naming the field.
-
-#: Selection parameter -> (lowest, highest) accepted; ``epsilon`` must also
-#: stay below its highest, 1. ``sigma_r`` divides squared differences of
-#: log10 radiance: below 1e-6 no two pixels are alike, above 1e3 all are.
-#: ``sigma_s`` is in squared radians of great-circle distance: its standard
-#: deviation sqrt(sigma_s / 2) runs from 0.004 degrees to about pi radians
-#: (the whole sphere). The propagated values lie in [0, 1], so a threshold
-#: ``epsilon`` of 1 or more selects nothing, and below 1e-30 it is zero in
-#: the float32 arithmetic of the engines.
-#: ``guard_ratio`` below 2 would guard pixels hardly brighter than a
-#: layer's strokes; 1e30 turns the guard off in practice (radiance is at
-#: most 1e20, and the guard's brightness at least 1e-3 of the probe's mean).
-SELECTION_RANGES = {"sigma_r": (1e-6, 1e3), "sigma_s": (1e-8, 20.0),
-                    "iterations": (1, 100000), "epsilon": (1e-30, 1.0),
-                    "guard_ratio": (2.0, 1e30)}
-
-#: (lowest, highest) magnitude of every length (``height``, ``distance``,
-#: ``max_distance``), metres: a millimetre to 100 km. Beyond that a VPL's
-#: intensity (radiance x squared distance) could leave float32.
-LENGTH_RANGE = (1e-3, 1e5)
-
-#: Largest brush radius, degrees (a hemisphere).
-MAX_RADIUS_DEG = 90.0
-
-#: Largest annotation document read, bytes (16 MiB; the bundled ones are a
-#: few kB, a dense hand-painted one a few hundred kB).
-MAX_DOCUMENT_BYTES = 16 * 1024 * 1024
-#: Most layers in a document.
-MAX_LAYERS = 64
-#: Most strokes in one layer.
-MAX_STROKES_PER_LAYER = 1000
-#: Most points in one stroke.
-MAX_POINTS_PER_STROKE = 10000
-#: Most points in the whole document.
-MAX_POINTS = 200000
-#: Most brush samples of all strokes together: a stroke is rasterised as one
-#: spherical cap every quarter brush radius along its polyline (strokes.py),
-#: so this bounds the rasterisation time (about 3 us a sample at 2048x1024)
-#: whatever the points.
-MAX_STROKE_SAMPLES = 1000000
-#: Longest total polyline length of all strokes, radians of the (u, v)
-#: bound of strokes.py (about 160 great circles): bounds the rows filled by
-#: large brushes.
-MAX_STROKE_LENGTH = 1000.0
-#: Longest layer name and colour space name (characters).
-MAX_NAME_LENGTH = 256
-#: Longest probe path (characters).
-MAX_PATH_LENGTH = 4096
+# Ranges and limits: limits.py (re-exported here).
+from .limits import (LENGTH_RANGE, MAX_DOCUMENT_BYTES, MAX_LAYERS, MAX_NAME_LENGTH, MAX_PATH_LENGTH,  # noqa: E402
+                     MAX_POINTS, MAX_POINTS_PER_STROKE, MAX_RADIUS_DEG, MAX_STROKE_LENGTH,
+                     MAX_STROKE_SAMPLES, MAX_STROKES_PER_LAYER, SELECTION_RANGES, SUN_ANGLE_RANGE)
 
 _repr = reprlib.Repr()
 _repr.maxstring = 60
@@ -131,133 +58,6 @@ def _show(value) -> str:
         return _repr.repr(value)
     except (ValueError, RecursionError):
         return f"a {type(value).__name__}"
-
-
-@dataclass(frozen=True)
-class Stroke:
-    """One painted polyline: ``points`` are ``(u, v)`` texture coordinates,
-    ``radius_deg`` the brush radius as a great-circle angle."""
-
-    mode: str
-    radius_deg: float
-    points: tuple[tuple[float, float], ...]
-
-    def to_dict(self) -> dict:
-        return {"mode": self.mode, "radius_deg": self.radius_deg,
-                "points": [list(p) for p in self.points]}
-
-
-@dataclass(frozen=True)
-class Primitive:
-    """A primitive type and its parameters, exactly as written."""
-
-    type: str
-    params: dict = field(default_factory=dict)
-
-    @property
-    def is_local(self) -> bool:
-        return self.type != "distant"
-
-    @property
-    def max_distance(self) -> float | None:
-        return self.params.get("max_distance")
-
-    def to_dict(self) -> dict:
-        return {"type": self.type, **self.params}
-
-
-@dataclass(frozen=True)
-class Layer:
-    """One layer; ``colour`` is how the panel shows it (``"#rrggbb"`` as
-    written, or None: not given, the panel picks one by position)."""
-
-    name: str
-    primitive: Primitive
-    strokes: tuple[Stroke, ...] = ()
-    colour: str | None = None
-
-    def to_dict(self) -> dict:
-        d = {"name": self.name, "primitive": self.primitive.to_dict(),
-             "strokes": [s.to_dict() for s in self.strokes]}
-        if self.colour is not None:
-            d["colour"] = self.colour
-        return d
-
-
-@dataclass(frozen=True)
-class SelectionParams:
-    """Propagation parameters as written; ``None`` means "not given"."""
-
-    sigma_r: float | None = None
-    sigma_s: float | None = None
-    iterations: int | None = None
-    epsilon: float | None = None
-    guard_ratio: float | None = None
-
-    def resolved(self) -> dict:
-        """The parameters with the documented defaults filled in."""
-        out = dict(SELECTION_DEFAULTS)
-        for k in out:
-            if getattr(self, k) is not None:
-                out[k] = getattr(self, k)
-        return out
-
-    def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in SELECTION_DEFAULTS
-                if getattr(self, k) is not None}
-
-
-@dataclass(frozen=True)
-class Annotations:
-    """A validated annotation document.
-
-    ``source`` is the path it was loaded from (not serialised); the probe
-    path resolves against its folder.
-    """
-
-    probe: str
-    layers: tuple[Layer, ...]
-    probe_colorspace: str | None = None
-    selection: SelectionParams = SelectionParams()
-    has_selection: bool = True
-    source: Path | None = None
-    #: The version the document was read with; a document saves as that version, or as the
-    #: lowest later one that holds the fields it uses, so a version-1 document round-trips.
-    version: int = VERSION
-
-    def probe_path(self) -> Path:
-        p = Path(self.probe)
-        if not p.is_absolute() and self.source is not None:
-            p = Path(self.source).parent / p
-        return p
-
-    def layer(self, name: str) -> Layer:
-        for lay in self.layers:
-            if lay.name == name:
-                return lay
-        raise KeyError(name)
-
-    def required_version(self) -> int:
-        """The lowest version that holds every field this document uses."""
-        if any(getattr(self.selection, k) is not None for k in SELECTION_VERSION_2):
-            return 2
-        return 2 if any(lay.colour is not None for lay in self.layers) else 1
-
-    def to_dict(self) -> dict:
-        d: dict[str, Any] = {"format": FORMAT,
-                             "version": max(self.version, self.required_version()),
-                             "probe": self.probe,
-                             "probe_colorspace": self.probe_colorspace}
-        if self.has_selection:
-            d["selection"] = self.selection.to_dict()
-        d["layers"] = [lay.to_dict() for lay in self.layers]
-        return d
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2) + "\n"
-
-    def with_source(self, source) -> Annotations:
-        return replace(self, source=Path(source) if source is not None else None)
 
 
 # --------------------------------------------------------------------------
@@ -364,6 +164,67 @@ def _parse_stroke(obj, where: str) -> Stroke:
     return Stroke(mode=mode, radius_deg=radius, points=tuple(out))
 
 
+def _angle(value, where: str, lo: float, hi: float) -> float:
+    value = _number(value, where)
+    if not lo <= value <= hi:
+        _fail(where, f"must be in [{lo:g}, {hi:g}] degrees, found {_show(value)}")
+    return value
+
+
+def _parse_direction(obj, where: str, keys: tuple[str, ...]) -> tuple:
+    if not isinstance(obj, dict):
+        _fail(where, f"expected an object with {' and '.join(keys)}, found {_show(obj)}")
+    _check_keys(obj, where, keys)
+    for k in keys:
+        if k not in obj:
+            _fail(f"{where}.{k}", "missing")
+    az = _angle(obj["azimuth"], f"{where}.azimuth", -180.0, 180.0)
+    el = _angle(obj["elevation"], f"{where}.elevation", -90.0, 90.0)
+    if "angle" not in keys:
+        return az, el
+    a = _number(obj["angle"], f"{where}.angle", positive=True)
+    return az, el, _angle(a, f"{where}.angle", *SUN_ANGLE_RANGE)
+
+
+def _parse_sun(obj, version: int) -> SunParams:
+    """The version-2 ``sun`` object (docs/formats/annotations.md, "sun")."""
+    _needs_version(version, 2, "sun")
+    if not isinstance(obj, dict):
+        _fail("sun", f"expected an object, found {_show(obj)}")
+    _check_keys(obj, "sun", ("detect", "sources", "keep_local"))
+    detect = obj.get("detect")
+    if "detect" in obj and not isinstance(detect, bool):
+        _fail("sun.detect", f"expected true or false, found {_show(detect)}")
+    for key in ("sources", "keep_local"):
+        if key in obj and (not isinstance(obj[key], list) or len(obj[key]) > MAX_LAYERS):
+            _fail(f"sun.{key}", f"expected a list of at most {MAX_LAYERS} objects, found "
+                                f"{_show(obj[key])}")
+    sources = keep = None
+    if "sources" in obj:
+        sources = []
+        for i, so in enumerate(obj["sources"]):
+            w = f"sun.sources[{i}]"
+            if not isinstance(so, dict) or "strokes" not in so:
+                sources.append(SunSource(*_parse_direction(so, w, ("azimuth", "elevation", "angle"))))
+                continue
+            _check_keys(so, w, ("strokes",))
+            st = so["strokes"]
+            if not isinstance(st, list) or not st or len(st) > MAX_STROKES_PER_LAYER:
+                _fail(f"{w}.strokes", f"expected a list of 1 to {MAX_STROKES_PER_LAYER} "
+                                      f"include strokes, found {_show(st)}")
+            strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(st))
+            for j, s in enumerate(strokes):
+                if s.mode != "include":
+                    _fail(f"{w}.strokes[{j}].mode", "a source's strokes paint its pixels: "
+                                                    f"expected 'include', found {_show(s.mode)}")
+            sources.append(SunSource(strokes=strokes))
+        sources = tuple(sources)
+    if "keep_local" in obj:
+        keep = tuple(_parse_direction(ko, f"sun.keep_local[{i}]", ("azimuth", "elevation"))
+                     for i, ko in enumerate(obj["keep_local"]))
+    return SunParams(detect=detect, sources=sources, keep_local=keep)
+
+
 def parse_primitive(obj, where: str = "primitive") -> Primitive:
     """Validate one primitive object (the ``primitive`` of a layer) by the
     document's rules; errors are :class:`AnnotationError` naming ``where``."""
@@ -458,7 +319,7 @@ def parse_annotations(doc, source=None) -> Annotations:
         _fail("version", f"this tool reads versions {' and '.join(map(str, READ_VERSIONS))}, "
                          f"found {_show(version)}")
     _check_keys(doc, "(document)", ("format", "version", "probe", "probe_colorspace",
-                                    "selection", "layers"))
+                                    "selection", "layers", "sun"))
     probe = _string(doc.get("probe"), "probe", "the path of the probe image", MAX_PATH_LENGTH)
     cs = doc.get("probe_colorspace")
     if cs is not None:
@@ -547,11 +408,14 @@ def parse_annotations(doc, source=None) -> Annotations:
         strokes = tuple(_parse_stroke(s, f"{w}.strokes[{j}]") for j, s in enumerate(strokes_obj))
         colour = _parse_colour(lo["colour"], f"{w}.colour", version) if "colour" in lo else None
         layers.append(Layer(name=name, primitive=prim, strokes=strokes, colour=colour))
-    _check_stroke_work(layers)
+    sun = _parse_sun(doc["sun"], version) if "sun" in doc else None
+    sun_strokes = [s for so in (sun.sources or ()) for s in so.strokes] if sun else []
+    _check_stroke_work(layers + [Layer("sun", Primitive("distant"), tuple(sun_strokes))])
 
     return Annotations(probe=probe, layers=tuple(layers), probe_colorspace=cs,
                        selection=SelectionParams(**sel), has_selection=has_sel,
-                       source=Path(source) if source is not None else None, version=version)
+                       source=Path(source) if source is not None else None, version=version,
+                       sun=sun)
 
 
 def load_annotations(path) -> Annotations:

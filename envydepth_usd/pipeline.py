@@ -24,6 +24,7 @@ from .selection import (DEFAULT_ENGINE, ENGINES, EXACT_MAX_PIXELS, partition, pr
                         select, threshold)
 from .selection.guard import brightness, guard_seeds
 from .strokes import rasterize_strokes
+from .sun import sources_for
 from .vpl import make_vpls
 
 __all__ = ["extract", "compute_selections", "STAGES"]
@@ -38,12 +39,14 @@ def _progress(progress, stage, fraction, message=""):
 
 
 def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENGINE,
-                       progress=None, work_height=None, selections=None):
+                       progress=None, work_height=None, selections=None, excluded=None):
     """Seeds and binary selections of every layer (before the partition).
 
     The seeds are the strokes' (eq. 6) with the brightness guard's held
     exclude seeds (:mod:`.selection.guard`), as the panel's
     :class:`~envydepth_usd.selection.SelectionSession` builds them.
+    ``excluded`` (``(H, W)`` bool, optional): pixels held as exclude seeds of
+    every layer (a distant source's, :mod:`.sun`), so no layer selects them.
 
     ``selections``, if given (``(K, H, W)`` bool at the probe's size), are
     taken as they are (the panel's interactive session, resampled for its 3D
@@ -74,9 +77,13 @@ def compute_selections(annotations: Annotations, radiance, *, engine=DEFAULT_ENG
         if selections.shape != (len(layers), h, w):
             raise ValueError(f"selections of shape {selections.shape}, expected "
                              f"{(len(layers), h, w)}")
+        if excluded is not None:
+            selections = selections & ~np.asarray(excluded, dtype=bool)
         _progress(progress, "selection", 1.0)
         return seeds, selections
     seeds = guard_seeds(seeds, brightness(radiance), params["guard_ratio"])
+    if excluded is not None:
+        seeds[:, np.asarray(excluded, dtype=bool)] = -1.0
     active = [k for k in range(len(layers)) if (seeds[k] > 0).any()]
     selections = np.zeros((len(layers), h, w), dtype=bool)
     if active:
@@ -141,9 +148,17 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     timings["probe"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    suns = sources_for(annotations, radiance)
+    excluded = np.zeros((h, w), dtype=bool)
+    for s in suns:
+        excluded |= s.pixels
+    timings["sun"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     seeds, selections = compute_selections(annotations, radiance, engine=engine,
                                            progress=progress, work_height=work_height,
-                                           selections=selections)
+                                           selections=selections,
+                                           excluded=excluded if suns else None)
     timings["selection"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -212,7 +227,9 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     t0 = time.perf_counter()
     residual = radiance.copy()
     residual[local_union] = 0.0
+    for s in suns:                      # the sky the dome keeps where a source was
+        residual[s.pixels] = s.fill[s.pixels]
     timings["residual"] = time.perf_counter() - t0
     _progress(progress, "residual", 1.0)
     return Reconstruction(annotations=annotations, radiance=radiance, residual=residual,
-                          owner=owner, layers=results, timings=timings)
+                          owner=owner, layers=results, timings=timings, suns=suns)

@@ -273,3 +273,16 @@ def test_the_stroke_tile_fills_exactly_the_seeded_pixels_with_a_ring_around():
         inside_block = np.zeros((h, w), bool)
         inside_block[max(r0 - 1, 0):r0 + m.shape[0] + 1, max(c0 - 1, 0):c0 + m.shape[1] + 1] = True
         np.testing.assert_array_equal(ring, outer & inside_block)
+
+
+def test_the_document_keeps_the_sun_object(tmp_path):
+    doc = {"format": "envydepth-annotations", "version": 2, "probe": "p.exr",
+           "sun": {"detect": False, "keep_local": [{"azimuth": 10, "elevation": 20}]},
+           "layers": [{"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5},
+                       "strokes": []}]}
+    ann = parse_annotations(doc, source=tmp_path / "d.json")
+    d = m.Document.from_annotations(ann)
+    again = d.to_annotations(source=tmp_path / "d.json")
+    assert again.sun == ann.sun and again.to_dict()["sun"] == doc["sun"]
+    assert not d.same_content(m.Document.from_annotations(parse_annotations(
+        {**doc, "sun": {"detect": True}}, source=tmp_path / "d.json")))
