@@ -13,7 +13,14 @@ hit with direct light only:
   each weighted ``L dOmega / p``;
 * *point lights* (:class:`~envydepth_usd.lights.LightSet`: VPLs or cluster
   lights) with a cosine lobe (one-sided Lambertian, the stage's model) or
-  isotropic.
+  isotropic;
+* *distant sources* (:class:`~envydepth_usd.reconstruction.DistantSource`,
+  the stage's DistantLights: the sun), each a uniform disk of its angular
+  diameter seen from every point alike: ``sun_samples`` stratified,
+  deterministic directions over the disk (a sunflower pattern, equal solid
+  angle each), each carrying ``irradiance / sun_samples``. One sample is the
+  disk's centre: ``E = irradiance max(0, n . d)`` exactly; more give the
+  penumbra.
 
 Each light and dome sample is tested for occlusion by the test spheres
 (shadow rays); the proxy geometry of the reconstruction is not an occluder.
@@ -23,8 +30,11 @@ shows the background (the probe seen through it) times the ratio of its
 shadowed to unshadowed irradiance, so only the test objects' shadows appear.
 
 Radiometry: a receiver with normal n gets ``E = sum_k I_k lobe_k |v|^-2 max(0,
-n . v^)`` from point lights and ``sum_s w_s max(0, n . w_s)`` from a dome;
-a Lambertian surface of albedo rho reflects ``rho E / pi``.
+n . v^)`` from point lights and ``sum_s w_s max(0, n . w_s)`` from a dome or
+a distant source's samples; a Lambertian surface of albedo rho reflects
+``rho E / pi``. A distant source's samples and a dome's are the same kind of
+light (a direction and a weight, shadow rays without end), so they are
+traced together.
 """
 
 from __future__ import annotations
@@ -37,7 +47,8 @@ from .latlong import direction_to_uv, pixel_directions, pixel_solid_angles
 from .lights import LUMINANCE, LightSet
 from .vpl import lobe_emission
 
-__all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "irradiance",
+__all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "disk_samples",
+           "distant_samples", "irradiance",
            "shade", "render", "default_scene", "default_camera", "camera_rays", "intersect_scene"]
 
 
@@ -77,12 +88,20 @@ class Lighting:
         Emission of the point lights: ``I cos theta`` in front (the stage's
         model), ``I`` in front and nothing behind (a SphereLight whose shaping
         focus is dropped, e.g. by Blender's importer), or ``I`` everywhere.
+    suns : sequence of DistantSource
+        Distant sources (direction, angular diameter, irradiance at normal
+        incidence), e.g. a stage's DistantLights.
+    sun_samples : int
+        Directions per distant source over its disk (1: its centre only, a
+        hard shadow).
     """
 
     dome: np.ndarray | None = None
     samples: int | None = 1024
     lights: LightSet | None = None
     lobe: str = "cosine"
+    suns: tuple = ()
+    sun_samples: int = 16
 
 
 @dataclass(frozen=True)
@@ -121,6 +140,67 @@ def dome_samples(radiance, samples: int | None = 1024):
     idx = np.minimum(np.searchsorted(cdf, u), len(p) - 1)
     prob = p[idx] / total
     return dirs[idx], Lw[idx] / (prob[:, None] * samples)
+
+
+def disk_samples(direction, angle_deg: float, samples: int = 16) -> np.ndarray:
+    """Stratified, deterministic unit directions over a cone.
+
+    The cone is centred on ``direction`` with angular diameter ``angle_deg``.
+    The samples come in pairs on opposite sides of the axis (so that their
+    mean is on it and a tilted receiver's mean cosine is the centre's): pair
+    k of ``S / 2`` (an odd count is rounded up) sits at polar angle
+    ``theta_k`` with ``1 - cos theta_k = (k + 1/2) / (S / 2) (1 - cos(angle /
+    2))`` and azimuths ``k`` times the golden angle and that plus pi (a
+    sunflower pattern): equal solid angle each. One sample, or an angle of
+    0, is the centre itself.
+
+    Returns
+    -------
+    (S, 3) ndarray
+        ``S = samples`` rounded up to even (1 stays 1).
+    """
+    d = np.asarray(direction, dtype=np.float64).reshape(3)
+    d = d / np.linalg.norm(d)
+    samples = max(int(samples), 1)
+    half = np.radians(max(float(angle_deg), 0.0)) / 2
+    if samples == 1 or half == 0:
+        return np.tile(d, (samples, 1))
+    pairs = (samples + 1) // 2
+    k = np.arange(pairs)
+    one_minus_cos = (k + 0.5) / pairs * (1 - np.cos(half))
+    theta = np.repeat(np.arccos(1 - one_minus_cos), 2)
+    phi = np.repeat(k * np.pi * (3 - np.sqrt(5)), 2) + np.tile([0.0, np.pi], pairs)
+    # an orthonormal frame around d
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    t = np.cross(d, a)
+    t /= np.linalg.norm(t)
+    b = np.cross(d, t)
+    st = np.sin(theta)
+    out = (np.cos(theta)[:, None] * d + (st * np.cos(phi))[:, None] * t
+           + (st * np.sin(phi))[:, None] * b)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def distant_samples(suns, samples: int = 16):
+    """Directional samples of distant sources, like :func:`dome_samples`'s.
+
+    Each source gives ``samples`` directions over its disk
+    (:func:`disk_samples`), each weighted ``irradiance / samples``, so that
+    ``sum_s weights_s max(0, n . dirs_s)`` is its irradiance on a surface of
+    normal n (``irradiance (n . d)`` for a surface the whole disk lights).
+
+    Returns
+    -------
+    dirs : (S, 3) ndarray
+    weights : (S, 3) ndarray
+    """
+    dirs, wts = [np.zeros((0, 3))], [np.zeros((0, 3))]
+    for sun in suns:
+        e = np.asarray(sun.irradiance, dtype=np.float64).reshape(3)
+        d = disk_samples(sun.direction, sun.angle, samples)
+        dirs.append(d)
+        wts.append(np.tile(e / len(d), (len(d), 1)))
+    return np.concatenate(dirs), np.concatenate(wts)
 
 
 def _blocked(b, c2, tmax, skip, i):
@@ -181,8 +261,12 @@ def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
     E0 = np.zeros((P, 3))
     G = np.zeros((P, 3)) if gloss else None
     dome = None
-    if lighting.dome is not None:
-        dirs, wts = dome_samples(lighting.dome, lighting.samples)
+    if lighting.dome is not None or len(lighting.suns):
+        # the dome's samples and the distant sources' are traced alike
+        dirs, wts = distant_samples(lighting.suns, lighting.sun_samples)
+        if lighting.dome is not None:
+            dd, dwt = dome_samples(lighting.dome, lighting.samples)
+            dirs, wts = np.concatenate([dd, dirs]), np.concatenate([dwt, wts])
         dome = (dirs.astype(f32), wts)
     pts = None
     if lighting.lights is not None and len(lighting.lights):
