@@ -3,7 +3,7 @@
 ::
 
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact]
-    envydepth demo [-o FOLDER] [--sample room|courtyard] [--no-preview]
+    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview]
     envydepth info STAGE
     envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
     envydepth usdview [STAGE] [-- USDVIEW_ARGS] | --print-env

@@ -33,7 +33,7 @@ __all__ = ["SAMPLE_NAMES", "schema_dir", "sample_dir", "sample_annotations",
            "usdview_plugin_dir", "import_roots"]
 
 #: The bundled samples, each a folder holding ``<name>.json`` and its probe.
-SAMPLE_NAMES = ("room", "courtyard")
+SAMPLE_NAMES = ("room", "courtyard", "city")
 
 #: Package data subpackage -> its folder in the repository.
 _SOURCE_FOLDERS = {"schemas": "schemas", "samples": "sample_stages"}

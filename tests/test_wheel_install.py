@@ -130,7 +130,8 @@ def test_the_wheel_builds_without_warnings_and_holds_the_tree(installed):
                  for f in installed.files if f.startswith("sample_stages/")})
     assert {"schemas/plugInfo.json", "schemas/generatedSchema.usda", "schemas/schema.usda",
             "sample_stages/room/room.json", "sample_stages/courtyard/courtyard.exr",
-            "sample_stages/courtyard/LICENSE.txt"} <= set(data)
+            "sample_stages/courtyard/LICENSE.txt", "sample_stages/city/city.json",
+            "sample_stages/city/city.exr", "sample_stages/city/LICENSE.txt"} <= set(data)
     assert sorted(set(data.values()) - names) == []
     for extra in ("envydepth_usd/py.typed", "usdview_plugin/plugInfo.json"):
         assert extra in names
