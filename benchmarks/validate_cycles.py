@@ -38,6 +38,23 @@ the preview of the same sphere under the stage's lights and residual dome.
 Its row also counts the meshes and point clouds Blender created (0 when the
 stage imports right).
 
+The ``distant-light`` case measures how the importer reads a UsdLux
+DistantLight: hand-authored stages, one DistantLight each (intensity,
+exposure, colour, angle, normalize varied, +Z toward a known direction),
+each imported into an empty scene, the Sun lamp's properties read back and a
+white diffuse plane facing the sun rendered (black world, direct light
+only), whose radiance times pi is the irradiance Cycles delivers; against
+UsdLux's: ``intensity 2^exposure colour``, times ``pi sin^2(angle / 2)``
+without normalize.
+
+The ``sun`` case is a real sunny probe: the bundled ``city`` sample
+(blender-data's CC0 ``city.exr``) extracted, its sun a DistantLight, the
+stage written with its default variant; a diffuse sphere at the probe
+centre, rendered by the preview (the stage's lights, residual dome and sun)
+and by Cycles twice: the stage imported as is, and with the import fix for
+the Sun lamp applied (``--no-sun-fix`` leaves only the first), see
+benchmarks/README.md.
+
 Blender is Z-up: a USD point (x, y, z) is Blender's (x, -z, y).
 """
 
@@ -59,7 +76,22 @@ CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.9, -0.3, -0.5], "fov_deg": 30.0}
 #: The "as-is" case: the sphere at the probe centre.
 CENTRE_SPHERE = {"centre": [0.0, 0.0, 0.0], "radius": 0.3, "albedo": 0.8}
 CENTRE_CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.0, 0.0, 0.0], "fov_deg": 30.0}
-CASES = ("disks", "spheres", "instanced", "as-is")
+CASES = ("disks", "spheres", "instanced", "as-is", "distant-light", "sun")
+#: Hand-authored DistantLights: what Blender's importer makes of each input.
+DISTANT_LIGHTS = (
+    {"name": "normalize off, 0.53 deg", "intensity": 1.0, "normalize": False, "angle": 0.53},
+    {"name": "normalize on, 0.53 deg", "intensity": 1.0, "normalize": True, "angle": 0.53},
+    {"name": "normalize off, 5 deg", "intensity": 1.0, "normalize": False, "angle": 5.0},
+    {"name": "normalize on, 5 deg", "intensity": 1.0, "normalize": True, "angle": 5.0},
+    {"name": "normalize on, 5 deg, exposure 1, colour", "intensity": 2.0, "normalize": True,
+     "angle": 5.0, "exposure": 1.0, "color": (1.0, 0.5, 0.25)},
+    {"name": "normalize on, angle 0", "intensity": 3.0, "normalize": True, "angle": 0.0},
+    {"name": "normalize on, angle not authored", "intensity": 3.0, "normalize": True,
+     "angle": None},
+    {"name": "normalize not authored, 5 deg", "intensity": 1.0, "normalize": None, "angle": 5.0},
+)
+#: The direction of the hand-authored lights' +Z (USD, toward the sun).
+DISTANT_DIRECTION = (0.3, 0.8, 0.52)
 
 
 # --------------------------------------------------------------------------
@@ -77,6 +109,8 @@ def blender_main(job: dict) -> None:
     sc = bpy.context.scene
     sc.world = bpy.data.worlds.new("World")
     bpy.ops.wm.usd_import(filepath=job["stage"])
+    if job.get("sun_fix"):
+        fix_suns(bpy)
     imported_geometry = sum(1 for o in bpy.data.objects
                             if o.type in ("MESH", "POINTCLOUD", "CURVES") and not o.modifiers)
     for o in list(bpy.data.objects) if not job.get("as_is") else ():
@@ -88,6 +122,14 @@ def blender_main(job: dict) -> None:
             # proxies and VPL points; a PointInstancer is a point cloud
             # with a geometry-nodes modifier: keep it
             bpy.data.objects.remove(o, do_unlink=True)
+    if job.get("only_sun"):
+        for o in list(bpy.data.objects):
+            if o.type == "LIGHT" and o.data.type != "SUN":
+                bpy.data.objects.remove(o, do_unlink=True)
+        sc.world.use_nodes = True
+        for nd in sc.world.node_tree.nodes:
+            if nd.type == "BACKGROUND":
+                nd.inputs["Strength"].default_value = 0.0
     n_lights = sum(1 for o in bpy.data.objects if o.type == "LIGHT")
     # lights instanced by a PointInstancer live in a point cloud with
     # geometry nodes: count what the depsgraph makes of them
@@ -141,10 +183,90 @@ def blender_main(job: dict) -> None:
                       "render_s": round(time.time() - t0, 2)}))
 
 
+def fix_suns(bpy):
+    """What a user runs after importing an EnvyDepth stage into Blender 5.0.1
+    (measured by the ``distant-light`` case): the importer makes a
+    DistantLight a Sun lamp of strength 4 x intensity and of twice its
+    angle; this gives it back the stage's irradiance and angular diameter."""
+    for o in bpy.data.objects:
+        if o.type == "LIGHT" and o.data.type == "SUN":
+            o.data.energy /= 4.0
+            o.data.angle /= 2.0
+
+
+def blender_distant(job: dict) -> None:
+    """Import each hand-authored DistantLight stage, read the Sun lamp back
+    and render a white diffuse plane facing it: the irradiance Cycles
+    delivers is pi times the plane's radiance."""
+    import math
+    import bpy
+    from mathutils import Vector
+
+    rows = []
+    for case in job["cases"]:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        sc = bpy.context.scene
+        sc.world = bpy.data.worlds.new("World")
+        bpy.ops.wm.usd_import(filepath=case["stage"])
+        (lamp,) = [o for o in bpy.data.objects if o.type == "LIGHT"]
+        d = case["direction"]
+        toward = Vector((d[0], -d[2], d[1])).normalized()
+        z = (lamp.matrix_world.to_3x3() @ Vector((0.0, 0.0, 1.0))).normalized()
+        sc.world.use_nodes = True
+        for nd in sc.world.node_tree.nodes:
+            if nd.type == "BACKGROUND":
+                nd.inputs["Strength"].default_value = 0.0
+        bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.0, 0.0))
+        plane = bpy.context.active_object
+        plane.rotation_euler = toward.to_track_quat("Z", "Y").to_euler()
+        mat = bpy.data.materials.new("white")
+        mat.use_nodes = True
+        nt = mat.node_tree
+        for nd in list(nt.nodes):
+            nt.nodes.remove(nd)
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        dif = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        dif.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        nt.links.new(dif.outputs["BSDF"], out.inputs["Surface"])
+        plane.data.materials.append(mat)
+        cam_data = bpy.data.cameras.new("cam")
+        cam_data.angle = math.radians(10.0)
+        cam = bpy.data.objects.new("cam", cam_data)
+        sc.collection.objects.link(cam)
+        cam.location = toward * 3.0
+        cam.rotation_euler = (-toward).to_track_quat("-Z", "Y").to_euler()
+        sc.camera = cam
+        sc.render.engine = "CYCLES"
+        sc.cycles.device = "CPU"
+        sc.cycles.samples = 64
+        sc.cycles.use_denoising = False
+        sc.cycles.max_bounces = 0
+        sc.view_settings.view_transform = "Standard"
+        sc.render.resolution_x = sc.render.resolution_y = 16
+        sc.render.image_settings.file_format = "OPEN_EXR"
+        sc.render.image_settings.color_depth = "32"
+        sc.render.filepath = case["out"]
+        bpy.ops.render.render(write_still=True)
+        px = list(bpy.data.images.load(case["out"]).pixels)
+        n = len(px) // 4
+        E = [math.pi * sum(px[4 * i + k] for i in range(n)) / n for k in range(3)]
+        rows.append({"lamp": lamp.data.type, "energy": lamp.data.energy,
+                     "angle_deg": math.degrees(lamp.data.angle),
+                     "color": list(lamp.data.color),
+                     "exposure": getattr(lamp.data, "exposure", None),
+                     "normalize": getattr(lamp.data, "normalize", None),
+                     "direction_error_deg": math.degrees(z.angle(toward)), "E": E})
+    print(json.dumps(rows))
+
+
 # --------------------------------------------------------------------------
 # our side
 
-def preview_render(stage, variant, size, lobe="cosine", sphere=SPHERE, camera=CAMERA):
+def preview_render(stage, variant, size, lobe="cosine", sphere=SPHERE, camera=CAMERA,
+                   only_sun=False):
+    """The preview's image of the sphere under the stage's lights (that
+    variant, read back), its residual dome and its DistantLights (the sun
+    alone with ``only_sun``)."""
     import numpy as np
     from envydepth_usd import usd
     from envydepth_usd.imagefile import read_image
@@ -157,8 +279,10 @@ def preview_render(stage, variant, size, lobe="cosine", sphere=SPHERE, camera=CA
     sph = R.TestSphere(tuple(sphere["centre"]), sphere["radius"], (sphere["albedo"],) * 3)
     cam = R.Camera(tuple(camera["eye"]), tuple(camera["target"]), camera["fov_deg"])
     scene = R.Scene([sph])
-    img = R.render(scene, R.Lighting(dome=residual, samples=4096, lights=lights, lobe=lobe), cam,
-                   np.zeros_like(residual), size, size)
+    lighting = (R.Lighting(suns=tuple(c.suns), sun_samples=64) if only_sun else
+                R.Lighting(dome=residual, samples=4096, lights=lights, lobe=lobe,
+                           suns=tuple(c.suns), sun_samples=64))
+    img = R.render(scene, lighting, cam, np.zeros_like(residual), size, size)
     eye, d = R.camera_rays(cam, size, size)
     _, obj = R.intersect_scene(eye, d, scene)
     return img, (obj == 0).reshape(size, size), len(lights)
@@ -177,13 +301,132 @@ def compare(ours, theirs, mask, rim=2):
     return ratio, float(np.sqrt(np.mean(rel ** 2))), int(m.sum())
 
 
+def run_blender(flag, job, what):
+    """Run this file in Blender's venv; its last JSON line."""
+    r = subprocess.run([str(BLENDER_PY), __file__, flag, json.dumps(job)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.exit(f"Blender failed on {what}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
+    return json.loads([ln for ln in r.stdout.splitlines() if ln.startswith(("{", "["))][-1])
+
+
+def author_distant_light(path, case):
+    """A stage holding one DistantLight as ``case`` says, +Z toward
+    :data:`DISTANT_DIRECTION`."""
+    from pxr import Gf, Usd, UsdGeom, UsdLux
+    st = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(st, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(st, 1.0)
+    light = UsdLux.DistantLight.Define(st, "/Sun")
+    light.CreateIntensityAttr(case["intensity"])
+    if case.get("exposure") is not None:
+        light.CreateExposureAttr(case["exposure"])
+    if case.get("color") is not None:
+        light.CreateColorAttr(Gf.Vec3f(*case["color"]))
+    if case["normalize"] is not None:
+        light.CreateNormalizeAttr(case["normalize"])
+    if case["angle"] is not None:
+        light.CreateAngleAttr(case["angle"])
+    rot = Gf.Rotation(Gf.Vec3d(0, 0, 1), Gf.Vec3d(*DISTANT_DIRECTION).GetNormalized())
+    UsdGeom.Xformable(light).AddTransformOp().Set(Gf.Matrix4d().SetRotate(rot))
+    st.GetRootLayer().Save()
+
+
+def usdlux_irradiance(case):
+    """UsdLux's irradiance at normal incidence: ``intensity 2^exposure
+    colour``, times the disk's ``pi sin^2(angle / 2)`` without normalize
+    (the radiance is then the intensity); the angle's fallback is 0.53."""
+    import math
+    e = case["intensity"] * 2.0 ** (case.get("exposure") or 0.0)
+    if not case["normalize"]:
+        angle = 0.53 if case["angle"] is None else case["angle"]
+        e *= math.pi * math.sin(math.radians(angle) / 2) ** 2
+    return [e * c for c in (case.get("color") or (1.0, 1.0, 1.0))]
+
+
+def distant_light_rows(folder):
+    import math
+    jobs = []
+    for i, case in enumerate(DISTANT_LIGHTS):
+        stage = folder / f"distant_{i}.usda"
+        author_distant_light(stage, case)
+        jobs.append({"stage": str(stage), "direction": list(DISTANT_DIRECTION),
+                     "out": str(folder / f"distant_{i}.exr")})
+    got = run_blender("--blender-distant", {"cases": jobs}, "distant-light")
+    rows = []
+    for case, lamp in zip(DISTANT_LIGHTS, got):
+        want = usdlux_irradiance(case)
+        col = case.get("color") or (1.0, 1.0, 1.0)
+        angle = "—" if case["angle"] is None else f"{case['angle']:g}"
+        norm = {None: "—", True: "on", False: "off"}[case["normalize"]]
+        rows.append(f"| {case['intensity']:g} / {case.get('exposure') or 0:g} / "
+                    f"({', '.join(f'{c:g}' for c in col)}) / {angle} / {norm} "
+                    f"| {lamp['lamp']} {lamp['energy']:g} / {lamp['exposure']:g} / "
+                    f"({', '.join(f'{c:g}' for c in lamp['color'])}) / {lamp['angle_deg']:.3g} / "
+                    f"{'on' if lamp['normalize'] else 'off'} | {lamp['direction_error_deg']:.2g} "
+                    f"| {lamp['E'][0]:.5g} | {want[0]:.5g} | {lamp['E'][0] / want[0]:.3f} "
+                    f"| {math.log2(lamp['E'][0] / want[0]):+.2f} |")
+        print(rows[-1], flush=True)
+    head = ("| authored: intensity / exposure / colour / angle (deg) / normalize | Blender lamp: "
+            "strength / exposure / colour / angle (deg) / normalize | direction error (deg) "
+            "| Cycles irradiance (R) | UsdLux irradiance (R) | Cycles / UsdLux | log2 |\n"
+            "| --- | --- | --- | --- | --- | --- | --- |")
+    return head, rows
+
+
+def sun_rows(args, folder, size):
+    """The city sample's stage, a sphere at the probe centre: preview against
+    Cycles, the stage imported as is and with the Sun lamp fixed, the whole
+    lighting and the sun alone."""
+    import numpy as np
+    from envydepth_usd import usd
+    from envydepth_usd.annotations import load_annotations
+    from envydepth_usd.imagefile import read_image, write_exr
+    from envydepth_usd.pipeline import extract
+    from envydepth_usd.resources import sample_annotations
+
+    rec = extract(load_annotations(sample_annotations("city")))
+    if not rec.suns:
+        sys.exit("the city sample gave no sun: nothing to check")
+    stage = folder / "city_sun.usdc"
+    usd.write_stage(rec, stage, lights=args.lights)
+    variant = usd.author.DEFAULT_VARIANT
+    rows = []
+    for only_sun in (False, True):
+        ours, mask, n = preview_render(stage, variant, size, sphere=CENTRE_SPHERE,
+                                       camera=CENTRE_CAMERA, only_sun=only_sun)
+        what = "sun alone" if only_sun else "all"
+        write_exr(folder / f"preview_sun_{what.replace(' ', '_')}.exr", ours.astype(np.float32))
+        for fix in (False, True) if args.sun_fix else (False,):
+            job = {"stage": str(stage), "sphere": CENTRE_SPHERE, "camera": CENTRE_CAMERA,
+                   "as_is": True, "sun_fix": fix, "only_sun": only_sun,
+                   "samples": args.samples, "size": size,
+                   "out": str(folder / f"cycles_sun_{what.replace(' ', '_')}_{int(fix)}.exr")}
+            info = run_blender("--blender", job, "sun")
+            theirs, _ = read_image(job["out"])
+            ratio, rms, npx = compare(ours, theirs[..., :3], mask)
+            sun = rec.suns[0]
+            rows.append(f"| {what} | {'fixed (strength / 4, angle / 2)' if fix else 'as is'} "
+                        f"| {sun.angle:.2f}° | {sun.power_share:.1%} | {info['lights']} "
+                        f"| {ratio:.3f} | {rms:.1%} | {npx} | {info['render_s']:.1f} |")
+            print(rows[-1], flush=True)
+    head = ("| lighting | Sun lamp | sun angle | sun's share of the probe's power | Blender light "
+            "objects | Cycles / preview (mean luminance) | per-pixel RMS difference "
+            "| sphere pixels | Cycles render (s) |\n| --- | --- | --- | --- | --- | --- | --- "
+            "| --- | --- |")
+    return head, rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", nargs="+", default=list(CASES), choices=CASES,
-                    help="light variants to render, and/or as-is (default: all)")
+                    help="light variants to render, and/or as-is, distant-light, sun "
+                         "(default: all)")
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--size", type=int, default=96)
     ap.add_argument("--lights", type=int, default=1024)
+    ap.add_argument("--no-sun-fix", dest="sun_fix", action="store_false",
+                    help="sun case: render the stage only as Blender imports it")
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the renders in")
     args = ap.parse_args(argv)
     if not BLENDER_PY.is_file():
@@ -199,9 +442,15 @@ def main(argv=None):
 
     folder = Path(args.keep or tempfile.mkdtemp(prefix="cycles-"))
     folder.mkdir(parents=True, exist_ok=True)
-    rec = extract(load_annotations(sample_dir("room") / "room_256.json"))
+    tables = []
+    if "distant-light" in args.variant:
+        tables.append(distant_light_rows(folder))
+    if "sun" in args.variant:
+        tables.append(sun_rows(args, folder, args.size))
+    rooms = [c for c in args.variant if c not in ("distant-light", "sun")]
+    rec = extract(load_annotations(sample_dir("room") / "room_256.json")) if rooms else None
     rows = []
-    for case in args.variant:
+    for case in rooms:
         as_is = case == "as-is"
         variant = usd.author.DEFAULT_VARIANT if as_is else case
         sphere, camera = (CENTRE_SPHERE, CENTRE_CAMERA) if as_is else (SPHERE, CAMERA)
@@ -218,11 +467,7 @@ def main(argv=None):
         job = {"stage": str(stage), "sphere": sphere, "camera": camera, "as_is": as_is,
                "samples": args.samples, "size": args.size,
                "out": str(folder / f"cycles_{case}.exr")}
-        r = subprocess.run([str(BLENDER_PY), __file__, "--blender", json.dumps(job)],
-                           capture_output=True, text=True)
-        if r.returncode != 0:
-            sys.exit(f"Blender failed on {case}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}")
-        info = json.loads([ln for ln in r.stdout.splitlines() if ln.startswith("{")][-1])
+        info = run_blender("--blender", job, case)
         theirs, _ = read_image(job["out"])
         ratio, rms, npx = compare(ours, theirs[..., :3], mask)
         h_txt = "—"
@@ -233,12 +478,15 @@ def main(argv=None):
                     f"| {info['imported_geometry']} | {ratio:.3f} | {rms:.1%} | {h_txt} | {npx} | "
                     f"{info['render_s']:.1f} |")
         print(rows[-1], flush=True)
-    print("\n| variant | lights in the stage | Blender light objects / light instances "
-          "in its depsgraph | meshes and point clouds imported | Cycles / preview "
-          "(mean luminance) | per-pixel RMS difference | same, preview with focus ignored "
-          "| sphere pixels | Cycles render (s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    print("\n".join(rows))
+    if rows:
+        tables.append(("| variant | lights in the stage | Blender light objects / light instances "
+                       "in its depsgraph | meshes and point clouds imported | Cycles / preview "
+                       "(mean luminance) | per-pixel RMS difference | same, preview with focus "
+                       "ignored | sphere pixels | Cycles render (s) |\n"
+                       "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", rows))
+    for head, body in tables:
+        print("\n" + head)
+        print("\n".join(body))
     print(f"renders in {folder}")
 
 
@@ -255,5 +503,7 @@ def _select_variant(stage, variant):
 if __name__ == "__main__":
     if len(sys.argv) > 2 and sys.argv[1] == "--blender":
         blender_main(json.loads(sys.argv[2]))
+    elif len(sys.argv) > 2 and sys.argv[1] == "--blender-distant":
+        blender_distant(json.loads(sys.argv[2]))
     else:
         main()
