@@ -11,11 +11,19 @@ dome. Both show the probe as background; the ground shadow catcher sits on
 the highest floor plane of the annotation (a ``horizontal_plane`` with a
 negative height), if any. Both panels are tone mapped together (Reinhard,
 one exposure) so they compare.
+
+The stage's DistantLights (the sun, :attr:`StageContents.suns`) light both
+panels as distant sources with sharp, parallel shadows
+(:class:`~envydepth_usd.render.Lighting` ``suns``). In panel (a) that is
+plain IBL with the sun's pixels integrated as the light they became (the
+stage keeps only the sky's fill at those pixels): the same integral, without
+the noise of sampling a few hundred very bright pixels. The background shows
+the sun painted back (:func:`paint_suns`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +33,8 @@ from .errors import InputError
 from .lights import LightSet, allocate_budget, reduce_vpls
 from .render import Lighting, default_camera, default_scene, render
 
-__all__ = ["PREVIEW_LIGHTS", "PreviewInput", "original_probe", "floor_height",
-           "render_panels", "compare_picture", "preview_stage"]
+__all__ = ["PREVIEW_LIGHTS", "PreviewInput", "original_probe", "paint_suns", "floor_height",
+           "preview_input", "render_panels", "compare_picture", "preview_stage"]
 
 #: Cluster lights the preview renders by default (all layers together).
 PREVIEW_LIGHTS = 1024
@@ -42,6 +50,7 @@ class PreviewInput:
     lights: LightSet           # the local lights
     ground: float | None       # floor height, or None
     label: str                 # what the local lights are
+    suns: list = field(default_factory=list)   # DistantSource: the stage's DistantLights
 
 
 def original_probe(residual, vpl_sets) -> np.ndarray:
@@ -51,6 +60,31 @@ def original_probe(residual, vpl_sets) -> np.ndarray:
         if len(v):
             probe[v.pixels[:, 0], v.pixels[:, 1]] += v.radiance
     return probe
+
+
+def paint_suns(probe, suns) -> np.ndarray:
+    """The probe with each distant source painted back as a uniform disk.
+
+    Each source's irradiance is spread over the pixels whose centres lie
+    within its angular radius (at least the pixel nearest its direction),
+    at the radiance that gives back that irradiance (``sum L dOmega``),
+    over the fill the probe keeps there. For showing the probe (a
+    background); the lighting uses the sources themselves.
+    """
+    from .latlong import pixel_directions, pixel_solid_angles
+    out = np.array(probe, dtype=np.float64)
+    if not len(suns):
+        return out
+    h, w = out.shape[:2]
+    dirs = pixel_directions(h, w)
+    dw = pixel_solid_angles(h, w)
+    for sun in suns:
+        cos = dirs @ np.asarray(sun.direction, dtype=np.float64)
+        disk = cos >= np.cos(np.radians(sun.angle) / 2)
+        if not disk.any():
+            disk = cos == cos.max()
+        out[disk] += np.asarray(sun.irradiance, dtype=np.float64) / dw[disk].sum()
+    return out
 
 
 def floor_height(annotations) -> float | None:
@@ -66,10 +100,12 @@ def render_panels(inp: PreviewInput, width: int = 320, height: int = 200):
     """(ibl, local) linear renders of the default test scene."""
     scene = default_scene(inp.ground)
     cam = default_camera(scene)
-    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES), cam, inp.probe,
-                 width, height)
+    suns = tuple(inp.suns)
+    background = paint_suns(inp.probe, suns)
+    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES, suns=suns), cam,
+                 background, width, height)
     local = render(scene, Lighting(dome=inp.residual, samples=RESIDUAL_SAMPLES,
-                                   lights=inp.lights), cam, inp.probe, width, height)
+                                   lights=inp.lights, suns=suns), cam, background, width, height)
     return ibl, local
 
 
@@ -87,29 +123,14 @@ def compare_picture(panels, labels, gap: int = 4, band: int = 22) -> np.ndarray:
     return out
 
 
-def preview_stage(stage, output, *, variant: str | None = None, lights: int = PREVIEW_LIGHTS,
-                  width: int = 320, height: int = 200) -> Path:
-    """Render the comparison for a stage and write it as a PNG (atomically).
-
-    Parameters
-    ----------
-    stage : path
-        An EnvyDepth output stage.
-    output : path
-        The PNG to write.
-    variant : {"disks", "spheres", "instanced"}, optional
-        Render that authored light variant; default: the VPLs reduced to
-        ``lights`` cluster lights.
-    """
+def preview_input(stage, *, variant: str | None = None,
+                  lights: int = PREVIEW_LIGHTS) -> PreviewInput:
+    """What the comparison of a stage renders: its probe rebuilt, its
+    residual, its local lights (``variant``, or the VPLs reduced to
+    ``lights`` cluster lights), its floor and its DistantLights."""
     from . import usd
-    from .atomic import check_output_dir
-    from .imagefile import read_image, write_png
+    from .imagefile import read_image
 
-    output = Path(output)
-    if output.suffix.lower() != ".png":
-        raise InputError(f"the preview is a PNG, found {output.suffix or 'no extension'!r}",
-                         str(output))
-    check_output_dir(output)
     c = usd.read_stage(stage)
     sets = [v for v in c.layers.values() if len(v)]
     if not sets:
@@ -125,8 +146,36 @@ def preview_stage(stage, output, *, variant: str | None = None, lights: int = PR
     else:
         local = LightSet.concatenate(list(usd.read_stage_lights(stage, variant).values()))
         label = f"local: {variant} ({len(local)}) + residual"
-    inp = PreviewInput(original_probe(residual, sets), np.asarray(residual, np.float64),
-                       local, floor_height(c.annotations), label)
+    suns = list(c.suns)
+    if suns:
+        label += f" + {'sun' if len(suns) == 1 else f'{len(suns)} suns'}"
+    return PreviewInput(original_probe(residual, sets), np.asarray(residual, np.float64),
+                        local, floor_height(c.annotations), label, suns)
+
+
+def preview_stage(stage, output, *, variant: str | None = None, lights: int = PREVIEW_LIGHTS,
+                  width: int = 320, height: int = 200) -> Path:
+    """Render the comparison for a stage and write it as a PNG (atomically).
+
+    Parameters
+    ----------
+    stage : path
+        An EnvyDepth output stage.
+    output : path
+        The PNG to write.
+    variant : {"disks", "spheres", "instanced"}, optional
+        Render that authored light variant; default: the VPLs reduced to
+        ``lights`` cluster lights.
+    """
+    from .atomic import check_output_dir
+    from .imagefile import write_png
+
+    output = Path(output)
+    if output.suffix.lower() != ".png":
+        raise InputError(f"the preview is a PNG, found {output.suffix or 'no extension'!r}",
+                         str(output))
+    check_output_dir(output)
+    inp = preview_input(stage, variant=variant, lights=lights)
     ibl, loc = render_panels(inp, width, height)
-    write_png(output, compare_picture([ibl, loc], ["plain IBL (original probe)", label]))
+    write_png(output, compare_picture([ibl, loc], ["plain IBL (original probe)", inp.label]))
     return output

@@ -1,6 +1,7 @@
 """``envydepth preview``: the IBL-versus-local comparison of a stage."""
 
 import numpy as np
+import pytest
 
 from envydepth_usd.cli import main
 from envydepth_usd.imagefile import read_image
@@ -41,3 +42,41 @@ def test_preview_cli(tmp_path, capsys):
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 3 and all(e.startswith("error: ") for e in err)
     assert "PNG" in err[0] and "not found" in err[1] and "no local layer" in err[2]
+
+
+def test_preview_renders_the_stages_sun(tmp_path):
+    """A stage with a DistantLight: the preview reads it back and adds, on
+    both panels, the sun's light: at the test spheres' points facing it
+    rho E / pi (Lambertian, albedo 0.8)."""
+    from dataclasses import replace
+    from envydepth_usd.lights import LUMINANCE
+    from envydepth_usd.preview import preview_input, preview_stage, render_panels
+    from envydepth_usd.reconstruction import DistantSource
+    from envydepth_usd.render import camera_rays, default_camera, default_scene, intersect_scene
+    recon = make_recon(tmp_path)
+    d = np.array([0.0, 0.8, 0.6])
+    E = np.array([40.0, 35.0, 30.0])
+    recon.suns = [DistantSource(direction=d, angle=0.53, irradiance=E, power_share=0.5)]
+    stage = write_stage(recon, tmp_path / "sunny.usdc", lights=40)
+    inp = preview_input(stage)
+    (s,) = inp.suns
+    np.testing.assert_allclose(s.irradiance, E, rtol=1e-5)
+    np.testing.assert_allclose(s.direction, d, atol=1e-6)
+    assert inp.label.endswith("+ sun")
+    with_sun = render_panels(inp, 96, 60)
+    without = render_panels(replace(inp, suns=[]), 96, 60)
+    scene = default_scene(inp.ground)
+    eye, rays = camera_rays(default_camera(scene), 96, 60)
+    _, obj = intersect_scene(eye, rays, scene)
+    diffuse = np.isin(obj, [i for i, sp in enumerate(scene.spheres) if sp.specular == 0])
+    for a, b in zip(with_sun, without):
+        added = (a - b).reshape(-1, 3) @ LUMINANCE
+        assert added[diffuse].max() == pytest.approx(0.8 / np.pi * E @ LUMINANCE, rel=0.03)
+        on_spheres = (obj >= 0) & (obj < len(scene.spheres))
+        assert added[on_spheres].min() >= -1e-9 * added.max()
+        # the shadow catcher shows the sun's shadows: darker behind the spheres
+        ground = obj == len(scene.spheres)
+        before = b.reshape(-1, 3)[ground] @ LUMINANCE
+        assert (added[ground] < -0.3 * before).sum() > 10
+    out = preview_stage(stage, tmp_path / "sunny.png", width=48, height=30)
+    assert read_image(out)[0].shape == (30 + 22, 2 * 48 + 4, 3)

@@ -146,3 +146,35 @@ def test_render_shows_a_parallel_sun_shadow_on_the_ground():
     # the sphere's point facing the sun, seen from above: brightest, rho E / pi
     on_ball = obj == 0
     assert img[on_ball, 0].max() == pytest.approx(0.5 * 4.0 / np.pi, rel=2e-3)
+
+
+def test_paint_suns_gives_back_the_irradiance_at_the_direction():
+    from envydepth_usd.preview import paint_suns
+    h, w = 128, 256
+    dw = pixel_solid_angles(h, w)
+    sky = np.full((h, w, 3), 0.3)
+    for angle in (0.53, 6.0):                     # under a pixel, and several pixels wide
+        s = sun([0.5, 0.4, -0.6], angle=angle)
+        out = paint_suns(sky, [s])
+        added = out - sky
+        np.testing.assert_allclose((added * dw[..., None]).sum((0, 1)), s.irradiance, rtol=1e-12)
+        dirs = pixel_directions(h, w)[added[..., 0] > 0]
+        assert np.degrees(np.arccos((dirs @ s.direction).min())) < max(angle / 2, 1.0)
+    np.testing.assert_array_equal(paint_suns(sky, []), sky)
+
+
+def test_preview_panels_light_the_test_scene_with_the_sun():
+    """Both panels get the stage's sun (the spheres' sunlit sides), and
+    with no local lights they are the same lighting."""
+    from envydepth_usd.lights import LightSet
+    from envydepth_usd.preview import PreviewInput, render_panels
+    sky = np.full((32, 64, 3), 0.2)
+    none = LightSet(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, int),
+                    np.zeros(0, int))
+    s = sun([0.3, 0.8, 0.2], irr=(30.0, 30.0, 30.0))
+    with_sun = render_panels(PreviewInput(sky, sky, none, -1.0, "local", [s]), 64, 40)
+    without = render_panels(PreviewInput(sky, sky, none, -1.0, "local"), 64, 40)
+    for a, b in zip(with_sun, without):
+        assert a.max() > 5 * b.max()              # the spheres' sunlit sides
+    # with no local lights the two panels are the same lighting
+    np.testing.assert_allclose(with_sun[0], with_sun[1], rtol=0.05, atol=1e-3)
