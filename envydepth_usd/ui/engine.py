@@ -61,6 +61,11 @@ class PreviewResult:
         Warnings and errors of the 3D extraction (empty selections, missed
         rays, an extrusion without contact), for the status bar.
     seconds : dict
+    sources : list of SourceMark or None
+        The distant sources detected in the full probe and what the document
+        makes of them (:mod:`.suns`), for the probe view.
+    suns : list of DistantSource or None
+        The 3D preview extraction's distant sources (its DistantLights).
     """
 
     owner: np.ndarray
@@ -71,6 +76,8 @@ class PreviewResult:
     messages: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     overlay: object = None           # the owner as a QImage, made by the worker
+    sources: list | None = None
+    suns: list | None = None
 
 
 def _box(radiance, width):
@@ -140,6 +147,7 @@ class PropagationEngine:
         self._strokes: list[tuple] = []
         self._small = None
         self._small_display = None
+        self._detected = None
 
     def _sync(self, strokes_per_layer) -> SelectionSession:
         strokes_per_layer = [tuple(s) for s in strokes_per_layer]
@@ -176,6 +184,13 @@ class PropagationEngine:
             self._small_display = display_image(small)
         return self._small
 
+    def detected_sources(self):
+        """The distant sources the rule finds in the full probe (once)."""
+        if self._detected is None:
+            from .suns import detect
+            self._detected = detect(self.radiance)
+        return self._detected
+
     def preview(self, strokes_per_layer) -> PreviewResult:
         """The preview partition (quick: what the overlay shows)."""
         t0 = time.perf_counter()
@@ -188,6 +203,10 @@ class PropagationEngine:
         t0 = time.perf_counter()
         if annotations is not None and annotations.layers:
             self._preview3d(annotations, res)
+        t1 = time.perf_counter()
+        from .suns import source_marks
+        res.sources = source_marks(annotations, self.detected_sources())
+        res.seconds["sources"] = time.perf_counter() - t1
         res.seconds["preview3d"] = time.perf_counter() - t0
         return res
 
@@ -219,3 +238,4 @@ class PropagationEngine:
             res.point_layer = np.zeros(0, np.int16)
             res.point_colour = np.zeros((0, 3), np.uint8)
         res.outlines = layer_outlines(recon)
+        res.suns = list(recon.suns)

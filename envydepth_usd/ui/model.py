@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..annotations import (FORMAT, VERSION, PRIMITIVE_TYPES, Annotations, Layer, Primitive, SelectionParams,
-                           Stroke, parse_annotations, parse_primitive)
+                           Stroke, SunParams, parse_annotations, parse_primitive)
 from ..errors import AnnotationError
 from ..latlong import great_circle_distance, uv_to_direction
 from ..strokes import sample_polyline
@@ -32,7 +32,7 @@ from ..strokes import sample_polyline
 __all__ = ["LayerState", "Edit", "Document", "PALETTE", "Event",
            "add_stroke", "remove_stroke", "add_layer", "remove_layer", "rename_layer",
            "move_layer", "set_primitive", "set_colour", "parse_primitive_fields",
-           "stroke_at"]
+           "stroke_at", "set_source_local", "UNCHANGED"]
 
 #: Layer colours (RGB 0-255), reused in order; distinct on a grey probe.
 PALETTE = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (240, 200, 40),
@@ -69,20 +69,31 @@ class LayerState:
         return Layer(name=self.name, primitive=self.primitive, strokes=self.strokes)
 
 
+#: An :class:`Edit`'s ``sun_before`` / ``sun_after`` when it leaves the
+#: document's ``sun`` object as it is (every layer edit).
+UNCHANGED = "unchanged"
+
+
 @dataclass(frozen=True)
 class Edit:
-    """An undoable change: the layers before and after, and its label."""
+    """An undoable change: the layers before and after, and its label; an
+    edit of the document's ``sun`` object (:func:`set_source_local`) also
+    holds that object before and after."""
 
     label: str
     before: tuple[LayerState, ...]
     after: tuple[LayerState, ...]
+    sun_before: SunParams | None | str = UNCHANGED
+    sun_after: SunParams | None | str = UNCHANGED
 
 
-def _validate(layers: tuple[LayerState, ...]) -> None:
+def _validate(layers: tuple[LayerState, ...], sun: SunParams | None = None) -> None:
     """Raise :class:`AnnotationError` (``where`` = field path) if the layers
-    do not make a valid document."""
+    (and the ``sun`` object) do not make a valid document."""
     doc = {"format": FORMAT, "version": VERSION, "probe": "probe",
            "layers": [lay.to_layer().to_dict() for lay in layers]}
+    if sun is not None:
+        doc["sun"] = sun.to_dict()
     parse_annotations(doc)
 
 
@@ -218,6 +229,35 @@ def parse_primitive_fields(ptype: str, fields: dict[str, str]) -> Primitive:
         raise AnnotationError(e.detail, (e.where or "").rsplit(".", 1)[-1]) from None
 
 
+def set_source_local(layers, sun: SunParams | None, direction, local: bool) -> Edit:
+    """Keep the detected distant source at ``direction`` local, or make it a
+    distant light again: the document's ``sun.keep_local`` gains its
+    (azimuth, elevation), or loses every entry that names it (within
+    :data:`~envydepth_usd.sun.KEEP_LOCAL_DEG`). A ``sun`` object left empty
+    is dropped, so the document saves as it was read."""
+    from ..sun import KEEP_LOCAL_DEG, angles_of_direction, direction_from_angles
+    d = np.asarray(direction, dtype=np.float64).reshape(3)
+    n = float(np.linalg.norm(d))
+    if not (math.isfinite(n) and n > 0):
+        raise ValueError(f"a source's direction is a non-zero vector, found {d.tolist()}")
+    d = d / n
+    az, el = angles_of_direction(d)
+    old = sun or SunParams()
+    keep = tuple(old.keep_local or ())
+    if local:
+        keep += ((round(az, 2), round(el, 2)),)
+        label = f"Keep the source at azimuth {az:.1f}, elevation {el:.1f} local"
+    else:
+        keep = tuple(k for k in keep if np.degrees(great_circle_distance(
+            direction_from_angles(*k), d)) > KEEP_LOCAL_DEG)
+        label = f"Make the source at azimuth {az:.1f}, elevation {el:.1f} a distant light"
+    new = replace(old, keep_local=keep or None)
+    if new == SunParams():
+        new = None
+    _validate(layers, new)
+    return Edit(label, tuple(layers), tuple(layers), sun, new)
+
+
 def stroke_at(strokes, u: float, v: float, tolerance_deg: float) -> int | None:
     """Index of the stroke whose polyline passes nearest (u, v), if within
     its brush radius plus ``tolerance_deg`` (great-circle angle); else None."""
@@ -255,8 +295,11 @@ class Document:
         gives the earlier content its revision back, so
         ``revision == saved_revision`` exactly when the layers are the saved
         ones, however the user got back to them.
+    sun : SunParams or None
+        The document's ``sun`` object (version 2), None when it has none.
     changed : Event
-        ``changed(label)`` after every change of :attr:`layers`.
+        ``changed(label)`` after every change of :attr:`layers` (or of
+        :attr:`sun`).
     """
 
     probe: Path | None = None
@@ -268,6 +311,7 @@ class Document:
     stage_path: Path | None = None
     revision: int = 0
     saved_revision: int = 0
+    sun: SunParams | None = None
     changed: Event = field(default_factory=Event, repr=False, compare=False)
     _last_revision: int = field(default=0, repr=False, compare=False)
 
@@ -278,7 +322,7 @@ class Document:
                        for i, l in enumerate(ann.layers))
         return cls(probe=ann.probe_path().resolve(), layers=layers,
                    probe_colorspace=ann.probe_colorspace, selection=ann.selection,
-                   has_selection=ann.has_selection,
+                   has_selection=ann.has_selection, sun=ann.sun,
                    path=Path(path) if path else None,
                    stage_path=Path(stage_path) if stage_path else None)
 
@@ -295,12 +339,16 @@ class Document:
         self._last_revision = max(self._last_revision, self.revision, self.saved_revision) + 1
         return self._last_revision
 
-    def set_layers(self, layers, label: str = "", revision: int | None = None) -> None:
+    def set_layers(self, layers, label: str = "", revision: int | None = None,
+                   sun: SunParams | None | str = UNCHANGED) -> None:
         """Replace the layers (what undo commands call) and notify.
 
         ``revision`` is the revision these layers had (undo, redo); None
-        for new content (a new revision)."""
+        for new content (a new revision). ``sun`` replaces the ``sun``
+        object too, unless :data:`UNCHANGED`."""
         self.layers = tuple(layers)
+        if sun is not UNCHANGED:
+            self.sun = sun
         self.revision = self.new_revision() if revision is None else revision
         self.changed.emit(label)
 
@@ -308,11 +356,11 @@ class Document:
         """Whether ``other`` holds what this document holds: probe, colour
         space, selection parameters and layers (strokes and colours)."""
         return (self.probe, self.probe_colorspace, self.selection, self.has_selection,
-                self.layers) == (other.probe, other.probe_colorspace, other.selection,
-                                 other.has_selection, other.layers)
+                self.layers, self.sun) == (other.probe, other.probe_colorspace, other.selection,
+                                           other.has_selection, other.layers, other.sun)
 
     def apply(self, edit: Edit) -> None:
-        self.set_layers(edit.after, edit.label)
+        self.set_layers(edit.after, edit.label, sun=edit.sun_after)
 
     def to_annotations(self, source=None) -> Annotations:
         """The document as validated :class:`Annotations`.
@@ -333,4 +381,6 @@ class Document:
                "layers": [lay.to_layer().to_dict() for lay in self.layers]}
         if self.has_selection:
             doc["selection"] = self.selection.to_dict()
+        if self.sun is not None:
+            doc["sun"] = self.sun.to_dict()
         return parse_annotations(doc, source=source)

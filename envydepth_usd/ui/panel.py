@@ -48,10 +48,12 @@ class LayersCommand(QUndoCommand):
     def redo(self):
         if self.after_revision is None:
             self.after_revision = self.doc.new_revision()
-        self.doc.set_layers(self.edit.after, self.edit.label, self.after_revision)
+        self.doc.set_layers(self.edit.after, self.edit.label, self.after_revision,
+                            sun=self.edit.sun_after)
 
     def undo(self):
-        self.doc.set_layers(self.edit.before, f"Undo {self.edit.label}", self.before_revision)
+        self.doc.set_layers(self.edit.before, f"Undo {self.edit.label}", self.before_revision,
+                            sun=self.edit.sun_before)
 
 
 class EnvyDepthPanel(QtWidgets.QWidget):
@@ -111,6 +113,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self._errors = dialogs.ErrorDialogs(self)
         self._build()
         self._shortcuts()
+        self._connect_sources()
         self.autosave_timer = QtCore.QTimer(self)
         self.autosave_timer.setInterval(autosave_ms)
         self.autosave_timer.timeout.connect(self.autosave)
@@ -573,6 +576,31 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         self.status.setText("; ".join(result.messages[:3]) if result.messages else
                             f"{sum(len(l.strokes) for l in self.doc.layers)} strokes, "
                             f"{len(self.doc.layers)} layers")
+        self._show_sources(result)
         self.progress.setValue(100)
         self.preview3d_gen = gen
         self.preview3dApplied.emit(gen)
+
+    # ------------------------------------------------------ distant sources
+    def _connect_sources(self):
+        self.view.sourceToggled.connect(self.toggle_source)
+
+    def _show_sources(self, result):
+        """The detected distant sources on the probe, the 3D preview's
+        DistantLights in 3D."""
+        if result.sources is not None:
+            self.view.set_sources(result.sources)
+        self.preview3d.set_suns(result.suns or ())
+
+    def toggle_source(self, i: int) -> bool:
+        """Keep the probe view's distant source ``i`` local, or make it a
+        DistantLight again: one undoable edit of the document's ``sun``."""
+        marks = self.view.sources
+        if self.doc is None or not 0 <= i < len(marks):
+            return False
+        mark = marks[i]
+        if "keep_local" not in mark.why and (not mark.distant or "declared" in mark.why):
+            self.status.setText(f"this source: {mark.why}; the Ctrl+click toggle changes only "
+                                "sun.keep_local")
+            return False
+        return self.edit(m.set_source_local, self.doc.sun, mark.centroid, mark.distant)

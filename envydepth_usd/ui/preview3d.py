@@ -4,7 +4,9 @@ No OpenGL (``QOpenGLWidget`` does not work offscreen or in tests): points
 are projected with numpy and drawn in colour groups. Left drag orbits about
 the probe centre, the wheel zooms. Shown: the VPLs in their probe colour
 (or their layer's colour), the probe centre (a white cross with the axes,
-x red, y green, z blue) and each primitive's outline in its layer colour.
+x red, y green, z blue), each primitive's outline in its layer colour and
+each distant source's direction (a yellow line from the centre toward it,
+with a disk at its end: a DistantLight shines along it, from infinitely far).
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ class Preview3D(QtWidgets.QWidget):
         self.outlines = []
         self.message = "No reconstruction yet: paint include strokes"
         self._drag = None
+        self.suns = ()
 
     def set_data(self, points, point_colour, point_layer, outlines, layer_colours,
                  message: str = "") -> None:
@@ -74,6 +77,39 @@ class Preview3D(QtWidgets.QWidget):
             r = float(np.percentile(np.linalg.norm(self.points, axis=1), 95))
             self.distance = max(2.5 * r, 1.0)
         self.update()
+
+    def set_suns(self, suns) -> None:
+        """Draw these distant sources' directions (DistantSource)."""
+        self.suns = tuple(suns or ())
+        self.update()
+
+    def sun_segments(self, w: int, h: int):
+        """Per distant source, the widget positions of the probe centre and
+        of the end of its direction line (None when behind the camera)."""
+        out = []
+        length = 0.3 * self.distance
+        for s in self.suns:
+            d = np.asarray(s.direction, dtype=np.float64)
+            xy, depth = project(np.array([[0.0, 0.0, 0.0], length * d]), self.yaw, self.pitch,
+                                self.distance, w, h)
+            out.append(None if (depth <= 0.05).any() else xy)
+        return out
+
+    def _paint_suns(self, p, w, h):
+        colour = QtGui.QColor(255, 220, 40)
+        for xy in self.sun_segments(w, h):
+            if xy is None:
+                continue
+            a, b = QtCore.QPointF(*xy[0]), QtCore.QPointF(*xy[1])
+            pen = QtGui.QPen(colour, 2)
+            pen.setStyle(Qt.DashLine)
+            p.setPen(pen)
+            p.drawLine(a, b)
+            p.setPen(QtGui.QPen(colour, 1))
+            p.setBrush(colour)
+            p.drawEllipse(b, 5.0, 5.0)
+            p.setBrush(Qt.NoBrush)
+            p.drawText(b + QtCore.QPointF(8, 4), "sun")
 
     def paintEvent(self, event):
         p = QtGui.QPainter(self)
@@ -90,6 +126,7 @@ class Preview3D(QtWidgets.QWidget):
             p.setPen(QtGui.QPen(QtGui.QColor(*colour), 1.5))
             p.drawPolyline(QtGui.QPolygonF([QtCore.QPointF(x, y) for x, y in xy]))
         self._paint_centre(p, w, h)
+        self._paint_suns(p, w, h)
         if self.message:
             p.setPen(QtGui.QColor(200, 200, 200))
             p.drawText(QtCore.QRectF(6, 4, w - 12, 40), Qt.TextWordWrap, self.message)

@@ -12,6 +12,11 @@ cursor. The cursor is the brush's true footprint on the sphere
 (:func:`~.geometry.footprint_outline`). The view emits requests
 (``strokePainted``, ``eraseRequested``); the panel turns them into undoable
 edits of the document, which the view then shows.
+
+Distant sources (the sun, :mod:`.suns`) are marked by a circle of their
+angular size: solid yellow for a DistantLight, dashed grey for one kept
+local; hovering one says which and why, Ctrl+click toggles it
+(``sourceToggled``); a Ctrl+click elsewhere does nothing.
 """
 
 from __future__ import annotations
@@ -61,11 +66,17 @@ class ProbeView(QtWidgets.QWidget):
         (u, v) of an eraser click.
     hovered(float, float)
         (u, v) under the cursor.
+    sourceToggled(int)
+        Index into :attr:`sources` of a Ctrl+clicked distant source.
     """
 
     strokePainted = Signal(str, float, object)
     eraseRequested = Signal(float, float)
     hovered = Signal(float, float)
+    sourceToggled = Signal(int)
+
+    #: A source mark is drawn (and hit) at least this large, in degrees.
+    MIN_SOURCE_RADIUS_DEG = 2.0
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -87,6 +98,7 @@ class ProbeView(QtWidgets.QWidget):
         self._base = None               # (key, QPixmap): the probe at the screen scale
         self._composite = None          # (key, QPixmap): the same with the overlay
         self._stroke_tile = None        # (w, h, paths, QPixmap): the strokes, transparent around them
+        self.sources = ()               # SourceMark: the distant sources
 
     # ----------------------------------------------------------- content
     def set_image(self, rgb: np.ndarray | None) -> None:
@@ -101,6 +113,45 @@ class ProbeView(QtWidgets.QWidget):
         self.layers = layers
         self.current_layer = current
         self.update()
+
+    def set_sources(self, marks) -> None:
+        """Show these distant sources (:class:`~.suns.SourceMark`)."""
+        self.sources = tuple(marks or ())
+        self.update()
+
+    def source_at(self, u: float, v: float) -> int | None:
+        """Index of the source mark under (u, v), if any."""
+        from ..latlong import great_circle_distance, uv_to_direction
+        p = uv_to_direction(u % 1.0, v)
+        for i, s in enumerate(self.sources):
+            d = np.degrees(great_circle_distance(uv_to_direction(s.u, s.v), p))
+            if d <= max(s.angle / 2, self.MIN_SOURCE_RADIUS_DEG) + 0.5:
+                return i
+        return None
+
+    def _paint_sources(self, p, su, sv, ox, oy):
+        for s in self.sources:
+            colour = QtGui.QColor(255, 220, 40) if s.distant else QtGui.QColor(170, 170, 170)
+            for radius, width in ((s.angle / 2, 1.0), (max(s.angle / 2, self.MIN_SOURCE_RADIUS_DEG)
+                                                       * 1.6, 2.0)):
+                pen = QtGui.QPen(colour, width)
+                pen.setCosmetic(True)
+                if not s.distant:
+                    pen.setStyle(Qt.DashLine)
+                p.setPen(pen)
+                p.setBrush(Qt.NoBrush)
+                self._polyline(p, footprint_outline(s.u, s.v, max(radius, 0.05)), su, sv, ox, oy,
+                               closed=True)
+
+    def _source_tip(self, u: float, v: float) -> None:
+        i = self.source_at(u, v) if self.sources else None
+        if i is None:
+            self.setToolTip("")
+            return
+        s = self.sources[i]
+        self.setToolTip(f"distant source: {s.angle:.2f} deg, {s.power_share:.0%} of the probe's "
+                        f"power; {s.why}. Ctrl+click: "
+                        + ("keep it local" if s.distant else "make it a DistantLight"))
 
     def set_tool(self, tool: str) -> None:
         if tool not in TOOLS:
@@ -161,6 +212,7 @@ class ProbeView(QtWidgets.QWidget):
         p.setRenderHint(QtGui.QPainter.Antialiasing, True)
         if strokes is None:
             self._paint_strokes(p, su, sv, ox, oy)
+        self._paint_sources(p, su, sv, ox, oy)
         self._paint_drawing(p, su, sv, ox, oy)
         self._paint_cursor(p, su, sv, ox, oy)
         p.end()
@@ -299,7 +351,12 @@ class ProbeView(QtWidgets.QWidget):
     # -------------------------------------------------------------- mouse
     def mousePressEvent(self, e):
         pos = e.position() if hasattr(e, "position") else QtCore.QPointF(e.pos())
-        if e.button() == Qt.LeftButton and self.on_image(pos):
+        if e.button() == Qt.LeftButton and e.modifiers() & Qt.ControlModifier:
+            # Ctrl+click is for the distant sources: it never paints
+            i = self.source_at(*self.uv_at(pos)) if self.on_image(pos) else None
+            if i is not None:
+                self.sourceToggled.emit(i)
+        elif e.button() == Qt.LeftButton and self.on_image(pos):
             # (a press in the margin would paint at the pole: ignored)
             u, v = self.uv_at(pos)
             if self.tool == "erase":
@@ -315,6 +372,7 @@ class ProbeView(QtWidgets.QWidget):
         self._cursor = pos if self.on_image(pos) or self._drawing is not None else None
         u, v = self.uv_at(pos)
         self.hovered.emit(u % 1.0, v)
+        self._source_tip(u, v)
         if self._drawing is not None and e.buttons() & Qt.LeftButton:
             last = self.pos_at(*self._drawing[-1])
             if (pos - last).manhattanLength() >= 3.0:       # skip sub-pixel jitter
