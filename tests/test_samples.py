@@ -77,3 +77,25 @@ def test_city_document_keeps_its_strokes_away_from_the_sun():
             d = uv_to_direction(pts[:, 0], pts[:, 1])
             gap = np.degrees(np.arccos(np.clip(d @ sun, -1, 1))) - s["radius_deg"]
             assert gap.min() > 8.0, (layer["name"], s)
+
+
+def test_city_sun_is_a_distant_light_that_no_layer_holds(city, tmp_path):
+    """The city's sun (no stroke near it) comes out as the stage's
+    DistantLight, within a degree of the brightest region, and none of
+    its pixels is in a local layer."""
+    from envydepth_usd import usd
+    rec, _ = city
+    (sun,) = rec.suns
+    assert sun.origin == "detected" and 0.15 < sun.power_share < 0.4
+    for lr in rec.local_layers:
+        assert not (lr.local & sun.pixels).any(), lr.name
+    Y = rec.radiance @ np.array([0.2126, 0.7152, 0.0722])
+    h, w = Y.shape
+    from envydepth_usd.latlong import great_circle_distance, pixel_directions
+    r, c = np.unravel_index(Y.argmax(), Y.shape)
+    assert np.degrees(great_circle_distance(pixel_directions(h, w)[r, c], sun.direction)) < 1.0
+    stage = usd.write_stage(rec, tmp_path / "city.usdc", lights=64)
+    (back,) = usd.read_stage(stage).suns
+    np.testing.assert_allclose(back.direction, sun.direction, atol=1e-5)
+    np.testing.assert_allclose(back.irradiance, sun.irradiance, rtol=1e-5)
+    assert back.angle == pytest.approx(sun.angle, rel=1e-5)
