@@ -19,7 +19,7 @@ import numpy as np
 
 from ..colour import luminance
 from ..latlong import direction_to_uv, great_circle_distance, pixel_directions, pixel_solid_angles
-from ..sun import KEEP_LOCAL_DEG, cap_mask, detect_sources, direction_from_angles
+from ..sun import KEEP_LOCAL_DEG, cap_mask, detect_sources, direction_from_angles, take_sources
 
 __all__ = ["SourceMark", "DetectedSource", "detect", "source_marks"]
 
@@ -66,14 +66,16 @@ class SourceMark:
     why: str
 
 
-def detect(radiance) -> list[DetectedSource]:
-    """Every source the rule finds in ``radiance`` (largest first)."""
+def detect(radiance, regions=None) -> list[DetectedSource]:
+    """Every source the rule finds in ``radiance`` (largest first), measured;
+    ``regions``: the rule's extents if already found
+    (:func:`~envydepth_usd.sun.candidate_regions`)."""
     L = np.asarray(radiance, dtype=np.float64)
     h, w = L.shape[:2]
     y = luminance(L) * pixel_solid_angles(h, w)
     dirs = pixel_directions(h, w)
     out = []
-    for s in detect_sources(L):
+    for s in detect_sources(L) if regions is None else take_sources(L, regions):
         c = y[s.pixels] @ dirs[s.pixels]
         out.append(DetectedSource(tuple(s.direction), float(s.angle), float(s.power_share),
                                   tuple(c / np.linalg.norm(c)), s.pixels))
