@@ -172,6 +172,9 @@ def test_the_probe_view_marks_the_sun_and_ctrl_click_toggles_it(qtbot, sunny_doc
         (seg,) = p.preview3d.sun_segments(p.preview3d.width(), p.preview3d.height())
         assert seg is not None and np.hypot(*(seg[1] - seg[0])) > 10
 
+        # hovering it says what it is and what Ctrl+click does
+        qtbot.mouseMove(p.view, pos=pos.toPoint())
+        assert "a DistantLight" in p.view.toolTip() and "keep it local" in p.view.toolTip()
         # a plain click paints; a Ctrl+click on the mark toggles the source instead
         n_strokes = sum(len(lay.strokes) for lay in p.doc.layers)
         qtbot.mouseClick(p.view, Qt.LeftButton, Qt.ControlModifier, pos.toPoint())
