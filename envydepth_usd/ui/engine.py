@@ -76,6 +76,11 @@ class PreviewResult:
         Each layer's propagated value on the preview work grid.
     ownership : list of :class:`~.ownership.LayerOwnership`
         Per layer: pixels, power share, warning.
+    sources : list of SourceMark or None
+        The distant sources detected in the full probe and what the document
+        makes of them (:mod:`.suns`), for the probe view.
+    suns : list of DistantSource or None
+        The 3D preview extraction's distant sources (its DistantLights).
     """
 
     owner: np.ndarray
@@ -90,6 +95,8 @@ class PreviewResult:
     seeds: np.ndarray | None = None
     values: np.ndarray | None = None
     ownership: list = field(default_factory=list)
+    sources: list | None = None
+    suns: list | None = None
 
 
 def _box(radiance, width):
@@ -161,6 +168,7 @@ class PropagationEngine:
         self._small_display = None
         self._selections = None         # the session's last (K, h, w) selections
         self._regions = None
+        self._measured = None
 
     def _sync(self, strokes_per_layer) -> SelectionSession:
         strokes_per_layer = [tuple(s) for s in strokes_per_layer]
@@ -232,6 +240,14 @@ class PropagationEngine:
         cols = ((np.arange(w) + 0.5) * sel.shape[2] / w).astype(np.intp)
         return sel[:, rows[:, None], cols[None, :]]
 
+    def measured_sources(self):
+        """The detected sources measured (:func:`.suns.detect`, once), for
+        the probe view's marks."""
+        if self._measured is None:
+            from .suns import detect
+            self._measured = detect(self.radiance, self.detected_sources())
+        return self._measured
+
     def preview(self, strokes_per_layer) -> PreviewResult:
         """The preview partition (quick: what the overlay shows)."""
         t0 = time.perf_counter()
@@ -278,6 +294,10 @@ class PropagationEngine:
         t0 = time.perf_counter()
         if annotations is not None and annotations.layers:
             self._preview3d(annotations, res)
+        t1 = time.perf_counter()
+        from .suns import source_marks
+        res.sources = source_marks(annotations, self.measured_sources())
+        res.seconds["sources"] = time.perf_counter() - t1
         res.seconds["preview3d"] = time.perf_counter() - t0
         return res
 
@@ -310,3 +330,4 @@ class PropagationEngine:
             res.point_layer = np.zeros(0, np.int16)
             res.point_colour = np.zeros((0, 3), np.uint8)
         res.outlines = layer_outlines(recon)
+        res.suns = list(recon.suns)
