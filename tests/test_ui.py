@@ -957,13 +957,20 @@ def test_the_panel_imports_pxr_before_its_threads_run():
 # ------------------------------------------------- the selection model made visible
 
 def test_a_layer_behind_one_that_takes_everything_says_why_and_what_to_do(
-        qtbot, make_panel, interior_exr):
+        qtbot, make_panel, interior_exr, tmp_path):
     """The first-time user's case on a real interior: a floor include
     stroke selects nearly the whole sphere, so a ceiling layer painted next
     owns (almost) nothing; the list says so, names the floor, and its
-    button stops the floor there."""
+    button stops the floor there. (The brightness guard is off: with it the
+    lamps, held out of the floor, already stop the floor at about half the
+    sphere, 0.46 at 256x128.)"""
     from envydepth_usd.ui.widgets import WARNING_ROLE
-    p = make_panel(interior_exr)
+    doc = tmp_path / "interior.json"
+    doc.write_text(json.dumps({
+        "format": "envydepth-annotations", "version": 2, "probe": str(interior_exr),
+        "selection": {"guard_ratio": 1e30},
+        "layers": [{"name": "floor", "primitive": {"type": "horizontal_plane", "height": -1.5}}]}))
+    p = make_panel(doc)
     lp = p.layers_panel
     drag(qtbot, p.view, line(0.02, 0.98, 0.9, 16))
     wait_preview(qtbot, p)
