@@ -21,11 +21,12 @@ from .. import annotations as _ann
 from ..errors import AnnotationError, InputError
 from . import dialogs, files
 from . import model as m
+from .keys import panel_shortcuts
 from .display import display_image
 from .layers_panel import LayersPanel
 from .preview3d import Preview3D
 from .probe_view import ProbeView, overlay_image
-from .qt import QShortcut, QtCore, QtGui, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
+from .qt import QtCore, QtWidgets, QUndoCommand, QUndoStack, Qt, Signal
 from .ownership import hover_text
 from .toolbar import ToolBar
 from .widgets import ElidedLabel, wrap_tooltips
@@ -182,38 +183,7 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         wrap_tooltips(self)
 
     def _shortcuts(self):
-        # Context: the panel and its children (inside usdview its keys must
-        # not take usdview's); MainWindow widens it to the whole window.
-        def sc(key, fn):
-            s = QShortcut(QtGui.QKeySequence(key), self)
-            s.setContext(Qt.WidgetWithChildrenShortcut)
-            s.activated.connect(fn)
-            return s
-
-        def keys(standard, *always):
-            # the platform's bindings lack Ctrl+Y for redo on X11 (its
-            # scheme has only Ctrl+Shift+Z): the keys the README promises
-            # are always there, then the platform's, each once
-            out = {}
-            for k in [QtGui.QKeySequence(a) for a in always] + \
-                    list(QtGui.QKeySequence.keyBindings(standard)):
-                out.setdefault(k.toString(), k)
-            return list(out.values())
-        self.shortcuts = {
-            "include": sc("I", lambda: self.set_tool("include")),
-            "exclude": sc("X", lambda: self.set_tool("exclude")),
-            "erase": sc("E", lambda: self.set_tool("erase")),
-            "smaller": sc("[", lambda: self.brush.setValue(self.brush.value() / 1.25)),
-            "larger": sc("]", lambda: self.brush.setValue(self.brush.value() * 1.25)),
-            "overlay": sc("O", lambda: self.toolbar.overlay_box.toggle()),
-            "fit": sc("F", self.view.reset_view),
-            "undo": [sc(k, self.undo.undo) for k in keys(QtGui.QKeySequence.Undo, "Ctrl+Z")],
-            "redo": [sc(k, self.undo.redo)
-                     for k in keys(QtGui.QKeySequence.Redo, "Ctrl+Shift+Z", "Ctrl+Y")],
-            "add_layer": sc("Ctrl+L", lambda: self.edit(m.add_layer, select="new")),
-            "next_layer": sc("Alt+Down", lambda: self.select_layer(self.current_layer + 1)),
-            "prev_layer": sc("Alt+Up", lambda: self.select_layer(self.current_layer - 1)),
-        }
+        self.shortcuts = panel_shortcuts(self)
 
     def set_shortcut_context(self, context) -> None:
         """Where the panel's keys work: ``Qt.WidgetWithChildrenShortcut``
