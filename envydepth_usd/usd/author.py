@@ -108,7 +108,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from collections.abc import Callable
 
@@ -250,9 +250,10 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
 
     report(0.0, "building the stage")
+    checks = _FiniteChecks()
     with np.errstate(over="ignore", invalid="ignore"):
-        stage = _build_stage(recon, path, residual, report, int(lights))
-    bad = non_finite_attributes(stage)
+        stage = _build_stage(recon, path, residual, report, int(lights), checks)
+    bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
     if bad:
         raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
                          "times a squared distance beyond float32); lower the probe's "
@@ -299,32 +300,67 @@ def check_light_budget(lights) -> None:
                          "--lights")
 
 
-def non_finite_attributes(stage_or_layer) -> list[str]:
+def non_finite_attributes(stage_or_layer, skip=()) -> list[str]:
     """Paths of the attribute specs of a stage's root layer (or of a layer)
     whose default value holds a NaN or an infinity: every float scalar,
-    vector and array, in every variant, is checked."""
+    vector, quaternion and array, in every variant, is checked.
+
+    Parameters
+    ----------
+    stage_or_layer : Usd.Stage or Sdf.Layer
+    skip : iterable of Sdf.Path, optional
+        Prim or variant paths whose subtrees are not visited (the writer
+        checks those from the arrays it authors them from).
+    """
     layer = (stage_or_layer.GetRootLayer() if isinstance(stage_or_layer, Usd.Stage)
              else stage_or_layer)
+    skip = {Sdf.Path(p) for p in skip}
     bad = []
 
-    def visit(path):
-        if not path.IsPropertyPath():
+    def visit(prim):
+        if prim.path in skip:
             return
-        spec = layer.GetAttributeAtPath(path)
-        if not spec:
-            return
-        value = spec.default
-        if value is None or isinstance(value, (str, bool, Sdf.AssetPath)):
-            return
-        try:
-            arr = np.asarray(value)
-        except (TypeError, ValueError):
-            return
-        if arr.dtype.kind in "fc" and not np.isfinite(arr).all():
-            bad.append(str(path))
+        for attr in prim.attributes:
+            if not _finite(attr.default):
+                bad.append(str(attr.path))
+        for child in prim.nameChildren:
+            visit(child)
+        for vset in prim.variantSets:
+            for variant in vset.variants.values():
+                visit(variant.primSpec)
 
-    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    for root in layer.rootPrims:
+        visit(root)
     return sorted(bad)
+
+
+def _finite(value) -> bool:
+    """False if a float value (scalar, vector, quaternion, array) holds a
+    NaN or an infinity; True for every other value."""
+    if value is None or isinstance(value, (str, bool, Sdf.AssetPath)):
+        return True
+    if isinstance(value, (Gf.Quatf, Gf.Quatd, Gf.Quath)):
+        value = (value.GetReal(), *value.GetImaginary())
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return True
+    return arr.dtype.kind not in "fc" or bool(np.isfinite(arr).all())
+
+
+@dataclass
+class _FiniteChecks:
+    """What the writer checked finite while authoring: the non-finite
+    attribute paths found, and the subtrees so checked."""
+
+    bad: list = field(default_factory=list)
+    checked: list = field(default_factory=list)
+
+    def attr(self, attr: Usd.Attribute, value) -> Usd.Attribute:
+        """Record ``attr`` (just authored with ``value``) if it is not finite."""
+        if not _finite(value):
+            self.bad.append(str(attr.GetPath()))
+        return attr
 
 
 # --------------------------------------------------------------------------
@@ -367,7 +403,8 @@ def tf_message(e: Exception) -> str:
 # stage construction
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
-                 report: ProgressFn, budget: int = DEFAULT_BUDGET) -> Usd.Stage:
+                 report: ProgressFn, budget: int = DEFAULT_BUDGET,
+                 checks: _FiniteChecks | None = None) -> Usd.Stage:
     stage = Usd.Stage.CreateInMemory(path.name)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
@@ -391,7 +428,8 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     shares = allocate_budget([lr.vpls for lr in local], budget)
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
-        _author_layer(stage, lr, (height, width), schema_ok, shares[i])
+        _author_layer(stage, lr, (height, width), schema_ok, shares[i],
+                      checks if checks is not None else _FiniteChecks())
 
     root_layer.customLayerData = {
         KEY_FORMAT: FORMAT_VERSION,
@@ -428,7 +466,7 @@ def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
 
 
 def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
-                  schema_ok: bool, budget: int = 1) -> None:
+                  schema_ok: bool, budget: int, checks: _FiniteChecks) -> None:
     layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
     xform = UsdGeom.Xform.Define(stage, layer_path)
     prim = xform.GetPrim()
@@ -444,9 +482,12 @@ def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
     vpls = lr.vpls
     positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
-    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape)
-    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals)
-    author_lights(stage, layer_path.AppendChild("Lights"), reduce_vpls(vpls, max(budget, 1)))
+    points = _vec3f(positions)          # one array for the mesh and the points
+    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape, positions, points, checks)
+    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals, points, checks)
+    checks.checked += [layer_path.AppendChild("Proxy"), layer_path.AppendChild("VPLs")]
+    checks.checked += author_lights(stage, layer_path.AppendChild("Lights"),
+                                    reduce_vpls(vpls, max(budget, 1)), checks.bad)
 
 
 def _layer_api() -> str:
@@ -544,11 +585,10 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     return quads.astype(np.int32)
 
 
-def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
+def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
     mesh = UsdGeom.Mesh.Define(stage, path)
-    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     quads = proxy_faces(vpls.pixels, positions, shape)
-    mesh.CreatePointsAttr(_vec3f(positions))
+    checks.attr(mesh.CreatePointsAttr(points), points)
     mesh.CreateFaceVertexCountsAttr(
         Vt.IntArray.FromNumpy(np.full(len(quads), 4, dtype=np.int32)))
     mesh.CreateFaceVertexIndicesAttr(
@@ -557,9 +597,12 @@ def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
     mesh.CreateDoubleSidedAttr(True)
     mesh.CreatePurposeAttr(GUIDE_PURPOSE)
     color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-    color.Set(_vec3f(np.asarray(vpls.radiance).reshape(-1, 3)))
+    radiance = _vec3f(np.asarray(vpls.radiance).reshape(-1, 3))
+    color.Set(radiance)
+    checks.attr(color.GetAttr(), radiance)
     if len(positions):
-        mesh.CreateExtentAttr(_extent(positions.min(axis=0), positions.max(axis=0)))
+        extent = _extent(positions.min(axis=0), positions.max(axis=0))
+        checks.attr(mesh.CreateExtentAttr(extent), extent)
 
 
 def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
@@ -571,7 +614,7 @@ def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
     return d, np.nan_to_num(cos, nan=0.0)
 
 
-def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
+def _author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, checks) -> None:
     points = UsdGeom.Points.Define(stage, path)
     solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
     d, cos = _cos_to_probe(positions, normals)
@@ -579,21 +622,26 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
     widths = np.sqrt(4.0 * area / np.pi)
 
     points.CreatePurposeAttr(GUIDE_PURPOSE)
-    points.CreatePointsAttr(_vec3f(positions))
-    points.CreateNormalsAttr(_vec3f(normals))
+    checks.attr(points.CreatePointsAttr(points_array), points_array)
+    value = _vec3f(normals)
+    checks.attr(points.CreateNormalsAttr(value), value)
     points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-    points.CreateWidthsAttr(Vt.FloatArray.FromNumpy(widths.astype(np.float32)))
+    value = Vt.FloatArray.FromNumpy(widths.astype(np.float32))
+    checks.attr(points.CreateWidthsAttr(value), value)
     points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
     pv = UsdGeom.PrimvarsAPI(points.GetPrim())
-    pv.CreatePrimvar("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
-                     UsdGeom.Tokens.vertex).Set(_vec3f(np.asarray(vpls.intensity).reshape(-1, 3)))
-    pv.CreatePrimvar("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
-                     UsdGeom.Tokens.vertex).Set(
-        Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32)))
-    pix = np.ascontiguousarray(np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)
-    pv.CreatePrimvar("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
-                     UsdGeom.Tokens.vertex).Set(Vt.Vec2iArray.FromNumpy(pix))
+    for name, type_name, value in (
+            ("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
+             _vec3f(np.asarray(vpls.intensity).reshape(-1, 3))),
+            ("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
+             Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32))),
+            ("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
+             Vt.Vec2iArray.FromNumpy(np.ascontiguousarray(
+                 np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)))):
+        primvar = pv.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
+        primvar.Set(value)
+        checks.attr(primvar.GetAttr(), value)
     if len(positions):
         half = (widths / 2.0)[:, None]
-        points.CreateExtentAttr(_extent((positions - half).min(axis=0),
-                                        (positions + half).max(axis=0)))
+        extent = _extent((positions - half).min(axis=0), (positions + half).max(axis=0))
+        checks.attr(points.CreateExtentAttr(extent), extent)

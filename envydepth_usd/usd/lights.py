@@ -60,7 +60,11 @@ coincident emitters). ``treatAsPoint`` is deliberately not authored:
 Blender's importer then drops the radius, and with it the ``pi r^2`` of an
 unnormalized light, which made the spheres 150 times too bright in Cycles
 (benchmarks/validate_cycles.py). Lights are authored at the Sdf level in
-one change block (one notification, not one per light).
+one change block (one notification, not one per light); the ``disks`` and
+``spheres`` lights, thousands of prims, are written as usda text, parsed in
+one call and copied into the variant in one ``Sdf.CopySpec``: the same specs
+and values as :func:`light_spec` authors one Python call each, in a fraction
+of the time (tests/test_stage_equality.py, benchmarks/bench_write.py).
 """
 
 from __future__ import annotations
@@ -146,7 +150,8 @@ def light_spec(layer, path, kind, radius, radiance, q=None, position=None):
     return spec
 
 
-def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
+def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet,
+                  non_finite: list | None = None) -> tuple:
     """Author ``<layer>/Lights`` with its ``lightRepresentation`` variants.
 
     Parameters
@@ -157,6 +162,16 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
         The ``Lights`` prim path.
     lights : LightSet
         The layer's cluster lights (lights without intensity are skipped).
+    non_finite : list, optional
+        When given, the values of the ``disks`` and ``spheres`` variants are
+        checked from the arrays they are written from: the path of each of
+        their attributes that holds a NaN or an infinity is appended.
+
+    Returns
+    -------
+    tuple of Sdf.Path
+        The variant paths whose values were so checked (a walk of the layer
+        for non-finite values may skip them); empty without ``non_finite``.
     """
     UsdGeom.Xform.Define(stage, path)
     keep = (np.maximum(lights.intensity, 0.0).max(axis=1) > 0) if len(lights) else []
@@ -168,7 +183,15 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
     L = I / (np.pi * r * r)[:, None]
     pal = palette(LightSet(pos, axes, I, lights.counts[keep], np.zeros(0, np.int64)),
                   LIGHT_RADIUS)
+    values = _light_values(L, r, q, pos)
+    kinds = (("disks", "DiskLight"), ("spheres", "SphereLight"))
+    # The cluster lights are written as usda text and parsed in one call:
+    # thousands of prim specs and tens of thousands of attribute specs, one
+    # Python call each, took seconds; the parsed specs are copied in whole.
+    bulk = Sdf.Layer.CreateAnonymous(".usda")
+    bulk.ImportFromString(_lights_text(kinds, values))
     layer = stage.GetRootLayer()
+    checked = []
     with Sdf.ChangeBlock():
         prim = layer.GetPrimAtPath(path)
         vsets = Sdf.VariantSetSpec(prim, VARIANT_SET)
@@ -176,13 +199,78 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet) -> None:
             Sdf.VariantSpec(vsets, name)
         prim.variantSetNameList.Prepend(VARIANT_SET)
         prim.variantSelections[VARIANT_SET] = DEFAULT_VARIANT
-        for variant, kind in (("disks", "DiskLight"), ("spheres", "SphereLight")):
+        for variant, kind in kinds:
             base = path.AppendVariantSelection(VARIANT_SET, variant)
-            for j in range(len(pos)):
-                light_spec(layer, base.AppendChild(f"Light_{j:05d}"), kind, r[j], L[j],
-                            q[j], pos[j])
+            if len(pos):
+                Sdf.CopySpec(bulk, Sdf.Path.absoluteRootPath.AppendChild(variant), layer, base)
+            if non_finite is not None:
+                non_finite.extend(_non_finite_lights(base, kind, values))
+                checked.append(base)
         _instancer_spec(layer, path.AppendVariantSelection(VARIANT_SET, "instanced")
                         .AppendChild("Instancer"), pos, q, pal)
+    return tuple(checked)
+
+
+def _light_values(L, r, q, pos) -> dict:
+    """The authored values of each cluster light, as :func:`light_spec`
+    writes them (float32 where the attribute is float)."""
+    top = L.max(axis=1) if len(L) else np.zeros(0)
+    lit = top > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        colour = np.where(lit[:, None], L / np.where(lit, top, 1.0)[:, None], 1.0)
+    return {"inputs:intensity": top.astype(np.float32),
+            "inputs:color": colour.astype(np.float32),
+            "inputs:radius": np.asarray(r, dtype=np.float32),
+            "xformOp:translate": np.asarray(pos, dtype=np.float64),
+            "xformOp:orient": np.asarray(q, dtype=np.float32)}
+
+
+_HEAD = {"DiskLight": 'def DiskLight "Light_%05d"\n{\n',
+         "SphereLight": 'def SphereLight "Light_%05d" (\nprepend apiSchemas = ["ShapingAPI"]\n)\n{\n'}
+_BODY = ("float inputs:intensity = %r\ncolor3f inputs:color = (%r, %r, %r)\n"
+         "float inputs:radius = %r\nbool inputs:normalize = 0\n")
+_SHAPING = ("float inputs:shaping:cone:angle = 90\nfloat inputs:shaping:cone:softness = 0\n"
+            "float inputs:shaping:focus = 1\n")
+_EXTENT = {"DiskLight": "float3[] extent = [(%r, %r, 0), (%r, %r, 0)]\n",
+           "SphereLight": "float3[] extent = [(%r, %r, %r), (%r, %r, %r)]\n"}
+_XFORM = ("double3 xformOp:translate = (%r, %r, %r)\nquatf xformOp:orient = (%r, %r, %r, %r)\n"
+          'uniform token[] xformOpOrder = ["xformOp:translate", "xformOp:orient"]\n}\n')
+
+
+def _lights_text(kinds, values) -> str:
+    """usda text of one ``over "<variant>"`` prim per variant holding its
+    lights, property for property as :func:`light_spec` authors them.
+    Numbers are Python's shortest round-trip repr of the float32 (or
+    float64) value, so the parsed values are the same bit for bit."""
+    intensity = values["inputs:intensity"].astype(np.float64).tolist()
+    colour = values["inputs:color"].astype(np.float64).tolist()
+    radius = values["inputs:radius"].astype(np.float64).tolist()
+    pos = values["xformOp:translate"].tolist()
+    q = values["xformOp:orient"].astype(np.float64).tolist()
+    out = ["#usda 1.0\n"]
+    for variant, kind in kinds:
+        out.append(f'over "{variant}"\n{{\n')
+        template = (_HEAD[kind] + _BODY + (_SHAPING if kind == "SphereLight" else "")
+                    + _EXTENT[kind] + _XFORM)
+        for j, (t, c, rr, p, qq) in enumerate(zip(intensity, colour, radius, pos, q)):
+            ext = (-rr, -rr, rr, rr) if kind == "DiskLight" else (-rr, -rr, -rr, rr, rr, rr)
+            out.append(template % (j, t, c[0], c[1], c[2], rr, *ext, p[0], p[1], p[2],
+                                   qq[3], qq[0], qq[1], qq[2]))
+        out.append("}\n")
+    return "".join(out)
+
+
+def _non_finite_lights(base: Sdf.Path, kind: str, values: dict) -> list[str]:
+    """Paths of the non-finite attributes of the lights under ``base``."""
+    bad = []
+    for name, v in values.items():
+        finite = np.isfinite(v).reshape(len(v), -1).all(axis=1) if len(v) else []
+        for j in np.flatnonzero(np.logical_not(finite)):
+            prim = base.AppendChild(f"Light_{j:05d}")
+            bad.append(str(prim.AppendProperty(name)))
+            if name == "inputs:radius":
+                bad.append(str(prim.AppendProperty("extent")))
+    return bad
 
 
 def _instancer_spec(layer, path, pos, q, pal) -> None:
