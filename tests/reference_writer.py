@@ -8,8 +8,9 @@ attributes, ``Proxy``, ``VPLs`` and the ``lightRepresentation`` variants of
 and per attribute spec, and the residual is written by OpenImageIO with
 float pixels and zip compression. The stage-level prims (``/EnvyDepth``, the
 dome, the layer metadata and whatever else the format puts beside the
-layers) come from the writer's own ``_build_stage``, with this module's
-:func:`author_layer` in place of the writer's: those few specs are not what
+layers) come from the writer's own ``_build_stage``, on a new in-memory stage
+(:func:`open_stage`) and with this module's :func:`author_layer` in place of
+the writer's: those few specs are not what
 the bulk authoring changed, and sharing them keeps the reference in step
 with format changes outside the layers. The light-budget reduction
 (:func:`envydepth_usd.lights.reduce_vpls`) is shared too: it computes the
@@ -77,14 +78,19 @@ def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Pa
     return path, residual
 
 
+def open_stage(path, *_):
+    """The reference's stage: a new in-memory one."""
+    return Usd.Stage.CreateInMemory(Path(path).name)
+
+
 @contextlib.contextmanager
 def _reference_layer_authoring():
-    real = author._author_layer
-    author._author_layer = author_layer
+    real = author._open_stage, author._author_layer
+    author._open_stage, author._author_layer = open_stage, author_layer
     try:
         yield
     finally:
-        author._author_layer = real
+        author._open_stage, author._author_layer = real
 
 
 # --------------------------------------------------------------------------

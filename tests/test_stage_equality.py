@@ -149,7 +149,7 @@ def _inject(recon, name, field, index, value):
 def test_the_arrays_check_finds_what_a_walk_of_the_layer_finds(tmp_path, field, index, value):
     recon = _inject(six_layer_room(64), "floor", field, index, value)
     path = (tmp_path / "s.usdc").absolute()
-    checks = author._FiniteChecks()
+    checks = author._Build()
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         stage = author._build_stage(recon, path, tmp_path / "r.exr", lambda f, m: None, 64, checks)

@@ -108,7 +108,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from collections.abc import Callable
 
@@ -122,7 +122,8 @@ from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
-from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
+from .finite import FiniteChecks, non_finite_attributes
+from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, BulkLights, lights_layer, place_lights
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
                        residual_path_for, same_residual)
 
@@ -250,7 +251,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
 
     report(0.0, "building the stage")
-    checks = _FiniteChecks()
+    checks = _Build()
     with np.errstate(over="ignore", invalid="ignore"):
         stage = _build_stage(recon, path, residual, report, int(lights), checks)
     bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
@@ -300,67 +301,12 @@ def check_light_budget(lights) -> None:
                          "--lights")
 
 
-def non_finite_attributes(stage_or_layer, skip=()) -> list[str]:
-    """Paths of the attribute specs of a stage's root layer (or of a layer)
-    whose default value holds a NaN or an infinity: every float scalar,
-    vector, quaternion and array, in every variant, is checked.
-
-    Parameters
-    ----------
-    stage_or_layer : Usd.Stage or Sdf.Layer
-    skip : iterable of Sdf.Path, optional
-        Prim or variant paths whose subtrees are not visited (the writer
-        checks those from the arrays it authors them from).
-    """
-    layer = (stage_or_layer.GetRootLayer() if isinstance(stage_or_layer, Usd.Stage)
-             else stage_or_layer)
-    skip = {Sdf.Path(p) for p in skip}
-    bad = []
-
-    def visit(prim):
-        if prim.path in skip:
-            return
-        for attr in prim.attributes:
-            if not _finite(attr.default):
-                bad.append(str(attr.path))
-        for child in prim.nameChildren:
-            visit(child)
-        for vset in prim.variantSets:
-            for variant in vset.variants.values():
-                visit(variant.primSpec)
-
-    for root in layer.rootPrims:
-        visit(root)
-    return sorted(bad)
-
-
-def _finite(value) -> bool:
-    """False if a float value (scalar, vector, quaternion, array) holds a
-    NaN or an infinity; True for every other value."""
-    if value is None or isinstance(value, (str, bool, Sdf.AssetPath)):
-        return True
-    if isinstance(value, (Gf.Quatf, Gf.Quatd, Gf.Quath)):
-        value = (value.GetReal(), *value.GetImaginary())
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        return True
-    return arr.dtype.kind not in "fc" or bool(np.isfinite(arr).all())
-
-
 @dataclass
-class _FiniteChecks:
-    """What the writer checked finite while authoring: the non-finite
-    attribute paths found, and the subtrees so checked."""
+class _Build(FiniteChecks):
+    """What the stage's build carries from step to step: the finite checks
+    and the parked ``Lights`` prims (:func:`_open_stage`)."""
 
-    bad: list = field(default_factory=list)
-    checked: list = field(default_factory=list)
-
-    def attr(self, attr: Usd.Attribute, value) -> Usd.Attribute:
-        """Record ``attr`` (just authored with ``value``) if it is not finite."""
-        if not _finite(value):
-            self.bad.append(str(attr.GetPath()))
-        return attr
+    lights: BulkLights | None = None
 
 
 # --------------------------------------------------------------------------
@@ -404,8 +350,10 @@ def tf_message(e: Exception) -> str:
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
                  report: ProgressFn, budget: int = DEFAULT_BUDGET,
-                 checks: _FiniteChecks | None = None) -> Usd.Stage:
-    stage = Usd.Stage.CreateInMemory(path.name)
+                 checks: _Build | None = None) -> Usd.Stage:
+    checks = checks if checks is not None else _Build()
+    shares = allocate_budget([lr.vpls for lr in recon.local_layers], budget)
+    stage = _open_stage(path, recon.local_layers, shares, checks)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
         "EnvyDepth output stage, format 1 (docs/formats/output-stage.md): "
@@ -425,11 +373,9 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     height, width = np.asarray(recon.residual).shape[:2]
     local = recon.local_layers
     schema_ok = _schema_ok()
-    shares = allocate_budget([lr.vpls for lr in local], budget)
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
-        _author_layer(stage, lr, (height, width), schema_ok, shares[i],
-                      checks if checks is not None else _FiniteChecks())
+        _author_layer(stage, lr, (height, width), schema_ok, shares[i], checks)
 
     root_layer.customLayerData = {
         KEY_FORMAT: FORMAT_VERSION,
@@ -438,6 +384,19 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
                                     ensure_ascii=False),
     }
     return stage
+
+
+def _open_stage(path: Path, local, shares, checks: _Build) -> Usd.Stage:
+    """The stage to build on: a new layer that already holds every layer's
+    ``Lights`` prim (reduced to its share of the budget), parsed in one call
+    and parked at root prims until :func:`_author_layer` moves each into
+    place (:func:`.lights.lights_layer`); the stage is masked to
+    ``/EnvyDepth``, so the parked prims are never composed."""
+    entries = [(LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name)).AppendChild("Lights"),
+                reduce_vpls(lr.vpls, max(share, 1))) for lr, share in zip(local, shares)]
+    checks.lights = lights_layer(entries, checks.bad)
+    checks.checked += checks.lights.checked
+    return Usd.Stage.OpenMasked(checks.lights.layer, Usd.StagePopulationMask([ROOT_PATH]))
 
 
 def _schema_ok() -> bool:
@@ -466,7 +425,7 @@ def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
 
 
 def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
-                  schema_ok: bool, budget: int, checks: _FiniteChecks) -> None:
+                  schema_ok: bool, budget: int, checks: _Build) -> None:
     layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
     xform = UsdGeom.Xform.Define(stage, layer_path)
     prim = xform.GetPrim()
@@ -486,8 +445,7 @@ def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
     _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape, positions, points, checks)
     _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals, points, checks)
     checks.checked += [layer_path.AppendChild("Proxy"), layer_path.AppendChild("VPLs")]
-    checks.checked += author_lights(stage, layer_path.AppendChild("Lights"),
-                                    reduce_vpls(vpls, max(budget, 1)), checks.bad)
+    place_lights(checks.lights, layer_path.AppendChild("Lights"))
 
 
 def _layer_api() -> str:
@@ -564,8 +522,8 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    index = np.full((height, width), -1, dtype=np.int64)
-    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels))
+    index = np.full((height, width), -1, dtype=np.int32)
+    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
     ncols = width if width > 2 else width - 1  # wrap only when it adds a block
     if ncols <= 0:
         return np.zeros((0, 4), dtype=np.int32)
@@ -576,13 +534,23 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
     quads = np.stack([a[ok], b[ok], c[ok], d[ok]], axis=1)
     if len(quads) == 0:
-        return quads.astype(np.int32)
-    p = positions[quads]                  # (F, 4, 3)
-    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    centre = p.mean(axis=1)
-    flip = np.einsum("ij,ij->i", normal, -centre) < 0
+        return quads
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
+    # n . (p0 + p1 + p2 + p3) > 0. Corner by corner and the cross product
+    # written out, not a (F, 4, 3) gather: half the time, the same operations
+    # in the same order as np.cross and the corners' mean, so the same flips.
+    p0, p1, p2, p3 = (positions[quads[:, k]] for k in range(4))
+    e, f = p2 - p0, p3 - p1
+    normal = np.empty_like(e)
+    normal[:, 0] = e[:, 1] * f[:, 2] - e[:, 2] * f[:, 1]
+    normal[:, 1] = e[:, 2] * f[:, 0] - e[:, 0] * f[:, 2]
+    normal[:, 2] = e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
+    p0 += p1
+    p0 += p2
+    p0 += p3
+    flip = np.einsum("ij,ij->i", normal, p0) > 0
     quads[flip] = quads[flip][:, ::-1]
-    return quads.astype(np.int32)
+    return quads
 
 
 def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:

@@ -60,24 +60,29 @@ coincident emitters). ``treatAsPoint`` is deliberately not authored:
 Blender's importer then drops the radius, and with it the ``pi r^2`` of an
 unnormalized light, which made the spheres 150 times too bright in Cycles
 (benchmarks/validate_cycles.py). Lights are authored at the Sdf level in
-one change block (one notification, not one per light); the ``disks`` and
-``spheres`` lights, thousands of prims, are written as usda text, parsed in
-one call and copied into the variant in one ``Sdf.CopySpec``: the same specs
-and values as :func:`light_spec` authors one Python call each, in a fraction
-of the time (tests/test_stage_equality.py, benchmarks/bench_write.py).
+one change block (one notification, not one per light). The writer does
+not author them one Python call per spec: :func:`lights_layer` writes the
+``Lights`` prims of all layers as usda text (:mod:`.lights_text`), parsed in
+one call into the layer the stage is then built on, and :func:`place_lights`
+moves each into place: the same specs and values as :func:`light_spec`
+authors one call each, in a fraction of the time
+(tests/test_stage_equality.py, benchmarks/bench_write.py).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, Vt
 
 from ..errors import InputError
 from ..lights import LightSet, palette
+from .lights_text import light_values, lights_prim_text, non_finite_lights, parse_usda
 
 __all__ = ["VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT", "LIGHT_RADIUS",
-           "author_lights", "read_lights", "orientation_quaternions", "light_radii",
-           "light_spec"]
+           "BulkLights", "lights_layer", "place_lights", "author_lights", "read_lights",
+           "orientation_quaternions", "light_radii", "light_spec"]
 
 VARIANT_SET = "lightRepresentation"
 VARIANTS = ("disks", "spheres", "instanced", "none")
@@ -150,30 +155,97 @@ def light_spec(layer, path, kind, radius, radiance, q=None, position=None):
     return spec
 
 
+@dataclass
+class BulkLights:
+    """The ``Lights`` prims of several layers, parsed into one layer at
+    temporary root prims (:func:`lights_layer`), each to be moved to its
+    place by :func:`place_lights`."""
+
+    layer: Sdf.Layer
+    #: final ``Lights`` path -> the root prim holding it until it is placed
+    parked: dict
+    #: variant paths whose values were checked finite from their arrays
+    checked: list
+
+
+def lights_layer(entries, non_finite: list | None = None) -> BulkLights:
+    """Parse the ``Lights`` prims of ``entries`` into one new layer.
+
+    Parameters
+    ----------
+    entries : iterable of (Sdf.Path, LightSet)
+        Each layer's final ``Lights`` path and its cluster lights (lights
+        without intensity are skipped).
+    non_finite : list, optional
+        When given, the values of the ``disks`` and ``spheres`` variants are
+        checked from the arrays they are written from: the path of each of
+        their attributes that holds a NaN or an infinity is appended (and
+        the variant paths go to ``checked``: a walk may skip them).
+
+    Notes
+    -----
+    A stage opened on the returned layer and masked to the stage's root prim
+    is the writer's stage: moving a parked prim into place
+    (:func:`place_lights`) is a rename of its specs in the layer, where
+    copying them took three times as long.
+    """
+    texts, parked, checked = ["#usda 1.0\n"], {}, []
+    for i, (path, lights) in enumerate(entries):
+        path = Sdf.Path(path)
+        values, instancer = _prepared(lights)
+        name = f"EnvyDepthLights_{i}"
+        texts.append(lights_prim_text(name, path, VARIANT_SET, DEFAULT_VARIANT, values,
+                                      instancer))
+        parked[path] = Sdf.Path.absoluteRootPath.AppendChild(name)
+        if non_finite is not None:
+            for variant in ("disks", "spheres"):
+                base = path.AppendVariantSelection(VARIANT_SET, variant)
+                non_finite.extend(non_finite_lights(base, values))
+                checked.append(base)
+    return BulkLights(parse_usda("".join(texts)), parked, checked)
+
+
+def place_lights(bulk: BulkLights, path: Sdf.Path) -> None:
+    """Move the parked ``Lights`` prim of ``path`` to ``path`` (appended to
+    its parent's children, as if it had been authored there now)."""
+    path = Sdf.Path(path)
+    edit = Sdf.BatchNamespaceEdit()
+    edit.Add(Sdf.NamespaceEdit.ReparentAndRename(
+        bulk.parked.pop(path), path.GetParentPath(), path.name, -1))
+    if not bulk.layer.Apply(edit):
+        raise RuntimeError(f"USD could not move the lights to {path}")
+
+
 def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet,
                   non_finite: list | None = None) -> tuple:
-    """Author ``<layer>/Lights`` with its ``lightRepresentation`` variants.
+    """Author ``<layer>/Lights`` with its ``lightRepresentation`` variants
+    into a stage's root layer (what :func:`lights_layer` and
+    :func:`place_lights` do for the writer, for one prim of any stage).
 
     Parameters
     ----------
     stage : Usd.Stage
-        Being built; its root layer is the edit target.
+        Its root layer is the edit target; ``path``'s parent exists.
     path : Sdf.Path
         The ``Lights`` prim path.
     lights : LightSet
         The layer's cluster lights (lights without intensity are skipped).
     non_finite : list, optional
-        When given, the values of the ``disks`` and ``spheres`` variants are
-        checked from the arrays they are written from: the path of each of
-        their attributes that holds a NaN or an infinity is appended.
+        As :func:`lights_layer`.
 
     Returns
     -------
     tuple of Sdf.Path
-        The variant paths whose values were so checked (a walk of the layer
-        for non-finite values may skip them); empty without ``non_finite``.
+        The variant paths checked finite from their arrays.
     """
-    UsdGeom.Xform.Define(stage, path)
+    path = Sdf.Path(path)
+    bulk = lights_layer([(path, lights)], non_finite)
+    Sdf.CopySpec(bulk.layer, bulk.parked[path], stage.GetRootLayer(), path)
+    return tuple(bulk.checked)
+
+
+def _prepared(lights: LightSet):
+    """The values of the cluster lights and the instancer's arguments."""
     keep = (np.maximum(lights.intensity, 0.0).max(axis=1) > 0) if len(lights) else []
     pos = lights.positions[keep]
     axes = lights.axes[keep]
@@ -183,124 +255,7 @@ def author_lights(stage: Usd.Stage, path: Sdf.Path, lights: LightSet,
     L = I / (np.pi * r * r)[:, None]
     pal = palette(LightSet(pos, axes, I, lights.counts[keep], np.zeros(0, np.int64)),
                   LIGHT_RADIUS)
-    values = _light_values(L, r, q, pos)
-    kinds = (("disks", "DiskLight"), ("spheres", "SphereLight"))
-    # The cluster lights are written as usda text and parsed in one call:
-    # thousands of prim specs and tens of thousands of attribute specs, one
-    # Python call each, took seconds; the parsed specs are copied in whole.
-    bulk = Sdf.Layer.CreateAnonymous(".usda")
-    bulk.ImportFromString(_lights_text(kinds, values))
-    layer = stage.GetRootLayer()
-    checked = []
-    with Sdf.ChangeBlock():
-        prim = layer.GetPrimAtPath(path)
-        vsets = Sdf.VariantSetSpec(prim, VARIANT_SET)
-        for name in VARIANTS:
-            Sdf.VariantSpec(vsets, name)
-        prim.variantSetNameList.Prepend(VARIANT_SET)
-        prim.variantSelections[VARIANT_SET] = DEFAULT_VARIANT
-        for variant, kind in kinds:
-            base = path.AppendVariantSelection(VARIANT_SET, variant)
-            if len(pos):
-                Sdf.CopySpec(bulk, Sdf.Path.absoluteRootPath.AppendChild(variant), layer, base)
-            if non_finite is not None:
-                non_finite.extend(_non_finite_lights(base, kind, values))
-                checked.append(base)
-        _instancer_spec(layer, path.AppendVariantSelection(VARIANT_SET, "instanced")
-                        .AppendChild("Instancer"), pos, q, pal)
-    return tuple(checked)
-
-
-def _light_values(L, r, q, pos) -> dict:
-    """The authored values of each cluster light, as :func:`light_spec`
-    writes them (float32 where the attribute is float)."""
-    top = L.max(axis=1) if len(L) else np.zeros(0)
-    lit = top > 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        colour = np.where(lit[:, None], L / np.where(lit, top, 1.0)[:, None], 1.0)
-    return {"inputs:intensity": top.astype(np.float32),
-            "inputs:color": colour.astype(np.float32),
-            "inputs:radius": np.asarray(r, dtype=np.float32),
-            "xformOp:translate": np.asarray(pos, dtype=np.float64),
-            "xformOp:orient": np.asarray(q, dtype=np.float32)}
-
-
-_HEAD = {"DiskLight": 'def DiskLight "Light_%05d"\n{\n',
-         "SphereLight": 'def SphereLight "Light_%05d" (\nprepend apiSchemas = ["ShapingAPI"]\n)\n{\n'}
-_BODY = ("float inputs:intensity = %r\ncolor3f inputs:color = (%r, %r, %r)\n"
-         "float inputs:radius = %r\nbool inputs:normalize = 0\n")
-_SHAPING = ("float inputs:shaping:cone:angle = 90\nfloat inputs:shaping:cone:softness = 0\n"
-            "float inputs:shaping:focus = 1\n")
-_EXTENT = {"DiskLight": "float3[] extent = [(%r, %r, 0), (%r, %r, 0)]\n",
-           "SphereLight": "float3[] extent = [(%r, %r, %r), (%r, %r, %r)]\n"}
-_XFORM = ("double3 xformOp:translate = (%r, %r, %r)\nquatf xformOp:orient = (%r, %r, %r, %r)\n"
-          'uniform token[] xformOpOrder = ["xformOp:translate", "xformOp:orient"]\n}\n')
-
-
-def _lights_text(kinds, values) -> str:
-    """usda text of one ``over "<variant>"`` prim per variant holding its
-    lights, property for property as :func:`light_spec` authors them.
-    Numbers are Python's shortest round-trip repr of the float32 (or
-    float64) value, so the parsed values are the same bit for bit."""
-    intensity = values["inputs:intensity"].astype(np.float64).tolist()
-    colour = values["inputs:color"].astype(np.float64).tolist()
-    radius = values["inputs:radius"].astype(np.float64).tolist()
-    pos = values["xformOp:translate"].tolist()
-    q = values["xformOp:orient"].astype(np.float64).tolist()
-    out = ["#usda 1.0\n"]
-    for variant, kind in kinds:
-        out.append(f'over "{variant}"\n{{\n')
-        template = (_HEAD[kind] + _BODY + (_SHAPING if kind == "SphereLight" else "")
-                    + _EXTENT[kind] + _XFORM)
-        for j, (t, c, rr, p, qq) in enumerate(zip(intensity, colour, radius, pos, q)):
-            ext = (-rr, -rr, rr, rr) if kind == "DiskLight" else (-rr, -rr, -rr, rr, rr, rr)
-            out.append(template % (j, t, c[0], c[1], c[2], rr, *ext, p[0], p[1], p[2],
-                                   qq[3], qq[0], qq[1], qq[2]))
-        out.append("}\n")
-    return "".join(out)
-
-
-def _non_finite_lights(base: Sdf.Path, kind: str, values: dict) -> list[str]:
-    """Paths of the non-finite attributes of the lights under ``base``."""
-    bad = []
-    for name, v in values.items():
-        finite = np.isfinite(v).reshape(len(v), -1).all(axis=1) if len(v) else []
-        for j in np.flatnonzero(np.logical_not(finite)):
-            prim = base.AppendChild(f"Light_{j:05d}")
-            bad.append(str(prim.AppendProperty(name)))
-            if name == "inputs:radius":
-                bad.append(str(prim.AppendProperty("extent")))
-    return bad
-
-
-def _instancer_spec(layer, path, pos, q, pal) -> None:
-    spec = Sdf.CreatePrimInLayer(layer, path)
-    spec.specifier = Sdf.SpecifierDef
-    spec.typeName = "PointInstancer"
-    protos = Sdf.CreatePrimInLayer(layer, path.AppendChild("Prototypes"))
-    protos.specifier = Sdf.SpecifierDef
-    protos.typeName = "Scope"
-    targets = []
-    for p, colour in enumerate(pal.colours):
-        ppath = path.AppendChild("Prototypes").AppendChild(f"Light_{p:03d}")
-        light_spec(layer, ppath, "SphereLight", LIGHT_RADIUS, pal.radiance[p] * colour)
-        targets.append(ppath)
-    rel = Sdf.RelationshipSpec(spec, "prototypes", custom=False)
-    for t in targets:
-        rel.targetPathList.Append(t.StripAllVariantSelections())
-    _attr(spec, "protoIndices", _T.IntArray,
-          Vt.IntArray.FromNumpy(pal.labels.astype(np.int32)))
-    _attr(spec, "positions", _T.Point3fArray,
-          Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(pos, dtype=np.float32).reshape(-1, 3)))
-    _attr(spec, "orientations", _T.QuathArray,
-          Vt.QuathArray.FromNumpy(np.ascontiguousarray(q, dtype=np.float16).reshape(-1, 4)))
-    s = np.repeat(pal.scales[:, None], 3, axis=1).astype(np.float32)
-    _attr(spec, "scales", _T.Float3Array, Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(s)))
-    if len(pos):
-        lo = pos.min(axis=0) - LIGHT_RADIUS
-        hi = pos.max(axis=0) + LIGHT_RADIUS
-        _attr(spec, "extent", _T.Float3Array,
-              Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
+    return light_values(L, r, q, pos), (pos, q, pal, LIGHT_RADIUS)
 
 
 # --------------------------------------------------------------------------
