@@ -45,19 +45,23 @@ from envydepth_usd.usd.author import write_stage_files  # noqa: E402
 import reference_writer as ref  # noqa: E402
 from pxr import Sdf  # noqa: E402
 
-#: The writer's steps shown by --profile: function name -> label.
+#: The steps shown by --profile: function name -> label (the reference
+#: writer's functions of the same name are the same steps).
 STEPS = {"write_stage_files": "whole write",
+         "write_reference": "whole write",
          "reduce_vpls": "light-budget reduction (lights.reduce_vpls)",
          "allocate_budget": "budget split (lights.allocate_budget)",
-         "author_lights": "lightRepresentation variants (usd.lights.author_lights)",
-         "_lights_text": "  of which: usda text of the lights",
-         "parse_usda": "  of which: parsing it",
+         "author_lights": "lightRepresentation variants, one call a spec",
+         "lights_layer": "lightRepresentation variants as usda text",
+         "lights_prim_text": "  of which: the text",
+         "parse_usda": "  of which: its parse",
+         "place_lights": "  moving them into place",
          "_author_proxy": "proxy mesh",
          "proxy_faces": "  of which: its quads (proxy_faces)",
          "_author_vpls": "VPL points",
-         "non_finite_attributes": "non-finite check (walk of what was not checked)",
-         "_write_residual": "residual EXR",
-         "_export_layer": "usdc write (Sdf.Layer.Export)"}
+         "non_finite_attributes": "non-finite check (walk of the layer)",
+         "write_image": "residual EXR (OpenImageIO write_image)",
+         "Export": "usdc write (Sdf.Layer.Export)"}
 
 
 def room_case(width):
@@ -93,18 +97,24 @@ def time_case(recon, runs):
     return new, old, same
 
 
-def profile_steps(recon):
+def profile_steps(recon, write):
+    """{label: cumulative seconds} of one write under cProfile."""
     with tempfile.TemporaryDirectory() as tmp:
         prof = cProfile.Profile()
         prof.enable()
-        write_stage_files(recon, Path(tmp) / "s.usdc")
+        write(recon, Path(tmp) / "s.usdc")
         prof.disable()
-    stats = pstats.Stats(prof).stats
     cumulative = {}
-    for (_, _, fn), (_, _, _, ct, _) in stats.items():
-        if fn in STEPS:
-            cumulative[fn] = cumulative.get(fn, 0.0) + ct
+    for (_, _, fn), (_, _, _, ct, _) in pstats.Stats(prof).stats.items():
+        # "<method 'Export' of 'Sdf.Layer' objects>" for a C++ method
+        name = fn.split("'")[1] if fn.startswith("<method '") else fn
+        if name in STEPS:
+            cumulative[STEPS[name]] = cumulative.get(STEPS[name], 0.0) + ct
     return cumulative
+
+
+def _s(t):
+    return "-" if t is None else f"{t:.3f}"
 
 
 def main(argv=None):
@@ -125,9 +135,14 @@ def main(argv=None):
               f"{max(old) - min(old):.3f} s)")
     if args.profile:
         name, recon = cases[0]
-        print(f"\nthe writer's steps, {name} (cProfile, cumulative seconds of one write):")
-        for fn, t in sorted(profile_steps(recon).items(), key=lambda kv: list(STEPS).index(kv[0])):
-            print(f"  {STEPS[fn]:<58} {t:7.3f}")
+        new = profile_steps(recon, write_stage_files)
+        old = profile_steps(recon, ref.write_reference)
+        print(f"\nsteps, {name} (cProfile: cumulative seconds of one write, with the "
+              "profiler's overhead)")
+        print(f"  {'step':<50} {'reference':>9} {'writer':>9}")
+        for label in dict.fromkeys(STEPS.values()):
+            if label in new or label in old:
+                print(f"  {label:<50} {_s(old.get(label)):>9} {_s(new.get(label)):>9}")
     return 0
 
 

@@ -33,6 +33,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from envydepth_usd.annotations import sanitize_prim_name
 from envydepth_usd.lights import DEFAULT_BUDGET, LightSet, palette, reduce_vpls
 from envydepth_usd.usd import LAYER_API, author
+from envydepth_usd.usd.finite import non_finite_attributes
 from envydepth_usd.usd.author import GUIDE_PURPOSE, LAYERS_PATH, SCHEMA_ATTRIBUTES
 from envydepth_usd.usd.lights import DEFAULT_VARIANT, LIGHT_RADIUS, VARIANT_SET, VARIANTS
 from envydepth_usd.usd.residual import residual_digest, residual_path_for
@@ -56,11 +57,14 @@ def reference_stage(recon, path, lights: int = DEFAULT_BUDGET) -> Usd.Stage:
 
 def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Path]:
     """Write the reference stage and its residual; (stage, residual) paths.
-    Not atomic and without the output checks: a test and benchmark tool."""
+    Not atomic and without the output checks (but with the walk of the whole
+    layer for non-finite values): a test and benchmark tool."""
     import OpenImageIO as oiio
 
     path = Path(path).absolute()
     stage = reference_stage(recon, path, lights)
+    # the walk of the whole layer the writer made before anything was written
+    assert non_finite_attributes(stage) == [], "non-finite values"
     pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
     colorspace = recon.colorspace or None
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
