@@ -406,8 +406,12 @@ def _info(spec, key):
 
 
 def _paths(layer) -> list:
+    """Every spec path but relationship targets' (specs without fields,
+    which a file does not keep; the targets are compared as the
+    relationship's list op)."""
     paths = []
-    layer.Traverse(Sdf.Path.absoluteRootPath, paths.append)
+    layer.Traverse(Sdf.Path.absoluteRootPath,
+                   lambda p: None if p.IsTargetPath() else paths.append(p))
     return paths
 
 
@@ -443,8 +447,6 @@ def layer_differences(a: Sdf.Layer, b: Sdf.Layer, limit: int = 10) -> list[str]:
         if path not in in_b or (path.IsPropertyPath() and path.GetPrimPath() in as_text):
             continue
         sa, sb = a.GetObjectAtPath(path), b.GetObjectAtPath(path)
-        if sa is None and sb is None:
-            continue                    # a target path: compared with its relationship
         if type(sa) is not type(sb):
             out.append(f"{path}: {type(sa).__name__} != {type(sb).__name__}")
             continue

@@ -167,3 +167,24 @@ def test_the_walk_checks_quaternions_and_skips_what_it_is_told():
                            '    def Xform "B"\n    {\n        float x = inf\n    }\n}\n')
     assert author.non_finite_attributes(layer) == ["/A.q", "/A/B.x"]
     assert author.non_finite_attributes(layer, skip=[Sdf.Path("/A/B")]) == ["/A.q"]
+
+
+def test_author_lights_into_any_stage_is_the_reference_authoring():
+    # usd.lights.author_lights (one Lights prim into an existing stage, by a
+    # copy of the parsed prim) authors what the per-attribute code authors
+    from pxr import Usd, UsdGeom
+
+    from envydepth_usd.lights import reduce_vpls
+    from envydepth_usd.usd.lights import author_lights
+
+    recon = six_layer_room(64)
+    lights = reduce_vpls(next(l for l in recon.layers if l.name == "floor").vpls, 40)
+    stages = []
+    for author_fn in (author_lights, ref.author_lights):
+        stages.append(Usd.Stage.CreateInMemory("x.usda"))
+        UsdGeom.Xform.Define(stages[-1], "/A")
+        author_fn(stages[-1], Sdf.Path("/A/Lights"), lights)
+    layers = [s.GetRootLayer() for s in stages]
+    assert len(layers[0].GetPrimAtPath(Sdf.Path("/A/Lights")).variantSets["lightRepresentation"]
+               .variants["disks"].primSpec.nameChildren) > 10
+    assert ref.layer_differences(*layers) == []
