@@ -125,7 +125,8 @@ from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction, VPLSet
 from ..timing import step
-from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, author_lights
+from .finite import FiniteChecks, non_finite_attributes
+from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, BulkLights, lights_layer, place_lights
 from .sun import author_suns
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
                        residual_path_for, same_residual)
@@ -256,10 +257,11 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
 
     report(0.0, "building the stage")
+    checks = _Build()
     with np.errstate(over="ignore", invalid="ignore"), step("authoring"):
-        stage = _build_stage(recon, path, residual, report, int(lights))
+        stage = _build_stage(recon, path, residual, report, int(lights), checks)
     with step("finite check"):
-        bad = non_finite_attributes(stage)
+        bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
     if bad:
         raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
                          "times a squared distance beyond float32); lower the probe's "
@@ -308,32 +310,12 @@ def check_light_budget(lights) -> None:
                          "--lights")
 
 
-def non_finite_attributes(stage_or_layer) -> list[str]:
-    """Paths of the attribute specs of a stage's root layer (or of a layer)
-    whose default value holds a NaN or an infinity: every float scalar,
-    vector and array, in every variant, is checked."""
-    layer = (stage_or_layer.GetRootLayer() if isinstance(stage_or_layer, Usd.Stage)
-             else stage_or_layer)
-    bad = []
+@dataclass
+class _Build(FiniteChecks):
+    """What the stage's build carries from step to step: the finite checks
+    and the parked ``Lights`` prims (:func:`_open_stage`)."""
 
-    def visit(path):
-        if not path.IsPropertyPath():
-            return
-        spec = layer.GetAttributeAtPath(path)
-        if not spec:
-            return
-        value = spec.default
-        if value is None or isinstance(value, (str, bool, Sdf.AssetPath)):
-            return
-        try:
-            arr = np.asarray(value)
-        except (TypeError, ValueError):
-            return
-        if arr.dtype.kind in "fc" and not np.isfinite(arr).all():
-            bad.append(str(path))
-
-    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
-    return sorted(bad)
+    lights: BulkLights | None = None
 
 
 # --------------------------------------------------------------------------
@@ -376,8 +358,11 @@ def tf_message(e: Exception) -> str:
 # stage construction
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
-                 report: ProgressFn, budget: int = DEFAULT_BUDGET) -> Usd.Stage:
-    stage = Usd.Stage.CreateInMemory(path.name)
+                 report: ProgressFn, budget: int = DEFAULT_BUDGET,
+                 checks: _Build | None = None) -> Usd.Stage:
+    checks = checks if checks is not None else _Build()
+    shares = allocate_budget([lr.vpls for lr in recon.local_layers], budget)
+    stage = _open_stage(path, recon.local_layers, shares, checks)
     root_layer = stage.GetRootLayer()
     root_layer.documentation = (
         f"EnvyDepth output stage, format {FORMAT_VERSION} (docs/formats/output-stage.md): "
@@ -399,10 +384,9 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     height, width = np.asarray(recon.residual).shape[:2]
     local = recon.local_layers
     schema_ok = _schema_ok()
-    shares = allocate_budget([lr.vpls for lr in local], budget)
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
-        _author_layer(stage, lr, (height, width), schema_ok, shares[i])
+        _author_layer(stage, lr, (height, width), schema_ok, shares[i], checks)
 
     root_layer.customLayerData = {
         KEY_FORMAT: FORMAT_VERSION,
@@ -411,6 +395,19 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
                                     ensure_ascii=False),
     }
     return stage
+
+
+def _open_stage(path: Path, local, shares, checks: _Build) -> Usd.Stage:
+    """The stage to build on: a new layer that already holds every layer's
+    ``Lights`` prim (reduced to its share of the budget), parsed in one call
+    and parked at root prims until :func:`_author_layer` moves each into
+    place (:func:`.lights.lights_layer`); the stage is masked to
+    ``/EnvyDepth``, so the parked prims are never composed."""
+    entries = [(LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name)).AppendChild("Lights"),
+                reduce_vpls(lr.vpls, max(share, 1))) for lr, share in zip(local, shares)]
+    checks.lights = lights_layer(entries, checks.bad)
+    checks.checked += checks.lights.checked
+    return Usd.Stage.OpenMasked(checks.lights.layer, Usd.StagePopulationMask([ROOT_PATH]))
 
 
 def _schema_ok() -> bool:
@@ -439,7 +436,7 @@ def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
 
 
 def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
-                  schema_ok: bool, budget: int = 1) -> None:
+                  schema_ok: bool, budget: int, checks: _Build) -> None:
     layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
     xform = UsdGeom.Xform.Define(stage, layer_path)
     prim = xform.GetPrim()
@@ -455,9 +452,11 @@ def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
     vpls = lr.vpls
     positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
-    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape)
-    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals)
-    author_lights(stage, layer_path.AppendChild("Lights"), reduce_vpls(vpls, max(budget, 1)))
+    points = _vec3f(positions)          # one array for the mesh and the points
+    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape, positions, points, checks)
+    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals, points, checks)
+    checks.checked += [layer_path.AppendChild("Proxy"), layer_path.AppendChild("VPLs")]
+    place_lights(checks.lights, layer_path.AppendChild("Lights"))
 
 
 def _layer_api() -> str:
@@ -534,8 +533,8 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    index = np.full((height, width), -1, dtype=np.int64)
-    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels))
+    index = np.full((height, width), -1, dtype=np.int32)
+    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
     ncols = width if width > 2 else width - 1  # wrap only when it adds a block
     if ncols <= 0:
         return np.zeros((0, 4), dtype=np.int32)
@@ -546,20 +545,29 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
     quads = np.stack([a[ok], b[ok], c[ok], d[ok]], axis=1)
     if len(quads) == 0:
-        return quads.astype(np.int32)
-    p = positions[quads]                  # (F, 4, 3)
-    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    centre = p.mean(axis=1)
-    flip = np.einsum("ij,ij->i", normal, -centre) < 0
+        return quads
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
+    # n . (p0 + p1 + p2 + p3) > 0. Corner by corner and the cross product
+    # written out, not a (F, 4, 3) gather: half the time, the same operations
+    # in the same order as np.cross and the corners' mean, so the same flips.
+    p0, p1, p2, p3 = (positions[quads[:, k]] for k in range(4))
+    e, f = p2 - p0, p3 - p1
+    normal = np.empty_like(e)
+    normal[:, 0] = e[:, 1] * f[:, 2] - e[:, 2] * f[:, 1]
+    normal[:, 1] = e[:, 2] * f[:, 0] - e[:, 0] * f[:, 2]
+    normal[:, 2] = e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
+    p0 += p1
+    p0 += p2
+    p0 += p3
+    flip = np.einsum("ij,ij->i", normal, p0) > 0
     quads[flip] = quads[flip][:, ::-1]
-    return quads.astype(np.int32)
+    return quads
 
 
-def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
+def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
     mesh = UsdGeom.Mesh.Define(stage, path)
-    positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     quads = proxy_faces(vpls.pixels, positions, shape)
-    mesh.CreatePointsAttr(_vec3f(positions))
+    checks.attr(mesh.CreatePointsAttr(points), points)
     mesh.CreateFaceVertexCountsAttr(
         Vt.IntArray.FromNumpy(np.full(len(quads), 4, dtype=np.int32)))
     mesh.CreateFaceVertexIndicesAttr(
@@ -568,9 +576,12 @@ def _author_proxy(stage, path, vpls: VPLSet, shape) -> None:
     mesh.CreateDoubleSidedAttr(True)
     mesh.CreatePurposeAttr(GUIDE_PURPOSE)
     color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-    color.Set(_vec3f(np.asarray(vpls.radiance).reshape(-1, 3)))
+    radiance = _vec3f(np.asarray(vpls.radiance).reshape(-1, 3))
+    color.Set(radiance)
+    checks.attr(color.GetAttr(), radiance)
     if len(positions):
-        mesh.CreateExtentAttr(_extent(positions.min(axis=0), positions.max(axis=0)))
+        extent = _extent(positions.min(axis=0), positions.max(axis=0))
+        checks.attr(mesh.CreateExtentAttr(extent), extent)
 
 
 def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
@@ -582,7 +593,7 @@ def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
     return d, np.nan_to_num(cos, nan=0.0)
 
 
-def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
+def _author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, checks) -> None:
     points = UsdGeom.Points.Define(stage, path)
     solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
     d, cos = _cos_to_probe(positions, normals)
@@ -590,21 +601,26 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals) -> None:
     widths = np.sqrt(4.0 * area / np.pi)
 
     points.CreatePurposeAttr(GUIDE_PURPOSE)
-    points.CreatePointsAttr(_vec3f(positions))
-    points.CreateNormalsAttr(_vec3f(normals))
+    checks.attr(points.CreatePointsAttr(points_array), points_array)
+    value = _vec3f(normals)
+    checks.attr(points.CreateNormalsAttr(value), value)
     points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-    points.CreateWidthsAttr(Vt.FloatArray.FromNumpy(widths.astype(np.float32)))
+    value = Vt.FloatArray.FromNumpy(widths.astype(np.float32))
+    checks.attr(points.CreateWidthsAttr(value), value)
     points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
     pv = UsdGeom.PrimvarsAPI(points.GetPrim())
-    pv.CreatePrimvar("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
-                     UsdGeom.Tokens.vertex).Set(_vec3f(np.asarray(vpls.intensity).reshape(-1, 3)))
-    pv.CreatePrimvar("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
-                     UsdGeom.Tokens.vertex).Set(
-        Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32)))
-    pix = np.ascontiguousarray(np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)
-    pv.CreatePrimvar("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
-                     UsdGeom.Tokens.vertex).Set(Vt.Vec2iArray.FromNumpy(pix))
+    for name, type_name, value in (
+            ("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
+             _vec3f(np.asarray(vpls.intensity).reshape(-1, 3))),
+            ("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
+             Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32))),
+            ("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
+             Vt.Vec2iArray.FromNumpy(np.ascontiguousarray(
+                 np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)))):
+        primvar = pv.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
+        primvar.Set(value)
+        checks.attr(primvar.GetAttr(), value)
     if len(positions):
         half = (widths / 2.0)[:, None]
-        points.CreateExtentAttr(_extent((positions - half).min(axis=0),
-                                        (positions + half).max(axis=0)))
+        extent = _extent((positions - half).min(axis=0), (positions + half).max(axis=0))
+        checks.attr(points.CreateExtentAttr(extent), extent)
