@@ -256,7 +256,7 @@ def cmd_export_vpls(args, progress) -> int:
     print(f"wrote {len(pos)} VPLs from {len(sets)} layers to {out}")
     if contents.suns:
         import sys
-        from .sun import angles_of_direction
+        from .latlong import angles_of_direction
         for s in contents.suns:
             az, el = angles_of_direction(s.direction)
             print(f"note: the stage's distant source (azimuth {az:.2f} deg, elevation {el:.2f} "

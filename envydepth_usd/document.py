@@ -122,7 +122,7 @@ class SelectionParams:
 class SunSource:
     """A compact distant source the document declares (version 2): by
     direction (``azimuth``, ``elevation``, ``angle`` in degrees, see
-    :func:`envydepth_usd.sun.direction_from_angles`) or by include ``strokes``."""
+    :func:`envydepth_usd.latlong.direction_from_angles`) or by include ``strokes``."""
 
     azimuth: float | None = None
     elevation: float | None = None

@@ -30,7 +30,7 @@ import numpy as np
 __all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions", "pixel_directions_at",
            "pixel_solid_angles", "row_solid_angles", "great_circle_distance",
            "uv_to_pixel", "pixel_uv", "v_to_latitude", "row_latitudes", "column_longitudes",
-           "cap_half_width"]
+           "cap_half_width", "direction_from_angles", "angles_of_direction"]
 
 
 def v_to_latitude(v):
@@ -187,3 +187,27 @@ def uv_to_pixel(u, v, height: int, width: int):
     col = np.floor(np.mod(np.asarray(u, dtype=np.float64), 1.0) * width).astype(np.int64) % width
     row = np.clip(np.floor(np.asarray(v, dtype=np.float64) * height).astype(np.int64), 0, height - 1)
     return row, col
+
+
+def direction_from_angles(azimuth_deg, elevation_deg) -> np.ndarray:
+    """Unit direction of an azimuth and elevation in degrees.
+
+    Azimuth is the lat-long longitude of :mod:`.latlong`: 0 toward +Z (the
+    image's centre column), +90 toward +X (a quarter from the left), +-180
+    toward -Z (the left and right edges); elevation is the latitude, +90 up (+Y).
+    """
+    phi = np.radians(np.asarray(azimuth_deg, dtype=np.float64))
+    theta = np.radians(np.asarray(elevation_deg, dtype=np.float64))
+    c = np.cos(theta)
+    return np.stack([c * np.sin(phi), np.sin(theta), c * np.cos(phi)], axis=-1)
+
+
+def angles_of_direction(d) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees of a direction (the inverse of
+    :func:`direction_from_angles`; azimuth in (-180, 180], within 1e-4
+    degrees of -180 reads 180)."""
+    d = np.asarray(d, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    az = float(np.degrees(np.arctan2(d[0], d[2])))
+    el = float(np.degrees(np.arcsin(np.clip(d[1], -1.0, 1.0))))
+    return (180.0 if az <= -180.0 + 1e-4 else az), el

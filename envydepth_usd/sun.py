@@ -91,7 +91,8 @@ from scipy import ndimage
 from scipy.optimize import linprog
 
 from .colour import luminance
-from .latlong import (great_circle_distance, pixel_directions_at, pixel_solid_angles,
+from .latlong import (angles_of_direction, direction_from_angles,  # noqa: F401 (re-exported)
+                      great_circle_distance, pixel_directions_at, pixel_solid_angles,
                       row_latitudes, row_solid_angles, uv_to_direction)
 from .reconstruction import DistantSource
 
@@ -116,30 +117,6 @@ class SunRule:
 
 #: The documented rule.
 RULE = SunRule()
-
-
-def direction_from_angles(azimuth_deg, elevation_deg) -> np.ndarray:
-    """Unit direction of an azimuth and elevation in degrees.
-
-    Azimuth is the lat-long longitude of :mod:`.latlong`: 0 toward +Z (the
-    image's centre column), +90 toward +X (a quarter from the left), +-180
-    toward -Z (the left and right edges); elevation is the latitude, +90 up (+Y).
-    """
-    phi = np.radians(np.asarray(azimuth_deg, dtype=np.float64))
-    theta = np.radians(np.asarray(elevation_deg, dtype=np.float64))
-    c = np.cos(theta)
-    return np.stack([c * np.sin(phi), np.sin(theta), c * np.cos(phi)], axis=-1)
-
-
-def angles_of_direction(d) -> tuple[float, float]:
-    """(azimuth, elevation) in degrees of a direction (the inverse of
-    :func:`direction_from_angles`; azimuth in (-180, 180], within 1e-4
-    degrees of -180 reads 180)."""
-    d = np.asarray(d, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    az = float(np.degrees(np.arctan2(d[0], d[2])))
-    el = float(np.degrees(np.arcsin(np.clip(d[1], -1.0, 1.0))))
-    return (180.0 if az <= -180.0 + 1e-4 else az), el
 
 
 def small_disk_error_bound(angle_deg: float) -> float:

@@ -387,7 +387,7 @@ def _sun_lines(suns) -> list[str]:
     azimuth (0 toward +Z, the probe image's centre column; +90 toward +X, a
     quarter from its left) and elevation (+90 up), degrees; angular
     diameter; irradiance (working-space RGB); share of the probe's power."""
-    from ..sun import angles_of_direction
+    from ..latlong import angles_of_direction
 
     lines = [f"  distant sources (DistantLight): {len(suns)}"]
     for i, s in enumerate(suns):
