@@ -60,8 +60,8 @@ STEPS = {"write_stage_files": "whole write",
          "proxy_faces": "  of which: its quads (proxy_faces)",
          "_author_vpls": "VPL points",
          "non_finite_attributes": "non-finite check (walk of the layer)",
-         "write_image": "residual EXR (OpenImageIO write_image)",
-         "Export": "usdc write (Sdf.Layer.Export)"}
+         "_write_residual": "residual EXR",
+         "_export_layer": "usdc write (Sdf.Layer.Export)"}
 
 
 def room_case(width):
@@ -106,10 +106,8 @@ def profile_steps(recon, write):
         prof.disable()
     cumulative = {}
     for (_, _, fn), (_, _, _, ct, _) in pstats.Stats(prof).stats.items():
-        # "<method 'Export' of 'Sdf.Layer' objects>" for a C++ method
-        name = fn.split("'")[1] if fn.startswith("<method '") else fn
-        if name in STEPS:
-            cumulative[STEPS[name]] = cumulative.get(STEPS[name], 0.0) + ct
+        if fn in STEPS:
+            cumulative[STEPS[fn]] = cumulative.get(STEPS[fn], 0.0) + ct
     return cumulative
 
 

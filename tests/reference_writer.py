@@ -59,8 +59,6 @@ def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Pa
     """Write the reference stage and its residual; (stage, residual) paths.
     Not atomic and without the output checks (but with the walk of the whole
     layer for non-finite values): a test and benchmark tool."""
-    import OpenImageIO as oiio
-
     path = Path(path).absolute()
     stage = reference_stage(recon, path, lights)
     # the walk of the whole layer the writer made before anything was written
@@ -68,6 +66,14 @@ def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Pa
     pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
     colorspace = recon.colorspace or None
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
+    _write_residual(residual, pixels, colorspace)
+    _export_layer(stage.GetRootLayer(), path)
+    return path, residual
+
+
+def _write_residual(residual, pixels, colorspace):
+    import OpenImageIO as oiio
+
     h, w, c = pixels.shape
     out = oiio.ImageOutput.create(str(residual))
     spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
@@ -77,9 +83,11 @@ def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Pa
         spec.attribute("oiio:ColorSpace", colorspace)
     assert out.open(str(residual), spec) and out.write_image(pixels), oiio.geterror()
     out.close()
+
+
+def _export_layer(layer, path):
     fmt = {"format": "usdc"} if path.suffix.lower() == ".usd" else {}
-    assert stage.GetRootLayer().Export(str(path), comment="", args=fmt)
-    return path, residual
+    assert layer.Export(str(path), comment="", args=fmt)
 
 
 def open_stage(path, *_):
