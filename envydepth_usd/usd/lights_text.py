@@ -59,28 +59,36 @@ _BODY = ("float inputs:intensity = %r\ncolor3f inputs:color = (%r, %r, %r)\n"
          "float inputs:radius = %r\nbool inputs:normalize = 0\n")
 _SHAPING = ("float inputs:shaping:cone:angle = 90\nfloat inputs:shaping:cone:softness = 0\n"
             "float inputs:shaping:focus = 1\n")
-_EXTENT = {"DiskLight": "float3[] extent = [(%r, %r, 0), (%r, %r, 0)]\n",
-           "SphereLight": "float3[] extent = [(%r, %r, %r), (%r, %r, %r)]\n"}
 _XFORM = ("double3 xformOp:translate = (%r, %r, %r)\nquatf xformOp:orient = (%r, %r, %r, %r)\n"
           'uniform token[] xformOpOrder = ["xformOp:translate", "xformOp:orient"]\n')
 
 
-def _lights(kind: str, names, values: dict) -> list[str]:
-    """One ``def <kind>`` block per light."""
-    placed = "xformOp:translate" in values
-    template = (_HEAD[kind] + _BODY + (_SHAPING if kind == "SphereLight" else "")
-                + _EXTENT[kind] + (_XFORM if placed else "") + "}\n")
+def _formatted(values: dict) -> list[tuple]:
+    """Per light, its numbers as text once (the variants share them):
+    (body, radius, minus radius, xform or "")."""
     intensity = values["inputs:intensity"].astype(np.float64).tolist()
     colour = values["inputs:color"].astype(np.float64).tolist()
     radius = values["inputs:radius"].astype(np.float64).tolist()
+    placed = "xformOp:translate" in values
     n = len(radius)
     pos = values["xformOp:translate"].tolist() if placed else [()] * n
     q = values["xformOp:orient"].astype(np.float64).tolist() if placed else [()] * n
     out = []
-    for name, t, c, rr, p, qq in zip(names, intensity, colour, radius, pos, q):
-        ext = (-rr, -rr, rr, rr) if kind == "DiskLight" else (-rr, -rr, -rr, rr, rr, rr)
-        xf = (p[0], p[1], p[2], qq[3], qq[0], qq[1], qq[2]) if placed else ()
-        out.append(template % (name, t, c[0], c[1], c[2], rr, *ext, *xf))
+    for t, c, rr, p, qq in zip(intensity, colour, radius, pos, q):
+        xf = _XFORM % (p[0], p[1], p[2], qq[3], qq[0], qq[1], qq[2]) if placed else ""
+        out.append((_BODY % (t, c[0], c[1], c[2], rr), repr(rr), repr(-rr), xf))
+    return out
+
+
+def _lights(kind: str, names, formatted: list[tuple]) -> list[str]:
+    """One ``def <kind>`` block per light."""
+    head, shaping = _HEAD[kind], _SHAPING if kind == "SphereLight" else ""
+    disk = kind == "DiskLight"
+    out = []
+    for name, (body, r, m, xf) in zip(names, formatted):
+        ext = (f"float3[] extent = [({m}, {m}, 0), ({r}, {r}, 0)]\n" if disk else
+               f"float3[] extent = [({m}, {m}, {m}), ({r}, {r}, {r})]\n")
+        out.append(head % name + body + shaping + ext + xf + "}\n")
     return out
 
 
@@ -115,8 +123,8 @@ def _instancer(final: Sdf.Path, pos, q, pal, radius: float) -> list[str]:
         out.append(f"float3[] extent = [{_vectors(np.array([lo, hi], dtype=np.float32))}]\n")
     out.append('def Scope "Prototypes"\n{\n')
     radiance = [pal.radiance[p] * colour for p, colour in enumerate(pal.colours)]
-    out += _lights("SphereLight", protos,
-                   light_values(np.array(radiance).reshape(-1, 3), np.full(len(protos), radius)))
+    out += _lights("SphereLight", protos, _formatted(
+        light_values(np.array(radiance).reshape(-1, 3), np.full(len(protos), radius))))
     out.append("}\n}\n")
     return out
 
@@ -127,11 +135,12 @@ def lights_prim_text(name: str, final: Sdf.Path, variant_set: str, default: str,
     moved to ``final``): the variant set with ``disks``, ``spheres``,
     ``instanced`` (``instancer = (pos, q, palette, radius)``) and ``none``."""
     names = [f"Light_{j:05d}" for j in range(len(values["inputs:radius"]))]
+    formatted = _formatted(values)
     out = [f'def Xform "{name}" (\nvariants = {{\nstring {variant_set} = "{default}"\n}}\n'
            f'prepend variantSets = "{variant_set}"\n)\n{{\nvariantSet "{variant_set}" = {{\n']
     for variant, kind in (("disks", "DiskLight"), ("spheres", "SphereLight")):
         out.append(f'"{variant}" {{\n')
-        out += _lights(kind, names, values)
+        out += _lights(kind, names, formatted)
         out.append("}\n")
     out.append('"instanced" {\n')
     out += _instancer(final, *instancer)
