@@ -188,3 +188,18 @@ def test_author_lights_into_any_stage_is_the_reference_authoring():
     assert len(layers[0].GetPrimAtPath(Sdf.Path("/A/Lights")).variantSets["lightRepresentation"]
                .variants["disks"].primSpec.nameChildren) > 10
     assert ref.layer_differences(*layers) == []
+
+
+def test_the_lights_parse_without_a_temporary_folder(tmp_path, monkeypatch):
+    # no writable temporary folder: the text is parsed from memory instead
+    import tempfile
+
+    from envydepth_usd.usd.lights_text import parse_usda
+
+    text = '#usda 1.0\ndef Xform "A"\n{\n    float x = 0.1\n}\n'
+    expected = parse_usda(text).ExportToString()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "missing"))
+    with pytest.raises(OSError):
+        tempfile.mkstemp()                       # the fallback is what runs below
+    assert parse_usda(text).ExportToString() == expected
+    assert abs(parse_usda(text).GetAttributeAtPath(Sdf.Path("/A.x")).default - 0.1) < 1e-7

@@ -152,8 +152,14 @@ def parse_usda(text: str) -> Sdf.Layer:
     """An anonymous layer holding the specs of usda ``text``.
 
     Read from a temporary file: ``Sdf.Layer.ImportFromString`` records a
-    change for every spec it creates and took 2.5 times as long."""
-    fd, name = tempfile.mkstemp(suffix=".usda", prefix="envydepth-")
+    change for every spec it creates and took 2.5 times as long; it is the
+    fallback where no temporary file can be written."""
+    try:
+        fd, name = tempfile.mkstemp(suffix=".usda", prefix="envydepth-")
+    except OSError:
+        layer = Sdf.Layer.CreateAnonymous(".usda")
+        layer.ImportFromString(text)
+        return layer
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
