@@ -426,6 +426,8 @@ def _rebased_document(ann: Annotations, stage_dir: Path) -> dict:
 
 def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
                   schema_ok: bool, budget: int, checks: _Build) -> None:
+    # ``budget`` (the layer's share of lights) was spent by _open_stage,
+    # which reduced and parsed every layer's lights before the stage existed
     layer_path = LAYERS_PATH.AppendChild(sanitize_prim_name(lr.name))
     xform = UsdGeom.Xform.Define(stage, layer_path)
     prim = xform.GetPrim()
