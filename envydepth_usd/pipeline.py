@@ -18,7 +18,7 @@ import numpy as np
 from . import primitives as prim
 from .annotations import Annotations
 from .errors import EnvyDepthWarning, InputError
-from .latlong import pixel_directions, pixel_solid_angles
+from .latlong import pixel_directions_at, row_solid_angles
 from .reconstruction import LayerResult, Reconstruction, VPLSet
 from .selection import (DEFAULT_ENGINE, ENGINES, EXACT_MAX_PIXELS, partition, propagate_exact, range_guide,
                         select, threshold)
@@ -163,8 +163,10 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
 
     t0 = time.perf_counter()
     owner = partition(selections)
-    dirs = pixel_directions(h, w)
-    domega = pixel_solid_angles(h, w)
+    # Directions and solid angles of the owned pixels only, from per-row and
+    # per-column tables: the same values as the whole maps' (H, W, 3) rows.
+    row_omega = row_solid_angles(h, w)
+    flat_radiance = radiance.reshape(-1, 3)
     layers = annotations.layers
     results: list[LayerResult] = []
     owned_masks = [owner == k for k in range(len(layers))]
@@ -190,12 +192,12 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
             _progress(progress, "primitives", (k + 1) / len(layers))
             continue
         rows, cols = np.nonzero(owned)
-        d = dirs[rows, cols]
+        d = pixel_directions_at(h, w, rows, cols)
         if p.type == "horizontal_plane":
             hits = prim.intersect_horizontal_plane(d, p.params["height"], p.max_distance)
         elif p.type == "vertical_plane":
             hits = prim.intersect_vertical_plane(d, p.params["distance"],
-                                                 weights=domega[rows, cols],
+                                                 weights=row_omega[rows],
                                                  max_distance=p.max_distance, where=where)
         elif p.type == "extrusion":
             ref_name = p.params["reference"]
@@ -213,12 +215,17 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
             warnings.warn(f"{where}: {missed} of {n_owned} selected pixels miss the "
                           f"{p.type}{extra}; they stay in the distant light",
                           EnvyDepthWarning, stacklevel=2)
-        vpls = make_vpls(d[ok], hits.t[ok], hits.normals[ok],
-                         radiance[rows[ok], cols[ok]], domega[rows[ok], cols[ok]],
-                         np.column_stack([rows[ok], cols[ok]]))
+        if missed:
+            d, rows, cols = d[ok], rows[ok], cols[ok]
+            t, normals = hits.t[ok], hits.normals[ok]
+        else:                           # every ray hits: no gathers
+            t, normals = hits.t, hits.normals
+        flat = rows * w + cols
+        vpls = make_vpls(d, t, normals, flat_radiance[flat], row_omega[rows],
+                         np.column_stack([rows, cols]))
         local = np.zeros((h, w), dtype=bool)
-        local[rows[ok], cols[ok]] = True
-        local_union |= local
+        local.reshape(-1)[flat] = True
+        local_union.reshape(-1)[flat] = True
         results.append(LayerResult(layer=lay, selection=owned, local=local, vpls=vpls,
                                    missed=missed, geometry=hits.geometry))
         _progress(progress, "primitives", (k + 1) / len(layers))

@@ -70,7 +70,9 @@ def make_vpls(directions, t, normals, radiance, solid_angle, pixels) -> VPLSet:
     n = np.asarray(normals, dtype=np.float64)
     L = np.asarray(radiance, dtype=np.float64)
     dw = np.asarray(solid_angle, dtype=np.float64)
-    cos = -(d * n).sum(axis=1)
+    # The dot product term by term: the sum's own order, without an (N, 3)
+    # temporary and its short-axis reduction.
+    cos = -(d[:, 0] * n[:, 0] + d[:, 1] * n[:, 1] + d[:, 2] * n[:, 2])
     intensity = L * (dw * t * t / cos)[:, None]
     return VPLSet(positions=d * t[:, None], normals=n, intensity=intensity,
                   radiance=L, solid_angle=dw, distance=t,

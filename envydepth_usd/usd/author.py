@@ -535,8 +535,11 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    index = np.full((height, width), -1, dtype=np.int32)
-    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
+    # Only the band of rows the pixels span: the quads (and their row-major
+    # order) are those of the whole map, without its full-size temporaries.
+    top = int(pixels[:, 0].min())
+    index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
+    index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
     ncols = width if width > 2 else width - 1  # wrap only when it adds a block
     if ncols <= 0:
         return np.zeros((0, 4), dtype=np.int32)
@@ -552,16 +555,20 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     # n . (p0 + p1 + p2 + p3) > 0. Corner by corner and the cross product
     # written out, not a (F, 4, 3) gather: half the time, the same operations
     # in the same order as np.cross and the corners' mean, so the same flips.
-    p0, p1, p2, p3 = (positions[quads[:, k]] for k in range(4))
-    e, f = p2 - p0, p3 - p1
-    normal = np.empty_like(e)
-    normal[:, 0] = e[:, 1] * f[:, 2] - e[:, 2] * f[:, 1]
-    normal[:, 1] = e[:, 2] * f[:, 0] - e[:, 0] * f[:, 2]
-    normal[:, 2] = e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
-    p0 += p1
-    p0 += p2
-    p0 += p3
-    flip = np.einsum("ij,ij->i", normal, p0) > 0
+    # Component by component (contiguous gathers from each coordinate).
+    e, f, s = [], [], []
+    for x in positions.T.copy():
+        x0, x1, x2, x3 = (x[quads[:, k]] for k in range(4))
+        e.append(x2 - x0)
+        f.append(x3 - x1)
+        x0 += x1
+        x0 += x2
+        x0 += x3
+        s.append(x0)
+    n0 = e[1] * f[2] - e[2] * f[1]
+    n1 = e[2] * f[0] - e[0] * f[2]
+    n2 = e[0] * f[1] - e[1] * f[0]
+    flip = (n0 * s[0] + n1 * s[1] + n2 * s[2]) > 0
     quads[flip] = quads[flip][:, ::-1]
     return quads
 
