@@ -42,7 +42,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-STEPS = ("probe read", "selection", "primitives + VPLs", "residual (copy)", "reduction",
+STEPS = ("probe read", "distant sources", "selection", "primitives + VPLs", "residual (copy)", "reduction",
          "authoring", "finite check", "residual write", "layer write", "other")
 
 
@@ -164,10 +164,11 @@ def child(folder: str, runs: int, lights: int) -> None:
                 steps = dict(old)
                 steps["authoring"] = steps.pop("authoring (with reduction)") - steps["reduction"]
             whole = time.perf_counter() - t1
-        labels = {"probe": "probe read", "selection": "selection",
+        labels = {"probe": "probe read", "sun": "distant sources", "selection": "selection",
                   "primitives": "primitives + VPLs", "residual": "residual (copy)"}
         for k, label in labels.items():
-            steps[label] = res.recon.timings[k]
+            if k in res.recon.timings:          # an older tree may not time every step
+                steps[label] = res.recon.timings[k]
         steps["other"] = whole - sum(steps.values())
         results.append({"steps": steps, "whole": whole, "vpls": res.recon.vpl_count(),
                         "load": os.getloadavg()[0]})

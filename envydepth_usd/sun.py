@@ -195,16 +195,25 @@ def candidate_regions(radiance: np.ndarray, rule: SunRule = RULE) -> list[np.nda
     largest luminance power first."""
     h, w = radiance.shape[:2]
     y = luminance(radiance)
-    dw = pixel_solid_angles(h, w)
+    row_omega = row_solid_angles(h, w)
     bulk = bulk_luminance(y)
     labels, n = wrapped_labels(y > rule.extent_ratio * bulk)
     if n == 0:
         return []
     idx = np.arange(1, n + 1)
-    core = ndimage.maximum(y, labels, idx) > rule.core_ratio * bulk
-    omega = ndimage.sum(dw, labels, idx)
+    # Per-region maxima and sums over the labelled pixels only: bincount in
+    # the map's order, as ndimage.sum adds them, so the same sums.
+    inside = np.flatnonzero(labels)
+    lab = labels.ravel()[inside]
+    y_in = y.ravel()[inside]
+    dw_in = row_omega[inside // w]
+    peak = np.full(n + 1, -np.inf, dtype=y_in.dtype)
+    np.maximum.at(peak, lab, y_in)
+    core = peak[1:] > rule.core_ratio * bulk
+    omega = np.bincount(lab, weights=dw_in, minlength=n + 1)[1:]
     diameter = np.degrees(2.0 * np.arccos(np.clip(1.0 - omega / (2.0 * np.pi), -1.0, 1.0)))
-    share = ndimage.sum(y * dw, labels, idx) / max(float((y * dw).sum()), 1e-300)
+    power = max(float((y * row_omega[:, None]).sum()), 1e-300)
+    share = np.bincount(lab, weights=y_in * dw_in, minlength=n + 1)[1:] / power
     keep = core & (diameter <= rule.max_diameter_deg) & (share >= rule.min_share)
     order = [int(i) for i in np.argsort(-share) if keep[i]][:rule.max_sources]
     return [_with_ring(labels == idx[i]) for i in order]

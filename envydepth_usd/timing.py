@@ -63,7 +63,7 @@ def step(name: str):
 
 
 #: The extraction's own timings (``Reconstruction.timings``) and their labels.
-EXTRACT_STEPS = {"probe": "probe read", "selection": "selection",
+EXTRACT_STEPS = {"probe": "probe read", "sun": "distant sources", "selection": "selection",
                  "primitives": "primitives + VPLs", "residual": "residual (copy)"}
 
 

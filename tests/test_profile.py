@@ -7,8 +7,8 @@ import pytest
 from envydepth_usd import timing
 from envydepth_usd.cli import main
 
-STEPS = ("imports", "probe read", "selection", "primitives + VPLs", "reduction", "authoring",
-         "finite check", "residual write", "layer write", "other")
+STEPS = ("imports", "probe read", "distant sources", "selection", "primitives + VPLs", "reduction",
+         "authoring", "finite check", "residual write", "layer write", "other")
 
 
 def _table(err):

@@ -548,29 +548,29 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
     d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
     ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    quads = np.stack([a[ok], b[ok], c[ok], d[ok]], axis=1)
+    corners = [a[ok], b[ok], c[ok], d[ok]]
+    quads = np.stack(corners, axis=1)
     if len(quads) == 0:
         return quads
     # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
-    # n . (p0 + p1 + p2 + p3) > 0. Corner by corner and the cross product
-    # written out, not a (F, 4, 3) gather: half the time, the same operations
-    # in the same order as np.cross and the corners' mean, so the same flips.
-    # Component by component (contiguous gathers from each coordinate).
-    e, f, s = [], [], []
+    # n . (p0 + p1 + p2 + p3) > 0. Coordinate by coordinate, the cross
+    # product written out: the same operations in the same order as np.cross
+    # and the corners' sum, so the same flips, without (F, 3) gathers.
+    index_of = [k.astype(np.intp) for k in corners]
+    e, f, total = [], [], []
     for x in positions.T.copy():
-        x0, x1, x2, x3 = (x[quads[:, k]] for k in range(4))
+        x0, x1, x2, x3 = (x[k] for k in index_of)
         e.append(x2 - x0)
         f.append(x3 - x1)
         x0 += x1
         x0 += x2
         x0 += x3
-        s.append(x0)
+        total.append(x0)
     n0 = e[1] * f[2] - e[2] * f[1]
     n1 = e[2] * f[0] - e[0] * f[2]
     n2 = e[0] * f[1] - e[1] * f[0]
-    flip = (n0 * s[0] + n1 * s[1] + n2 * s[2]) > 0
-    quads[flip] = quads[flip][:, ::-1]
-    return quads
+    flip = (n0 * total[0] + n1 * total[1] + n2 * total[2]) > 0
+    return np.where(flip[:, None], quads[:, ::-1], quads)
 
 
 def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
