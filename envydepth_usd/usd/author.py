@@ -510,6 +510,17 @@ def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
     return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
 
 
+def _bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
+    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,): one axis at
+    a time, the same values as an (N, 3) reduction, several times faster."""
+    lo, hi = [], []
+    for k in range(3):
+        x = positions[:, k]
+        lo.append((x if pad is None else x - pad).min())
+        hi.append((x if pad is None else x + pad).max())
+    return _extent(lo, hi)
+
+
 def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Quads of the proxy mesh over a layer's pixels.
 
@@ -553,23 +564,26 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     if len(quads) == 0:
         return quads
     # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
-    # n . (p0 + p1 + p2 + p3) > 0. Coordinate by coordinate, the cross
-    # product written out: the same operations in the same order as np.cross
-    # and the corners' sum, so the same flips, without (F, 3) gathers.
+    # n . (p0 + p1 + p2 + p3) > 0. Coordinate by coordinate (contiguous
+    # gathers), the cross product written out: the same operations in the
+    # same order as np.cross and the corners' sum, and the dot product by
+    # the same einsum on (F, 3) arrays, so the same flips.
     index_of = [k.astype(np.intp) for k in corners]
-    e, f, total = [], [], []
-    for x in positions.T.copy():
+    e, f = [], []
+    total = np.empty((len(quads), 3))
+    for i, x in enumerate(positions.T.copy()):
         x0, x1, x2, x3 = (x[k] for k in index_of)
         e.append(x2 - x0)
         f.append(x3 - x1)
         x0 += x1
         x0 += x2
         x0 += x3
-        total.append(x0)
-    n0 = e[1] * f[2] - e[2] * f[1]
-    n1 = e[2] * f[0] - e[0] * f[2]
-    n2 = e[0] * f[1] - e[1] * f[0]
-    flip = (n0 * total[0] + n1 * total[1] + n2 * total[2]) > 0
+        total[:, i] = x0
+    normal = np.empty_like(total)
+    normal[:, 0] = e[1] * f[2] - e[2] * f[1]
+    normal[:, 1] = e[2] * f[0] - e[0] * f[2]
+    normal[:, 2] = e[0] * f[1] - e[1] * f[0]
+    flip = np.einsum("ij,ij->i", normal, total) > 0
     return np.where(flip[:, None], quads[:, ::-1], quads)
 
 
@@ -589,14 +603,15 @@ def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -
     color.Set(radiance)
     checks.attr(color.GetAttr(), radiance)
     if len(positions):
-        extent = _extent(positions.min(axis=0), positions.max(axis=0))
+        extent = _bounds(positions)
         checks.attr(mesh.CreateExtentAttr(extent), extent)
 
 
 def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
     """Distance to the origin and cos(theta) between each normal and the
     direction back to the probe."""
-    d = np.linalg.norm(positions, axis=1)
+    x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+    d = np.sqrt(x * x + y * y + z * z)      # np.linalg.norm's sum, in its order
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = -np.einsum("ij,ij->i", normals, positions) / d
     return d, np.nan_to_num(cos, nan=0.0)
@@ -630,6 +645,5 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, ch
         primvar.Set(value)
         checks.attr(primvar.GetAttr(), value)
     if len(positions):
-        half = (widths / 2.0)[:, None]
-        extent = _extent((positions - half).min(axis=0), (positions + half).max(axis=0))
+        extent = _bounds(positions, widths / 2.0)
         checks.attr(points.CreateExtentAttr(extent), extent)
