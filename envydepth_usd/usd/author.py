@@ -546,8 +546,7 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    # Only the band of rows the pixels span: the quads (and their row-major
-    # order) are those of the whole map, without its full-size temporaries.
+    # Only the band of rows the pixels span: the whole map's quads, in order.
     top = int(pixels[:, 0].min())
     index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
     index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
@@ -564,26 +563,28 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     if len(quads) == 0:
         return quads
     # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
-    # n . (p0 + p1 + p2 + p3) > 0. Coordinate by coordinate (contiguous
-    # gathers), the cross product written out: the same operations in the
-    # same order as np.cross and the corners' sum, and the dot product by
-    # the same einsum on (F, 3) arrays, so the same flips.
-    index_of = [k.astype(np.intp) for k in corners]
-    e, f = [], []
-    total = np.empty((len(quads), 3))
-    for i, x in enumerate(positions.T.copy()):
-        x0, x1, x2, x3 = (x[k] for k in index_of)
-        e.append(x2 - x0)
-        f.append(x3 - x1)
-        x0 += x1
-        x0 += x2
-        x0 += x3
-        total[:, i] = x0
-    normal = np.empty_like(total)
-    normal[:, 0] = e[1] * f[2] - e[2] * f[1]
-    normal[:, 1] = e[2] * f[0] - e[0] * f[2]
-    normal[:, 2] = e[0] * f[1] - e[1] * f[0]
-    flip = np.einsum("ij,ij->i", normal, total) > 0
+    # n . (p0 + p1 + p2 + p3) > 0: np.cross's and the sum's operations in
+    # their order, the same einsum on (F, 3) arrays, so the same flips; in
+    # chunks that stay in cache, gathering one coordinate at a time.
+    coords, chunk = positions.T.copy(), 1 << 15
+    flip = np.empty(len(quads), dtype=bool)
+    for lo in range(0, len(quads), chunk):
+        index_of = [k[lo:lo + chunk].astype(np.intp) for k in corners]
+        e, f = [], []
+        total = np.empty((len(index_of[0]), 3))
+        for i, x in enumerate(coords):
+            x0, x1, x2, x3 = (x[k] for k in index_of)
+            e.append(x2 - x0)
+            f.append(x3 - x1)
+            x0 += x1
+            x0 += x2
+            x0 += x3
+            total[:, i] = x0
+        normal = np.empty_like(total)
+        normal[:, 0] = e[1] * f[2] - e[2] * f[1]
+        normal[:, 1] = e[2] * f[0] - e[0] * f[2]
+        normal[:, 2] = e[0] * f[1] - e[1] * f[0]
+        flip[lo:lo + chunk] = np.einsum("ij,ij->i", normal, total) > 0
     return np.where(flip[:, None], quads[:, ::-1], quads)
 
 
