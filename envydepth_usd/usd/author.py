@@ -503,7 +503,9 @@ def _schema_values(lr: LayerResult) -> dict:
 # geometry
 
 def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+    a = np.asarray(a)       # Vt rounds float64 to float32 as numpy does, in one pass less
+    f64 = a.dtype == np.float64
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, np.float64 if f64 else np.float32).reshape(-1, 3))
 
 
 def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
@@ -511,8 +513,7 @@ def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
 
 
 def _bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
-    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,): one axis at
-    a time, the same values as an (N, 3) reduction, several times faster."""
+    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,), one axis at a time (faster)."""
     lo, hi = [], []
     for k in range(3):
         x = positions[:, k]
@@ -562,10 +563,9 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     quads = np.stack(corners, axis=1)
     if len(quads) == 0:
         return quads
-    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
-    # n . (p0 + p1 + p2 + p3) > 0: np.cross's and the sum's operations in
-    # their order, the same einsum on (F, 3) arrays, so the same flips; in
-    # chunks that stay in cache, gathering one coordinate at a time.
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
+    # np.cross's and the sum's operations in order, the same einsum on (F, 3) arrays (so the
+    # same flips), in chunks that stay in cache, one coordinate's gathers at a time.
     coords, chunk = positions.T.copy(), 1 << 15
     flip = np.empty(len(quads), dtype=bool)
     for lo in range(0, len(quads), chunk):
