@@ -191,7 +191,10 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
                                        vpls=VPLSet.empty()))
             _progress(progress, "primitives", (k + 1) / len(layers))
             continue
-        rows, cols = np.nonzero(owned)
+        # np.nonzero's rows and columns, from the flat indices (faster)
+        flat = np.flatnonzero(owned)
+        rows = np.repeat(np.arange(h), np.count_nonzero(owned, axis=1))
+        cols = flat - rows * w
         d = pixel_directions_at(h, w, rows, cols)
         if p.type == "horizontal_plane":
             hits = prim.intersect_horizontal_plane(d, p.params["height"], p.max_distance)
@@ -216,11 +219,10 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
                           f"{p.type}{extra}; they stay in the distant light",
                           EnvyDepthWarning, stacklevel=2)
         if missed:
-            d, rows, cols = d[ok], rows[ok], cols[ok]
+            d, rows, cols, flat = d[ok], rows[ok], cols[ok], flat[ok]
             t, normals = hits.t[ok], hits.normals[ok]
         else:                           # every ray hits: no gathers
             t, normals = hits.t, hits.normals
-        flat = rows * w + cols
         vpls = make_vpls(d, t, normals, flat_radiance[flat], row_omega[rows],
                          np.column_stack([rows, cols]))
         local = np.zeros((h, w), dtype=bool)
