@@ -136,7 +136,11 @@ def pixel_directions_at(height: int, width: int, rows, cols) -> np.ndarray:
     lat, phi = _pixel_angles(height, width)
     rows, cols = np.asarray(rows), np.asarray(cols)
     c = lat[0][rows]
-    return np.stack([c * phi[0][cols], lat[1][rows], c * phi[1][cols]], axis=-1)
+    out = np.empty(np.broadcast_shapes(rows.shape, cols.shape) + (3,))
+    np.multiply(c, phi[0][cols], out=out[..., 0])      # written in place: no stack
+    out[..., 1] = lat[1][rows]
+    np.multiply(c, phi[1][cols], out=out[..., 2])
+    return out
 
 
 @functools.lru_cache(maxsize=8)
