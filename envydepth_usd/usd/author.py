@@ -503,11 +503,23 @@ def _schema_values(lr: LayerResult) -> dict:
 # geometry
 
 def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, dtype=np.float32).reshape(-1, 3))
+    a = np.asarray(a)       # Vt rounds float64 to float32 as numpy does, in one pass less
+    f64 = a.dtype == np.float64
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, np.float64 if f64 else np.float32).reshape(-1, 3))
 
 
 def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
     return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+
+
+def _bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
+    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,), one axis at a time (faster)."""
+    lo, hi = [], []
+    for k in range(3):
+        x = positions[:, k]
+        lo.append((x if pad is None else x - pad).min())
+        hi.append((x if pad is None else x + pad).max())
+    return _extent(lo, hi)
 
 
 def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -535,8 +547,10 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    index = np.full((height, width), -1, dtype=np.int32)
-    index[pixels[:, 0], pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
+    # Only the band of rows the pixels span: the whole map's quads, in order.
+    top = int(pixels[:, 0].min())
+    index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
+    index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
     ncols = width if width > 2 else width - 1  # wrap only when it adds a block
     if ncols <= 0:
         return np.zeros((0, 4), dtype=np.int32)
@@ -545,25 +559,33 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
     a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
     d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
     ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    quads = np.stack([a[ok], b[ok], c[ok], d[ok]], axis=1)
+    corners = [a[ok], b[ok], c[ok], d[ok]]
+    quads = np.stack(corners, axis=1)
     if len(quads) == 0:
         return quads
-    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin:
-    # n . (p0 + p1 + p2 + p3) > 0. Corner by corner and the cross product
-    # written out, not a (F, 4, 3) gather: half the time, the same operations
-    # in the same order as np.cross and the corners' mean, so the same flips.
-    p0, p1, p2, p3 = (positions[quads[:, k]] for k in range(4))
-    e, f = p2 - p0, p3 - p1
-    normal = np.empty_like(e)
-    normal[:, 0] = e[:, 1] * f[:, 2] - e[:, 2] * f[:, 1]
-    normal[:, 1] = e[:, 2] * f[:, 0] - e[:, 0] * f[:, 2]
-    normal[:, 2] = e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0]
-    p0 += p1
-    p0 += p2
-    p0 += p3
-    flip = np.einsum("ij,ij->i", normal, p0) > 0
-    quads[flip] = quads[flip][:, ::-1]
-    return quads
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
+    # np.cross's and the sum's operations in order, the same einsum on (F, 3) arrays (so the
+    # same flips), in chunks that stay in cache, one coordinate's gathers at a time.
+    coords, chunk = positions.T.copy(), 1 << 15
+    flip = np.empty(len(quads), dtype=bool)
+    for lo in range(0, len(quads), chunk):
+        index_of = [k[lo:lo + chunk].astype(np.intp) for k in corners]
+        e, f = [], []
+        total = np.empty((len(index_of[0]), 3))
+        for i, x in enumerate(coords):
+            x0, x1, x2, x3 = (x[k] for k in index_of)
+            e.append(x2 - x0)
+            f.append(x3 - x1)
+            x0 += x1
+            x0 += x2
+            x0 += x3
+            total[:, i] = x0
+        normal = np.empty_like(total)
+        normal[:, 0] = e[1] * f[2] - e[2] * f[1]
+        normal[:, 1] = e[2] * f[0] - e[0] * f[2]
+        normal[:, 2] = e[0] * f[1] - e[1] * f[0]
+        flip[lo:lo + chunk] = np.einsum("ij,ij->i", normal, total) > 0
+    return np.where(flip[:, None], quads[:, ::-1], quads)
 
 
 def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
@@ -582,14 +604,15 @@ def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -
     color.Set(radiance)
     checks.attr(color.GetAttr(), radiance)
     if len(positions):
-        extent = _extent(positions.min(axis=0), positions.max(axis=0))
+        extent = _bounds(positions)
         checks.attr(mesh.CreateExtentAttr(extent), extent)
 
 
 def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
     """Distance to the origin and cos(theta) between each normal and the
     direction back to the probe."""
-    d = np.linalg.norm(positions, axis=1)
+    x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+    d = np.sqrt(x * x + y * y + z * z)      # np.linalg.norm's sum, in its order
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = -np.einsum("ij,ij->i", normals, positions) / d
     return d, np.nan_to_num(cos, nan=0.0)
@@ -623,6 +646,5 @@ def _author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, ch
         primvar.Set(value)
         checks.attr(primvar.GetAttr(), value)
     if len(positions):
-        half = (widths / 2.0)[:, None]
-        extent = _extent((positions - half).min(axis=0), (positions + half).max(axis=0))
+        extent = _bounds(positions, widths / 2.0)
         checks.attr(points.CreateExtentAttr(extent), extent)
