@@ -237,7 +237,7 @@ def extract(annotations: Annotations, *, probe=None, engine: str = DEFAULT_ENGIN
     residual = radiance.copy()
     residual[local_union] = 0.0
     for s in suns:                      # the sky the dome keeps where a source was
-        residual[s.pixels] = s.fill[s.pixels]
+        residual[s.pixels] = s.fill
     timings["residual"] = time.perf_counter() - t0
     _progress(progress, "residual", 1.0)
     return Reconstruction(annotations=annotations, radiance=radiance, residual=residual,

@@ -105,8 +105,10 @@ class DistantSource:
         pixels of ``(L - fill) dOmega``.
     pixels : (H, W) bool ndarray or None
         The probe pixels it took (None when read back from a stage).
-    fill : (H, W, 3) float32 ndarray or None
-        The radiance the dome keeps at those pixels (zero elsewhere).
+    fill : (N, 3) float32 ndarray or None
+        The radiance the dome keeps at those pixels, in the order of
+        ``np.nonzero(pixels)`` (``residual[pixels] = fill``): a source holds a
+        few hundred pixels, not a probe-sized image.
     power_share : float
         Its share of the probe's luminance power (``L dOmega`` summed), 0..1.
     origin : str

@@ -30,7 +30,7 @@ pixel, or the sun itself, cannot move.
 4. **Significant**: it holds at least 1 % of the probe's luminance power
    (``Y dOmega``). Below that its shadows are too faint to matter and the dome
    carries it as well. At most 8 sources are taken, the most powerful first
-   (each costs a fill image; blender-data's ``night`` has 6).
+   (each its own DistantLight for the renderer; blender-data's ``night`` has 6).
 
 Measured on blender-data's 1k probes (``tests/test_sun.py`` pins it):
 ``city`` (the sun, 24 % of the power), ``sunrise`` (the sun, 59 %),
@@ -343,8 +343,7 @@ def measure_source(radiance: np.ndarray, mask: np.ndarray, *, origin: str = "det
     lat = np.pi / 2 - np.pi * (rows + 0.5) / h
     footprint = ((2 * np.pi / w * np.cos(lat)) ** 2 + (np.pi / h) ** 2) / 12.0
     mean_sq = max(float(((theta ** 2 - footprint) * weight).sum()) / wsum, 0.0)
-    dome = np.zeros((h, w, 3), dtype=np.float32)
-    dome[rows, cols] = np.maximum(here - taken, 0.0)
+    dome = np.maximum(here - taken, 0.0).astype(np.float32)
     if total_power is None:
         total_power = _power(radiance)
     return DistantSource(direction=d, angle=float(np.degrees(2.0 * np.sqrt(2.0 * mean_sq))),
@@ -372,7 +371,7 @@ def take_sources(radiance: np.ndarray, masks, origins=None) -> list[DistantSourc
         if i + 1 < len(masks):
             if L is radiance:
                 L = np.array(radiance, dtype=np.float32)       # one copy, only for a second source
-            L[m] = s.fill[m]
+            L[m] = s.fill
         out.append(s)
     return out
 

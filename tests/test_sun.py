@@ -80,7 +80,7 @@ def test_a_uniform_disk_is_found_and_measured(az, el):
     # a disk of radiance Ls over the sky S gives (Ls - S) pi sin^2 a at normal incidence
     np.testing.assert_allclose(s.irradiance, (SUN - SKY) * np.pi * np.sin(a) ** 2, rtol=5e-3)
     # the dome keeps the sky there: the fill of a constant ring is that constant
-    np.testing.assert_allclose(s.fill[s.pixels], np.broadcast_to(SKY, s.fill[s.pixels].shape),
+    np.testing.assert_allclose(s.fill, np.broadcast_to(SKY, s.fill.shape),
                                rtol=1e-6)
     assert 0.5 < s.power_share < 1.0
 
@@ -158,7 +158,7 @@ def test_the_small_disk_error_against_the_disk_pixels():
     L = disk_probe(h, w, d, radius)
     s = sun.detect_sources(L)[0]
     m = s.pixels
-    taken = (L - s.fill)[m]
+    taken = L[m] - s.fill
     dirs = pixel_directions(h, w)[m]
     dw = pixel_solid_angles(h, w)[m]
     t1 = np.cross(d, [0, 1, 0])
@@ -212,7 +212,7 @@ def test_the_sun_of_a_real_probe(name):
     s = found[0]
     assert np.degrees(great_circle_distance(s.direction, c / np.linalg.norm(c))) < 1.0
     # its energy is what left the pixels (to the spread's cosine, 1 - a^2 / 4)
-    removed = ((L - s.fill)[s.pixels] * dw[s.pixels][:, None]).sum(axis=0)
+    removed = ((L[s.pixels] - s.fill) * dw[s.pixels][:, None]).sum(axis=0)
     np.testing.assert_allclose(s.irradiance, removed, rtol=1e-2)
     np.testing.assert_allclose(s.irradiance, removed, rtol=1e-4)
     # and all but a little of the excess over the fill (the off-axis colour)
@@ -220,7 +220,7 @@ def test_the_sun_of_a_real_probe(name):
               * dw[s.pixels][:, None]).sum(axis=0)
     assert luminance(s.irradiance) == pytest.approx(luminance(excess), rel=0.02)
     assert s.pixels.sum() < 200 and 0.2 < s.power_share < 0.7
-    assert (s.fill[s.pixels] >= 0).all()
+    assert s.fill.shape == (s.pixels.sum(), 3) and (s.fill >= 0).all()
 
 
 # --------------------------------------------------------------------------
@@ -300,7 +300,7 @@ def test_no_layer_owns_a_source_and_the_residual_holds_its_fill():
     assert (recon.owner[s.pixels] == -1).all()
     for lr in recon.layers:
         assert not (lr.selection & s.pixels).any()
-    np.testing.assert_array_equal(recon.residual[s.pixels], s.fill[s.pixels])
+    np.testing.assert_array_equal(recon.residual[s.pixels], s.fill)
     from envydepth_usd.export import summary_line
     assert (f"1 distant source(s) as DistantLight ({100 * s.power_share:.1f} % of the power)"
             in summary_line(recon, 1.0))
