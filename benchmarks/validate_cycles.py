@@ -98,6 +98,22 @@ DISTANT_DIRECTION = (0.3, 0.8, 0.52)
 # --------------------------------------------------------------------------
 # Blender side (runs in .venv-blender; imports only bpy and the stdlib)
 
+def diffuse_material(bpy, name: str, albedo: float, roughness: float | None = None):
+    """A material of one grey Diffuse BSDF (in Blender; nothing else in its tree)."""
+    mat = bpy.data.materials.new(name)
+    mat.use_nodes = True
+    nt = mat.node_tree
+    for nd in list(nt.nodes):
+        nt.nodes.remove(nd)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    dif = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    dif.inputs["Color"].default_value = (albedo,) * 3 + (1.0,)
+    if roughness is not None:
+        dif.inputs["Roughness"].default_value = roughness
+    nt.links.new(dif.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
 def blender_main(job: dict) -> None:
     import math
     import bpy
@@ -142,17 +158,7 @@ def blender_main(job: dict) -> None:
                                          location=b(s["centre"]))
     bpy.ops.object.shade_smooth()
     sphere = bpy.context.active_object
-    mat = bpy.data.materials.new("diffuse")
-    mat.use_nodes = True
-    nt = mat.node_tree
-    for nd in list(nt.nodes):
-        nt.nodes.remove(nd)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    dif = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    dif.inputs["Color"].default_value = (s["albedo"],) * 3 + (1.0,)
-    dif.inputs["Roughness"].default_value = 0.0
-    nt.links.new(dif.outputs["BSDF"], out.inputs["Surface"])
-    sphere.data.materials.append(mat)
+    sphere.data.materials.append(diffuse_material(bpy, "diffuse", s["albedo"], roughness=0.0))
 
     c = job["camera"]
     cam_data = bpy.data.cameras.new("cam")
@@ -220,16 +226,7 @@ def blender_distant(job: dict) -> None:
         bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.0, 0.0))
         plane = bpy.context.active_object
         plane.rotation_euler = toward.to_track_quat("Z", "Y").to_euler()
-        mat = bpy.data.materials.new("white")
-        mat.use_nodes = True
-        nt = mat.node_tree
-        for nd in list(nt.nodes):
-            nt.nodes.remove(nd)
-        out = nt.nodes.new("ShaderNodeOutputMaterial")
-        dif = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        dif.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        nt.links.new(dif.outputs["BSDF"], out.inputs["Surface"])
-        plane.data.materials.append(mat)
+        plane.data.materials.append(diffuse_material(bpy, "white", 1.0))
         cam_data = bpy.data.cameras.new("cam")
         cam_data.angle = math.radians(10.0)
         cam = bpy.data.objects.new("cam", cam_data)
