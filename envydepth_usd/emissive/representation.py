@@ -1,0 +1,98 @@
+"""The emissive representation's dataclasses and their composition.
+
+Frame and units are :mod:`envydepth_usd.reconstruction`'s: the probe centre
+at the origin, +Y up, metres, radiance in the working colour space.
+
+Texture coordinates follow the DomeLight lat-long convention, with USD's
+``st`` origin at the image's lower-left corner: the lattice corner between
+pixel rows ``r - 1`` and ``r`` and columns ``c - 1`` and ``c`` (``0 <= r <= H``,
+``0 <= c <= W``) has ``s = c / W`` and ``t = 1 - r / H``. The corners of column
+``W`` are separate vertices from those of column 0 (``s = 1`` against ``s = 0``)
+so no face's ``st`` jumps across the seam.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["EmissiveSurface", "EmissiveRepresentation", "emissive_representation"]
+
+
+@dataclass
+class EmissiveSurface:
+    """One local layer's emissive proxy.
+
+    Attributes
+    ----------
+    name : str
+        The layer's name (as in the annotation document).
+    points : (V, 3) float64 ndarray
+        Mesh vertices on the layer's primitive, probe frame.
+    st : (V, 2) float32 ndarray
+        Each vertex's lat-long texture coordinate (module docstring).
+    face_vertex_counts : (F,) int32 ndarray
+        3 or 4 per face.
+    face_vertex_indices : (sum(face_vertex_counts),) int32 ndarray
+        Wound so that each face's right-handed normal faces the probe centre.
+    pixels : (H, W) bool ndarray
+        The probe pixels the mesh covers, seen from the probe centre: the
+        dome's pixels behind it are invented (:mod:`.fill`).
+    texture : (H, W, 3) float32 ndarray
+        The layer's radiance: the probe's at ``pixels``, extended beyond
+        them so that a renderer's texture filtering at the border reads the
+        layer's own radiance (never black, never another layer's).
+    lattice : int
+        Pixels per side of a mesh cell (1: a vertex at every pixel corner).
+    """
+
+    name: str
+    points: np.ndarray
+    st: np.ndarray
+    face_vertex_counts: np.ndarray
+    face_vertex_indices: np.ndarray
+    pixels: np.ndarray
+    texture: np.ndarray
+    lattice: int = 1
+
+
+@dataclass
+class EmissiveRepresentation:
+    """The whole stage's emissive representation.
+
+    Attributes
+    ----------
+    surfaces : list of EmissiveSurface
+        One per local layer that covers at least one pixel, in document order.
+    dome : (H, W, 3) float32 ndarray
+        The distant part for this representation: the probe's radiance where
+        no surface covers the pixel (a distant source's pixels hold its fill,
+        as in the ``lights`` residual), and an invented background where one
+        does.
+    filled : (H, W) bool ndarray
+        The dome pixels whose radiance is invented (the union of the
+        surfaces' ``pixels``).
+    """
+
+    surfaces: list[EmissiveSurface]
+    dome: np.ndarray
+    filled: np.ndarray
+
+
+def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRepresentation:
+    """The emissive representation of a reconstruction.
+
+    Parameters
+    ----------
+    recon : Reconstruction
+        The extraction result (:func:`envydepth_usd.pipeline.extract`).
+    lattice : int, optional
+        Pixels per mesh cell side; by default the documented choice of
+        :mod:`.mesh`.
+
+    Returns
+    -------
+    EmissiveRepresentation
+    """
+    raise NotImplementedError("the emissive representation is being built")
