@@ -95,4 +95,34 @@ def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRep
     -------
     EmissiveRepresentation
     """
-    raise NotImplementedError("the emissive representation is being built")
+    from .fill import fill_dome
+    from .mesh import DEFAULT_LATTICE, layer_mesh
+    from .texture import layer_texture
+
+    lattice = DEFAULT_LATTICE if lattice is None else int(lattice)
+    radiance = np.asarray(recon.radiance, dtype=np.float32)
+    h, w = radiance.shape[:2]
+    by_name = {lr.name: lr for lr in recon.layers}
+    surfaces = []
+    covered = np.zeros((h, w), dtype=bool)
+    for lr in recon.local_layers:
+        if not lr.local.any():
+            continue
+        ref = None
+        if lr.layer.primitive.type == "extrusion":
+            ref = by_name[lr.layer.primitive.params["reference"]].selection
+        m = layer_mesh(lr, h, w, lattice, reference_selection=ref)
+        if m.n_faces == 0:
+            continue
+        surfaces.append(EmissiveSurface(
+            name=lr.name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
+            face_vertex_indices=m.face_vertex_indices, pixels=m.pixels,
+            texture=layer_texture(radiance, m.pixels), lattice=lattice))
+        covered |= m.pixels
+    # The distant part as the lights residual has it, but with the true
+    # radiance at the local pixels no mesh covers (exact at the centre).
+    dome = radiance.copy()
+    for s in recon.suns:
+        dome[s.pixels] = s.fill
+    dome = fill_dome(dome, covered) if covered.any() else dome
+    return EmissiveRepresentation(surfaces=surfaces, dome=dome, filled=covered)

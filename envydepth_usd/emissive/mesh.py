@@ -1,0 +1,303 @@
+"""The mesh of a local layer's emissive proxy: its primitive over its pixels.
+
+Every vertex is where the ray through a pixel-lattice *corner* meets the
+layer's primitive, so that from the probe centre a face covers its pixel's
+cell (or its block of ``lattice x lattice`` pixels).
+
+Which pixels
+------------
+A pixel is in the mesh when it became a VPL (``LayerResult.local``) and the
+rays through all four corners of its cell hit the primitive (not grazing,
+not beyond ``max_distance``, not through a pole for a vertical surface). A
+pixel left out stays in the dome with its true radiance: still exact at the
+probe centre, only without parallax. With ``lattice > 1`` a cell is in the
+mesh when all its pixels are and its four corners hit; the pixels of the
+other cells stay in the dome the same way.
+
+Exactness seen from the centre
+------------------------------
+A face's edges along a pixel column lie in the meridian plane through the
+origin that bounds the column, so they are exact. The edges along a pixel
+row are chords of the curve where the row's latitude cone meets the
+primitive (a circle around the nadir on a floor, a hyperbola on a wall); the
+chord bows off it by about ``rho (pi lattice / W)^2 / 2`` at horizontal
+distance ``rho`` (the *chord-versus-parallel* approximation). Neighbouring
+faces share those chords, so from the centre the mesh's cells shift by a
+sliver but tile the layer without a gap; ``tests/test_emissive_mesh.py``
+measures it.
+
+The primitives
+--------------
+===================  ======================================================
+``horizontal_plane`` ``y = height``: analytic, every face planar; the pole
+                     row's cells (a floor under the probe) are triangles
+                     with their own pole vertex at the cell's middle ``s``
+``vertical_plane``   the fitted plane ``p . m = distance`` (``m`` from
+                     ``LayerResult.geometry["plane_axis"]``): analytic
+``extrusion``        the wall's foot is the polygon through the foot points
+                     at the column *centres* (the VPLs' outline, float64, as
+                     :func:`~envydepth_usd.primitives.intersect_extrusion`
+                     computes it); a corner at the boundary between two
+                     columns lies on the segment between their foot points.
+                     Faces are planar (two vertical edges). A VPL at a
+                     column centre sits on its polygon's vertex, its face on
+                     the chord between the boundary corners: off it only
+                     where the outline turns (a room's corner column), by at
+                     most the outline's sagitta over one cell. The floor
+                     limit applies to the pixel centres (``local``), not to
+                     the corners: a bottom face may dip below the floor by
+                     less than a pixel at the contact.
+===================  ======================================================
+
+Texture coordinates are :mod:`.representation`'s (``s = c / W``,
+``t = 1 - r / H`` at corner ``(r, c)``; column ``W``'s corners are separate
+vertices). Faces are wound so that their right-handed normal faces the
+probe centre.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..latlong import column_longitudes, uv_to_direction
+from ..primitives import MIN_COSINE, intersect_extrusion
+
+__all__ = ["LayerMesh", "DEFAULT_LATTICE", "corner_points", "layer_mesh", "lattice_edges"]
+
+#: The default lattice (pixels per mesh cell side): a vertex at every pixel
+#: corner (measured in ``benchmarks/README.md``, "Emissive mesh lattice").
+DEFAULT_LATTICE = 1
+
+
+@dataclass
+class LayerMesh:
+    """A layer's mesh before texturing (fields as in
+    :class:`~.representation.EmissiveSurface`)."""
+
+    points: np.ndarray
+    st: np.ndarray
+    face_vertex_counts: np.ndarray
+    face_vertex_indices: np.ndarray
+    pixels: np.ndarray
+    lattice: int
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.face_vertex_counts.size)
+
+
+def lattice_edges(n: int, lattice: int) -> np.ndarray:
+    """Pixel boundaries ``0, L, 2L, ..., n`` of a lattice of ``L`` pixels a
+    cell (the last cell holds the remainder)."""
+    e = np.arange(0, n, lattice)
+    return np.r_[e, n].astype(np.int64)
+
+
+def _corner_directions(height, width, rows, cols):
+    """Unit directions of the lattice corners ``(rows, cols)`` (``(R, C, 3)``),
+    exact at the poles."""
+    u = cols[None, :] / width
+    v = rows[:, None] / height
+    d = uv_to_direction(u, v)
+    d[rows == 0] = (0.0, 1.0, 0.0)
+    d[rows == height] = (0.0, -1.0, 0.0)
+    return d
+
+
+def _horizontal_plane(d, height, max_distance):
+    dy = d[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = height / dy
+    ok = (np.sign(dy) == np.sign(height)) & (np.abs(dy) >= MIN_COSINE)
+    return np.where(ok, t, np.nan)
+
+
+def _vertical_plane(d, axis, distance):
+    dm = d @ np.asarray(axis, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = distance / dm
+    return np.where(dm >= MIN_COSINE, t, np.nan)
+
+
+def extrusion_outline(layer_result, reference_selection, height: int, width: int):
+    """Horizontal distance of an extrusion's foot at every column centre,
+    ``(W,)`` float64 (NaN where unknown): the VPLs' outline, from the same
+    intersection the pipeline ran, along horizontal rays."""
+    p = layer_result.layer.primitive
+    ref_height = layer_result.geometry["reference_height"]
+    phi = column_longitudes(width)
+    d = np.stack([np.sin(phi), np.zeros(width), np.cos(phi)], axis=1)
+    hits = intersect_extrusion(d, np.arange(width), layer_result.selection,
+                               reference_selection, ref_height, where=p.type)
+    return hits.t
+
+
+def _extrusion(d, rho_centres, width):
+    """Rays through corners (``(R, W + 1, 3)``) against the polygon through
+    the column centres' foot points: corner column ``b`` lies between
+    columns ``b - 1`` and ``b`` (cyclically)."""
+    phi = column_longitudes(width)
+    px, pz = rho_centres * np.sin(phi), rho_centres * np.cos(phi)
+    b = np.arange(width + 1)
+    lo, hi = (b - 1) % width, b % width
+    ex, ez = px[hi] - px[lo], pz[hi] - pz[lo]
+    phib = np.pi - 2.0 * np.pi * b / width
+    ax, az = np.sin(phib), np.cos(phib)
+    denom = ax * ez - az * ex
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (px[lo] * ez - pz[lo] * ex) / denom
+    s = np.where((np.abs(denom) > 1e-12) & (s > 0), s, np.nan)
+    # the segment's normal, for the grazing test
+    ln = np.hypot(ex, ez)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        nx, nz = ez / ln, -ex / ln
+    dxz = np.hypot(d[..., 0], d[..., 2])
+    cos = np.abs(d[..., 0] * nx[None, :] + d[..., 2] * nz[None, :])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = s[None, :] / dxz
+    ok = np.isfinite(t) & (dxz > 1e-9) & ~(cos < MIN_COSINE)
+    return np.where(ok, t, np.nan)
+
+
+def corner_points(layer_result, height: int, width: int, lattice: int = 1,
+                  reference_selection=None):
+    """Where the rays through the lattice corners meet the layer's primitive.
+
+    Parameters
+    ----------
+    layer_result : LayerResult
+        A local layer of the reconstruction.
+    height, width : int
+        The probe's size.
+    lattice : int
+        Pixels per cell side.
+    reference_selection : (H, W) bool ndarray, optional
+        An extrusion's reference layer's selection (required for an extrusion).
+
+    Returns
+    -------
+    rows, cols : ndarray of int
+        The corners' pixel boundaries (:func:`lattice_edges`).
+    points : (R, C, 3) ndarray
+        The hits, NaN where the corner's ray misses.
+    """
+    rows, cols = lattice_edges(height, lattice), lattice_edges(width, lattice)
+    d = _corner_directions(height, width, rows, cols)
+    p = layer_result.layer.primitive
+    if p.type == "horizontal_plane":
+        t = _horizontal_plane(d, p.params["height"], p.max_distance)
+    elif p.type == "vertical_plane":
+        g = layer_result.geometry
+        t = _vertical_plane(d, g["plane_axis"], g["distance"])
+    elif p.type == "extrusion":
+        if reference_selection is None:
+            raise ValueError("an extrusion's mesh needs its reference's selection")
+        rho = extrusion_outline(layer_result, reference_selection, height, width)
+        full = np.full((rows.size, width + 1, 3), np.nan)
+        full[:] = _corner_directions(height, width, rows, np.arange(width + 1))
+        t_all = _extrusion(full, rho, width)
+        t = t_all[:, cols]
+    else:
+        raise ValueError(f"primitive {p.type!r} has no surface")
+    if p.max_distance is not None:
+        t = np.where(t > p.max_distance, np.nan, t)
+    return rows, cols, d * t[..., None]
+
+
+def layer_mesh(layer_result, height: int, width: int, lattice: int = DEFAULT_LATTICE,
+               reference_selection=None) -> LayerMesh:
+    """The mesh of one local layer over the pixels it covers (module
+    docstring).
+
+    Parameters
+    ----------
+    layer_result : LayerResult
+        A local layer (``local`` holds the pixels that became VPLs).
+    height, width : int
+        The probe's size.
+    lattice : int
+        Pixels per mesh cell side (1: a vertex at every pixel corner).
+    reference_selection : (H, W) bool ndarray, optional
+        An extrusion's reference layer's selection.
+
+    Returns
+    -------
+    LayerMesh
+    """
+    lattice = int(lattice)
+    if lattice < 1:
+        raise ValueError(f"lattice must be >= 1, not {lattice}")
+    rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
+    local = np.asarray(layer_result.local, dtype=bool)
+    # a cell is in when every pixel of it is local
+    cum = np.zeros((height + 1, width + 1), dtype=np.int64)
+    cum[1:, 1:] = np.cumsum(np.cumsum(local, axis=0), axis=1)
+    count = (cum[rows[1:]][:, cols[1:]] - cum[rows[:-1]][:, cols[1:]]
+             - cum[rows[1:]][:, cols[:-1]] + cum[rows[:-1]][:, cols[:-1]])
+    area = np.diff(rows)[:, None] * np.diff(cols)[None, :]
+    hit = np.isfinite(pts).all(axis=-1)
+    cell = ((count == area) & hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:])
+    ci, cj = np.nonzero(cell)
+    pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
+    return _assemble(pts, rows, cols, ci, cj, height, width, pixels, lattice)
+
+
+def _assemble(pts, rows, cols, ci, cj, height, width, pixels, lattice):
+    """Vertices, texture coordinates and faces of the cells ``(ci, cj)``."""
+    nr1, nc1 = pts.shape[:2]
+    used = np.zeros((nr1, nc1), dtype=bool)
+    north = rows[ci] == 0                  # cells whose top corners are the north pole
+    south = rows[ci + 1] == height         # cells whose bottom corners are the south pole
+    # corners each cell uses: top two unless at the north pole, bottom two unless south
+    for di, dj, skip in ((0, 0, north), (0, 1, north), (1, 1, south), (1, 0, south)):
+        used[ci[~skip] + di, cj[~skip] + dj] = True
+    index = -np.ones((nr1, nc1), dtype=np.int64)
+    ur, uc = np.nonzero(used)
+    index[ur, uc] = np.arange(ur.size)
+    points = [pts[ur, uc]]
+    st = [np.stack([cols[uc] / width, 1.0 - rows[ur] / height], axis=1)]
+    nv = ur.size
+    # one pole vertex per pole cell, at the cell's middle s
+    pole_cells = np.nonzero(north | south)[0]
+    pole_index = -np.ones(ci.size, dtype=np.int64)
+    pole_index[pole_cells] = nv + np.arange(pole_cells.size)
+    if pole_cells.size:
+        pr = np.where(north[pole_cells], 0, nr1 - 1)
+        points.append(pts[pr, cj[pole_cells]])
+        smid = 0.5 * (cols[cj[pole_cells]] + cols[cj[pole_cells] + 1]) / width
+        st.append(np.stack([smid, np.where(north[pole_cells], 1.0, 0.0)], axis=1))
+    points = np.concatenate(points) if ci.size else np.zeros((0, 3))
+    st = np.concatenate(st).astype(np.float32) if ci.size else np.zeros((0, 2), np.float32)
+    a = index[ci, cj]
+    b = index[ci, cj + 1]
+    c = index[ci + 1, cj + 1]
+    d = index[ci + 1, cj]
+    quad = ~(north | south)
+    # north pole: (pole, bottom-right, bottom-left); south: (top-left, top-right,
+    # pole); a cell spanning both poles (a lattice as tall as the probe) has none
+    blocks = [np.stack([a, b, c, d], axis=1)[quad],
+              np.stack([pole_index, c, d], axis=1)[north & ~south],
+              np.stack([a, b, pole_index], axis=1)[south & ~north]]
+    blocks = [_wind(points, f) for f in blocks]
+    counts = np.concatenate([np.full(f.shape[0], f.shape[1]) for f in blocks])
+    indices = np.concatenate([f.reshape(-1) for f in blocks])
+    return LayerMesh(points=points, st=st, face_vertex_counts=counts.astype(np.int32),
+                     face_vertex_indices=indices.astype(np.int32), pixels=pixels,
+                     lattice=lattice)
+
+
+def _wind(points, faces):
+    """The faces (``(F, n)`` vertex indices) in the order whose right-handed
+    normal faces the origin."""
+    if faces.shape[0] == 0:
+        return faces
+    p = points[faces]                                   # (F, n, 3)
+    # Newell's normal: robust for quads and triangles alike
+    nxt = np.roll(p, -1, axis=1)
+    n = np.cross(p, nxt).sum(axis=1)
+    away = (n * p.mean(axis=1)).sum(axis=1) > 0
+    out = faces.copy()
+    out[away] = out[away][:, ::-1]
+    return out
