@@ -48,3 +48,47 @@ def test_fill_is_continuous_and_close_on_a_smooth_sky(method):
     jump = np.abs(out[r, c] - out[rr, cc]).max()
     assert jump <= 3 * step(sky)
     assert np.abs(out[hole] - sky[hole]).max() < 0.25
+
+
+def test_rows_keep_a_sky_that_changes_with_elevation_only():
+    """A sky of any elevation profile: along rows the fill is exact, the
+    harmonic seam along the hole's top and bottom bends it a little."""
+    d = pixel_directions(H, W)
+    el = np.arcsin(d[..., 1])
+    sky = np.stack([np.exp(-3 * np.abs(el)), 0.5 + np.sqrt(np.abs(el)), 1 + 0 * el], -1)
+    hole = np.zeros((H, W), bool)
+    hole[8:32, 20:60] = True                     # a facade from the horizon up
+    errs = {m: np.abs(fill_dome(sky, hole, m) - sky)[hole].mean() for m in METHODS}
+    # the inside, away from the seam band (4 pixels here), is the sky itself
+    inner = np.zeros_like(hole)
+    inner[13:27, 25:55] = True
+    assert np.abs(fill_dome(sky, hole, "rows") - sky)[inner].max() < 0.05
+    assert errs["rows"] < 0.5 * min(errs["harmonic"], errs["pullpush"])
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_blurred_edge_not_read_does_not_tint_the_fill(method):
+    """The unowned ring of a surface's blurred edge (bright here) around the
+    hole: read, it tints the fill; left out (``known``), the fill is the
+    sky's."""
+    sky = smooth_sky()
+    hole = np.zeros((H, W), bool)
+    hole[20:50, 30:60] = True
+    ring = np.zeros_like(hole)
+    ring[18:52, 28:62] = True
+    ring &= ~hole
+    edged = sky.copy()
+    edged[ring] = 20.0
+    tinted = fill_dome(edged, hole, method, margin=0)
+    clean = fill_dome(edged, hole, method, margin=0, known=~ring & ~hole)
+    np.testing.assert_array_equal(clean[ring], edged[ring].astype(np.float32))   # kept
+    assert np.abs(clean - sky)[hole].max() < 0.25
+    assert np.abs(tinted - sky)[hole].max() > 2.0
+    # a margin of two pixels does the same without knowing the ring
+    grown = fill_dome(edged, hole, method, margin=2)
+    assert np.abs(grown - sky)[hole].max() < 0.25
+
+
+def test_unknown_method():
+    with pytest.raises(ValueError, match="unknown fill method"):
+        fill_dome(smooth_sky(), np.zeros((H, W), bool), "telepathy")

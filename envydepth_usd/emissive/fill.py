@@ -19,11 +19,21 @@ Methods
 ``harmonic``
     The discrete Laplace equation on the hole's pixels, the pixels around it
     as boundary values (4-neighbours, across the seam and through the poles):
-    continuous at the border, never outside the border's range. Solved by
-    conjugate gradients from the pull-push fill (a good start converges in a
-    few hundred iterations at 4k).
+    continuous at the border, never outside the border's range. Solved
+    directly for small holes, else by conjugate gradients from the fill at
+    half resolution (nested iteration).
+``rows``
+    Along each row (a constant elevation), the hole's pixels interpolated
+    linearly in longitude between the nearest pixels outside it to the left
+    and the right, across the u seam; rows wholly inside the hole (a floor's
+    or a ceiling's cap) between the nearest filled rows above and below. A sky's radiance changes mostly with
+    elevation, which a harmonic fill of a tall hole (a facade from the
+    horizon up) bends toward its border's average; within a row it keeps
+    the sky's own elevation. A harmonic solve over a band along the hole's
+    border (:func:`harmonic_seam`) then makes it continuous there, above and
+    below as well as at the sides. O(N) but for the band.
 
-Both wrap across the u seam and through the poles. The measured choice is
+All wrap across the u seam and through the poles. The measured choice is
 :data:`DEFAULT_METHOD` (``benchmarks/README.md``, "Filling the sky").
 """
 
@@ -32,13 +42,19 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy import ndimage
 
 from .texture import wrap_pad
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "fill_dome", "pull_push", "harmonic"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "DEFAULT_MARGIN", "fill_dome", "pull_push", "harmonic",
+           "row_interpolation", "rows_fill", "grow",
+           "seam_band", "harmonic_seam", "seam_width"]
 
-METHODS = ("pullpush", "harmonic")
-DEFAULT_METHOD = "pullpush"
+METHODS = ("pullpush", "harmonic", "rows")
+DEFAULT_METHOD = "rows"
+#: Pixels around the hole the fill does not read by default: the blurred
+#: edge a layer's selection leaves out (``benchmarks/README.md``).
+DEFAULT_MARGIN = 1
 
 
 def _down(values, weights):
@@ -60,20 +76,17 @@ def _down(values, weights):
 
 def _up(coarse, h, w):
     """Bilinear upsampling of a coarse level to ``(h, w)`` (centres aligned,
-    wrapping in columns, through the poles in rows)."""
+    wrapping in columns, through the poles in rows); separable, rows first."""
     ch, cw = coarse.shape[:2]
     p = wrap_pad(coarse, 1)
-    y = (np.arange(h) + 0.5) * ch / h - 0.5 + 1
-    x = (np.arange(w) + 0.5) * cw / w - 0.5 + 1
+    y = (np.arange(h) + 0.5) * ch / h + 0.5
+    x = (np.arange(w) + 0.5) * cw / w + 0.5
     y0 = np.floor(y).astype(np.int64)
     x0 = np.floor(x).astype(np.int64)
     fy = (y - y0)[:, None, None]
     fx = (x - x0)[None, :, None]
-    a = p[y0][:, x0]
-    b = p[y0][:, x0 + 1]
-    c = p[y0 + 1][:, x0]
-    d = p[y0 + 1][:, x0 + 1]
-    return (1 - fy) * ((1 - fx) * a + fx * b) + fy * ((1 - fx) * c + fx * d)
+    rows = (1 - fy) * p[y0] + fy * p[y0 + 1]
+    return (1 - fx) * rows[:, x0] + fx * rows[:, x0 + 1]
 
 
 def pull_push(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
@@ -110,19 +123,18 @@ def _neighbours(rows, cols, h, w):
     return out
 
 
-def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
-             maxiter: int = 4000) -> np.ndarray:
-    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
-    ``radiance`` outside ``hole``; conjugate gradients to ``rtol`` from the
-    pull-push fill."""
-    L = np.asarray(radiance, dtype=np.float64)
-    m = np.asarray(hole, dtype=bool)
-    out = pull_push(L, m)
-    h, w = m.shape
-    rows, cols = np.nonzero(m)
+#: Holes of at most this many pixels are solved directly (sparse LU); larger
+#: ones by conjugate gradients from the half-resolution fill (nested
+#: iteration: the coarse solution is smooth where the fine one is, so a few
+#: dozen iterations settle the detail).
+DIRECT_MAX = 40_000
+
+
+def _laplace_system(L, rows, cols, h, w):
+    """The 5-point Laplace system on the hole pixels ``(rows, cols)``: the
+    matrix (4 on the diagonal, -1 a hole neighbour) and the right-hand side
+    (the sum of the known neighbours' radiance), ``(n, 3)``."""
     n = rows.size
-    if n == 0:
-        return out
     index = -np.ones((h, w), dtype=np.int64)
     index[rows, cols] = np.arange(n)
     a_r, a_c = [], []
@@ -137,7 +149,36 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
     a = sp.csr_matrix((np.concatenate([-np.ones(ii.size), np.full(n, 4.0)]),
                        (np.concatenate([ii, np.arange(n)]),
                         np.concatenate(a_c + [np.arange(n)]))), shape=(n, n))
-    x0 = out[rows, cols]
+    return a, b
+
+
+def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-5,
+             maxiter: int = 2000) -> np.ndarray:
+    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``. Small holes: a direct solve; large ones:
+    conjugate gradients to ``rtol`` from the fill of the image at half
+    resolution (:data:`DIRECT_MAX`)."""
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    out = L.copy()
+    h, w = m.shape
+    rows, cols = np.nonzero(m)
+    n = rows.size
+    if n == 0:
+        return out
+    if n == h * w:                          # no border: nothing to continue
+        out[:] = 0.0
+        return out
+    a, b = _laplace_system(L, rows, cols, h, w)
+    if n <= DIRECT_MAX or min(h, w) < 8:
+        solve = spla.factorized(a.tocsc())
+        for ch in range(3):
+            out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
+        return out
+    known = ~m
+    lc, kc = _down(L * known[..., None], known.astype(np.float64))
+    coarse = harmonic(lc, kc == 0, rtol=rtol, maxiter=maxiter)
+    x0 = _up(coarse, h, w)[rows, cols]
     for ch in range(3):
         if not np.any(b[:, ch]):
             out[rows, cols, ch] = 0.0
@@ -147,7 +188,99 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
     return out
 
 
-def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METHOD) -> np.ndarray:
+def seam_band(hole: np.ndarray, width: int) -> np.ndarray:
+    """The hole's pixels within ``width`` pixels (Euclidean, across the seam
+    and through the poles) of a pixel outside it."""
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    k = min(int(width) + 1, h)
+    dist = ndimage.distance_transform_edt(wrap_pad(m, k))
+    kw = min(k, w)
+    return m & (dist[k:k + h, kw:kw + w] <= width)
+
+
+def harmonic_seam(filled: np.ndarray, hole: np.ndarray, width: int) -> np.ndarray:
+    """``filled`` with the hole's pixels near its border (:func:`seam_band`)
+    solved again as a harmonic fill between the border and the rest of the
+    fill: continuous at the border as the harmonic fill is, at the cost of
+    a band's solve."""
+    return harmonic(filled, seam_band(hole, width))
+
+
+def seam_width(height: int) -> int:
+    """The default :func:`harmonic_seam` band: 4 pixels, or 1/128 of the
+    rows (16 at 4096x2048)."""
+    return max(4, int(height) // 128)
+
+
+def _line_interpolation(L, hole, wrap=True):
+    """Along axis 1, each hole pixel linearly interpolated between the
+    nearest pixels outside the hole before and after it (cyclically when
+    ``wrap``, else constant beyond the last); returns the image and the
+    mask of the lines wholly in the hole."""
+    known = ~hole
+    h, w = known.shape
+    big = np.iinfo(np.int64).max // 4
+    here = np.arange(w)[None, :]
+    if wrap:                                   # the line three times
+        col = np.arange(3 * w) - w
+        k3 = np.tile(known, (1, 3))
+        prev = np.maximum.accumulate(np.where(k3, col, -big), axis=1)[:, w:2 * w]
+        nxt = np.minimum.accumulate(np.where(k3, col, big)[:, ::-1], axis=1)[:, ::-1][:, w:2 * w]
+    else:
+        col = np.broadcast_to(here, known.shape)
+        prev = np.maximum.accumulate(np.where(known, col, -big), axis=1)
+        nxt = np.minimum.accumulate(np.where(known, col, big)[:, ::-1], axis=1)[:, ::-1]
+        prev = np.where(prev > -big, prev, np.where(nxt < big, nxt, -big))
+        nxt = np.where(nxt < big, nxt, prev)
+    reach = (prev > -big) & (nxt < big)
+    prev = np.where(reach, prev, here)
+    nxt = np.where(reach, nxt, here)
+    span = np.maximum(nxt - prev, 1)
+    f = ((here - prev) / span)[..., None]
+    rows = np.arange(h)[:, None]
+    out = (1 - f) * L[rows, prev % w] + f * L[rows, nxt % w]
+    out[known] = L[known]
+    return out, ~reach & ~known
+
+
+def row_interpolation(radiance: np.ndarray, hole: np.ndarray):
+    """Each hole pixel linearly interpolated in longitude between the nearest
+    pixels outside the hole to its left and right in its row (across the u
+    seam): ``(H, W, 3)`` float64 and the ``(H, W)`` mask of the hole pixels
+    it could not reach (rows wholly in the hole)."""
+    return _line_interpolation(np.asarray(radiance, dtype=np.float64),
+                               np.asarray(hole, dtype=bool))
+
+
+def rows_fill(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The ``rows`` fill (module docstring): ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``."""
+    L = np.asarray(radiance, dtype=np.float64)
+    out, left = row_interpolation(L, hole)
+    if left.any():
+        # rows wholly in the hole: between the nearest rows above and below
+        # (the same interpolation, down the columns; constant beyond)
+        t = np.swapaxes(out, 0, 1)
+        col, _ = _line_interpolation(t, np.swapaxes(left, 0, 1), wrap=False)
+        out = np.swapaxes(col, 0, 1)
+    return harmonic_seam(out, hole, seam_width(L.shape[0]))
+
+
+def grow(mask: np.ndarray, k: int) -> np.ndarray:
+    """``mask`` grown by ``k`` pixels (8-neighbours, across the seam and
+    through the poles)."""
+    m = np.asarray(mask, dtype=bool)
+    if k <= 0:
+        return m.copy()
+    h, w = m.shape
+    p = ndimage.binary_dilation(wrap_pad(m, k), structure=np.ones((3, 3), bool), iterations=k)
+    kh, kw = min(k, h), min(k, w)
+    return p[kh:kh + h, kw:kw + w]
+
+
+def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METHOD,
+              margin: int = DEFAULT_MARGIN, known: np.ndarray | None = None) -> np.ndarray:
     """The dome with its ``hole`` pixels filled in from the pixels around.
 
     Parameters
@@ -156,17 +289,38 @@ def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METH
         The dome's radiance; its values inside ``hole`` are ignored.
     hole : (H, W) bool ndarray
         The pixels to invent.
-    method : {'pullpush', 'harmonic'}
+    method : {'pullpush', 'harmonic', 'rows'}
+    margin : int
+        Pixels around the hole that the fill does not read (they keep their
+        own radiance).
+    known : (H, W) bool ndarray, optional
+        The pixels the fill may read (default: all outside ``hole``); the
+        others outside ``hole`` keep their radiance but are solved for like
+        the hole. :func:`~.representation.emissive_representation` passes
+        the distant layers' pixels: a local layer's selection stops short
+        of its surface's blurred edge, whose pixels, unowned, mix the
+        surface's radiance into the sky's; read as the sky's border they
+        would tint the whole fill.
 
     Returns
     -------
     (H, W, 3) float32 ndarray
         ``radiance`` outside ``hole``, non-negative everywhere.
     """
+    m = np.asarray(hole, dtype=bool)
+    grown = grow(m, int(margin))
+    if known is not None:
+        grown |= ~np.asarray(known, dtype=bool)
+    if grown.all():                         # nothing to read: the hole's own border
+        grown = m
     if method == "pullpush":
-        out = pull_push(radiance, hole)
+        out = pull_push(radiance, grown)
     elif method == "harmonic":
-        out = harmonic(radiance, hole)
+        out = harmonic(radiance, grown)
+    elif method == "rows":
+        out = rows_fill(radiance, grown)
     else:
         raise ValueError(f"unknown fill method {method!r}; expected one of {', '.join(METHODS)}")
+    out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
     return np.maximum(out, 0.0).astype(np.float32)
+

@@ -124,5 +124,18 @@ def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRep
     dome = radiance.copy()
     for s in recon.suns:
         dome[s.pixels] = s.fill
-    dome = fill_dome(dome, covered) if covered.any() else dome
+    if covered.any():
+        dome = fill_dome(dome, covered, known=_distant_pixels(recon))
     return EmissiveRepresentation(surfaces=surfaces, dome=dome, filled=covered)
+
+
+def _distant_pixels(recon):
+    """The pixels the fill reads: those of the distant layers, when any owns
+    a pixel (the artist's word for what is far), else None (every pixel no
+    surface covers). Unowned pixels between layers hold their surfaces'
+    blurred edges."""
+    distant = [k for k, lr in enumerate(recon.layers) if not lr.is_local]
+    if not distant:
+        return None
+    known = np.isin(recon.owner, distant)
+    return known if known.any() else None
