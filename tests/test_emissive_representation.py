@@ -67,3 +67,65 @@ def test_the_dome_is_the_probe_where_no_surface_is(box):
         np.testing.assert_array_equal(s.texture[s.pixels], rec.radiance[s.pixels])
     np.testing.assert_array_equal(union, rep.filled)
     assert rep.dome.dtype == np.float32 and (rep.dome >= 0).all()
+
+
+@pytest.fixture(scope="module")
+def canyon():
+    """The street canyon (ground, two facades, a distant sky, the sun) and
+    the same scene rendered without its facades: the sky behind them."""
+    import dataclasses
+
+    scene = synthetic.street_canyon()
+    cp = synthetic.canyon_probe(128, scene)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        rec = extract(parse_annotations(synthetic.canyon_annotation()),
+                      probe=probe_from_array(cp.radiance))
+    behind, _, sid = dataclasses.replace(scene, wall_xz=np.zeros((0, 2))).render(128, 256, supersample=4)
+    return rec, emissive_representation(rec), behind, sid
+
+
+def test_the_filled_sky_is_the_sky_behind_the_facades(canyon):
+    rec, rep, behind, sid = canyon
+    assert len(rec.suns) == 1 and {s.name for s in rep.surfaces} == {
+        "ground", "sunlit facade", "shaded facade"}
+    sun = rec.suns[0].pixels
+    # the dome keeps the probe outside the surfaces, the sun's fill at the sun
+    keep = ~rep.filled & ~sun
+    np.testing.assert_array_equal(rep.dome[keep], rec.radiance[keep])
+    np.testing.assert_array_equal(rep.dome[sun], rec.suns[0].fill)
+    score = rep.filled & (sid == synthetic.SKY) & ~sun
+    y, yt = rep.dome[score].mean(-1), behind[score].mean(-1)
+    assert score.sum() > 3000
+    assert np.abs(y - yt).sum() / yt.sum() < 0.1
+    # no black and no overshoot: within the known sky's range
+    known = rec.radiance[~rep.filled & ~sun]
+    assert (rep.dome[rep.filled].min(0) >= known.min(0) - 1e-6).all()
+    assert (rep.dome[rep.filled].max(0) <= known.max(0) + 1e-6).all()
+
+
+def test_the_filled_dome_is_continuous_at_the_holes_border(canyon):
+    """Across the border between a filled pixel and a distant layer's
+    pixel, the dome steps no more than the true sky steps at those pairs
+    (the sky behind the facades against the probe's sky)."""
+    rec, rep, behind, sid = canyon
+    sky = [k for k, lr in enumerate(rec.layers) if lr.name == "sky"][0]
+    distant = rec.owner == sky
+    h, w = rep.filled.shape
+    jumps, true = [], []
+    for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        r, c = np.nonzero(rep.filled)
+        rr, cc = r + dr, (c + dc) % w
+        ok = (rr >= 0) & (rr < h)
+        r, c, rr, cc = r[ok], c[ok], rr[ok], cc[ok]
+        # pairs whose outside pixel is the sky layer's, its neighbour-of-
+        # neighbour too (one pixel in from the surface's blurred edge)
+        r2, c2 = np.clip(rr + dr, 0, h - 1), (cc + dc) % w
+        edge = distant[rr, cc] & distant[r2, c2] & (sid[r, c] == synthetic.SKY)
+        r, c, rr, cc = r[edge], c[edge], rr[edge], cc[edge]
+        jumps.append(np.abs(rep.dome[r, c] - rep.dome[rr, cc]).mean(-1))
+        true.append(np.abs(behind[r, c] - rec.radiance[rr, cc]).mean(-1))
+    jumps, true = np.concatenate(jumps), np.concatenate(true)
+    assert jumps.size > 200
+    assert np.percentile(jumps, 99) <= 2.0 * np.percentile(true, 99)
+    assert np.median(jumps) <= 2.0 * np.median(true) + 1e-3

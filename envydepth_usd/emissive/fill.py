@@ -22,19 +22,50 @@ Methods
     continuous at the border, never outside the border's range. Solved
     directly for small holes, else by conjugate gradients from the fill at
     half resolution (nested iteration).
-``rows``
+``rows`` (the default)
     Along each row (a constant elevation), the hole's pixels interpolated
     linearly in longitude between the nearest pixels outside it to the left
-    and the right, across the u seam; rows wholly inside the hole (a floor's
-    or a ceiling's cap) between the nearest filled rows above and below. A sky's radiance changes mostly with
-    elevation, which a harmonic fill of a tall hole (a facade from the
-    horizon up) bends toward its border's average; within a row it keeps
-    the sky's own elevation. A harmonic solve over a band along the hole's
-    border (:func:`harmonic_seam`) then makes it continuous there, above and
-    below as well as at the sides. O(N) but for the band.
+    and the right, across the u seam; rows wholly inside the hole (a
+    floor's cap) along the meridians, through the pole. A sky's radiance
+    changes mostly with elevation, which a harmonic fill of a tall hole (a
+    facade from the horizon up) bends toward its border's average; along a
+    row the fill keeps the sky's own elevation. A harmonic solve over a band
+    along the hole's border (:func:`harmonic_seam`) then makes it continuous
+    above and below too. O(N) but for the band's solve.
+``cross``
+    The row interpolation and the same along the meridians (each great
+    circle through the poles a cyclic line), blended by the inverse square
+    of the angular distance to each line's nearer border pixel: no solve,
+    continuous to the nearer border's weight.
 
-All wrap across the u seam and through the poles. The measured choice is
-:data:`DEFAULT_METHOD` (``benchmarks/README.md``, "Filling the sky").
+Every method wraps across the u seam and through the poles, and stays within
+the range of the pixels it reads (no black, no overshoot: each value is a
+weighted mean of known pixels; the pull-push's too).
+
+What the fill reads
+-------------------
+:func:`fill_dome` reads the pixels ``known`` (default: all outside the
+hole) beyond ``margin`` pixels of the hole. A local layer's selection stops
+short of its surface's blurred edge, whose pixels mix the surface into the
+sky; read as the sky's border they tint the whole fill (the sunlit facade's
+hole comes out too bright, the shaded one's too dark). On the canyon at
+512x256, ``rows`` errs by 65 % reading every pixel outside the hole and by
+6.7 % reading the sky layer's beyond a pixel's margin (``harmonic``: 31 and
+7.6 %): the row interpolation takes each row's two nearest pixels, so it is
+the most sensitive to what it reads. The emissive representation passes the
+distant layers' pixels as ``known`` and the default margin of a pixel.
+
+The measured choice
+-------------------
+``benchmarks/bench_fill.py`` scores the methods (with scikit-image's
+``inpaint_biharmonic``) against the synthetic street canyon's sky behind its
+facades and against real skies behind facade-shaped holes; the figures are
+in ``benchmarks/README.md`` ("Filling the sky"). ``rows`` has the least error
+on the canyon, ties with ``harmonic`` and ``cross`` on the real skies, and
+costs a fraction of ``harmonic``'s solve. A row-median elevation profile
+plus a harmonic residual was tried and dropped: 2.5 % on the canyon (whose
+sky is a function of elevation alone), 15 to 40 % on the real skies, which
+change with azimuth too, and a step at the hole's top edge.
 """
 
 from __future__ import annotations
@@ -47,10 +78,10 @@ from scipy import ndimage
 from .texture import wrap_pad
 
 __all__ = ["METHODS", "DEFAULT_METHOD", "DEFAULT_MARGIN", "fill_dome", "pull_push", "harmonic",
-           "row_interpolation", "rows_fill", "grow",
+           "rows_fill", "cross_fill", "grow",
            "seam_band", "harmonic_seam", "seam_width"]
 
-METHODS = ("pullpush", "harmonic", "rows")
+METHODS = ("pullpush", "harmonic", "rows", "cross")
 DEFAULT_METHOD = "rows"
 #: Pixels around the hole the fill does not read by default: the blurred
 #: edge a layer's selection leaves out (``benchmarks/README.md``).
@@ -213,26 +244,22 @@ def seam_width(height: int) -> int:
     return max(4, int(height) // 128)
 
 
-def _line_interpolation(L, hole, wrap=True):
-    """Along axis 1, each hole pixel linearly interpolated between the
-    nearest pixels outside the hole before and after it (cyclically when
-    ``wrap``, else constant beyond the last); returns the image and the
-    mask of the lines wholly in the hole."""
+def _line_interpolation(L, hole):
+    """Along axis 1, cyclically, each hole pixel linearly interpolated
+    between the nearest pixels outside the hole before and after it.
+
+    Returns the image (``L`` outside the hole), the distance in pixels to
+    the nearer of the two (inf on a line wholly in the hole) and the mask of
+    those lines' pixels.
+    """
     known = ~hole
     h, w = known.shape
     big = np.iinfo(np.int64).max // 4
     here = np.arange(w)[None, :]
-    if wrap:                                   # the line three times
-        col = np.arange(3 * w) - w
-        k3 = np.tile(known, (1, 3))
-        prev = np.maximum.accumulate(np.where(k3, col, -big), axis=1)[:, w:2 * w]
-        nxt = np.minimum.accumulate(np.where(k3, col, big)[:, ::-1], axis=1)[:, ::-1][:, w:2 * w]
-    else:
-        col = np.broadcast_to(here, known.shape)
-        prev = np.maximum.accumulate(np.where(known, col, -big), axis=1)
-        nxt = np.minimum.accumulate(np.where(known, col, big)[:, ::-1], axis=1)[:, ::-1]
-        prev = np.where(prev > -big, prev, np.where(nxt < big, nxt, -big))
-        nxt = np.where(nxt < big, nxt, prev)
+    col = np.arange(3 * w) - w                 # the line three times: it wraps
+    k3 = np.tile(known, (1, 3))
+    prev = np.maximum.accumulate(np.where(k3, col, -big), axis=1)[:, w:2 * w]
+    nxt = np.minimum.accumulate(np.where(k3, col, big)[:, ::-1], axis=1)[:, ::-1][:, w:2 * w]
     reach = (prev > -big) & (nxt < big)
     prev = np.where(reach, prev, here)
     nxt = np.where(reach, nxt, here)
@@ -241,30 +268,66 @@ def _line_interpolation(L, hole, wrap=True):
     rows = np.arange(h)[:, None]
     out = (1 - f) * L[rows, prev % w] + f * L[rows, nxt % w]
     out[known] = L[known]
-    return out, ~reach & ~known
+    dist = np.where(reach, np.minimum(here - prev, nxt - here), np.inf).astype(np.float64)
+    return out, dist, ~reach
 
 
-def row_interpolation(radiance: np.ndarray, hole: np.ndarray):
-    """Each hole pixel linearly interpolated in longitude between the nearest
-    pixels outside the hole to its left and right in its row (across the u
-    seam): ``(H, W, 3)`` float64 and the ``(H, W)`` mask of the hole pixels
-    it could not reach (rows wholly in the hole)."""
-    return _line_interpolation(np.asarray(radiance, dtype=np.float64),
-                               np.asarray(hole, dtype=bool))
+def _meridians(img):
+    """``(H, W, ...)`` -> ``(W / 2, 2 H, ...)``: each great circle through
+    the poles as one cyclic line, column ``c`` down and column ``c + W / 2``
+    back up."""
+    h, w = img.shape[:2]
+    half = w // 2
+    line = np.concatenate([img[:, :half], img[::-1, half:]], axis=0)
+    return np.swapaxes(line, 0, 1)
+
+
+def _from_meridians(line, h):
+    """The inverse of :func:`_meridians`."""
+    line = np.swapaxes(line, 0, 1)
+    return np.concatenate([line[:h], line[h:][::-1]], axis=1)
+
+
+def cross_fill(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The ``cross`` fill (module docstring): ``(H, W, 3)`` float64, equal
+    to ``radiance`` outside ``hole``."""
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    along, d_row, _ = _line_interpolation(L, m)
+    if w % 2:                                   # no meridian circles: rows alone
+        return np.where(np.isfinite(d_row)[..., None], along, pull_push(L, m))
+    down, d_col, _ = _line_interpolation(_meridians(L), _meridians(m))
+    down, d_col = _from_meridians(down, h), _from_meridians(d_col, h)
+    # angular distances: a row's pixel spans 2 pi cos(latitude) / W, a
+    # column's pi / H; weights 1 / d^2, so the nearer border's line wins
+    lat = np.pi / 2 - np.pi * (np.arange(h) + 0.5) / h
+    a_row = np.maximum(d_row * (2 * np.pi / w) * np.cos(lat)[:, None], 1e-12)
+    a_col = d_col * (np.pi / h)
+    w_row = np.where(np.isfinite(a_row), 1.0 / a_row ** 2, 0.0)
+    w_col = np.where(np.isfinite(a_col), 1.0 / np.maximum(a_col, 1e-12) ** 2, 0.0)
+    total = w_row + w_col
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (w_row[..., None] * along + w_col[..., None] * down) / total[..., None]
+    none = m & (total == 0)
+    if none.any():                              # reached by no line
+        out[none] = pull_push(L, m)[none]
+    out[~m] = L[~m]
+    return out
 
 
 def rows_fill(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     """The ``rows`` fill (module docstring): ``(H, W, 3)`` float64, equal to
     ``radiance`` outside ``hole``."""
     L = np.asarray(radiance, dtype=np.float64)
-    out, left = row_interpolation(L, hole)
+    m = np.asarray(hole, dtype=bool)
+    out, _, left = _line_interpolation(L, m)
+    left &= m
     if left.any():
-        # rows wholly in the hole: between the nearest rows above and below
-        # (the same interpolation, down the columns; constant beyond)
-        t = np.swapaxes(out, 0, 1)
-        col, _ = _line_interpolation(t, np.swapaxes(left, 0, 1), wrap=False)
-        out = np.swapaxes(col, 0, 1)
-    return harmonic_seam(out, hole, seam_width(L.shape[0]))
+        # rows wholly in the hole: from the meridians (through the poles)
+        down, _, _ = _line_interpolation(_meridians(out), _meridians(left))
+        out[left] = _from_meridians(down, m.shape[0])[left]
+    return harmonic_seam(out, m, seam_width(L.shape[0]))
 
 
 def grow(mask: np.ndarray, k: int) -> np.ndarray:
@@ -319,6 +382,8 @@ def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METH
         out = harmonic(radiance, grown)
     elif method == "rows":
         out = rows_fill(radiance, grown)
+    elif method == "cross":
+        out = cross_fill(radiance, grown)
     else:
         raise ValueError(f"unknown fill method {method!r}; expected one of {', '.join(METHODS)}")
     out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
