@@ -188,8 +188,10 @@ def picture(path, h):
     holed = rep.dome.copy()
     holed[rep.filled] = 0.0
     stack = np.concatenate([rec.radiance, holed, rep.dome], axis=0)
-    dom = np.concatenate([pixel_solid_angles(h, 2 * h)] * 3, axis=0)
-    # one exposure for the three: the probe's own key
+    # one exposure for the three: the probe's own key (the other panels
+    # weigh nothing in the log average)
+    dom = pixel_solid_angles(h, 2 * h)
+    dom = np.concatenate([dom, 0 * dom, 0 * dom], axis=0)
     rgb8 = tonemapped_preview(np.minimum(stack, 50.0), solid_angle=dom)
     write_png(path, rgb8)
     print(f"wrote {path} ({2 * h}x{3 * h}); filled {rep.filled.mean():.0%} of the dome")

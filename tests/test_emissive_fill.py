@@ -92,3 +92,29 @@ def test_a_blurred_edge_not_read_does_not_tint_the_fill(method):
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown fill method"):
         fill_dome(smooth_sky(), np.zeros((H, W), bool), "telepathy")
+
+
+def test_the_multiresolution_harmonic_fill_is_close_to_the_exact_solve(monkeypatch):
+    """A hole above :data:`DIRECT_MAX` pixels is filled at half resolution
+    with its border band solved again: within a per cent of the exact
+    solve on average (a few at most, here where the coarse level is 32 rows),
+    and exactly harmonic (each pixel its neighbours' mean) next to the
+    border."""
+    from envydepth_usd.emissive import fill
+
+    d = pixel_directions(H, W)
+    sky = np.stack([1 + 0.5 * d[..., 1] + 0.2 * np.sin(6 * d[..., 0]), 1 + 0.2 * d[..., 2],
+                    0.7 + 0.1 * d[..., 0]], -1)
+    hole = np.zeros((H, W), bool)
+    hole[10:50, 20:70] = True
+    hole[40:64, :] = True
+    exact = fill.harmonic(sky, hole)                       # 4400 px: direct
+    monkeypatch.setattr(fill, "DIRECT_MAX", 2000)          # one level down
+    multi = fill.harmonic(sky, hole)
+    err = np.abs(multi - exact)[hole]
+    assert err.mean() < 0.01 * exact[hole].mean() and err.max() < 0.03 * exact[hole].max()
+    assert err.max() > 0                                   # it did go down a level
+    band = fill.seam_band(hole, 1)
+    r, c = np.nonzero(band)
+    mean = sum(multi[rr, cc] for rr, cc in fill._neighbours(r, c, H, W)) / 4  # noqa: SLF001
+    np.testing.assert_allclose(multi[r, c], mean, atol=1e-9)

@@ -16,13 +16,14 @@ Methods
     levels pushed back up, bilinearly, into the holes. O(N); smooth inside
     large holes, but only continuous to a pyramid level's bilinear ramp at
     the border.
-``harmonic``
+``harmonic`` (the default)
     The discrete Laplace equation on the hole's pixels, the pixels around it
     as boundary values (4-neighbours, across the seam and through the poles):
     continuous at the border, never outside the border's range. Solved
-    directly for small holes, else by conjugate gradients from the fill at
-    half resolution (nested iteration).
-``rows`` (the default)
+    exactly for small holes; a large one at half resolution (recursively),
+    upsampled, with the band along its border solved again at full
+    resolution (:func:`harmonic`).
+``rows``
     Along each row (a constant elevation), the hole's pixels interpolated
     linearly in longitude between the nearest pixels outside it to the left
     and the right, across the u seam; rows wholly inside the hole (a
@@ -60,12 +61,18 @@ The measured choice
 ``benchmarks/bench_fill.py`` scores the methods (with scikit-image's
 ``inpaint_biharmonic``) against the synthetic street canyon's sky behind its
 facades and against real skies behind facade-shaped holes; the figures are
-in ``benchmarks/README.md`` ("Filling the sky"). ``rows`` has the least error
-on the canyon, ties with ``harmonic`` and ``cross`` on the real skies, and
-costs a fraction of ``harmonic``'s solve. A row-median elevation profile
-plus a harmonic residual was tried and dropped: 2.5 % on the canyon (whose
-sky is a function of elevation alone), 15 to 40 % on the real skies, which
-change with azimuth too, and a step at the hole's top edge.
+in ``benchmarks/README.md`` ("Filling the sky"). ``harmonic`` is the
+default: at most 1.3 points from the best method on every case (``rows``:
+6.7 % against its 7.7 % on the canyon, whose sky is a function of elevation
+alone; but 6.9 % against its 3.2 % on ``sunrise``), the least sensitive to
+what it reads, and it spreads a bright feature at the border (the sun's
+halo) as a soft glow where ``rows`` draws a streak along the row; 0.6 s at
+1600x800. ``cross`` bends the zenith's blue down into a floor's cap;
+``pullpush`` errs more on every case; ``biharmonic`` (no maximum principle)
+errs 18.7 % on the canyon and is several times slower. A row-median elevation
+profile plus a harmonic residual was tried and dropped: 2.5 % on the
+canyon, 15 to 40 % on the real skies, which change with azimuth too, and a
+step at the hole's top edge.
 """
 
 from __future__ import annotations
@@ -82,7 +89,7 @@ __all__ = ["METHODS", "DEFAULT_METHOD", "DEFAULT_MARGIN", "fill_dome", "pull_pus
            "seam_band", "harmonic_seam", "seam_width"]
 
 METHODS = ("pullpush", "harmonic", "rows", "cross")
-DEFAULT_METHOD = "rows"
+DEFAULT_METHOD = "harmonic"
 #: Pixels around the hole the fill does not read by default: the blurred
 #: edge a layer's selection leaves out (``benchmarks/README.md``).
 DEFAULT_MARGIN = 1
@@ -155,9 +162,8 @@ def _neighbours(rows, cols, h, w):
 
 
 #: Holes of at most this many pixels are solved directly (sparse LU); larger
-#: ones by conjugate gradients from the half-resolution fill (nested
-#: iteration: the coarse solution is smooth where the fine one is, so a few
-#: dozen iterations settle the detail).
+#: ones at half resolution (recursively), upsampled, and solved again
+#: directly over a band along their border (:func:`harmonic`).
 DIRECT_MAX = 40_000
 
 
@@ -183,40 +189,48 @@ def _laplace_system(L, rows, cols, h, w):
     return a, b
 
 
-def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-5,
-             maxiter: int = 2000) -> np.ndarray:
-    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
-    ``radiance`` outside ``hole``. Small holes: a direct solve; large ones:
-    conjugate gradients to ``rtol`` from the fill of the image at half
-    resolution (:data:`DIRECT_MAX`)."""
-    L = np.asarray(radiance, dtype=np.float64)
-    m = np.asarray(hole, dtype=bool)
-    out = L.copy()
+def _direct(L, m):
+    """``L`` with the pixels ``m`` replaced by the harmonic fill from the
+    pixels around them (a sparse LU solve)."""
+    out = np.array(L, dtype=np.float64)
     h, w = m.shape
     rows, cols = np.nonzero(m)
-    n = rows.size
+    if rows.size == 0:
+        return out
+    a, b = _laplace_system(out, rows, cols, h, w)
+    solve = spla.factorized(a.tocsc())
+    for ch in range(3):
+        out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
+    return out
+
+
+def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``.
+
+    A hole of up to :data:`DIRECT_MAX` pixels is solved exactly. A larger
+    one is filled at half resolution (recursively), upsampled bilinearly,
+    and its band of :func:`seam_width` pixels along the border solved again
+    at full resolution between the border and the upsampled rest: harmonic
+    to the coarse level's resolution inside, exact at the border (where the
+    border's detail is), in a few direct solves of bands.
+    """
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    n = int(m.sum())
     if n == 0:
-        return out
+        return L.copy()
     if n == h * w:                          # no border: nothing to continue
-        out[:] = 0.0
-        return out
-    a, b = _laplace_system(L, rows, cols, h, w)
-    if n <= DIRECT_MAX or min(h, w) < 8:
-        solve = spla.factorized(a.tocsc())
-        for ch in range(3):
-            out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
-        return out
+        return np.zeros_like(L)
+    if n <= DIRECT_MAX or min(h, w) < 16:
+        return _direct(L, m)
     known = ~m
     lc, kc = _down(L * known[..., None], known.astype(np.float64))
-    coarse = harmonic(lc, kc == 0, rtol=rtol, maxiter=maxiter)
-    x0 = _up(coarse, h, w)[rows, cols]
-    for ch in range(3):
-        if not np.any(b[:, ch]):
-            out[rows, cols, ch] = 0.0
-            continue
-        x, _ = spla.cg(a, b[:, ch], x0=x0[:, ch], rtol=rtol, maxiter=maxiter)
-        out[rows, cols, ch] = x
-    return out
+    coarse = harmonic(lc, kc == 0)
+    out = L.copy()
+    out[m] = _up(coarse, h, w)[m]
+    return _direct(out, seam_band(m, seam_width(h)))
 
 
 def seam_band(hole: np.ndarray, width: int) -> np.ndarray:
@@ -234,8 +248,8 @@ def harmonic_seam(filled: np.ndarray, hole: np.ndarray, width: int) -> np.ndarra
     """``filled`` with the hole's pixels near its border (:func:`seam_band`)
     solved again as a harmonic fill between the border and the rest of the
     fill: continuous at the border as the harmonic fill is, at the cost of
-    a band's solve."""
-    return harmonic(filled, seam_band(hole, width))
+    a band's direct solve."""
+    return _direct(filled, seam_band(hole, width))
 
 
 def seam_width(height: int) -> int:
