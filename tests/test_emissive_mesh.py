@@ -179,3 +179,15 @@ def test_a_pixel_whose_corner_misses_stays_in_the_dome():
     assert m.pixels.sum() < floor.local.sum()
     assert (floor.local | ~m.pixels).all()
     assert np.linalg.norm(m.points, axis=1).max() <= 2.5 + 1e-12
+
+
+def test_the_default_lattice_bounds_the_cells():
+    from envydepth_usd.emissive.mesh import MAX_CELLS, default_lattice
+
+    assert [default_lattice(h, 2 * h) for h in (64, 512, 800, 1024, 2048)] == [1, 1, 2, 2, 4]
+    def cells(h, k):
+        return -(-h // k) * -(-2 * h // k)
+
+    for h in (300, 800, 1500, 2048, 4096):
+        L = default_lattice(h, 2 * h)
+        assert cells(h, L) <= MAX_CELLS and (L == 1 or cells(h, L - 1) > MAX_CELLS)

@@ -129,3 +129,23 @@ def test_the_filled_dome_is_continuous_at_the_holes_border(canyon):
     assert jumps.size > 200
     assert np.percentile(jumps, 99) <= 2.0 * np.percentile(true, 99)
     assert np.median(jumps) <= 2.0 * np.median(true) + 1e-3
+
+
+def test_centre_irradiance_with_the_sun_is_the_probes(canyon):
+    """Outdoors: the proxies, the filled dome (hidden from the centre) and
+    the sun's DistantLight give the probe's irradiance for every normal
+    whose horizon does not cut the sun's pixels (there the light's one
+    direction differs from the pixels': ``sun.py``)."""
+    rec, rep, _, _ = canyon
+    (sun,) = rec.suns
+    n = normals()
+    E, E0 = centre_irradiance((holed(rep), rec.radiance), n, n=4)
+    E = E + np.maximum(n @ sun.direction, 0.0)[:, None] * sun.irradiance[None, :]
+    # the sun's pixels span a few pixels around its direction
+    rows, cols = np.nonzero(sun.pixels)
+    from envydepth_usd.latlong import pixel_directions
+
+    d = pixel_directions(*sun.pixels.shape)[rows, cols]
+    clear = np.all(np.sign(n @ d.T) == np.sign(n @ sun.direction)[:, None], axis=1)
+    assert clear.sum() > 450
+    np.testing.assert_allclose(E[clear], E0[clear], rtol=1e-3)

@@ -49,6 +49,15 @@ The primitives
                      less than a pixel at the contact.
 ===================  ======================================================
 
+The lattice
+-----------
+A cell of ``lattice x lattice`` pixels keeps a plane's faces on the plane
+but the interpolated ``st`` drifts off the true lat-long coordinate inside
+a large cell (perspective), an extruded wall's faces span more of its
+outline, and the layers' partial border cells drop back into the dome. The
+default, :func:`default_lattice`, bounds the probe's cells at half a
+million: lattice 1 up to 1024x512 (measured in ``benchmarks/README.md``).
+
 Texture coordinates are :mod:`.representation`'s (``s = c / W``,
 ``t = 1 - r / H`` at corner ``(r, c)``; column ``W``'s corners are separate
 vertices). Faces are wound so that their right-handed normal faces the
@@ -64,11 +73,31 @@ import numpy as np
 from ..latlong import column_longitudes, uv_to_direction
 from ..primitives import MIN_COSINE, intersect_extrusion
 
-__all__ = ["LayerMesh", "DEFAULT_LATTICE", "corner_points", "layer_mesh", "lattice_edges"]
+__all__ = ["LayerMesh", "MAX_CELLS", "default_lattice", "corner_points", "layer_mesh",
+           "lattice_edges"]
 
-#: The default lattice (pixels per mesh cell side): a vertex at every pixel
-#: corner (measured in ``benchmarks/README.md``, "Emissive mesh lattice").
-DEFAULT_LATTICE = 1
+#: The default lattice keeps the probe's lattice to at most this many cells
+#: (:func:`default_lattice`).
+MAX_CELLS = 2 ** 19
+
+
+def default_lattice(height: int, width: int) -> int:
+    """The default lattice: the smallest ``L`` whose ``ceil(H / L) x
+    ceil(W / L)`` cells number at most :data:`MAX_CELLS` (half a million):
+    1 up to 1024x512, 2 at 1600x800 and 2048x1024, 4 at 4096x2048.
+
+    Measured on the box room (``benchmarks/README.md``, "The emissive
+    meshes' lattice"): at 1600x800 lattice 1 is 1.28 M faces and 26 MB of
+    meshes, lattice 2 a quarter of that, 99.7 % of the VPL pixels still
+    covered (the rest, in the layers' partial border cells, stay in the
+    dome) and the centre still exact (cells of 2.8 degrees read their own
+    texel from every pixel centre); the error grows with a cell's angle, so
+    a bound on the cells' number is a bound on the angle too.
+    """
+    lattice = 1
+    while -(-height // lattice) * -(-width // lattice) > MAX_CELLS:
+        lattice += 1
+    return lattice
 
 
 @dataclass
@@ -206,7 +235,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
     return rows, cols, d * t[..., None]
 
 
-def layer_mesh(layer_result, height: int, width: int, lattice: int = DEFAULT_LATTICE,
+def layer_mesh(layer_result, height: int, width: int, lattice: int = 1,
                reference_selection=None) -> LayerMesh:
     """The mesh of one local layer over the pixels it covers (module
     docstring).

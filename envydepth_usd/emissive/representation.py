@@ -88,20 +88,20 @@ def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRep
     recon : Reconstruction
         The extraction result (:func:`envydepth_usd.pipeline.extract`).
     lattice : int, optional
-        Pixels per mesh cell side; by default the documented choice of
-        :mod:`.mesh`.
+        Pixels per mesh cell side; by default
+        :func:`~.mesh.default_lattice` (1 up to 1024x512).
 
     Returns
     -------
     EmissiveRepresentation
     """
     from .fill import fill_dome
-    from .mesh import DEFAULT_LATTICE, layer_mesh
+    from .mesh import default_lattice, layer_mesh
     from .texture import layer_texture
 
-    lattice = DEFAULT_LATTICE if lattice is None else int(lattice)
     radiance = np.asarray(recon.radiance, dtype=np.float32)
     h, w = radiance.shape[:2]
+    lattice = default_lattice(h, w) if lattice is None else int(lattice)
     by_name = {lr.name: lr for lr in recon.layers}
     surfaces = []
     covered = np.zeros((h, w), dtype=bool)
