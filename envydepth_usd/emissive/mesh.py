@@ -66,6 +66,7 @@ probe centre.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,6 +123,16 @@ def lattice_edges(n: int, lattice: int) -> np.ndarray:
     cell (the last cell holds the remainder)."""
     e = np.arange(0, n, lattice)
     return np.r_[e, n].astype(np.int64)
+
+
+@functools.lru_cache(maxsize=4)
+def _lattice_directions(height, width, lattice):
+    """:func:`_corner_directions` of a whole lattice, shared by the layers
+    (read-only)."""
+    d = _corner_directions(height, width, lattice_edges(height, lattice),
+                           lattice_edges(width, lattice))
+    d.flags.writeable = False
+    return d
 
 
 def _corner_directions(height, width, rows, cols):
@@ -213,7 +224,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         The hits, NaN where the corner's ray misses.
     """
     rows, cols = lattice_edges(height, lattice), lattice_edges(width, lattice)
-    d = _corner_directions(height, width, rows, cols)
+    d = _lattice_directions(height, width, lattice)
     p = layer_result.layer.primitive
     if p.type == "horizontal_plane":
         t = _horizontal_plane(d, p.params["height"], p.max_distance)
@@ -224,8 +235,8 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         if reference_selection is None:
             raise ValueError("an extrusion's mesh needs its reference's selection")
         rho = extrusion_outline(layer_result, reference_selection, height, width)
-        full = np.full((rows.size, width + 1, 3), np.nan)
-        full[:] = _corner_directions(height, width, rows, np.arange(width + 1))
+        full = (d if lattice == 1 else
+                _corner_directions(height, width, rows, np.arange(width + 1)))
         t_all = _extrusion(full, rho, width)
         t = t_all[:, cols]
     else:
@@ -323,9 +334,11 @@ def _wind(points, faces):
     if faces.shape[0] == 0:
         return faces
     p = points[faces]                                   # (F, n, 3)
-    # Newell's normal: robust for quads and triangles alike
-    nxt = np.roll(p, -1, axis=1)
-    n = np.cross(p, nxt).sum(axis=1)
+    # the normal from the diagonals (a quad) or two edges (a triangle)
+    if faces.shape[1] == 4:
+        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    else:
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     away = (n * p.mean(axis=1)).sum(axis=1) > 0
     out = faces.copy()
     out[away] = out[away][:, ::-1]
