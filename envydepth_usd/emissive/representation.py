@@ -8,7 +8,10 @@ Texture coordinates follow the DomeLight lat-long convention, with USD's
 pixel rows ``r - 1`` and ``r`` and columns ``c - 1`` and ``c`` (``0 <= r <= H``,
 ``0 <= c <= W``) has ``s = c / W`` and ``t = 1 - r / H``. The corners of column
 ``W`` are separate vertices from those of column 0 (``s = 1`` against ``s = 0``)
-so no face's ``st`` jumps across the seam.
+so no face's ``st`` jumps across the seam. A face touching a pole is a
+triangle whose pole vertex is its own, at the pole's ``t`` (1 or 0) and the
+middle of the face's ``s`` range. With a lattice of ``L`` pixels a cell, the
+corners are those of rows and columns ``0, L, 2L, ...`` and the last.
 """
 
 from __future__ import annotations
