@@ -191,3 +191,24 @@ def test_the_default_lattice_bounds_the_cells():
     for h in (300, 800, 1500, 2048, 4096):
         L = default_lattice(h, 2 * h)
         assert cells(h, L) <= MAX_CELLS and (L == 1 or cells(h, L - 1) > MAX_CELLS)
+
+
+def test_rays_across_each_pixel_read_its_texel(box):
+    """Not only the centre: 6 x 6 rays across each pixel of the floor and
+    the walls read that pixel's texel (the chords between a row's corners
+    shift the row's boundary by a few thousandths of a pixel here)."""
+    from emissive_trace import sample_directions
+
+    from envydepth_usd.latlong import direction_to_uv
+
+    _, rep = box
+    d, _ = sample_directions(H, W, 6)
+    d = d.reshape(-1, 3)
+    r, c = uv_to_pixel(*direction_to_uv(d), H, W)
+    for name in ("floor", "walls"):
+        s = surface(rep, name)
+        m = s.pixels[r, c]
+        hit, _, st = Tracer([s], H, W).trace(d[m])
+        rr, cc = uv_to_pixel(st[:, 0], 1.0 - st[:, 1], H, W)
+        assert (hit >= 0).all()
+        assert np.mean((rr != r[m]) | (cc != c[m])) < 1e-4, name

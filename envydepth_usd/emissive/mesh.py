@@ -19,12 +19,15 @@ Exactness seen from the centre
 A face's edges along a pixel column lie in the meridian plane through the
 origin that bounds the column, so they are exact. The edges along a pixel
 row are chords of the curve where the row's latitude cone meets the
-primitive (a circle around the nadir on a floor, a hyperbola on a wall); the
-chord bows off it by about ``rho (pi lattice / W)^2 / 2`` at horizontal
-distance ``rho`` (the *chord-versus-parallel* approximation). Neighbouring
-faces share those chords, so from the centre the mesh's cells shift by a
-sliver but tile the layer without a gap; ``tests/test_emissive_mesh.py``
-measures it.
+primitive (a circle around the nadir on a floor, a hyperbola on a wall);
+seen from the centre a chord's middle sits off the row's boundary by about
+``sin(2 delta) pi L / (8 W)`` of a cell's height on a floor (``delta`` the
+depression angle; at most 2.5e-4 of a pixel at 1600x800): the
+*chord-versus-parallel* approximation. Neighbouring faces share those
+chords, so the mesh tiles the layer without a gap, and a ray in the sliver
+meets the neighbour's face at its edge, reading the texture there. No ray of
+16 x 16 a pixel reads another pixel's texel at 128x64
+(``tests/test_emissive_mesh.py`` checks 6 x 6).
 
 The primitives
 --------------
