@@ -212,3 +212,40 @@ def test_rays_across_each_pixel_read_its_texel(box):
         rr, cc = uv_to_pixel(st[:, 0], 1.0 - st[:, 1], H, W)
         assert (hit >= 0).all()
         assert np.mean((rr != r[m]) | (cc != c[m])) < 1e-4, name
+
+
+def test_a_wall_across_the_seam_and_a_ceiling_over_the_zenith():
+    """Hand-made layers: a vertical plane z = -2 seen across the u seam (its
+    pixels at both image edges) and a ceiling y = 1 over the north pole."""
+    from types import SimpleNamespace
+
+    from envydepth_usd.latlong import pixel_directions
+
+    d = pixel_directions(H, W)
+    wall = (d[..., 2] < -0.5) & (np.abs(d[..., 1]) < 0.5)
+    assert wall[:, 0].any() and wall[:, -1].any()
+    lay = SimpleNamespace(primitive=SimpleNamespace(type="vertical_plane", params={"distance": 2.0},
+                                                    max_distance=None))
+    lr = SimpleNamespace(layer=lay, local=wall, geometry={"plane_axis": [0.0, 0.0, -1.0],
+                                                          "distance": 2.0})
+    m = layer_mesh(lr, H, W)
+    np.testing.assert_array_equal(m.pixels, wall)            # every corner hits
+    np.testing.assert_allclose(m.points[:, 2], -2.0, rtol=1e-12)
+    tri = triangles(m)
+    assert (np.ptp(m.st[tri, 0], axis=1) <= 1.0 / W + 1e-6).all()
+    assert np.isclose(m.st[:, 0], 1.0).any() and np.isclose(m.st[:, 0], 0.0).any()
+    r, c = np.nonzero(wall)
+    hit, _, st = Tracer([m], H, W).trace(d[r, c])
+    assert (hit >= 0).all()
+    np.testing.assert_array_equal(uv_to_pixel(st[:, 0], 1.0 - st[:, 1], H, W)[1], c)
+
+    cap = d[..., 1] > 0.7
+    lay = SimpleNamespace(primitive=SimpleNamespace(type="horizontal_plane", params={"height": 1.0},
+                                                    max_distance=None))
+    m = layer_mesh(SimpleNamespace(layer=lay, local=cap, geometry={}), H, W)
+    np.testing.assert_array_equal(m.pixels, cap)
+    assert (m.face_vertex_counts == 3).sum() == W                # the zenith's fan
+    pole = m.st[:, 1] == 1.0
+    np.testing.assert_allclose(m.points[pole], [[0, 1, 0]] * W, atol=1e-12)
+    n, cen = face_normals(m)
+    assert ((n * cen).sum(1) < 0).all()
