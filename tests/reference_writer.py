@@ -12,7 +12,10 @@ layers) come from the writer's own ``_build_stage``, on a new in-memory stage
 (:func:`open_stage`) and with this module's :func:`author_layer` in place of
 the writer's: those few specs are not what
 the bulk authoring changed, and sharing them keeps the reference in step
-with format changes outside the layers. The light-budget reduction
+with format changes outside the layers. So does the ``representation``
+variant set (``author_representations``): the ``lights`` variant holds only
+the dome's texture, and the ``emissive`` variant's meshes and materials are
+new in format 2, not part of what the bulk authoring replaced. The light-budget reduction
 (:func:`envydepth_usd.lights.reduce_vpls`) is shared too: it computes the
 lights, it does not author them.
 
@@ -46,27 +49,37 @@ _PARAM_ATTRS = {"height": "envydepth:height", "distance": "envydepth:distance",
 # --------------------------------------------------------------------------
 # the whole write
 
-def reference_stage(recon, path, lights: int = DEFAULT_BUDGET) -> Usd.Stage:
-    """The in-memory stage the reference writer builds for ``path``."""
+def reference_stage(recon, path, lights: int = DEFAULT_BUDGET, emissive=None,
+                    representation=author.DEFAULT_REPRESENTATION,
+                    lights_only: bool = False) -> Usd.Stage:
+    """The in-memory stage the reference writer builds for ``path``; its
+    ``emissive`` representation (hand-built in the tests, else computed) is
+    the writer's, planned by the writer's own :func:`author.plan_textures`.
+    ``lights_only``: the ``lights`` representation alone."""
     path = Path(path).absolute()
     pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
     residual = residual_path_for(path, residual_digest(pixels, recon.colorspace or None))
+    em = None if lights_only else author.plan_textures(recon, path, emissive)[1]
     with _reference_layer_authoring(), np.errstate(over="ignore", invalid="ignore"):
-        return author._build_stage(recon, path, residual, lambda f, m: None, int(lights))
+        return author._build_stage(recon, path, residual, lambda f, m: None, int(lights),
+                                   None, em, representation)
 
 
-def write_reference(recon, path, lights: int = DEFAULT_BUDGET) -> tuple[Path, Path]:
-    """Write the reference stage and its residual; (stage, residual) paths.
+def write_reference(recon, path, lights: int = DEFAULT_BUDGET, emissive=None,
+                    representation=author.DEFAULT_REPRESENTATION) -> tuple[Path, Path]:
+    """Write the reference stage and its textures; (stage, residual) paths.
     Not atomic and without the output checks (but with the walk of the whole
     layer for non-finite values): a test and benchmark tool."""
     path = Path(path).absolute()
-    stage = reference_stage(recon, path, lights)
+    stage = reference_stage(recon, path, lights, emissive, representation)
     # the walk of the whole layer the writer made before anything was written
     assert non_finite_attributes(stage) == [], "non-finite values"
     pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
     colorspace = recon.colorspace or None
     residual = residual_path_for(path, residual_digest(pixels, colorspace))
     _write_residual(residual, pixels, colorspace)
+    for texture in author.plan_textures(recon, path, emissive)[1].textures():
+        _write_residual(texture.path, texture.pixels, colorspace)
     _export_layer(stage.GetRootLayer(), path)
     return path, residual
 

@@ -116,7 +116,7 @@ DRIVER = textwrap.dedent("""
     import json, os, pickle, signal, sys, threading, time
     import envydepth_usd.usd as u
     from envydepth_usd.usd import author
-    new = pickle.loads(open(sys.argv[1], "rb").read())
+    new, emissive = pickle.loads(open(sys.argv[1], "rb").read())
     cases = json.loads(sys.argv[2])
     results = []
     for case in cases:
@@ -140,7 +140,8 @@ DRIVER = textwrap.dedent("""
                 t = threading.Timer(delay, lambda: os.kill(os.getpid(), signal.SIGKILL))
                 t.daemon = True
                 t.start()
-            author.write_stage_files(new, os.path.join(case["dir"], "s.usdc"), lights=8)
+            author.write_stage_files(new, os.path.join(case["dir"], "s.usdc"), lights=8,
+                                     emissive=emissive)
             os._exit(0)
         _, status = os.waitpid(pid, 0)
         results.append(os.WIFSIGNALED(status))
@@ -149,52 +150,86 @@ DRIVER = textwrap.dedent("""
 
 
 def _state(folder: Path):
-    """(stage bytes, residual name, residual bytes) of a folder's s.usdc."""
+    """(stage bytes, ((name, bytes) of every texture it refers to, ...)) of a
+    folder's s.usdc: the residual and the emissive representation's."""
     from pxr import Sdf
+
+    from envydepth_usd.usd.residual import referenced_assets
     stage = folder / "s.usdc"
-    layer = Sdf.Layer.OpenAsAnonymous(str(stage))
-    name = Path(layer.GetAttributeAtPath("/EnvyDepth/Distant.inputs:texture:file")
-                .default.path).name
-    return stage.read_bytes(), name, (folder / name).read_bytes()
+    names = sorted(referenced_assets(Sdf.Layer.OpenAsAnonymous(str(stage))))
+    return stage.read_bytes(), tuple((n, (folder / n).read_bytes()) for n in names)
+
+
+def _file_operations(write) -> dict:
+    """How many times ``write()`` calls each file operation the kill test cuts."""
+    counts = {op: 0 for op in ("replace", "unlink", "chmod", "fsync")}
+    real = {op: getattr(os, op) for op in counts}
+
+    def counting(op):
+        def f(*a, **k):
+            counts[op] += 1
+            return real[op](*a, **k)
+        return f
+    try:
+        for op in counts:
+            setattr(os, op, counting(op))
+        write()
+    finally:
+        for op, f in real.items():
+            setattr(os, op, f)
+    return counts
 
 
 def test_a_kill_at_any_step_leaves_the_old_pair_or_the_new(tmp_path):
     import shutil
 
+    from handmade_emissive import handmade_emissive
+
     from envydepth_usd.imagefile import read_image
     from envydepth_usd.usd import read_stage, write_stage
 
     old, new = _recons(tmp_path)
+    emissive = {id(old): handmade_emissive(old), id(new): handmade_emissive(new)}
+
+    def write(recon, path):
+        return write_stage(recon, path, lights=8, emissive=emissive[id(recon)])
     base = tmp_path / "base"
     base.mkdir()
     for name in ("probe.exr", "ann.json"):
         shutil.copy(tmp_path / name, base / name)
-    write_stage(old, base / "s.usdc", lights=8)       # few lights: a fast write
+    write(old, base / "s.usdc")                        # few lights: a fast write
     old_state = _state(base)
+    assert len(old_state[1]) > 3                       # the residual and the emissive textures
     inputs = {n: (base / n).read_bytes() for n in ("probe.exr", "ann.json")}
 
-    # Every call of the file operations the writer makes, killed just
-    # before it and just after it; then kills at moments spread over the
-    # write (inside the USD export, the EXR write, ...).
+    # Every call of the file operations the writer makes (each texture's
+    # and the stage's), killed just before it and just after it; then kills
+    # at moments spread over the write (inside the USD export, the EXR
+    # write, ...).
+    (tmp_path / "timing").mkdir()
     t0 = time.perf_counter()
-    write_stage(new, tmp_path / "timing.usdc", lights=8)
+    write(new, tmp_path / "timing" / "s.usdc")
     duration = time.perf_counter() - t0
+    shutil.rmtree(tmp_path / "timing")
+    shutil.copytree(base, tmp_path / "timing")
+    counts = _file_operations(lambda: write(new, tmp_path / "timing" / "s.usdc"))
+    assert counts["replace"] >= 3, counts          # residual, filled dome (new), the commit
     cases = [{"op": op, "n": n, "when": when, "delay": None}
-             for op in ("replace", "unlink", "chmod", "fsync")
-             for n in (1, 2) for when in ("before", "after")]
+             for op, count in counts.items()
+             for n in range(1, max(count, 2) + 1) for when in ("before", "after")]
     cases += [{"op": None, "n": 0, "when": "", "delay": duration * f}
               for f in (0.05, 0.2, 0.4, 0.6, 0.8, 0.95)]
     for i, c in enumerate(cases):
         c["dir"] = str(tmp_path / f"case{i}")
         shutil.copytree(base, c["dir"])
-    (tmp_path / "new.pkl").write_bytes(pickle.dumps(new))
+    (tmp_path / "new.pkl").write_bytes(pickle.dumps((new, emissive[id(new)])))
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     p = subprocess.run([sys.executable, "-c", DRIVER, str(tmp_path / "new.pkl"),
                         json.dumps(cases)], cwd=REPO_ROOT, capture_output=True, text=True,
                        timeout=600, env=env)
     assert p.returncode == 0, p.stderr
     killed = json.loads(p.stdout.strip().splitlines()[-1])
-    assert sum(killed) >= 12, killed          # most cases really were cut short
+    assert sum(killed) >= len(cases) // 2, killed     # most cases really were cut short
 
     saw = {"old": 0, "new": 0}
     for c, _was_killed in zip(cases, killed):
@@ -208,13 +243,16 @@ def test_a_kill_at_any_step_leaves_the_old_pair_or_the_new(tmp_path):
             saw["new"] += 1
             contents = read_stage(folder / "s.usdc")
             assert list(contents.layers) == [l.name for l in new.local_layers], c
-            img, _ = read_image(folder / state[1])
+            img, _ = read_image(contents.residual_path)
             np.testing.assert_array_equal(img, new.residual)
-        # the next run cleans up: no temp file, no unreferenced residual
-        write_stage(new, folder / "s.usdc", lights=8)
+            img, _ = read_image(contents.filled_path)
+            np.testing.assert_array_equal(img, emissive[id(new)].dome)
+        # the next run cleans up: no temp file, no unreferenced texture
+        write(new, folder / "s.usdc")
         names = sorted(p.name for p in folder.iterdir())
         assert not [n for n in names if atomic.TEMP_MARK in n], (c, names)
-        assert names == sorted(["ann.json", "probe.exr", "s.usdc", _state(folder)[1]]), (c, names)
+        textures = [n for n, _ in _state(folder)[1]]
+        assert names == sorted(["ann.json", "probe.exr", "s.usdc", *textures]), (c, names)
     assert saw["old"] and saw["new"], saw
 
 

@@ -5,7 +5,10 @@ bulk authoring replaced, frozen. Both write the same reconstruction; the two
 layers are compared spec by spec (every prim, type, property, field and
 metadata, variant set, relationship and time sample) and the residuals'
 pixels bit for bit: on the bundled samples, on a six-layer synthetic room at
-the default light budget, and as .usda text. The non-finite check the writer
+the default light budget, and as .usda text. Inside the ``representation``
+variant set, the composed ``lights`` variant is compared value for value
+with the stage written without the ``emissive`` representation (format 1's
+layout, prim by prim and attribute by attribute). The non-finite check the writer
 makes from its arrays is compared with a walk of the whole written layer.
 """
 
@@ -29,9 +32,10 @@ from envydepth_usd.synthetic import box_room, room_annotation
 from envydepth_usd.usd import author
 from envydepth_usd.usd.author import write_stage_files
 
-from pxr import Sdf
+from pxr import Sdf, Usd
 
 import reference_writer as ref
+from handmade_emissive import handmade_emissive
 
 
 def _extract(ann, probe=None):
@@ -61,8 +65,10 @@ def samples():
 def assert_same_as_reference(recon, tmp_path, name="s.usdc", lights=DEFAULT_BUDGET):
     (tmp_path / "new").mkdir()
     (tmp_path / "old").mkdir()
-    new = write_stage_files(recon, tmp_path / "new" / name, lights=lights)
-    old_stage, old_residual = ref.write_reference(recon, tmp_path / "old" / name, lights=lights)
+    emissive = handmade_emissive(recon)
+    new = write_stage_files(recon, tmp_path / "new" / name, lights=lights, emissive=emissive)
+    old_stage, old_residual = ref.write_reference(recon, tmp_path / "old" / name, lights=lights,
+                                                  emissive=emissive)
     assert new.residual.name == old_residual.name
     a = Sdf.Layer.OpenAsAnonymous(str(new.stage))
     b = Sdf.Layer.OpenAsAnonymous(str(old_stage))
@@ -70,7 +76,53 @@ def assert_same_as_reference(recon, tmp_path, name="s.usdc", lights=DEFAULT_BUDG
     new_pixels, old_pixels = read_image(new.residual)[0], read_image(old_residual)[0]
     assert new_pixels.tobytes() == old_pixels.tobytes()
     np.testing.assert_array_equal(new_pixels, recon.residual)
+    # the lights variant composes to the stage without the emissive representation
+    written = Usd.Stage.Open(str(new.stage))
+    assert written.GetPrimAtPath("/EnvyDepth").GetVariantSet("representation") \
+        .GetVariantSelection() == "lights"
+    lights_only = ref.reference_stage(recon, new.stage, lights=lights, lights_only=True)
+    assert composed_differences(written, lights_only) == []
     return a
+
+
+def composed_differences(a: Usd.Stage, b: Usd.Stage) -> list[str]:
+    """What differs between two composed stages: prims (path, type, active,
+    purpose...), every attribute's value (asset paths as authored) and every
+    relationship's targets; the first ten differences."""
+    def walk(stage):
+        out = {}
+        for prim in Usd.PrimRange.Stage(stage, Usd.PrimAllPrimsPredicate):
+            if prim.GetPath().HasPrefix("/EnvyDepth"):
+                out[str(prim.GetPath())] = prim
+        return out
+
+    diffs = []
+    pa, pb = walk(a), walk(b)
+    if list(pa) != list(pb):
+        diffs.append(f"prims: {sorted(set(pa) ^ set(pb))[:5]}")
+    for path in pa.keys() & pb.keys():
+        x, y = pa[path], pb[path]
+        if (x.GetTypeName(), x.IsActive(), x.GetAppliedSchemas()) != \
+                (y.GetTypeName(), y.IsActive(), y.GetAppliedSchemas()):
+            diffs.append(f"{path}: type, active or schemas")
+        ax = {p.GetName(): p for p in x.GetAttributes()}
+        ay = {p.GetName(): p for p in y.GetAttributes()}
+        if list(ax) != list(ay):
+            diffs.append(f"{path}: attributes {sorted(set(ax) ^ set(ay))}")
+        for name in ax.keys() & ay.keys():
+            u, v = ax[name].Get(), ay[name].Get()
+            if isinstance(u, Sdf.AssetPath) and isinstance(v, Sdf.AssetPath):
+                u, v = u.path, v.path
+            if not ref._same_value(u, v) or ax[name].GetMetadata("interpolation") != \
+                    ay[name].GetMetadata("interpolation"):
+                diffs.append(f"{path}.{name}")
+        rx = {r.GetName(): list(r.GetTargets()) for r in x.GetRelationships()}
+        ry = {r.GetName(): list(r.GetTargets()) for r in y.GetRelationships()}
+        if rx != ry:
+            diffs.append(f"{path}: relationships")
+        if len(diffs) >= 10:
+            break
+    return diffs[:10]
 
 
 @pytest.mark.parametrize("sample", ["room", "courtyard"])
@@ -99,7 +151,7 @@ def test_text_stage_and_a_small_budget(tmp_path):
 def test_the_comparison_sees_a_changed_value_a_field_and_an_order(tmp_path):
     recon = six_layer_room(64)
     path = tmp_path / "s.usda"
-    stage = ref.reference_stage(recon, path, lights=16)
+    stage = ref.reference_stage(recon, path, lights=16, emissive=handmade_emissive(recon))
     layer = stage.GetRootLayer()
     light = "/EnvyDepth/Layers/floor/Lights{lightRepresentation=spheres}Light_00000"
     for change, expected in [
@@ -150,9 +202,11 @@ def test_the_arrays_check_finds_what_a_walk_of_the_layer_finds(tmp_path, field, 
     recon = _inject(six_layer_room(64), "floor", field, index, value)
     path = (tmp_path / "s.usdc").absolute()
     checks = author._Build()
+    _, emissive = author.plan_textures(recon, path, handmade_emissive(recon))
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        stage = author._build_stage(recon, path, tmp_path / "r.exr", lambda f, m: None, 64, checks)
+        stage = author._build_stage(recon, path, tmp_path / "r.exr", lambda f, m: None, 64, checks,
+                                    emissive)
     truth = author.non_finite_attributes(stage)
     assert truth                                   # the injection made something non-finite
     found = sorted({*checks.bad, *author.non_finite_attributes(stage, skip=checks.checked)})

@@ -9,10 +9,14 @@ prim                                type         content
 ==================================  ===========  ==========================================
 ``/EnvyDepth`` (defaultPrim)        Xform        the probe frame: origin = probe centre,
                                                  +Y up, metres
-``/EnvyDepth/Distant``              DomeLight    ``inputs:texture:file =
-                                                 @./<stem>_residual.<hash8>.exr@``,
-                                                 ``inputs:texture:format = "latlong"``,
-                                                 ``inputs:intensity = 1``
+``/EnvyDepth``                      variant set  ``representation``: ``lights`` (the
+                                                 default, :data:`DEFAULT_REPRESENTATION`)
+                                                 and ``emissive`` (:mod:`.emissive`)
+``/EnvyDepth/Distant``              DomeLight    ``inputs:texture:format = "latlong"``,
+                                                 ``inputs:intensity = 1``;
+                                                 ``inputs:texture:file`` in each
+                                                 representation: ``lights``
+                                                 ``@./<stem>_residual.<hash8>.exr@``
 ``/EnvyDepth/Sun``, ``Sun1``, ...   DistantLight a compact distant source, when there is
                                                  one (:mod:`.sun`)
 ``/EnvyDepth/Layers``               Scope        groups the local layers
@@ -54,12 +58,8 @@ disc with the area of its pixel's footprint on the primitive,
 
 Proxy mesh
 ----------
-The vertices are the VPL positions (pixel centres projected onto the
-primitive). Each 2 x 2 block of neighbouring pixels that all belong to the
-layer's VPL set becomes one quad; columns wrap across the u seam (column
-``W - 1`` neighbours column 0). Every quad is wound so that its right-handed
-normal points toward the probe centre (the origin), which is the side the
-VPLs emit to. ``subdivisionScheme`` is ``none``: it is a faceted proxy.
+Vertices at the VPL positions, a quad per 2 x 2 block of the layer's pixels,
+wound toward the probe centre (:mod:`.geometry`).
 
 Purpose
 -------
@@ -82,19 +82,21 @@ its share of the stage's light budget (``lights``, default
 
 Atomicity
 ---------
-The stage and its residual are switched together by one rename. The
-residual's name carries a hash of its content,
-``<stem>_residual.<hash8>.exr`` (:func:`residual_path_for`), so a new
-residual never overwrites the one the previous stage uses. The stage is
-built in memory referring to that name; then the residual is written (itself
-atomically, under its final name; skipped when a file of that name and
-content is already there), the stage is written to a temporary file beside
-it and renamed over the old stage in one ``os.replace``: the commit. Only
-then are residuals of this stage's naming that no stage of the same stem
-refers to any more removed (the old stage's, or one orphaned by a killed
-run). A failure or a kill at any point leaves either the old stage with its
-old residual or the new stage with its new residual, both complete; the
-probe and the annotation document are never written nor removed. Temporary
+The stage and its textures (the residual and the emissive representation's
+filled dome and layer radiances) are switched together by one rename. Each
+texture's name carries a hash of its content,
+``<stem>_residual.<hash8>.exr`` (:func:`residual_path_for`), ``_filled.``,
+``_emissive.`` (:mod:`.emissive`), so a new texture never overwrites one the
+previous stage uses. The stage is built in memory referring to those names;
+then the textures are written (each atomically, under its final name;
+skipped when a file of that name and content is already there), the stage
+is written to a temporary file beside them and renamed over the old stage
+in one ``os.replace``: the commit. Only then are textures of this stage's
+naming that no stage of the same stem refers to any more removed (the old
+stage's, or one orphaned by a killed run). A failure or a kill at any point
+leaves either the old stage with its old textures or the new stage with its
+new textures, all complete; the probe and the annotation document are never
+written nor removed. Temporary
 files of a killed run are removed by the next write into the folder
 (:func:`~envydepth_usd.atomic.remove_stale_temps`).
 
@@ -123,10 +125,14 @@ from ..atomic import check_writable
 from ..errors import EnvyDepthWarning, InputError
 from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
-from ..reconstruction import LayerResult, Reconstruction, VPLSet
+from ..reconstruction import LayerResult, Reconstruction
 from ..timing import step
 from .finite import FiniteChecks, non_finite_attributes
+from .geometry import GUIDE_PURPOSE, author_proxy, author_vpls, proxy_faces, vec3f
 from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, BulkLights, lights_layer, place_lights
+from .emissive import (DEFAULT_REPRESENTATION, REPRESENTATION_SET, REPRESENTATIONS,
+                       EmissiveFiles, Texture, author_representations, check_representation,
+                       plan_emissive)
 from .sun import author_suns
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
                        residual_path_for, same_residual)
@@ -135,7 +141,8 @@ __all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "D
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
            "SCHEMA_ATTRIBUTES", "GUIDE_PURPOSE", "WrittenStage", "write_stage",
            "write_stage_files", "residual_path_for", "residual_digest", "is_residual_name",
-           "proxy_faces", "non_finite_attributes", "tf_message"]
+           "proxy_faces", "non_finite_attributes", "tf_message", "REPRESENTATION_SET",
+           "REPRESENTATIONS", "DEFAULT_REPRESENTATION", "plan_textures"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 2
@@ -151,8 +158,6 @@ KEY_FORMAT = "envydepth:format"
 KEY_ANNOTATIONS = "envydepth:annotations"
 KEY_COLORSPACE = "envydepth:workingColorspace"
 
-#: Purpose of the Proxy and VPLs prims: viewers and renderers leave them out.
-GUIDE_PURPOSE = UsdGeom.Tokens.guide
 
 
 #: The EnvyDepthLayerAPI attributes: name -> (value type, variability).
@@ -186,14 +191,19 @@ _warned_unregistered = False
 
 @dataclass(frozen=True)
 class WrittenStage:
-    """The two files :func:`write_stage_files` wrote (absolute paths)."""
+    """The files :func:`write_stage_files` wrote (absolute paths): the
+    stage, its residual and the emissive representation's textures (the
+    filled dome first)."""
 
     stage: Path
     residual: Path
+    textures: tuple = ()
 
 
 def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
-                lights: int = DEFAULT_BUDGET, protect=()) -> Path:
+                lights: int = DEFAULT_BUDGET, protect=(),
+                representation: str = DEFAULT_REPRESENTATION, emissive=None,
+                lattice: int | None = None) -> Path:
     """Write ``recon`` as an output stage (format 2) and its residual EXR.
 
     Parameters
@@ -213,6 +223,15 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     protect : iterable of path, optional
         Files never to remove when old residuals are cleaned up (the probe and
         the annotation document are always protected).
+    representation : str
+        The ``representation`` variant selected: ``"lights"`` or
+        ``"emissive"`` (both are written).
+    emissive : EmissiveRepresentation, optional
+        The ``emissive`` variant's content; by default
+        :func:`~envydepth_usd.emissive.emissive_representation` of ``recon``
+        at ``lattice``.
+    lattice : int, optional
+        Pixels per emissive mesh cell side (when ``emissive`` is computed).
 
     Returns
     -------
@@ -225,41 +244,45 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
     InputError
         If the extension is not one of ``.usda``, ``.usdc``, ``.usd``, if
         ``lights`` is not a positive integer, if the output folder does not
-        exist or cannot be written, if a value of the stage would not be
-        finite, or if the files cannot be written. Nothing is changed on disk
-        then.
+        exist or cannot be written, if ``representation`` is unknown, if a
+        value of the stage would not be finite, or if the files cannot be
+        written. Nothing is changed on disk then.
 
     Notes
     -----
     The write is atomic, and the renderer-facing lights follow the
     irradiance-at-the-probe rule; see the module docstring.
     """
-    return write_stage_files(recon, path, progress=progress, lights=lights,
-                             protect=protect).stage
+    return write_stage_files(recon, path, progress=progress, lights=lights, protect=protect,
+                             representation=representation, emissive=emissive,
+                             lattice=lattice).stage
 
 
 def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
-                      lights: int = DEFAULT_BUDGET, protect=()) -> WrittenStage:
-    """:func:`write_stage`, returning both paths written."""
+                      lights: int = DEFAULT_BUDGET, protect=(),
+                      representation: str = DEFAULT_REPRESENTATION, emissive=None,
+                      lattice: int | None = None) -> WrittenStage:
+    """:func:`write_stage`, returning every path written."""
     path = Path(path)
     fmt = stage_format(path)
     check_light_budget(lights)
+    check_representation(representation)
     check_writable(path)
     path = path.absolute()
     folder = path.parent
     atomic.remove_stale_temps(folder)
     report = progress if progress is not None else (lambda f, m: None)
 
-    pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
-    if pixels.ndim != 3 or pixels.shape[2] != 3:
-        raise InputError(f"the residual must be an (H, W, 3) image, found shape {pixels.shape}")
-    colorspace = recon.colorspace or None
-    residual = residual_path_for(path, residual_digest(pixels, colorspace))
+    report(0.0, "the emissive representation")
+    with step("emissive representation"):
+        res, em = plan_textures(recon, path, emissive, lattice)
+    residual, colorspace = res.path, recon.colorspace or None
 
-    report(0.0, "building the stage")
+    report(0.05, "building the stage")
     checks = _Build()
     with np.errstate(over="ignore", invalid="ignore"), step("authoring"):
-        stage = _build_stage(recon, path, residual, report, int(lights), checks)
+        stage = _build_stage(recon, path, residual, report, int(lights), checks, em,
+                             representation)
     with step("finite check"):
         bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
     if bad:
@@ -267,21 +290,24 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
                          "times a squared distance beyond float32); lower the probe's "
                          "exposure or the layer's height / distance", str(path))
 
-    keep = {residual}
+    textures = [res, *em.textures()]
+    keep = {t.path for t in textures}
     for p in (*protect, recon.annotations.probe_path(), recon.annotations.source):
         if p is not None:
             keep.add(Path(p))
     tmp_stage = atomic.temp_path_for(path)
-    created = committed = False
+    created, committed = [], False
     try:
-        report(0.9, f"writing {residual.name}")
-        if not same_residual(residual, pixels, colorspace):
-            # A new name: the old stage still refers to its own residual.
-            # (A file of that name with other pixels is damaged, or a 1 in
-            # 4e9 hash collision: it is replaced, not removed on failure.)
-            created = not residual.exists()
-            with step("residual write"):
-                _write_residual(residual, pixels, colorspace)
+        for i, t in enumerate(textures):
+            report(0.85 + 0.1 * i / len(textures), f"writing {t.path.name}")
+            if not same_residual(t.path, t.pixels, colorspace):
+                # A new name: the old stage still refers to its own textures.
+                # (A file of that name with other pixels is damaged, or a 1 in
+                # 4e9 hash collision: it is replaced, not removed on failure.)
+                if not t.path.exists():
+                    created.append(t.path)
+                with step("residual write" if t.path == residual else "texture write"):
+                    _write_residual(t.path, t.pixels, colorspace)
         report(0.95, f"writing {path.name}")
         with step("layer write"):
             _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
@@ -297,10 +323,32 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     finally:
         if tmp_stage.exists():
             tmp_stage.unlink()
-        if created and not committed and residual.exists():
-            residual.unlink()               # no stage refers to it
-    report(1.0, f"wrote {path.name} and {residual.name}")
-    return WrittenStage(stage=path, residual=residual)
+        if not committed:
+            for p in created:
+                if p.exists():
+                    p.unlink()              # no stage refers to it
+    report(1.0, f"wrote {path.name}, {residual.name} and {len(textures) - 1} emissive "
+                "textures")
+    return WrittenStage(stage=path, residual=residual,
+                        textures=tuple(t.path for t in textures[1:]))
+
+
+def plan_textures(recon: Reconstruction, path, emissive=None,
+                  lattice: int | None = None) -> tuple[Texture, EmissiveFiles]:
+    """The textures a stage of ``recon`` at ``path`` is written with, named by
+    their content (nothing is written): the residual, and the emissive
+    representation (``emissive``, or computed from ``recon`` at ``lattice``)
+    with its filled dome and layer radiances."""
+    path = Path(path).absolute()
+    pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
+    if pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise InputError(f"the residual must be an (H, W, 3) image, found shape {pixels.shape}")
+    colorspace = recon.colorspace or None
+    if emissive is None:
+        from ..emissive import emissive_representation
+        emissive = emissive_representation(recon, lattice=lattice)
+    residual = Texture(residual_path_for(path, residual_digest(pixels, colorspace)), pixels)
+    return residual, plan_emissive(path, emissive, pixels.shape[:2], colorspace)
 
 
 def check_light_budget(lights) -> None:
@@ -359,7 +407,9 @@ def tf_message(e: Exception) -> str:
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
                  report: ProgressFn, budget: int = DEFAULT_BUDGET,
-                 checks: _Build | None = None) -> Usd.Stage:
+                 checks: _Build | None = None, emissive: EmissiveFiles | None = None,
+                 representation: str = DEFAULT_REPRESENTATION) -> Usd.Stage:
+    # ``emissive`` None: the ``lights`` representation alone (tests)
     checks = checks if checks is not None else _Build()
     shares = allocate_budget([lr.vpls for lr in recon.local_layers], budget)
     stage = _open_stage(path, recon.local_layers, shares, checks)
@@ -373,8 +423,7 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     root = UsdGeom.Xform.Define(stage, ROOT_PATH)
     stage.SetDefaultPrim(root.GetPrim())
 
-    dome = UsdLux.DomeLight.Define(stage, DISTANT_PATH)
-    dome.CreateTextureFileAttr(Sdf.AssetPath(f"./{residual.name}"))
+    dome = UsdLux.DomeLight.Define(stage, DISTANT_PATH)      # its texture: per representation
     dome.CreateTextureFormatAttr(UsdLux.Tokens.latlong)
     dome.CreateIntensityAttr(1.0)
 
@@ -387,6 +436,8 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
         _author_layer(stage, lr, (height, width), schema_ok, shares[i], checks)
+    author_representations(stage, ROOT_PATH, residual, emissive, [lr.name for lr in local],
+                           representation)
 
     root_layer.customLayerData = {
         KEY_FORMAT: FORMAT_VERSION,
@@ -454,9 +505,9 @@ def _author_layer(stage: Usd.Stage, lr: LayerResult, shape: tuple[int, int],
     vpls = lr.vpls
     positions = np.asarray(vpls.positions, dtype=np.float64).reshape(-1, 3)
     normals = np.asarray(vpls.normals, dtype=np.float64).reshape(-1, 3)
-    points = _vec3f(positions)          # one array for the mesh and the points
-    _author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape, positions, points, checks)
-    _author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals, points, checks)
+    points = vec3f(positions)          # one array for the mesh and the points
+    author_proxy(stage, layer_path.AppendChild("Proxy"), vpls, shape, positions, points, checks)
+    author_vpls(stage, layer_path.AppendChild("VPLs"), vpls, positions, normals, points, checks)
     checks.checked += [layer_path.AppendChild("Proxy"), layer_path.AppendChild("VPLs")]
     place_lights(checks.lights, layer_path.AppendChild("Lights"))
 
@@ -499,152 +550,3 @@ def _schema_values(lr: LayerResult) -> dict:
     return values
 
 
-# --------------------------------------------------------------------------
-# geometry
-
-def _vec3f(a: np.ndarray) -> Vt.Vec3fArray:
-    a = np.asarray(a)       # Vt rounds float64 to float32 as numpy does, in one pass less
-    f64 = a.dtype == np.float64
-    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, np.float64 if f64 else np.float32).reshape(-1, 3))
-
-
-def _extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
-    return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
-
-
-def _bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
-    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,), one axis at a time (faster)."""
-    lo, hi = [], []
-    for k in range(3):
-        x = positions[:, k]
-        lo.append((x if pad is None else x - pad).min())
-        hi.append((x if pad is None else x + pad).max())
-    return _extent(lo, hi)
-
-
-def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Quads of the proxy mesh over a layer's pixels.
-
-    Parameters
-    ----------
-    pixels : (N, 2) array_like of int
-        (row, column) of each VPL's pixel; no pixel twice.
-    positions : (N, 3) array_like
-        The VPL positions (the mesh vertices), metres.
-    shape : (int, int)
-        ``(H, W)`` of the probe at the extraction resolution.
-
-    Returns
-    -------
-    (F, 4) ndarray of int32
-        Vertex indices (into the VPL arrays) of one quad per 2 x 2 block of
-        neighbouring pixels all in the set: rows ``r, r + 1``, columns
-        ``c, (c + 1) mod W`` (the u seam wraps when ``W > 2``). Each quad is
-        wound so its right-handed normal points toward the origin.
-    """
-    height, width = int(shape[0]), int(shape[1])
-    pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    if len(pixels) == 0 or height < 2:
-        return np.zeros((0, 4), dtype=np.int32)
-    # Only the band of rows the pixels span: the whole map's quads, in order.
-    top = int(pixels[:, 0].min())
-    index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
-    index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
-    ncols = width if width > 2 else width - 1  # wrap only when it adds a block
-    if ncols <= 0:
-        return np.zeros((0, 4), dtype=np.int32)
-    right = np.roll(index, -1, axis=1)[:, :ncols]
-    left = index[:, :ncols]
-    a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
-    d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
-    ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    corners = [a[ok], b[ok], c[ok], d[ok]]
-    quads = np.stack(corners, axis=1)
-    if len(quads) == 0:
-        return quads
-    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
-    # np.cross's and the sum's operations in order, the same einsum on (F, 3) arrays (so the
-    # same flips), in chunks that stay in cache, one coordinate's gathers at a time.
-    coords, chunk = positions.T.copy(), 1 << 15
-    flip = np.empty(len(quads), dtype=bool)
-    for lo in range(0, len(quads), chunk):
-        index_of = [k[lo:lo + chunk].astype(np.intp) for k in corners]
-        e, f = [], []
-        total = np.empty((len(index_of[0]), 3))
-        for i, x in enumerate(coords):
-            x0, x1, x2, x3 = (x[k] for k in index_of)
-            e.append(x2 - x0)
-            f.append(x3 - x1)
-            x0 += x1
-            x0 += x2
-            x0 += x3
-            total[:, i] = x0
-        normal = np.empty_like(total)
-        normal[:, 0] = e[1] * f[2] - e[2] * f[1]
-        normal[:, 1] = e[2] * f[0] - e[0] * f[2]
-        normal[:, 2] = e[0] * f[1] - e[1] * f[0]
-        flip[lo:lo + chunk] = np.einsum("ij,ij->i", normal, total) > 0
-    return np.where(flip[:, None], quads[:, ::-1], quads)
-
-
-def _author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
-    mesh = UsdGeom.Mesh.Define(stage, path)
-    quads = proxy_faces(vpls.pixels, positions, shape)
-    checks.attr(mesh.CreatePointsAttr(points), points)
-    mesh.CreateFaceVertexCountsAttr(
-        Vt.IntArray.FromNumpy(np.full(len(quads), 4, dtype=np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(
-        Vt.IntArray.FromNumpy(np.ascontiguousarray(quads.ravel(), dtype=np.int32)))
-    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-    mesh.CreateDoubleSidedAttr(True)
-    mesh.CreatePurposeAttr(GUIDE_PURPOSE)
-    color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
-    radiance = _vec3f(np.asarray(vpls.radiance).reshape(-1, 3))
-    color.Set(radiance)
-    checks.attr(color.GetAttr(), radiance)
-    if len(positions):
-        extent = _bounds(positions)
-        checks.attr(mesh.CreateExtentAttr(extent), extent)
-
-
-def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
-    """Distance to the origin and cos(theta) between each normal and the
-    direction back to the probe."""
-    x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
-    d = np.sqrt(x * x + y * y + z * z)      # np.linalg.norm's sum, in its order
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", normals, positions) / d
-    return d, np.nan_to_num(cos, nan=0.0)
-
-
-def _author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, checks) -> None:
-    points = UsdGeom.Points.Define(stage, path)
-    solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
-    d, cos = _cos_to_probe(positions, normals)
-    area = solid_angle * d * d / np.maximum(cos, 1e-6)
-    widths = np.sqrt(4.0 * area / np.pi)
-
-    points.CreatePurposeAttr(GUIDE_PURPOSE)
-    checks.attr(points.CreatePointsAttr(points_array), points_array)
-    value = _vec3f(normals)
-    checks.attr(points.CreateNormalsAttr(value), value)
-    points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-    value = Vt.FloatArray.FromNumpy(widths.astype(np.float32))
-    checks.attr(points.CreateWidthsAttr(value), value)
-    points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
-    pv = UsdGeom.PrimvarsAPI(points.GetPrim())
-    for name, type_name, value in (
-            ("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
-             _vec3f(np.asarray(vpls.intensity).reshape(-1, 3))),
-            ("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
-             Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32))),
-            ("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
-             Vt.Vec2iArray.FromNumpy(np.ascontiguousarray(
-                 np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)))):
-        primvar = pv.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
-        primvar.Set(value)
-        checks.attr(primvar.GetAttr(), value)
-    if len(positions):
-        extent = _bounds(positions, widths / 2.0)
-        checks.attr(points.CreateExtentAttr(extent), extent)

@@ -1,4 +1,4 @@
-"""Read an output stage, format 1, back into the project's data.
+"""Read an output stage, format 1 or 2, back into the project's data.
 
 :func:`read_stage` reopens what :func:`~envydepth_usd.usd.author.write_stage`
 wrote (the layout is in docs/formats/output-stage.md and in
@@ -13,7 +13,12 @@ wrote (the layout is in docs/formats/output-stage.md and in
   ``radiance = I cos(theta) / (dOmega d^2)`` with
   ``cos(theta) = n . (-y / |y|)`` invert ``I = L dOmega d^2 / cos(theta)``;
 - the layers' ``EnvyDepthLayerAPI`` attributes as authored;
-- the absolute path of the distant residual (the DomeLight texture).
+- the absolute path of the distant residual (the DomeLight texture of the
+  ``lights`` representation);
+- the ``representation`` variants and the one selected (a format-1 stage
+  has ``lights`` alone), the emissive representation's textures and, on
+  request (``read_stage(path, emissive=True)``), the emissive representation
+  itself (:mod:`.read_emissive`).
 
 Arrays come back as float64 (int64 for pixels), at the float32 precision of
 the stage. :func:`describe_stage` gives the human summary that
@@ -40,6 +45,8 @@ from ..reconstruction import DistantSource, VPLSet
 from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, READ_FORMATS,
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
                      VARIANTS, tf_message)
+from .read_emissive import (asset_file, emissive_summary, read_emissive, representation_names,
+                            selected_representation, with_representation)
 from .sun import read_suns, sun_path
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
@@ -78,6 +85,16 @@ class StageContents:
     suns : list of DistantSource
         The DistantLights ``/EnvyDepth/Sun``, ``Sun1``, ... (format 2; none in
         a format-1 stage), ``pixels`` and ``fill`` None.
+    representations : tuple of str
+        The ``representation`` variants (``("lights",)`` for a format-1 stage).
+    representation : str
+        The one selected.
+    filled_path : Path or None
+        The ``emissive`` representation's dome texture (None without it).
+    emissive_textures : dict of str to Path
+        Each layer's emissive radiance texture (same keys as ``layers``).
+    emissive : EmissiveRepresentation or None
+        Read only when asked for (:func:`read_stage`).
     """
 
     stage_path: Path
@@ -89,9 +106,14 @@ class StageContents:
     format: int = FORMAT_VERSION
     working_colorspace: str | None = None
     suns: list[DistantSource] = field(default_factory=list)
+    representations: tuple = ("lights",)
+    representation: str = "lights"
+    filled_path: Path | None = None
+    emissive_textures: dict[str, Path] = field(default_factory=dict)
+    emissive: object = None
 
 
-def read_stage(path) -> StageContents:
+def read_stage(path, *, emissive: bool = False) -> StageContents:
     """Read an EnvyDepth output stage.
 
     Parameters
@@ -99,6 +121,9 @@ def read_stage(path) -> StageContents:
     path : str or os.PathLike
         A ``.usda``, ``.usdc`` or ``.usd`` stage written by
         :func:`~envydepth_usd.usd.write_stage`.
+    emissive : bool
+        Also read the emissive representation (meshes, and textures through
+        :mod:`envydepth_usd.imagefile`) into ``StageContents.emissive``.
 
     Returns
     -------
@@ -113,7 +138,11 @@ def read_stage(path) -> StageContents:
     """
     with _usd_errors(path):
         stage, path = _open(path)
-        return _contents(stage, path)
+        c = _contents(stage, path)
+        if emissive and "emissive" in c.representations:
+            c.emissive = read_emissive(stage, path, c.prim_paths, c.emissive_textures,
+                                       c.filled_path)
+        return c
 
 
 @contextlib.contextmanager
@@ -217,12 +246,24 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
             layers[name] = _read_vpls(prim, path)
             prim_paths[name] = str(prim.GetPath())
 
+    names = representation_names(stage)
+    with with_representation(stage, "lights"):
+        residual = _residual_path(stage, path)
+    filled, textures = None, {}
+    if "emissive" in names:
+        with with_representation(stage, "emissive"):
+            filled = _residual_path(stage, path)
+            for name, prim_path in prim_paths.items():
+                texture = asset_file(stage, path, prim_path)
+                if texture is not None:
+                    textures[name] = texture
     return StageContents(stage_path=path, annotations=annotations, layers=layers,
-                         layer_attributes=attributes,
-                         residual_path=_residual_path(stage, path),
+                         layer_attributes=attributes, residual_path=residual,
                          prim_paths=prim_paths, format=int(fmt),
                          working_colorspace=data.get(KEY_COLORSPACE),
-                         suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [])
+                         suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [],
+                         representations=names, representation=selected_representation(stage),
+                         filled_path=filled, emissive_textures=textures)
 
 
 def _has_layer_api(prim: Usd.Prim) -> bool:
@@ -309,6 +350,11 @@ def _residual_path(stage: Usd.Stage, path: Path) -> Path:
     value = UsdLux.DomeLight(dome).GetTextureFileAttr().Get()
     if value is None or not value.path:
         raise InputError(f"{DISTANT_PATH} has no inputs:texture:file", str(path))
+    return resolved_asset(stage, value)
+
+
+def resolved_asset(stage: Usd.Stage, value: Sdf.AssetPath) -> Path:
+    """The absolute path of an asset path of the stage's root layer."""
     if value.resolvedPath:
         return Path(value.resolvedPath).resolve()
     # Unresolved (the file is missing): anchor to the layer that authored it.
@@ -398,6 +444,18 @@ def _sun_lines(suns) -> list[str]:
     return lines
 
 
+def _texture_line(res: Path) -> str:
+    if not res.is_file():
+        return f"{res} (missing)"
+    size = _format_bytes(res.stat().st_size)
+    try:
+        from ..imagefile import image_size
+        h, w = image_size(res)
+        return f"{res} ({w}x{h}, {size})"
+    except InputError as e:
+        return f"{res} ({size}, unreadable: {e.detail})"
+
+
 def describe_stage(path) -> str:
     """A multi-line human summary of an output stage (``envydepth info``).
 
@@ -434,17 +492,14 @@ def _describe(path) -> str:
     lines.append(f"  working colour space: {c.working_colorspace}")
     probe = c.annotations.probe_path()
     lines.append(f"  probe: {probe}{'' if probe.is_file() else ' (missing)'}")
-    res = c.residual_path
-    if res.is_file():
-        size = _format_bytes(res.stat().st_size)
-        try:
-            from ..imagefile import read_image
-            img, _ = read_image(res)
-            lines.append(f"  distant residual: {res} ({img.shape[1]}x{img.shape[0]}, {size})")
-        except InputError as e:
-            lines.append(f"  distant residual: {res} ({size}, unreadable: {e.detail})")
-    else:
-        lines.append(f"  distant residual: {res} (missing)")
+    lines.append(f"  distant residual: {_texture_line(c.residual_path)}")
+    others = [n for n in c.representations if n != c.representation]
+    lines.append(f"  representation: {c.representation} (selected)"
+                 + (f"; also {', '.join(others)} (envydepth info STAGE --representation NAME "
+                    "switches)" if others else "; the only one (format 1)"))
+    if c.filled_path is not None:
+        lines.append(f"  emissive dome (distant pixels + invented background): "
+                     f"{_texture_line(c.filled_path)}")
     lines.append(f"  local layers: {len(c.layers)}")
     for name, vpls in c.layers.items():
         attrs = c.layer_attributes[name]
@@ -453,6 +508,9 @@ def _describe(path) -> str:
                      f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
         lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
         lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name], path)}")
+        if "emissive" in c.representations:
+            summary = emissive_summary(stage, c.prim_paths[name], c.emissive_textures.get(name))
+            lines.append(f"      emissive: {summary}")
     lines.extend(_sun_lines(c.suns))
     distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]
     if distant:

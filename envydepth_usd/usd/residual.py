@@ -1,10 +1,13 @@
-"""The distant residual's file name and its clean-up.
+"""The names of the textures beside a stage, and their clean-up.
 
-The residual is named by a hash of its pixels, ``<stem>_residual.<hash8>.exr``,
-so a new residual never takes the name of the one the previous stage uses:
-the writer (:func:`.author.write_stage`) writes it beside the old one and
-switches the pair by renaming the stage alone, then removes what no stage
-refers to any more (docs/formats/output-stage.md, "The distant residual").
+Every texture is named by a hash of its pixels: the distant residual
+``<stem>_residual.<hash8>.exr`` and the emissive representation's filled
+dome ``<stem>_filled.<hash8>.exr`` and layer radiances
+``<stem>_emissive.<hash8>.exr`` (:mod:`.emissive`). So a new texture never
+takes the name of one the previous stage uses: the writer
+(:func:`.author.write_stage`) writes them beside the old ones and switches
+by renaming the stage alone, then removes what no stage refers to any more
+(docs/formats/output-stage.md, "The distant residual").
 """
 
 from __future__ import annotations
@@ -19,13 +22,14 @@ from pxr import Sdf, Tf
 
 from ..errors import InputError
 
-__all__ = ["STAGE_EXTENSIONS", "TEXTURE_ATTRIBUTE", "residual_digest", "residual_path_for",
-           "is_residual_name", "same_residual", "remove_unreferenced_residuals"]
+__all__ = ["STAGE_EXTENSIONS", "TEXTURE_KINDS", "residual_digest", "residual_path_for",
+           "texture_path_for", "is_residual_name", "same_residual", "referenced_assets",
+           "remove_unreferenced_residuals"]
 
 #: Stage file extensions and the USD file format each one means.
 STAGE_EXTENSIONS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
-#: The DomeLight attribute that names the residual.
-TEXTURE_ATTRIBUTE = Sdf.Path("/EnvyDepth/Distant.inputs:texture:file")
+#: The kinds of texture a stage has beside it (``<stem>_<kind>.<hash8>.exr``).
+TEXTURE_KINDS = ("residual", "filled", "emissive")
 
 
 def residual_digest(pixels: np.ndarray, colorspace: str | None = None) -> str:
@@ -40,19 +44,29 @@ def residual_digest(pixels: np.ndarray, colorspace: str | None = None) -> str:
 
 def residual_path_for(stage_path, digest: str) -> Path:
     """The residual EXR beside a stage: ``<stem>_residual.<digest>.exr``."""
+    return texture_path_for(stage_path, "residual", digest)
+
+
+def texture_path_for(stage_path, kind: str, digest: str) -> Path:
+    """A texture beside a stage: ``<stem>_<kind>.<digest>.exr``, ``kind`` one
+    of :data:`TEXTURE_KINDS`."""
+    if kind not in TEXTURE_KINDS:
+        raise ValueError(f"no texture kind {kind!r}")
     stage_path = Path(stage_path)
-    return stage_path.with_name(f"{stage_path.stem}_residual.{digest}.exr")
+    return stage_path.with_name(f"{stage_path.stem}_{kind}.{digest}.exr")
 
 
 def _residual_re(stem: str):
-    # Only the hashed name: the fixed ``<stem>_residual.exr`` of earlier
+    # Only the hashed names: the fixed ``<stem>_residual.exr`` of earlier
     # versions could be anything by now, so it is never removed.
-    return re.compile(rf"^{re.escape(stem)}_residual\.[0-9a-f]{{8}}\.exr$")
+    kinds = "|".join(TEXTURE_KINDS)
+    return re.compile(rf"^{re.escape(stem)}_({kinds})\.[0-9a-f]{{8}}\.exr$")
 
 
 def is_residual_name(stage_path, name: str) -> bool:
-    """Whether ``name`` (a file name) is of the residual naming of this stage,
-    ``<stem>_residual.<hash8>.exr``: a file the writer may create or remove."""
+    """Whether ``name`` (a file name) is of the texture naming of this stage,
+    ``<stem>_<kind>.<hash8>.exr`` (:data:`TEXTURE_KINDS`): a file the writer
+    may create or remove."""
     return _residual_re(Path(stage_path).stem).match(name) is not None
 
 
@@ -69,24 +83,46 @@ def same_residual(path: Path, pixels: np.ndarray, colorspace) -> bool:
     return old.shape == pixels.shape and np.array_equal(old, pixels)
 
 
-def _referenced_residual(stage_file: Path) -> str | None:
-    """The file name a stage's DomeLight refers to; "" when the file is no
-    EnvyDepth stage, None when it cannot be read (then nothing is removed)."""
+def referenced_assets(layer: Sdf.Layer) -> set[str]:
+    """The file names of every asset path a layer's attribute defaults hold,
+    in every variant (the dome's texture, the emissive materials')."""
+    names = set()
+
+    def visit(prim):
+        for attr in prim.attributes:
+            value = attr.default
+            values = value if isinstance(value, Sdf.AssetPathArray) else [value]
+            for v in values:
+                if isinstance(v, Sdf.AssetPath) and v.path:
+                    names.add(Path(v.path).name)
+        for child in prim.nameChildren:
+            visit(child)
+        for vset in prim.variantSets:
+            for variant in vset.variants.values():
+                visit(variant.primSpec)
+
+    for root in layer.rootPrims:
+        visit(root)
+    return names
+
+
+def _referenced_files(stage_file: Path) -> set[str] | None:
+    """The file names a stage refers to; None when it cannot be read (then
+    nothing is removed)."""
     try:
         layer = Sdf.Layer.OpenAsAnonymous(str(stage_file))
     except Tf.ErrorException:
         return None
     if layer is None:
         return None
-    spec = layer.GetAttributeAtPath(TEXTURE_ATTRIBUTE)
-    value = spec.default if spec else None
-    return Path(value.path).name if isinstance(value, Sdf.AssetPath) and value.path else ""
+    return referenced_assets(layer)
 
 
 def remove_unreferenced_residuals(stage_path: Path, keep: set) -> None:
-    """After the commit: remove the residuals of ``stage_path``'s naming that
-    no stage of the same stem (``.usda``, ``.usdc``, ``.usd``) refers to,
-    other than those in ``keep``. Best effort: errors are ignored."""
+    """After the commit: remove the textures of ``stage_path``'s naming
+    (:func:`is_residual_name`) that no stage of the same stem (``.usda``,
+    ``.usdc``, ``.usd``) refers to, other than those in ``keep``. Best
+    effort: errors are ignored."""
     folder = stage_path.parent
     pattern = _residual_re(stage_path.stem)
     try:
@@ -101,10 +137,10 @@ def remove_unreferenced_residuals(stage_path: Path, keep: set) -> None:
         sibling = stage_path.with_suffix(ext)
         if sibling.name == stage_path.name or not sibling.is_file():
             continue
-        name = _referenced_residual(sibling)
-        if name is None:
+        names = _referenced_files(sibling)
+        if names is None:
             return                          # unknown: remove nothing
-        referenced.add(name)
+        referenced |= names
     for c in candidates:
         if c.name in referenced or any(_same_file(c, k) for k in keep):
             continue

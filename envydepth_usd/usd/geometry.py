@@ -1,0 +1,179 @@
+"""The geometry of a layer in the output stage: ``Proxy`` and ``VPLs``.
+
+:func:`author_proxy` writes the layer's proxy mesh, :func:`author_vpls` its
+VPL points (docs/formats/output-stage.md; the layout is in
+:mod:`.author`). Both fill the writer's finite checks
+(:class:`~.finite.FiniteChecks`) from the arrays they author.
+
+Proxy mesh
+----------
+The vertices are the VPL positions (pixel centres projected onto the
+primitive). Each 2 x 2 block of neighbouring pixels that all belong to the
+layer's VPL set becomes one quad (:func:`proxy_faces`); columns wrap across
+the u seam (column ``W - 1`` neighbours column 0). Every quad is wound so
+that its right-handed normal points toward the probe centre (the origin),
+which is the side the VPLs emit to. ``subdivisionScheme`` is ``none``: it is
+a faceted proxy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pxr import Gf, Sdf, UsdGeom, Vt
+
+from ..reconstruction import VPLSet
+
+__all__ = ["GUIDE_PURPOSE", "vec3f", "extent", "bounds", "proxy_faces", "author_proxy",
+           "author_vpls"]
+
+#: Purpose of the Proxy and VPLs prims: viewers and renderers leave them out.
+GUIDE_PURPOSE = UsdGeom.Tokens.guide
+
+
+
+def vec3f(a: np.ndarray) -> Vt.Vec3fArray:
+    a = np.asarray(a)       # Vt rounds float64 to float32 as numpy does, in one pass less
+    f64 = a.dtype == np.float64
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(a, np.float64 if f64 else np.float32).reshape(-1, 3))
+
+
+def extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))])
+
+
+def bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
+    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,), one axis at a time (faster)."""
+    lo, hi = [], []
+    for k in range(3):
+        x = positions[:, k]
+        lo.append((x if pad is None else x - pad).min())
+        hi.append((x if pad is None else x + pad).max())
+    return extent(lo, hi)
+
+
+def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Quads of the proxy mesh over a layer's pixels.
+
+    Parameters
+    ----------
+    pixels : (N, 2) array_like of int
+        (row, column) of each VPL's pixel; no pixel twice.
+    positions : (N, 3) array_like
+        The VPL positions (the mesh vertices), metres.
+    shape : (int, int)
+        ``(H, W)`` of the probe at the extraction resolution.
+
+    Returns
+    -------
+    (F, 4) ndarray of int32
+        Vertex indices (into the VPL arrays) of one quad per 2 x 2 block of
+        neighbouring pixels all in the set: rows ``r, r + 1``, columns
+        ``c, (c + 1) mod W`` (the u seam wraps when ``W > 2``). Each quad is
+        wound so its right-handed normal points toward the origin.
+    """
+    height, width = int(shape[0]), int(shape[1])
+    pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(pixels) == 0 or height < 2:
+        return np.zeros((0, 4), dtype=np.int32)
+    # Only the band of rows the pixels span: the whole map's quads, in order.
+    top = int(pixels[:, 0].min())
+    index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
+    index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
+    ncols = width if width > 2 else width - 1  # wrap only when it adds a block
+    if ncols <= 0:
+        return np.zeros((0, 4), dtype=np.int32)
+    right = np.roll(index, -1, axis=1)[:, :ncols]
+    left = index[:, :ncols]
+    a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
+    d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
+    ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
+    corners = [a[ok], b[ok], c[ok], d[ok]]
+    quads = np.stack(corners, axis=1)
+    if len(quads) == 0:
+        return quads
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
+    # np.cross's and the sum's operations in order, the same einsum on (F, 3) arrays (so the
+    # same flips), in chunks that stay in cache, one coordinate's gathers at a time.
+    coords, chunk = positions.T.copy(), 1 << 15
+    flip = np.empty(len(quads), dtype=bool)
+    for lo in range(0, len(quads), chunk):
+        index_of = [k[lo:lo + chunk].astype(np.intp) for k in corners]
+        e, f = [], []
+        total = np.empty((len(index_of[0]), 3))
+        for i, x in enumerate(coords):
+            x0, x1, x2, x3 = (x[k] for k in index_of)
+            e.append(x2 - x0)
+            f.append(x3 - x1)
+            x0 += x1
+            x0 += x2
+            x0 += x3
+            total[:, i] = x0
+        normal = np.empty_like(total)
+        normal[:, 0] = e[1] * f[2] - e[2] * f[1]
+        normal[:, 1] = e[2] * f[0] - e[0] * f[2]
+        normal[:, 2] = e[0] * f[1] - e[1] * f[0]
+        flip[lo:lo + chunk] = np.einsum("ij,ij->i", normal, total) > 0
+    return np.where(flip[:, None], quads[:, ::-1], quads)
+
+
+def author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    quads = proxy_faces(vpls.pixels, positions, shape)
+    checks.attr(mesh.CreatePointsAttr(points), points)
+    mesh.CreateFaceVertexCountsAttr(
+        Vt.IntArray.FromNumpy(np.full(len(quads), 4, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(
+        Vt.IntArray.FromNumpy(np.ascontiguousarray(quads.ravel(), dtype=np.int32)))
+    mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    mesh.CreateDoubleSidedAttr(True)
+    mesh.CreatePurposeAttr(GUIDE_PURPOSE)
+    color = mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex)
+    radiance = vec3f(np.asarray(vpls.radiance).reshape(-1, 3))
+    color.Set(radiance)
+    checks.attr(color.GetAttr(), radiance)
+    if len(positions):
+        extent = bounds(positions)
+        checks.attr(mesh.CreateExtentAttr(extent), extent)
+
+
+def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
+    """Distance to the origin and cos(theta) between each normal and the
+    direction back to the probe."""
+    x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
+    d = np.sqrt(x * x + y * y + z * z)      # np.linalg.norm's sum, in its order
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = -np.einsum("ij,ij->i", normals, positions) / d
+    return d, np.nan_to_num(cos, nan=0.0)
+
+
+def author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, checks) -> None:
+    points = UsdGeom.Points.Define(stage, path)
+    solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
+    d, cos = _cos_to_probe(positions, normals)
+    area = solid_angle * d * d / np.maximum(cos, 1e-6)
+    widths = np.sqrt(4.0 * area / np.pi)
+
+    points.CreatePurposeAttr(GUIDE_PURPOSE)
+    checks.attr(points.CreatePointsAttr(points_array), points_array)
+    value = vec3f(normals)
+    checks.attr(points.CreateNormalsAttr(value), value)
+    points.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    value = Vt.FloatArray.FromNumpy(widths.astype(np.float32))
+    checks.attr(points.CreateWidthsAttr(value), value)
+    points.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+    pv = UsdGeom.PrimvarsAPI(points.GetPrim())
+    for name, type_name, value in (
+            ("envydepth:radiantIntensity", Sdf.ValueTypeNames.Color3fArray,
+             vec3f(np.asarray(vpls.intensity).reshape(-1, 3))),
+            ("envydepth:solidAngle", Sdf.ValueTypeNames.FloatArray,
+             Vt.FloatArray.FromNumpy(solid_angle.astype(np.float32))),
+            ("envydepth:pixel", Sdf.ValueTypeNames.Int2Array,
+             Vt.Vec2iArray.FromNumpy(np.ascontiguousarray(
+                 np.asarray(vpls.pixels).reshape(-1, 2), dtype=np.int32)))):
+        primvar = pv.CreatePrimvar(name, type_name, UsdGeom.Tokens.vertex)
+        primvar.Set(value)
+        checks.attr(primvar.GetAttr(), value)
+    if len(positions):
+        extent = bounds(positions, widths / 2.0)
+        checks.attr(points.CreateExtentAttr(extent), extent)
