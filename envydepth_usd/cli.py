@@ -3,8 +3,9 @@
 ::
 
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact] [--profile]
-    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview]
-    envydepth info STAGE
+                      [--representation lights|emissive]
+    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview] [--representation R]
+    envydepth info STAGE [--representation lights|emissive]
     envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
     envydepth usdview [STAGE] [-- USDVIEW_ARGS] | --print-env
     envydepth export-vpls STAGE -o VPLS.txt [--layer NAME] [--lights N]
@@ -40,7 +41,8 @@ def summary_line(recon, seconds: float) -> str:
     return line(recon, seconds)
 
 
-def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None):
+def _run_extract(annotations_path, output, engine, progress, work_height=None, lights=None,
+                 representation=None):
     """Check the output, load the document, extract, write (:mod:`.export`)."""
     from .timing import step
     with step("imports"):           # pxr, and below the engine (numba): counted apart
@@ -54,7 +56,7 @@ def _run_extract(annotations_path, output, engine, progress, work_height=None, l
         from . import pipeline  # noqa: F401
     ann = load_annotations(annotations_path)
     return export_stage(ann, output, engine=engine, progress=progress,
-                        work_height=work_height, lights=lights)
+                        work_height=work_height, lights=lights, representation=representation)
 
 
 def _profiled(args):
@@ -74,7 +76,8 @@ def cmd_extract(args, progress) -> int:
     t0 = time.perf_counter()
     with _profiled(args) as prof:
         result = _run_extract(args.annotations, args.output, args.selection, progress,
-                              work_height=args.work_height, lights=args.lights)
+                              work_height=args.work_height, lights=args.lights,
+                              representation=args.representation)
     print(summary_line(result.recon, time.perf_counter() - t0))
     _print_profile(prof, result.recon, time.perf_counter() - t0)
     return 0
@@ -117,7 +120,8 @@ def cmd_demo(args, progress) -> int:
     stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
     with _profiled(args) as prof:
         from .timing import step
-        result = _run_extract(sample, stage, args.selection, progress)
+        result = _run_extract(sample, stage, args.selection, progress,
+                              representation=args.representation)
         with step("pictures"):
             pics = write_pictures(result.recon, folder, args.sample)
         if args.preview:
@@ -132,8 +136,18 @@ def cmd_demo(args, progress) -> int:
 
 def cmd_info(args, progress) -> int:
     from . import usd
+    if args.representation is not None:
+        from .usd.emissive import select_representation
+        before = select_representation(args.stage, args.representation)
+        if before != args.representation:
+            print(f"selected the {args.representation} representation (was {before or 'none'})")
     print(usd.describe_stage(args.stage))
     return 0
+
+
+def _add_representation_option(parser, what: str) -> None:
+    parser.add_argument("--representation", choices=("lights", "emissive"), default=None,
+                        help=what)
 
 
 # ---------------------------------------------------------------- GUI, usdview
@@ -327,6 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "paper's filter at edges; fast: about half fine's time; exact is for "
                         "small probes)")
     _add_lights_option(e)
+    _add_representation_option(e, "the representation the stage selects (both are written; "
+                                   "default: lights): cluster lights, or emissive proxies "
+                                   "textured with the probe and a filled dome")
     e.add_argument("--work-height", type=_work_height, default=None, metavar="ROWS",
                    help="rows of the selection's work grid (default: from sigma_s); fewer "
                         "rows need less memory and time, at coarser selection edges")
@@ -341,11 +358,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-preview", dest="preview", action="store_false",
                    help="skip the IBL / local lighting contact sheet (<sample>_preview.png), "
                         "the slowest step")
+    _add_representation_option(d, "the representation the stage selects (default: lights)")
     _add_profile_option(d)
     d.set_defaults(func=cmd_demo)
 
     i = sub.add_parser("info", help="what a stage holds")
     i.add_argument("stage")
+    _add_representation_option(i, "first select this representation in the stage (rewrites "
+                                   "the stage file, nothing else)")
     i.set_defaults(func=cmd_info)
     x = sub.add_parser("export-vpls", help="stage -> original EnvyDepth VPL text file")
     x.add_argument("stage")

@@ -37,6 +37,7 @@ class ExportResult:
     stage: Path
     residual: Path
     seconds: float
+    textures: tuple = ()    # the emissive representation's EXRs
 
 
 def _fmt_power(p):
@@ -120,14 +121,14 @@ def check_output_paths(output, annotations=None, lights=None) -> Path:
         if (usd.author.is_residual_name(output, path.name)
                 and same_file(output.absolute().parent, path.absolute().parent)):
             raise InputError(f"{what} ({path}) has the name this tool gives the stage's "
-                             f"residual ({output.stem}_residual.<hash>.exr) and could be "
-                             "overwritten or removed; rename it or choose another output "
-                             "path", str(output))
+                             f"textures ({output.stem}_residual|filled|emissive.<hash>.exr) "
+                             "and could be overwritten or removed; rename it or choose "
+                             "another output path", str(output))
     return output
 
 
 def export_stage(annotations, output, *, probe=None, engine=None, progress=None,
-                 work_height=None, lights=None) -> ExportResult:
+                 work_height=None, lights=None, representation=None) -> ExportResult:
     """Check, extract and write one stage (see the module docstring).
 
     Parameters
@@ -146,6 +147,10 @@ def export_stage(annotations, output, *, probe=None, engine=None, progress=None,
         The selection's work-grid height (see :mod:`.selection`).
     lights : int, optional
         The stage's light budget (default :data:`~envydepth_usd.lights.DEFAULT_BUDGET`).
+    representation : str, optional
+        The representation the stage selects, ``"lights"`` or ``"emissive"``
+        (default :data:`~envydepth_usd.usd.author.DEFAULT_REPRESENTATION`;
+        both are written).
 
     Returns
     -------
@@ -166,6 +171,8 @@ def export_stage(annotations, output, *, probe=None, engine=None, progress=None,
     t0 = time.perf_counter()
     engine = DEFAULT_ENGINE if engine is None else engine
     budget = usd.author.DEFAULT_BUDGET if lights is None else lights
+    representation = (usd.author.DEFAULT_REPRESENTATION if representation is None
+                      else usd.author.check_representation(representation))
     output = check_output_paths(output, annotations, budget)
     check_memory(annotations, probe=probe, engine=engine, work_height=work_height)
     report = progress if progress is not None else (lambda s, f, m="": None)
@@ -182,7 +189,8 @@ def export_stage(annotations, output, *, probe=None, engine=None, progress=None,
     try:
         with np.errstate(all="ignore"):
             written = usd.author.write_stage_files(
-                recon, output, progress=lambda f, m="": report("usd", f, m), lights=budget)
+                recon, output, progress=lambda f, m="": report("usd", f, m), lights=budget,
+                representation=representation)
     except MemoryError:
         raise InputError(memory_message(annotations, probe=probe, engine=engine,
                                         work_height=work_height), str(output)) from None
@@ -191,4 +199,4 @@ def export_stage(annotations, output, *, probe=None, engine=None, progress=None,
         raise InputError(f"cannot write {folder}: {os_error_message(e)}", str(output)) from None
     recon.timings["usd"] = time.perf_counter() - t1
     return ExportResult(recon=recon, stage=written.stage, residual=written.residual,
-                        seconds=time.perf_counter() - t0)
+                        seconds=time.perf_counter() - t0, textures=written.textures)

@@ -100,7 +100,8 @@ def make_recon(tmp_path: Path, *, h=H, w=W, wall=True, seed=1234) -> Reconstruct
         sel[h // 4, w // 2] = True         # one owned pixel that "missed"
         layers.append(LayerResult(layer=ann.layers[1], selection=sel, local=wall_mask,
                                   vpls=wall_vpls, missed=1,
-                                  geometry={"normal": [0.0, 0.0, 1.0], "distance": 2.0}))
+                                  geometry={"normal": [0.0, 0.0, 1.0], "distance": 2.0,
+                                            "plane_axis": [0.0, 0.0, -1.0]}))
     layers.append(LayerResult(layer=ann.layers[2], selection=np.zeros((h, w), bool),
                               local=np.zeros((h, w), bool), vpls=VPLSet.empty()))
     residual = radiance.copy()

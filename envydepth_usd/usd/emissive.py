@@ -59,7 +59,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdLux, UsdShade, Vt
+from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdShade, Vt
 
 from ..annotations import sanitize_prim_name
 from ..errors import InputError
@@ -68,7 +68,7 @@ from .residual import residual_digest, texture_path_for
 
 __all__ = ["REPRESENTATION_SET", "REPRESENTATIONS", "DEFAULT_REPRESENTATION", "Texture",
            "EmissiveFiles", "plan_emissive", "check_representation", "author_representations",
-           "MATERIAL_NAME", "MESH_NAME", "LATTICE_ATTRIBUTE"]
+           "select_representation", "MATERIAL_NAME", "MESH_NAME", "LATTICE_ATTRIBUTE"]
 
 #: The variant set on ``/EnvyDepth`` and its variants, in authoring order.
 REPRESENTATION_SET = "representation"
@@ -276,3 +276,56 @@ def _author_material(stage: Usd.Stage, path: Sdf.Path, texture: Path) -> UsdShad
     surface.CreateInput("ior", _T.Float).Set(1.0)
     material.CreateSurfaceOutput().ConnectToSource(surface.CreateOutput("surface", _T.Token))
     return material
+
+
+def select_representation(path, name: str) -> str:
+    """Select representation ``name`` in a stage file, in place; returns the
+    one selected before.
+
+    Only the variant selection on ``/EnvyDepth`` changes (the textures stay
+    as they are); the file is rewritten atomically (:mod:`envydepth_usd.atomic`).
+
+    Raises
+    ------
+    InputError
+        Naming the file: missing, not a USD layer, no ``representation``
+        variant set (a format-1 stage: re-export it), no such variant, or
+        not writable.
+    """
+    from .. import atomic
+    from ..atomic import check_writable
+    check_representation(name)
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("stage file not found; check the path", str(path))
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except Tf.ErrorException:
+        layer = None
+    if layer is None:
+        raise InputError("not a USD file USD can open", str(path))
+    spec = layer.GetPrimAtPath(Sdf.Path("/EnvyDepth"))
+    vset = spec.variantSets.get(REPRESENTATION_SET) if spec else None
+    if vset is None:
+        raise InputError(f"the stage has no {REPRESENTATION_SET!r} variant set (format 1, or "
+                         "not an EnvyDepth stage): only the lights representation; export it "
+                         "again with 'envydepth extract' to get the emissive one", str(path))
+    if name not in vset.variants:
+        raise InputError(f"the stage has no {name!r} representation (it has "
+                         f"{', '.join(sorted(vset.variants))})", str(path))
+    before = spec.variantSelections.get(REPRESENTATION_SET, "")
+    if before == name:
+        return before
+    check_writable(path)
+    spec.variantSelections[REPRESENTATION_SET] = name
+    # a .usd keeps its encoding (crate unless it was text)
+    args = {"format": _usd_encoding(path)} if path.suffix.lower() == ".usd" else {}
+    with atomic.atomic_path(path) as tmp:
+        if not layer.Export(str(tmp), comment="", args=args):
+            raise InputError("cannot write the stage (USD reported a failure)", str(path))
+    return before
+
+
+def _usd_encoding(path: Path) -> str:
+    with open(path, "rb") as f:
+        return "usda" if f.read(8).startswith(b"#usda") else "usdc"
