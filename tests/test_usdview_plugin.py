@@ -127,18 +127,21 @@ class FakeUIBuilder:
 
 
 def test_container_registers_the_menu_and_its_commands():
-    from usdview_plugin import COMMAND_ANNOTATE, COMMAND_LIGHT_LIMIT, MENU, EnvyDepthPluginLogic
+    from usdview_plugin import (COMMAND_ANNOTATE, COMMAND_LIGHT_LIMIT, COMMAND_SHOW, MENU,
+                                EnvyDepthPluginLogic)
 
     logic = EnvyDepthPluginLogic()
     reg, ui = FakePlugRegistry(), FakeUIBuilder()
     api = object()
     logic.registerPlugins(reg, api)
     logic.configureView(reg, ui)
-    assert set(reg.commands) == {COMMAND_ANNOTATE, COMMAND_LIGHT_LIMIT}
+    show = [COMMAND_SHOW["lights"], COMMAND_SHOW["emissive"]]
+    assert set(reg.commands) == {COMMAND_ANNOTATE, COMMAND_LIGHT_LIMIT, *show}
     assert all(n.startswith("EnvyDepth.") for n in reg.commands)
     assert reg.commands[COMMAND_ANNOTATE].displayName == "Annotate Dome Light…"
+    assert reg.commands[show[1]].displayName == "Show Emissive Representation"
     assert list(ui.menus) == [MENU] == ["EnvyDepth"]
-    assert ui.menus[MENU].items == [COMMAND_ANNOTATE, "---", COMMAND_LIGHT_LIMIT]
+    assert ui.menus[MENU].items == [COMMAND_ANNOTATE, "---", *show, "---", COMMAND_LIGHT_LIMIT]
     calls = []
 
     class Annotator:
@@ -239,6 +242,94 @@ def test_author_the_reconstruction_into_the_open_stage(scene, tmp_path, target):
         assert again.GetPrimAtPath("/EnvyDepth/Layers/floor")
     else:
         assert not stage.GetRootLayer().dirty
+
+
+def test_the_show_commands_switch_the_representation_in_the_session_layer(scene, tmp_path):
+    from usdview_plugin import COMMAND_SHOW, EnvyDepthPluginLogic
+
+    stage_path = tmp_path / "shot.usda"
+    stage_path.write_text(scene.read_text())
+    (tmp_path / "tex").symlink_to(scene.parent / "tex")
+    stage = Usd.Stage.Open(str(stage_path))
+    logic, reg = EnvyDepthPluginLogic(), FakePlugRegistry()
+
+    class Api:                                  # stand-in: usdview's stage and status line
+        def __init__(self, stage):
+            self.stage, self.status = stage, []
+
+        def PrintStatus(self, text):
+            self.status.append(text)
+
+    api = Api(stage)
+    logic.registerPlugins(reg, api)
+    text = reg.commands[COMMAND_SHOW["emissive"]].run(api)
+    assert "no EnvyDepth reconstruction" in text and api.status == [text]
+    dome = dome_mod.find_dome_light(stage)
+    out = _output_stage(tmp_path, dome_mod.dome_texture_path(dome))
+    dome_mod.author_reconstruction(stage, out, dome, "session")
+    files = {p: p.read_bytes() for p in (stage_path, out)}
+    lights_on = dome_mod.light_count(stage)
+    assert dome_mod.stage_representations(stage) == (("emissive", "lights"), "lights")
+
+    text = reg.commands[COMMAND_SHOW["emissive"]].run(api)
+    assert text.startswith("EnvyDepth: showing the emissive representation (was lights)")
+    assert dome_mod.stage_representations(stage)[1] == "emissive"
+    assert stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Emissive").IsA(UsdGeom.Mesh)
+    assert not stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Lights").IsActive()
+    assert dome_mod.light_count(stage) < lights_on
+    assert dome_mod.light_count(stage) <= 16                 # the dome (no layer lights)
+    assert stage.GetSessionLayer().GetPrimAtPath("/EnvyDepth").variantSelections[
+        "representation"] == "emissive"
+    reg.commands[COMMAND_SHOW["lights"]].run(api)
+    assert dome_mod.light_count(stage) == lights_on
+    assert not stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Emissive")
+    assert not stage.GetRootLayer().dirty
+    assert {p: p.read_bytes() for p in files} == files          # no file written
+
+
+def test_the_plug_loaded_container_switches_a_real_stage(tmp_path):
+    # through the real Plug registry (with the stand-in usdview base class,
+    # as in the discovery test above), the command the menu runs
+    write_probe_exr(tmp_path / "room.exr", synthetic.box_room().render(64, 128)[0])
+    out = _output_stage(tmp_path, tmp_path / "room.exr")
+    script = textwrap.dedent(f"""
+        import sys, types
+        from pxr import Plug, Tf, Usd
+        reg = Plug.Registry()
+        reg.RegisterPlugins({str(PLUGIN_DIR)!r})
+        pkg = types.ModuleType("pxr.Usdviewq"); mod = types.ModuleType("pxr.Usdviewq.plugin")
+        class PluginContainer:   # StandInPluginContainer
+            pass
+        PluginContainer.__module__ = "pxr.Usdviewq.plugin"
+        mod.PluginContainer = PluginContainer
+        pkg.plugin = mod
+        sys.modules["pxr.Usdviewq"] = pkg; sys.modules["pxr.Usdviewq.plugin"] = mod
+        Tf.Type.Define(PluginContainer)
+        t = Tf.Type.FindByName("usdview_plugin.EnvyDepthContainer")
+        reg.GetPluginForType(t).Load()
+        container = t.pythonClass()
+        class Registry:          # stand-in for usdview's PluginRegistry
+            commands = {{}}
+            def registerCommandPlugin(self, name, display, callback, description=""):
+                self.commands[name] = callback
+                return name
+        class Api:               # stand-in for usdview's UsdviewApi
+            stage = Usd.Stage.Open({str(out)!r})
+            def PrintStatus(self, text):
+                print("status:", text)
+        r, api = Registry(), Api()
+        container.registerPlugins(r, api)
+        r.commands["EnvyDepth.ShowEmissive"](api)
+        prim = api.stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Emissive")
+        lights = api.stage.GetPrimAtPath("/EnvyDepth/Layers/floor/Lights")
+        print("mesh", prim.GetTypeName(), lights.IsActive())
+    """)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].startswith("status: EnvyDepth: showing the emissive representation (was lights)")
+    assert lines[-1] == "mesh Mesh False"
 
 
 # ------------------------------------------- the annotator with the panel

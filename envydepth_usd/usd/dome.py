@@ -15,6 +15,9 @@
   again.
 - :func:`light_count`, :func:`storm_light_warning`: Storm shades at most
   ``HDST_MAX_LIGHTS`` lights (16 by default).
+- :func:`stage_representations`, :func:`show_representation`: the
+  reconstruction's ``representation`` variants in the open stage, and
+  switching them in its session layer (the files are not touched).
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ from .author import ROOT_PATH
 
 __all__ = ["find_dome_light", "dome_texture_path", "author_reconstruction",
            "overlay_path_for", "light_count", "storm_light_limit", "storm_light_warning",
-           "STORM_DEFAULT_MAX_LIGHTS", "TARGETS"]
+           "STORM_DEFAULT_MAX_LIGHTS", "TARGETS", "stage_representations",
+           "show_representation"]
 
 STORM_DEFAULT_MAX_LIGHTS = 16
 TARGETS = ("sublayer", "session")
@@ -197,3 +201,42 @@ def storm_light_warning(count: int, limit: int | None = None) -> str | None:
             "set the lightRepresentation variant of layers you do not need lit to 'none' "
             "(their proxy and VPL points still show); or pick a renderer without the cap "
             "(RenderMan, Arnold, Cycles, … in usdview's renderer menu).")
+
+
+def stage_representations(stage: Usd.Stage) -> tuple[tuple, str]:
+    """The ``representation`` variants of the reconstruction at
+    ``/EnvyDepth`` in ``stage`` and the one selected; ``((), "")`` when the
+    stage has no reconstruction with the variant set (none added yet, or a
+    format-1 output stage)."""
+    from .emissive import REPRESENTATION_SET
+    root = stage.GetPrimAtPath(ROOT_PATH)
+    if not root or not root.GetVariantSets().HasVariantSet(REPRESENTATION_SET):
+        return (), ""
+    vset = root.GetVariantSets().GetVariantSet(REPRESENTATION_SET)
+    return tuple(sorted(vset.GetVariantNames())), vset.GetVariantSelection()
+
+
+def show_representation(stage: Usd.Stage, name: str) -> str:
+    """Select representation ``name`` of the reconstruction in ``stage``'s
+    session layer (the strongest opinion; no file changes, Hydra redraws);
+    returns the one selected before.
+
+    Raises
+    ------
+    InputError
+        If the stage holds no reconstruction with the variant set, or not
+        that representation.
+    """
+    from .emissive import REPRESENTATION_SET
+    names, before = stage_representations(stage)
+    if not names:
+        raise InputError("the stage has no EnvyDepth reconstruction with representations "
+                         "(write one with Annotate Dome Light…, or open a stage written by "
+                         "'envydepth extract')", str(ROOT_PATH))
+    if name not in names:
+        raise InputError(f"the reconstruction has no {name!r} representation (it has "
+                         f"{', '.join(names)})", str(ROOT_PATH))
+    with Usd.EditContext(stage, stage.GetSessionLayer()):
+        stage.GetPrimAtPath(ROOT_PATH).GetVariantSets().GetVariantSet(
+            REPRESENTATION_SET).SetVariantSelection(name)
+    return before
