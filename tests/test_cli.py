@@ -32,11 +32,12 @@ STAGE = "out.usda"
 
 
 def residual_of(stage: Path) -> Path:
-    """The residual EXR a stage's DomeLight refers to (its name carries a
-    content hash)."""
+    """The residual EXR a stage's DomeLight refers to in the ``lights``
+    representation (its name carries a content hash)."""
     from pxr import Sdf
     layer = Sdf.Layer.OpenAsAnonymous(str(stage))
-    value = layer.GetAttributeAtPath("/EnvyDepth/Distant.inputs:texture:file").default
+    value = layer.GetAttributeAtPath(
+        "/EnvyDepth{representation=lights}Distant.inputs:texture:file").default
     return stage.parent / Path(value.path).name
 
 #: ``name: N px (M VPLs...)`` in the summary line.

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -605,13 +606,14 @@ def test_missing_folder(tmp_path, recon):
 
 def test_failed_write_leaves_previous_files(tmp_path, recon, monkeypatch):
     path = write_stage(recon, tmp_path / "room.usdc")
-    residual = tmp_path / _residual_name(recon)
-    before = path.read_bytes(), residual.read_bytes()
+    files = sorted(p.name for p in tmp_path.iterdir() if p.is_file())
+    assert _residual_name(recon) in files and len(files) > 3     # + the emissive textures
+    before = {name: (tmp_path / name).read_bytes() for name in files}
     seen = []
 
     def broken_export(layer, tmp, fmt, final):
-        # the new residual is complete under its own name by now; write half
-        # a stage, then fail
+        # the new textures are complete under their own names by now; write
+        # half a stage, then fail
         seen.extend(sorted(p.name for p in tmp_path.iterdir() if p.is_file()))
         tmp.write_bytes(b"PXR-USDC half a stage")
         raise RuntimeError("disk full")
@@ -620,11 +622,10 @@ def test_failed_write_leaves_previous_files(tmp_path, recon, monkeypatch):
     other = make_recon(tmp_path, seed=99)
     with pytest.raises(RuntimeError, match="disk full"):
         write_stage(other, path)
-    assert sorted(seen) == sorted(["room.usdc", residual.name, _residual_name(other)])
-    assert (path.read_bytes(), residual.read_bytes()) == before
-    # neither the half stage nor the new residual, which no stage refers to, stays
-    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == \
-        ["room.usdc", residual.name]
+    assert _residual_name(other) in seen and set(files) < set(seen)
+    assert {n: (tmp_path / n).read_bytes() for n in files} == before
+    # neither the half stage nor the new textures, which no stage refers to, stay
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == files
 
 
 def test_rewrites_keep_one_residual_per_stage(tmp_path):
@@ -761,7 +762,7 @@ def test_writes_the_same_file_without_schema_registry(tmp_path, recon):
     out = tmp_path / "ref2.usda"
     subprocess.run([sys.executable, "-c", code, str(recon_path), str(out)], cwd=REPO_ROOT,
                    check=True, capture_output=True, text=True)
-    body = lambda p: p.read_text().replace("ref2_residual", "ref_residual")  # noqa: E731
+    body = lambda p: re.sub(r"ref2_(residual|filled|emissive)\.", r"ref_\1.", p.read_text())  # noqa: E731
     assert body(out) == body(ref)
 
 
