@@ -1,15 +1,18 @@
 """USD output: the only package of the project that imports ``pxr``.
 
 It writes a :class:`~envydepth_usd.reconstruction.Reconstruction` as an output
-stage, format 1 (docs/formats/output-stage.md), and reads one back:
+stage, format 2 (docs/formats/output-stage.md), and reads one back:
 
-- :func:`write_stage` (:mod:`.author`): the stage plus its residual EXR,
+- :func:`write_stage` (:mod:`.author`): the stage plus its textures (the
+  residual, and the ``emissive`` representation's, :mod:`.emissive`),
   written atomically.
 - :func:`read_stage` (:mod:`.read`): the annotation document, the VPL sets and
   the layers' schema attributes of a stage, as :class:`StageContents`.
 - :func:`describe_stage` (:mod:`.read`): a human summary for ``envydepth info``.
 - :func:`read_stage_lights` (:mod:`.read`, :mod:`.lights`): the authored
   renderer-facing lights of one ``lightRepresentation`` variant.
+- :func:`~.emissive.select_representation`: switch a stage file between its
+  ``lights`` and ``emissive`` representations.
 - :func:`register_schema`: make the project's codeless API schema
   ``EnvyDepthLayerAPI`` (:data:`SCHEMA_DIR`, shipped with the package) known
   to USD.
