@@ -321,3 +321,35 @@ def test_a_surface_that_is_no_layer_is_refused(tmp_path):
     with pytest.raises(ValueError, match="nowhere"):
         write_stage_files(recon, tmp_path / "s.usda", emissive=em)
     assert not list(tmp_path.glob("s.*")) and not list(tmp_path.glob("s_*"))  # nothing written
+
+
+def test_the_stage_read_back_gives_the_probes_irradiance_at_the_centre(tmp_path):
+    # end to end: the emissive variant as written (float32 points, EXR
+    # textures, st from the file) traced from the probe centre with the
+    # emissive tests' brute-force tracer gives the probe's irradiance
+    import warnings
+
+    from emissive_trace import centre_irradiance
+
+    from envydepth_usd import synthetic
+    from envydepth_usd.annotations import parse_annotations
+    from envydepth_usd.errors import EnvyDepthWarning
+    from envydepth_usd.pipeline import extract
+    from envydepth_usd.probe import probe_from_array
+
+    room = synthetic.box_room()
+    radiance, _, _ = room.render(64, 128, supersample=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        recon = extract(parse_annotations(synthetic.room_annotation(room, window_distance=3.0)),
+                        probe=probe_from_array(radiance))
+    w = write_stage_files(recon, tmp_path / "s.usdc", lights=16)
+    rep = read_stage(w.stage, emissive=True).emissive
+    assert rep.filled.mean() > 0.95
+    dome = rep.dome.copy()
+    dome[rep.filled] = 0.0                 # no invented radiance: a crack would lose energy
+    normals = np.random.default_rng(0).normal(size=(512, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    E, E0 = centre_irradiance((EmissiveRepresentation(rep.surfaces, dome, rep.filled),
+                               recon.radiance), normals, n=6)
+    np.testing.assert_allclose(E, E0, rtol=1e-3)
