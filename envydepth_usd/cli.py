@@ -247,6 +247,9 @@ def cmd_export_vpls(args, progress) -> int:
     check_output_dir(out)
     contents = usd.read_stage(args.stage)
     _check_not_input(out, contents.residual_path, "the stage's residual")
+    for texture in (contents.filled_path, *contents.emissive_textures.values()):
+        if texture is not None:
+            _check_not_input(out, texture, "a texture of the stage")
     layers = contents.layers
     if args.layer:
         missing = [n for n in args.layer if n not in layers]

@@ -353,3 +353,11 @@ def test_the_stage_read_back_gives_the_probes_irradiance_at_the_centre(tmp_path)
     E, E0 = centre_irradiance((EmissiveRepresentation(rep.surfaces, dome, rep.filled),
                                recon.radiance), normals, n=6)
     np.testing.assert_allclose(E, E0, rtol=1e-3)
+
+
+def test_export_vpls_refuses_to_overwrite_an_emissive_texture(written, capsys):
+    w, _, _ = written
+    before = w.textures[1].read_bytes()
+    assert main(["export-vpls", str(w.stage), "-o", str(w.textures[1])]) == 2
+    assert "a texture of the stage" in capsys.readouterr().err
+    assert w.textures[1].read_bytes() == before
