@@ -224,7 +224,7 @@ def test_a_format_1_stage_reads_as_lights_alone(written, tmp_path):
     c = read_stage(path, emissive=True)
     assert c.format == 1 and c.representations == ("lights",) and c.representation == "lights"
     assert c.residual_path == w.residual and c.filled_path is None and c.emissive is None
-    assert "the only one (format 1)" in describe_stage(path)
+    assert "the only one (no representation variant set)" in describe_stage(path)
     with pytest.raises(InputError, match="no 'representation' variant set"):
         select_representation(path, "emissive")
 

@@ -299,7 +299,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     created, committed = [], False
     try:
         for i, t in enumerate(textures):
-            report(0.85 + 0.1 * i / len(textures), f"writing {t.path.name}")
+            report(0.9 + 0.05 * i / len(textures), f"writing {t.path.name}")
             if not same_residual(t.path, t.pixels, colorspace):
                 # A new name: the old stage still refers to its own textures.
                 # (A file of that name with other pixels is damaged, or a 1 in

@@ -496,7 +496,7 @@ def _describe(path) -> str:
     others = [n for n in c.representations if n != c.representation]
     lines.append(f"  representation: {c.representation} (selected)"
                  + (f"; also {', '.join(others)} (envydepth info STAGE --representation NAME "
-                    "switches)" if others else "; the only one (format 1)"))
+                    "switches)" if others else "; the only one (no representation variant set)"))
     if c.filled_path is not None:
         lines.append(f"  emissive dome (distant pixels + invented background): "
                      f"{_texture_line(c.filled_path)}")
