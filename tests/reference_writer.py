@@ -71,6 +71,9 @@ def write_reference(recon, path, lights: int = DEFAULT_BUDGET, emissive=None,
     Not atomic and without the output checks (but with the walk of the whole
     layer for non-finite values): a test and benchmark tool."""
     path = Path(path).absolute()
+    if emissive is None:                 # computed once, as the writer does
+        from envydepth_usd.emissive import emissive_representation
+        emissive = emissive_representation(recon)
     stage = reference_stage(recon, path, lights, emissive, representation)
     # the walk of the whole layer the writer made before anything was written
     assert non_finite_attributes(stage) == [], "non-finite values"
