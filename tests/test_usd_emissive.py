@@ -361,3 +361,19 @@ def test_export_vpls_refuses_to_overwrite_an_emissive_texture(written, capsys):
     assert main(["export-vpls", str(w.stage), "-o", str(w.textures[1])]) == 2
     assert "a texture of the stage" in capsys.readouterr().err
     assert w.textures[1].read_bytes() == before
+
+
+def test_demo_passes_the_representation_to_the_export(tmp_path, monkeypatch, capsys):
+    import envydepth_usd.cli as cli
+
+    seen = []
+
+    def run_extract(*args, representation=None, **kwargs):
+        seen.append(representation)
+        raise InputError("stopped here")
+
+    monkeypatch.setattr(cli, "_run_extract", run_extract)
+    assert main(["-q", "demo", "-o", str(tmp_path / "d"), "--no-preview",
+                 "--representation", "emissive"]) == 2
+    assert main(["-q", "demo", "-o", str(tmp_path / "d"), "--no-preview"]) == 2
+    assert seen == ["emissive", None]          # None: export_stage's default, lights
