@@ -46,7 +46,7 @@ from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPA
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
                      VARIANTS, tf_message)
 from .read_emissive import (asset_file, emissive_summary, read_emissive, representation_names,
-                            selected_representation, with_representation)
+                            resolved_asset, selected_representation, with_representation)
 from .sun import read_suns, sun_path
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
@@ -353,15 +353,6 @@ def _residual_path(stage: Usd.Stage, path: Path) -> Path:
     return resolved_asset(stage, value)
 
 
-def resolved_asset(stage: Usd.Stage, value: Sdf.AssetPath) -> Path:
-    """The absolute path of an asset path of the stage's root layer."""
-    if value.resolvedPath:
-        return Path(value.resolvedPath).resolve()
-    # Unresolved (the file is missing): anchor to the layer that authored it.
-    anchored = Sdf.ComputeAssetPathRelativeToLayer(stage.GetRootLayer(), value.path)
-    return Path(anchored).resolve()
-
-
 # --------------------------------------------------------------------------
 # summary
 
@@ -460,10 +451,12 @@ def describe_stage(path) -> str:
     """A multi-line human summary of an output stage (``envydepth info``).
 
     Lists the stage's format and size, the working colour space, the probe,
-    the residual texture (path, resolution, file size), then per local layer
+    the residual texture (path, resolution, file size), the representations
+    (the one selected) and the emissive dome, then per local layer
     its primitive and parameters, pixel / VPL / missed counts, total power
-    per channel (``pi * sum(I)``, a one-sided Lambertian emitter's power) and
-    the light representation variants, and finally the distant layers.
+    per channel (``pi * sum(I)``, a one-sided Lambertian emitter's power),
+    the light representation variants and the emissive surface, and finally
+    the distant layers.
 
     Parameters
     ----------

@@ -26,7 +26,7 @@ from ..errors import InputError
 from .emissive import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET
 
 __all__ = ["representation_names", "selected_representation", "with_representation",
-           "asset_file", "emissive_summary", "read_emissive", "covered_pixels"]
+           "resolved_asset", "asset_file", "emissive_summary", "read_emissive", "covered_pixels"]
 
 _ROOT = Sdf.Path("/EnvyDepth")
 
@@ -72,7 +72,9 @@ def with_representation(stage: Usd.Stage, name: str):
             vset.ClearVariantSelection()
 
 
-def _resolved(stage: Usd.Stage, value: Sdf.AssetPath) -> Path:
+def resolved_asset(stage: Usd.Stage, value: Sdf.AssetPath) -> Path:
+    """The absolute path of an asset path of the stage's root layer: USD's
+    resolution, else (the file is missing) anchored to the root layer."""
     if value.resolvedPath:
         return Path(value.resolvedPath).resolve()
     return Path(Sdf.ComputeAssetPathRelativeToLayer(stage.GetRootLayer(), value.path)).resolve()
@@ -102,7 +104,7 @@ def asset_file(stage: Usd.Stage, path: Path, layer_prim_path: str) -> Path | Non
     if not isinstance(value, Sdf.AssetPath) or not value.path:
         raise InputError(f"{prim.GetPath()} has no emissive texture (a material:binding to a "
                          "UsdPreviewSurface whose emissiveColor reads a UsdUVTexture)", str(path))
-    return _resolved(stage, value)
+    return resolved_asset(stage, value)
 
 
 def _mesh_arrays(prim: Usd.Prim, path: Path):
