@@ -180,6 +180,14 @@ def test_the_algorithms_representation_round_trips(tmp_path):
                           representation="emissive")
     c = read_stage(w.stage, emissive=True)
     assert c.representation == "emissive"
+    stage = Usd.Stage.Open(str(w.stage))
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.GetName() == "Emissive"]
+    assert len(meshes) == len(emissive.surfaces) == 5
+    for mesh in meshes:                    # USD's own topology check of the real meshes
+        ok, why = UsdGeom.Mesh.ValidateTopology(mesh.GetFaceVertexIndicesAttr().Get(),
+                                                mesh.GetFaceVertexCountsAttr().Get(),
+                                                len(mesh.GetPointsAttr().Get()))
+        assert ok, (mesh.GetPath(), why)
     assert [s.name for s in c.emissive.surfaces] == [s.name for s in emissive.surfaces]
     for a, b in zip(emissive.surfaces, c.emissive.surfaces):
         np.testing.assert_array_equal(b.pixels, a.pixels, err_msg=a.name)
