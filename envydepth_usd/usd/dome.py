@@ -199,7 +199,9 @@ def storm_light_warning(count: int, limit: int | None = None) -> str | None:
             "incomplete. Ways around it: start usdview with HDST_MAX_LIGHTS set higher "
             f"(e.g. HDST_MAX_LIGHTS={max(2 * count, 64)} usdview …; `envydepth usdview` does it); "
             "set the lightRepresentation variant of layers you do not need lit to 'none' "
-            "(their proxy and VPL points still show); or pick a renderer without the cap "
+            "(their proxy and VPL points still show); show the emissive representation "
+            "(EnvyDepth menu: no layer lights; Storm draws its proxies but lights other "
+            "geometry only from the dome and the sun); or pick a renderer without the cap "
             "(RenderMan, Arnold, Cycles, … in usdview's renderer menu).")
 
 
