@@ -385,3 +385,17 @@ def test_demo_passes_the_representation_to_the_export(tmp_path, monkeypatch, cap
                  "--representation", "emissive"]) == 2
     assert main(["-q", "demo", "-o", str(tmp_path / "d"), "--no-preview"]) == 2
     assert seen == ["emissive", None]          # None: export_stage's default, lights
+
+
+@pytest.mark.parametrize("ext, header", [(".usdc", b"PXR-USDC"), (".usd", b"PXR-USDC"),
+                                         (".usda", b"#usda")])
+def test_switching_keeps_the_file_format(tmp_path, ext, header):
+    recon = base.make_recon(tmp_path)
+    w = write_stage_files(recon, tmp_path / f"s{ext}", emissive=handmade_emissive(recon))
+    assert w.stage.read_bytes().startswith(header)
+    assert select_representation(w.stage, "emissive") == "lights"
+    assert w.stage.read_bytes().startswith(header)
+    assert read_stage(w.stage).representation == "emissive"
+    assert select_representation(w.stage, "emissive") == "emissive"     # nothing to do
+    from envydepth_usd.atomic import TEMP_MARK
+    assert not [p for p in tmp_path.iterdir() if TEMP_MARK in p.name]
