@@ -399,3 +399,13 @@ def test_switching_keeps_the_file_format(tmp_path, ext, header):
     assert select_representation(w.stage, "emissive") == "emissive"     # nothing to do
     from envydepth_usd.atomic import TEMP_MARK
     assert not [p for p in tmp_path.iterdir() if TEMP_MARK in p.name]
+
+
+def test_a_texture_of_another_size_is_refused_before_anything_is_written(tmp_path):
+    recon = base.make_recon(tmp_path)
+    em = handmade_emissive(recon)
+    em.surfaces[0].texture = em.surfaces[0].texture[:, :-2]
+    with pytest.raises(InputError, match=r"the emissive texture of 'floor' must be an RGB image "
+                                         r"of 32x16 pixels like the residual"):
+        write_stage_files(recon, tmp_path / "s.usda", emissive=em)
+    assert not list(tmp_path.glob("s.*")) and not list(tmp_path.glob("s_*"))

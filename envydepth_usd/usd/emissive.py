@@ -131,8 +131,8 @@ def check_representation(name) -> str:
 def _image(a, shape, what: str) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=np.float32)
     if a.shape != (*shape, 3):
-        raise InputError(f"{what} must be an {shape[0]}x{shape[1]} RGB image like the "
-                         f"residual, found shape {a.shape}")
+        raise InputError(f"{what} must be an RGB image of {shape[1]}x{shape[0]} pixels like "
+                         f"the residual, found shape {a.shape}")
     return a
 
 
