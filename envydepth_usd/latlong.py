@@ -30,7 +30,7 @@ import numpy as np
 __all__ = ["uv_to_direction", "direction_to_uv", "pixel_directions", "pixel_directions_at",
            "pixel_solid_angles", "row_solid_angles", "great_circle_distance",
            "uv_to_pixel", "pixel_uv", "v_to_latitude", "row_latitudes", "column_longitudes",
-           "cap_half_width", "direction_from_angles", "angles_of_direction"]
+           "cap_half_width", "direction_from_angles", "angles_of_direction", "grid_neighbours"]
 
 
 def v_to_latitude(v):
@@ -215,3 +215,20 @@ def angles_of_direction(d) -> tuple[float, float]:
     az = float(np.degrees(np.arctan2(d[0], d[2])))
     el = float(np.degrees(np.arcsin(np.clip(d[1], -1.0, 1.0))))
     return (180.0 if az <= -180.0 + 1e-4 else az), el
+
+
+def grid_neighbours(rows, cols, height: int, width: int):
+    """The 4-neighbours of pixels on the lat-long grid: columns wrap across
+    the u seam, and the row beyond a pole is the same row half way round.
+
+    Returns a list of four ``(rows, cols)`` pairs of arrays shaped like the
+    inputs: up, down, left, right.
+    """
+    out = []
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        r, c = rows + dr, (cols + dc) % width
+        over = (r < 0) | (r >= height)
+        r = np.clip(r, 0, height - 1)
+        c = np.where(over, (c + width // 2) % width, c)
+        out.append((r, c))
+    return out

@@ -92,7 +92,8 @@ from scipy.optimize import linprog
 
 from .colour import luminance
 from .latlong import (angles_of_direction, direction_from_angles,  # noqa: F401 (re-exported)
-                      great_circle_distance, pixel_directions_at, pixel_solid_angles,
+                      great_circle_distance, grid_neighbours, pixel_directions_at,
+                      pixel_solid_angles,
                       row_latitudes, row_solid_angles, uv_to_direction)
 from .reconstruction import DistantSource
 
@@ -244,19 +245,6 @@ def cap_mask(height: int, width: int, direction, angle_deg: float) -> np.ndarray
     return mask
 
 
-def _neighbours(rows, cols, h, w):
-    """4-neighbours on the lat-long grid: columns wrap, the row beyond a pole
-    is the same row half way round."""
-    out = []
-    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        r, c = rows + dr, (cols + dc) % w
-        over = (r < 0) | (r >= h)
-        r = np.where(r < 0, 0, np.where(r >= h, h - 1, r))
-        c = np.where(over, (c + w // 2) % w, c)
-        out.append((r, c))
-    return out
-
-
 def harmonic_fill(radiance: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The radiance inside ``mask`` filled in from the ring around it.
 
@@ -276,7 +264,7 @@ def harmonic_fill(radiance: np.ndarray, mask: np.ndarray) -> np.ndarray:
     index[rows, cols] = np.arange(n)
     a_rows, a_cols = [], []
     b = np.zeros((n, 3))
-    for r, c in _neighbours(rows, cols, h, w):
+    for r, c in grid_neighbours(rows, cols, h, w):
         inside = index[r, c] >= 0
         a_rows.append(np.arange(n)[inside])
         a_cols.append(index[r, c][inside])

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from envydepth_usd.emissive.fill import METHODS, fill_dome
-from envydepth_usd.latlong import pixel_directions
+from envydepth_usd.latlong import grid_neighbours, pixel_directions
 
 H, W = 64, 128
 
@@ -116,5 +116,5 @@ def test_the_multiresolution_harmonic_fill_is_close_to_the_exact_solve(monkeypat
     assert err.max() > 0                                   # it did go down a level
     band = fill.seam_band(hole, 1)
     r, c = np.nonzero(band)
-    mean = sum(multi[rr, cc] for rr, cc in fill._neighbours(r, c, H, W)) / 4  # noqa: SLF001
+    mean = sum(multi[rr, cc] for rr, cc in grid_neighbours(r, c, H, W)) / 4
     np.testing.assert_allclose(multi[r, c], mean, atol=1e-9)

@@ -279,3 +279,18 @@ def test_cap_half_width_reaches_the_caps_rim(lat_c):
     beyond = lat_c - r - 0.05 if lat_c > 0 else lat_c + r + 0.05       # toward the equator
     assert ll.cap_half_width(lat_c, beyond, r) == 0.0
     assert ll.cap_half_width(np.pi / 2, 1.4, 0.3) == np.pi       # centred on the pole
+
+
+def test_grid_neighbours_wrap_the_seam_and_cross_the_poles():
+    """Beyond column W-1 is column 0; beyond row 0 is row 0 half way round,
+    across the pole on the same meridian circle."""
+    from envydepth_usd.latlong import grid_neighbours
+    h, w = 8, 16
+    rows, cols = np.array([0, 7, 3]), np.array([2, 5, 15])
+    (ur, uc), (dr, dc), (lr, lc), (rr, rc) = grid_neighbours(rows, cols, h, w)
+    assert (ur.tolist(), uc.tolist()) == ([0, 6, 2], [10, 5, 15])
+    assert (dr.tolist(), dc.tolist()) == ([1, 7, 4], [2, 13, 15])
+    assert lc.tolist() == [1, 4, 14] and rc.tolist() == [3, 6, 0]
+    # across the pole: the pixel on the far side of the same meridian circle
+    d = ll.pixel_directions(h, w)
+    np.testing.assert_allclose(d[0, uc[0]], d[0, 2] * [-1, 1, -1], atol=1e-12)

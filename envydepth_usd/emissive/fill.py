@@ -82,6 +82,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import ndimage
 
+from ..latlong import grid_neighbours
 from .texture import wrap_pad
 
 __all__ = ["METHODS", "DEFAULT_METHOD", "DEFAULT_MARGIN", "fill_dome", "pull_push", "harmonic",
@@ -148,19 +149,6 @@ def pull_push(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     return out
 
 
-def _neighbours(rows, cols, h, w):
-    """4-neighbours on the lat-long grid: columns wrap, the row beyond a pole
-    is the same row half way round."""
-    out = []
-    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
-        r, c = rows + dr, (cols + dc) % w
-        over = (r < 0) | (r >= h)
-        r = np.clip(r, 0, h - 1)
-        c = np.where(over, (c + w // 2) % w, c)
-        out.append((r, c))
-    return out
-
-
 #: Holes of at most this many pixels are solved directly (sparse LU); larger
 #: ones at half resolution (recursively), upsampled, and solved again
 #: directly over a band along their border (:func:`harmonic`).
@@ -176,7 +164,7 @@ def _laplace_system(L, rows, cols, h, w):
     index[rows, cols] = np.arange(n)
     a_r, a_c = [], []
     b = np.zeros((n, 3))
-    for r, c in _neighbours(rows, cols, h, w):
+    for r, c in grid_neighbours(rows, cols, h, w):
         j = index[r, c]
         inside = j >= 0
         a_r.append(np.nonzero(inside)[0])

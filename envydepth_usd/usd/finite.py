@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pxr import Gf, Sdf, Usd
 
-__all__ = ["FiniteChecks", "non_finite_attributes", "is_finite"]
+__all__ = ["FiniteChecks", "non_finite_attributes", "is_finite", "prim_specs"]
 
 
 def non_finite_attributes(stage_or_layer, skip=()) -> list[str]:
@@ -33,24 +33,25 @@ def non_finite_attributes(stage_or_layer, skip=()) -> list[str]:
     """
     layer = (stage_or_layer.GetRootLayer() if isinstance(stage_or_layer, Usd.Stage)
              else stage_or_layer)
-    skip = {Sdf.Path(p) for p in skip}
-    bad = []
-
-    def visit(prim):
-        if prim.path in skip:
-            return
-        for attr in prim.attributes:
-            if not is_finite(attr.default):
-                bad.append(str(attr.path))
-        for child in prim.nameChildren:
-            visit(child)
-        for vset in prim.variantSets:
-            for variant in vset.variants.values():
-                visit(variant.primSpec)
-
-    for root in layer.rootPrims:
-        visit(root)
+    bad = [str(attr.path) for prim in prim_specs(layer, skip) for attr in prim.attributes
+           if not is_finite(attr.default)]
     return sorted(bad)
+
+
+def prim_specs(layer: Sdf.Layer, skip=()):
+    """Every prim spec of ``layer``, depth first, variants' prim specs
+    included; the subtrees at the prim or variant paths ``skip`` are left out."""
+    skip = {Sdf.Path(p) for p in skip}
+    stack = list(reversed(layer.rootPrims))
+    while stack:
+        prim = stack.pop()
+        if prim.path in skip:
+            continue
+        yield prim
+        below = list(prim.nameChildren)
+        for vset in prim.variantSets:
+            below += [variant.primSpec for variant in vset.variants.values()]
+        stack += reversed(below)
 
 
 def is_finite(value) -> bool:

@@ -21,6 +21,7 @@ import numpy as np
 from pxr import Sdf, Tf
 
 from ..errors import InputError
+from .finite import prim_specs
 
 __all__ = ["STAGE_EXTENSIONS", "TEXTURE_KINDS", "residual_digest", "residual_path_for",
            "texture_path_for", "is_residual_name", "same_residual", "referenced_assets",
@@ -87,22 +88,12 @@ def referenced_assets(layer: Sdf.Layer) -> set[str]:
     """The file names of every asset path a layer's attribute defaults hold,
     in every variant (the dome's texture, the emissive materials')."""
     names = set()
-
-    def visit(prim):
+    for prim in prim_specs(layer):
         for attr in prim.attributes:
             value = attr.default
             values = value if isinstance(value, Sdf.AssetPathArray) else [value]
-            for v in values:
-                if isinstance(v, Sdf.AssetPath) and v.path:
-                    names.add(Path(v.path).name)
-        for child in prim.nameChildren:
-            visit(child)
-        for vset in prim.variantSets:
-            for variant in vset.variants.values():
-                visit(variant.primSpec)
-
-    for root in layer.rootPrims:
-        visit(root)
+            names.update(Path(v.path).name for v in values
+                         if isinstance(v, Sdf.AssetPath) and v.path)
     return names
 
 
