@@ -3,7 +3,8 @@
 ::
 
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact] [--profile]
-    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview]
+    envydepth propose PROBE --camera-height H [--scene interior|exterior] [-o ANNOTATIONS.json]
+    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview] [--propose]
     envydepth info STAGE
     envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
     envydepth usdview [STAGE] [-- USDVIEW_ARGS] | --print-env
@@ -128,6 +129,34 @@ def cmd_demo(args, progress) -> int:
     print(f"wrote {stage}, {result.residual.name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
     return 0
+
+
+def cmd_propose(args, progress) -> int:
+    """``envydepth propose PROBE --camera-height H``: a whole annotation
+    document proposed from the probe (:mod:`.propose`)."""
+    from .propose.files import default_output, propose_file, summary
+    t0 = time.perf_counter()
+    out = Path(args.output) if args.output else default_output(args.probe)
+    progress("propose", 0.0, "proposing a layout")
+    prop = propose_file(args.probe, out, args.camera_height, scene=args.scene)
+    progress("propose", 1.0, "")
+    print(summary(prop, out, time.perf_counter() - t0))
+    return 0
+
+
+def _add_propose_parser(sub):
+    r = sub.add_parser("propose", help="propose a whole annotation document from the probe and "
+                                       "the camera height")
+    r.add_argument("probe", help="HDR lat-long probe")
+    r.add_argument("--camera-height", type=float, required=True, metavar="H",
+                   help="the probe's height above the floor or ground, metres")
+    r.add_argument("--scene", choices=("interior", "exterior"), default=None,
+                   help="force the kind of scene (default: decided from the probe: exterior "
+                        "when bluish sky more than 30 degrees up covers at least 1%% of the sphere)")
+    r.add_argument("-o", "--output", default=None,
+                   help="annotation document to write (default: ./<probe>_proposal.json)")
+    r.set_defaults(func=cmd_propose)
+    return r
 
 
 def cmd_info(args, progress) -> int:
@@ -356,8 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="export N cluster lights instead of every VPL")
     x.set_defaults(func=cmd_export_vpls)
     v = _add_preview_parser(sub)
+    r = _add_propose_parser(sub)
     _add_ui_commands(sub)
-    for sp in (e, d, i, x, v):  # -q also after the subcommand
+    for sp in (e, d, i, x, v, r):  # -q also after the subcommand
         sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                         help="no progress on stderr")
     return p

@@ -1,0 +1,244 @@
+"""The proposal: a whole annotation document from the probe and the camera
+height.
+
+Interior or exterior (:func:`decide_scene`): a probe whose sky pixels
+(:func:`.regions.sky_pixels`: above the horizon, bluish, at least the upper
+hemisphere's median brightness, not a compact source) more than
+:data:`SKY_ELEVATION_DEG` above the horizon cover at least :data:`SKY_SHARE`
+of the sphere is an exterior; else an interior. Windows seldom reach that
+high seen from where a probe stands (blender-data's ``interior.exr``: 0.3 %;
+its ``courtyard.exr``: 3.1 %, the street canyon 6.7 %).
+
+An interior becomes a floor (``horizontal_plane`` at ``-camera_height``), a
+ceiling (``horizontal_plane`` at its estimated height) and the walls (an
+``extrusion`` on the floor); an exterior the ground (``horizontal_plane``),
+the facades (an ``extrusion`` on the ground) and the sky (``distant``), with
+no stroke on the compact sources, which the extraction then takes as
+DistantLights (:mod:`envydepth_usd.sun`). Each layer's include strokes paint
+its region (:mod:`.regions`) away from its edges, its exclude strokes the
+neighbouring regions near its edges (:mod:`.painting`).
+
+The ceiling's height: in every image column where the walls meet both the
+floor and the ceiling, the floor contact gives the wall's distance
+(:func:`envydepth_usd.primitives.extrusion_foot`) and the ceiling contact's
+elevation the ceiling's height at that distance; the estimate is the median
+over the columns, its range their 10th to 90th percentile.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..annotations import parse_annotations
+from ..errors import EnvyDepthWarning, InputError
+from ..limits import LENGTH_RANGE
+from ..pipeline import compute_selections
+from ..primitives import extrusion_foot
+from ..selection import partition
+from .painting import region_strokes
+from .regions import (HORIZON_BAND_DEG, NADIR_CAP_DEG, ZENITH_CAP_DEG, competing_labels, distance_to_outside,
+                      latitude_map, sky_pixels, solid_angle_share, source_pixels, work_probe)
+
+__all__ = ["SCENES", "SKY_SHARE", "SKY_ELEVATION_DEG", "BRUSH_DEG", "MARGIN_DEG", "BORDER_DEG",
+           "CeilingEstimate", "Proposal", "decide_scene", "estimate_ceiling", "propose", "proposal_partition"]
+
+SCENES = ("interior", "exterior")
+#: The interior/exterior rule: an exterior's sky, above SKY_ELEVATION_DEG,
+#: covers at least this share of the sphere.
+SKY_SHARE = 0.01
+SKY_ELEVATION_DEG = 30.0
+#: Brush radius of the proposed strokes, degrees.
+BRUSH_DEG = 2.0
+#: How far inside its region's edge every proposed cap stays, degrees: the
+#: strip the selection engine decides at full resolution.
+MARGIN_DEG = 2.0
+#: Exclude strokes are painted on the other regions up to this far from a
+#: layer's region, degrees.
+BORDER_DEG = 12.0
+#: Columns with both contacts needed for a measured ceiling (share of all).
+MIN_CEILING_COLUMNS = 0.05
+#: Ceiling height assumed when it cannot be measured: a 2.5 m room.
+ROOM_HEIGHT = 2.5
+
+
+@dataclass(frozen=True)
+class CeilingEstimate:
+    """The ceiling's height above the probe (metres), its range (10th and
+    90th percentile over the columns), how many image columns measured it
+    and whether it is the assumed :data:`ROOM_HEIGHT` (nothing measured)."""
+
+    height: float
+    low: float
+    high: float
+    columns: int
+    assumed: bool = False
+
+    def message(self) -> str:
+        """The warning that reports the estimate."""
+        if self.assumed:
+            return (f"ceiling: no image column shows the walls meeting both floor and ceiling; "
+                    f"assumed at {self.height:.2f} m above the probe (a {ROOM_HEIGHT:g} m room); "
+                    "set the ceiling layer's height")
+        return (f"ceiling: estimated at {self.height:.2f} m above the probe (range "
+                f"{self.low:.2f}-{self.high:.2f} m over {self.columns} image columns where the walls "
+                "meet floor and ceiling); check the ceiling layer's height")
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """What :func:`propose` returns: the ``document`` (a dict in the
+    annotation document's form, valid), the ``scene`` (``interior`` or
+    ``exterior``), share of the sphere its sky covers above :data:`SKY_ELEVATION_DEG`
+    (``sky_share``, which decided it), the ``ceiling`` estimate (interiors) and the reduced probe's ``labels``
+    (``(h, w)``, the layer index of every pixel)."""
+
+    document: dict
+    scene: str
+    sky_share: float
+    ceiling: CeilingEstimate | None
+    labels: np.ndarray
+
+
+def decide_scene(radiance) -> tuple[str, float]:
+    """``('exterior' | 'interior', sky share)`` by the documented rule."""
+    small = work_probe(radiance)
+    sky = sky_pixels(small, source_pixels(small))
+    share = solid_angle_share(sky & (latitude_map(*sky.shape) > SKY_ELEVATION_DEG))
+    return ("exterior" if share >= SKY_SHARE else "interior"), share
+
+
+def estimate_ceiling(walls, floor, ceiling, camera_height: float) -> CeilingEstimate:
+    """The ceiling's height from where the walls meet floor and ceiling in
+    the same image columns (module docstring)."""
+    rho_floor, _ = extrusion_foot(walls, floor, -camera_height)
+    rho_unit, _ = extrusion_foot(walls, ceiling, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = rho_floor / rho_unit
+    c = c[np.isfinite(c) & (c > 0)]
+    if c.size < MIN_CEILING_COLUMNS * walls.shape[1]:
+        hgt = max(ROOM_HEIGHT - camera_height, 0.1 * ROOM_HEIGHT)
+        return CeilingEstimate(hgt, hgt, hgt, int(c.size), assumed=True)
+    lo, med, hi = np.percentile(c, [10, 50, 90])
+    return CeilingEstimate(float(med), float(lo), float(hi), int(c.size))
+
+
+def _check_height(camera_height) -> float:
+    lo, hi = LENGTH_RANGE
+    try:
+        hgt = float(camera_height)
+    except (TypeError, ValueError):
+        hgt = float("nan")
+    if not (lo <= hgt <= hi):
+        raise InputError(f"the camera height must be a number of metres from {lo:g} to {hi:g} "
+                         f"(the probe's height above the floor or ground), found {camera_height!r}",
+                         "--camera-height")
+    return hgt
+
+
+def _layer_strokes(label, k, blocked=None):
+    """Include strokes on region ``k`` and exclude strokes on its neighbours
+    near its edge; none on ``blocked`` pixels."""
+    region = label == k
+    free = None if blocked is None else ~blocked
+    inc = region_strokes(region, "include", BRUSH_DEG, MARGIN_DEG, within=free)
+    near = distance_to_outside(~region) <= BORDER_DEG
+    exc = region_strokes(~region, "exclude", BRUSH_DEG, MARGIN_DEG,
+                         within=near if free is None else near & free)
+    return inc + exc
+
+
+def _interior(small, camera_height):
+    h, w = small.shape[:2]
+    lat = latitude_map(h, w)
+    cand = np.stack([lat < -90.0 + NADIR_CAP_DEG, lat > 90.0 - ZENITH_CAP_DEG,
+                     np.abs(lat) < HORIZON_BAND_DEG])
+    label = competing_labels(small, cand).label
+    # a floor lies below the horizon, a ceiling above it
+    label[(label == 0) & (lat >= 0)] = 2
+    label[(label == 1) & (lat <= 0)] = 2
+    ceiling = estimate_ceiling(label == 2, label == 0, label == 1, camera_height)
+    layers = [
+        {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -camera_height},
+         "strokes": _layer_strokes(label, 0)},
+        {"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": ceiling.height},
+         "strokes": _layer_strokes(label, 1)},
+        {"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
+         "strokes": _layer_strokes(label, 2)},
+    ]
+    return layers, label, ceiling
+
+
+def _exterior(small, camera_height):
+    from scipy.ndimage import binary_dilation
+    h, w = small.shape[:2]
+    lat = latitude_map(h, w)
+    sources = source_pixels(small)
+    sky = sky_pixels(small, sources)
+    near_sky = binary_dilation(np.pad(sky, ((0, 0), (3, 3)), mode="wrap"), iterations=3)[:, 3:-3]
+    cand = np.stack([(lat < -90.0 + NADIR_CAP_DEG) & ~sources,
+                     (lat >= 0) & (lat < 15.0) & ~near_sky & ~sources,
+                     sky])
+    label = competing_labels(small, cand, blocked=sources).label
+    # the ground lies below the horizon, the sky above it
+    label[(label == 0) & (lat >= 0)] = 1
+    label[(label == 2) & (lat <= 0)] = 0
+    layers = [
+        {"name": "ground", "primitive": {"type": "horizontal_plane", "height": -camera_height},
+         "strokes": _layer_strokes(label, 0, sources)},
+        {"name": "facades", "primitive": {"type": "extrusion", "reference": "ground"},
+         "strokes": _layer_strokes(label, 1, sources)},
+        {"name": "sky", "primitive": {"type": "distant"},
+         "strokes": _layer_strokes(label, 2, sources)},
+    ]
+    return layers, label
+
+
+def propose(radiance, camera_height: float, *, scene: str | None = None,
+            probe: str = "probe.exr") -> Proposal:
+    """A whole annotation document for a probe.
+
+    Parameters
+    ----------
+    radiance : (H, W, 3) ndarray
+        The probe's radiance (working space).
+    camera_height : float
+        The probe's height above the floor or ground, metres.
+    scene : {'interior', 'exterior'}, optional
+        Forces the kind of scene; by default :func:`decide_scene`.
+    probe : str
+        The document's ``probe`` field.
+
+    Returns
+    -------
+    Proposal
+        Its document is valid (checked by the annotation loader). The
+        ceiling's estimate is also reported as an :class:`EnvyDepthWarning`.
+    """
+    hgt = _check_height(camera_height)
+    if scene is not None and scene not in SCENES:
+        raise InputError(f"unknown scene {scene!r}; expected one of {', '.join(SCENES)}", "--scene")
+    small = work_probe(radiance)
+    decided, share = decide_scene(small)
+    kind = scene or decided
+    ceiling = None
+    if kind == "interior":
+        layers, label, ceiling = _interior(small, hgt)
+    else:
+        layers, label = _exterior(small, hgt)
+    doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
+           "probe_colorspace": None, "layers": layers}
+    parse_annotations(doc)          # a proposal is always a valid document
+    if ceiling is not None:
+        warnings.warn(ceiling.message(), EnvyDepthWarning, stacklevel=2)
+    return Proposal(document=doc, scene=kind, sky_share=share, ceiling=ceiling, labels=label)
+
+
+def proposal_partition(proposal: Proposal, radiance) -> np.ndarray:
+    """The owner of every pixel of the reduced probe when the proposal's
+    strokes are propagated (the selection engine's test of them)."""
+    small = work_probe(radiance)
+    _, sel = compute_selections(parse_annotations(proposal.document), small)
+    return partition(sel)
