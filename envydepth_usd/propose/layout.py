@@ -2,8 +2,8 @@
 height.
 
 Interior or exterior (:func:`decide_scene`): a probe whose sky pixels
-(:func:`.regions.sky_pixels`: above the horizon, bluish, at least the upper
-hemisphere's median brightness, not a compact source) more than
+(:func:`.regions.sky_pixels`: above the horizon, bluish, at least half the
+upper hemisphere's median brightness, not a compact source) more than
 :data:`SKY_ELEVATION_DEG` above the horizon cover at least :data:`SKY_SHARE`
 of the sphere is an exterior; else an interior. Windows seldom reach that
 high seen from where a probe stands (blender-data's ``interior.exr``: 0.3 %;
@@ -38,7 +38,7 @@ from ..limits import LENGTH_RANGE
 from ..pipeline import compute_selections
 from ..primitives import extrusion_foot
 from ..selection import partition
-from .painting import region_strokes
+from .painting import HORIZON_RING_DEG, latitude_ring, region_strokes
 from .regions import (HORIZON_BAND_DEG, NADIR_CAP_DEG, ZENITH_CAP_DEG, competing_labels, distance_to_outside,
                       latitude_map, sky_pixels, solid_angle_share, source_pixels, work_probe)
 
@@ -60,31 +60,38 @@ MARGIN_DEG = 2.0
 BORDER_DEG = 12.0
 #: Columns with both contacts needed for a measured ceiling (share of all).
 MIN_CEILING_COLUMNS = 0.05
+#: An exterior has a roof over the probe (a horizontal_plane layer) when at
+#: least this share of the zenith cap is not sky.
+ROOF_SHARE = 0.5
 #: Ceiling height assumed when it cannot be measured: a 2.5 m room.
 ROOM_HEIGHT = 2.5
 
 
 @dataclass(frozen=True)
 class CeilingEstimate:
-    """The ceiling's height above the probe (metres), its range (10th and
-    90th percentile over the columns), how many image columns measured it
-    and whether it is the assumed :data:`ROOM_HEIGHT` (nothing measured)."""
+    """The height of a ceiling (or an exterior's roof) above the probe
+    (metres), its range (10th and 90th percentile over the columns), how
+    many image columns measured it, whether it is the assumed
+    :data:`ROOM_HEIGHT` (nothing measured) and the three layers' names
+    (ceiling, walls, floor) the message uses."""
 
     height: float
     low: float
     high: float
     columns: int
     assumed: bool = False
+    names: tuple = ("ceiling", "walls", "floor")
 
     def message(self) -> str:
         """The warning that reports the estimate."""
+        top, side, bottom = self.names
         if self.assumed:
-            return (f"ceiling: no image column shows the walls meeting both floor and ceiling; "
+            return (f"{top}: no image column shows the {side} meeting both {bottom} and {top}; "
                     f"assumed at {self.height:.2f} m above the probe (a {ROOM_HEIGHT:g} m room); "
-                    "set the ceiling layer's height")
-        return (f"ceiling: estimated at {self.height:.2f} m above the probe (range "
-                f"{self.low:.2f}-{self.high:.2f} m over {self.columns} image columns where the walls "
-                "meet floor and ceiling); check the ceiling layer's height")
+                    f"set the {top} layer's height")
+        return (f"{top}: estimated at {self.height:.2f} m above the probe (range "
+                f"{self.low:.2f}-{self.high:.2f} m over {self.columns} image columns where the {side} "
+                f"meet {bottom} and {top}); check the {top} layer's height")
 
 
 @dataclass(frozen=True)
@@ -110,9 +117,10 @@ def decide_scene(radiance) -> tuple[str, float]:
     return ("exterior" if share >= SKY_SHARE else "interior"), share
 
 
-def estimate_ceiling(walls, floor, ceiling, camera_height: float) -> CeilingEstimate:
+def estimate_ceiling(walls, floor, ceiling, camera_height: float,
+                     names=("ceiling", "walls", "floor")) -> CeilingEstimate:
     """The ceiling's height from where the walls meet floor and ceiling in
-    the same image columns (module docstring)."""
+    the same image columns (module docstring); ``names`` for its message."""
     rho_floor, _ = extrusion_foot(walls, floor, -camera_height)
     rho_unit, _ = extrusion_foot(walls, ceiling, 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -120,9 +128,9 @@ def estimate_ceiling(walls, floor, ceiling, camera_height: float) -> CeilingEsti
     c = c[np.isfinite(c) & (c > 0)]
     if c.size < MIN_CEILING_COLUMNS * walls.shape[1]:
         hgt = max(ROOM_HEIGHT - camera_height, 0.1 * ROOM_HEIGHT)
-        return CeilingEstimate(hgt, hgt, hgt, int(c.size), assumed=True)
+        return CeilingEstimate(hgt, hgt, hgt, int(c.size), assumed=True, names=tuple(names))
     lo, med, hi = np.percentile(c, [10, 50, 90])
-    return CeilingEstimate(float(med), float(lo), float(hi), int(c.size))
+    return CeilingEstimate(float(med), float(lo), float(hi), int(c.size), names=tuple(names))
 
 
 def _check_height(camera_height) -> float:
@@ -138,15 +146,21 @@ def _check_height(camera_height) -> float:
     return hgt
 
 
-def _layer_strokes(label, k, blocked=None):
+def _layer_strokes(label, k, blocked=None, side=None):
     """Include strokes on region ``k`` and exclude strokes on its neighbours
-    near its edge; none on ``blocked`` pixels."""
+    near its edge; none on ``blocked`` pixels. ``side``: ``'below'`` for a
+    layer below the horizon (a floor), ``'above'`` for one above it (a
+    ceiling, the sky), which then gets rings of exclude strokes on the other
+    side of the horizon."""
     region = label == k
     free = None if blocked is None else ~blocked
     inc = region_strokes(region, "include", BRUSH_DEG, MARGIN_DEG, within=free)
     near = distance_to_outside(~region) <= BORDER_DEG
     exc = region_strokes(~region, "exclude", BRUSH_DEG, MARGIN_DEG,
                          within=near if free is None else near & free)
+    if side is not None:
+        sign = 1.0 if side == "below" else -1.0
+        exc += [latitude_ring("exclude", BRUSH_DEG, sign * lat) for lat in HORIZON_RING_DEG]
     return inc + exc
 
 
@@ -162,9 +176,9 @@ def _interior(small, camera_height):
     ceiling = estimate_ceiling(label == 2, label == 0, label == 1, camera_height)
     layers = [
         {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -camera_height},
-         "strokes": _layer_strokes(label, 0)},
+         "strokes": _layer_strokes(label, 0, side="below")},
         {"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": ceiling.height},
-         "strokes": _layer_strokes(label, 1)},
+         "strokes": _layer_strokes(label, 1, side="above")},
         {"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
          "strokes": _layer_strokes(label, 2)},
     ]
@@ -178,22 +192,32 @@ def _exterior(small, camera_height):
     sources = source_pixels(small)
     sky = sky_pixels(small, sources)
     near_sky = binary_dilation(np.pad(sky, ((0, 0), (3, 3)), mode="wrap"), iterations=3)[:, 3:-3]
-    cand = np.stack([(lat < -90.0 + NADIR_CAP_DEG) & ~sources,
-                     (lat >= 0) & (lat < 15.0) & ~near_sky & ~sources,
-                     sky])
-    label = competing_labels(small, cand, blocked=sources).label
-    # the ground lies below the horizon, the sky above it
+    zenith = lat > 90.0 - ZENITH_CAP_DEG
+    roof = zenith & ~near_sky & ~sources
+    # a roof over the probe (a porch, an arcade): most of the zenith is not sky
+    has_roof = roof.sum() >= ROOF_SHARE * zenith.sum()
+    cand = [(lat < -90.0 + NADIR_CAP_DEG) & ~sources,
+            (lat >= 0) & (lat < 15.0) & ~near_sky & ~sources & ~zenith,
+            sky] + ([roof] if has_roof else [])
+    label = competing_labels(small, np.stack(cand), blocked=sources).label
+    # the ground lies below the horizon, the sky and a roof above it
     label[(label == 0) & (lat >= 0)] = 1
     label[(label == 2) & (lat <= 0)] = 0
-    layers = [
-        {"name": "ground", "primitive": {"type": "horizontal_plane", "height": -camera_height},
-         "strokes": _layer_strokes(label, 0, sources)},
-        {"name": "facades", "primitive": {"type": "extrusion", "reference": "ground"},
-         "strokes": _layer_strokes(label, 1, sources)},
-        {"name": "sky", "primitive": {"type": "distant"},
-         "strokes": _layer_strokes(label, 2, sources)},
-    ]
-    return layers, label
+    label[(label == 3) & (lat <= 0)] = 1
+    layers = [{"name": "ground", "primitive": {"type": "horizontal_plane", "height": -camera_height},
+               "strokes": _layer_strokes(label, 0, sources, side="below")}]
+    estimate = None
+    if has_roof:
+        estimate = estimate_ceiling(label == 1, label == 0, label == 3, camera_height,
+                                    names=("roof", "facades", "ground"))
+        layers.append({"name": "roof", "primitive": {"type": "horizontal_plane",
+                                                     "height": estimate.height},
+                       "strokes": _layer_strokes(label, 3, sources, side="above")})
+    layers += [{"name": "facades", "primitive": {"type": "extrusion", "reference": "ground"},
+                "strokes": _layer_strokes(label, 1, sources)},
+               {"name": "sky", "primitive": {"type": "distant"},
+                "strokes": _layer_strokes(label, 2, sources, side="above")}]
+    return layers, label, estimate
 
 
 def propose(radiance, camera_height: float, *, scene: str | None = None,
@@ -227,7 +251,7 @@ def propose(radiance, camera_height: float, *, scene: str | None = None,
     if kind == "interior":
         layers, label, ceiling = _interior(small, hgt)
     else:
-        layers, label = _exterior(small, hgt)
+        layers, label, ceiling = _exterior(small, hgt)
     doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
            "probe_colorspace": None, "layers": layers}
     parse_annotations(doc)          # a proposal is always a valid document

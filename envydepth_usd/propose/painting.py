@@ -13,11 +13,17 @@ import numpy as np
 
 from .regions import distance_to_outside
 
-__all__ = ["row_runs", "region_strokes", "stroke"]
+__all__ = ["row_runs", "region_strokes", "stroke", "latitude_ring", "HORIZON_RING_DEG"]
 
 #: Longest step in u between two points of a proposed stroke (a segment
 #: runs straight in (u, v) the short way round, so it must stay under 0.5).
 MAX_DU = 0.125
+
+
+#: Latitudes (degrees, on the side of the horizon a layer cannot reach) of
+#: the rings of exclude strokes that keep a floor below the horizon and a
+#: ceiling or the sky above it; a brush of 2 degrees covers 1 to 11 degrees.
+HORIZON_RING_DEG = (3.0, 6.0, 9.0)
 
 
 def stroke(mode: str, radius_deg: float, points) -> dict:
@@ -93,3 +99,10 @@ def region_strokes(region, mode: str, radius_deg: float, margin_deg: float,
             rad = max(0.5 * float(cand[r, c]), 0.1)
             out.append(stroke(mode, rad, [((c + 0.5) / w, (r + 0.5) / h)]))
     return out
+
+
+def latitude_ring(mode: str, radius_deg: float, latitude_deg: float) -> dict:
+    """One stroke all the way round at a latitude."""
+    v = 0.5 - latitude_deg / 180.0
+    n = int(np.ceil(1.0 / MAX_DU))
+    return stroke(mode, radius_deg, [(i / n % 1.0, v) for i in range(n + 1)])

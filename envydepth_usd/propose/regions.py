@@ -23,8 +23,8 @@ from ..selection import propagate, range_guide
 from ..sun import candidate_regions
 
 __all__ = ["WORK_ROWS", "NADIR_CAP_DEG", "ZENITH_CAP_DEG", "HORIZON_BAND_DEG", "SKY_BLUE_RATIO",
-           "Labels", "work_probe", "sky_pixels", "source_pixels", "competing_labels",
-           "distance_to_outside"]
+           "SKY_BRIGHTNESS", "Labels", "latitude_map", "solid_angle_share", "work_probe",
+           "sky_pixels", "source_pixels", "competing_labels", "distance_to_outside"]
 
 #: Rows of the reduced probe the labels are computed on (1.4 degrees a pixel).
 WORK_ROWS = 128
@@ -39,6 +39,8 @@ ZENITH_CAP_DEG = 20.0
 HORIZON_BAND_DEG = 4.0
 #: Sky pixels are bluish: blue over red at least this ratio.
 SKY_BLUE_RATIO = 1.1
+#: ... and at least this share of the upper hemisphere's median luminance.
+SKY_BRIGHTNESS = 0.5
 
 
 @dataclass(frozen=True)
@@ -85,14 +87,16 @@ def source_pixels(radiance) -> np.ndarray:
 def sky_pixels(radiance, sources=None) -> np.ndarray:
     """The documented sky rule: pixels above the horizon (latitude over 2
     degrees), bluish (blue at least :data:`SKY_BLUE_RATIO` times red) and at
-    least as bright as the median of the upper hemisphere, less the compact
+    least :data:`SKY_BRIGHTNESS` times the median luminance of the upper
+    hemisphere (a zenith's deep blue is half as bright as the sky near the
+    horizon; a facade in shade is bluish too, but darker), less the compact
     sources (``sources``)."""
     r = np.asarray(radiance, dtype=np.float32)
     h, w = r.shape[:2]
     lat = latitude_map(h, w)
     y = luminance(r)
     up = lat > 2.0
-    bright = y >= np.median(y[up])
+    bright = y >= SKY_BRIGHTNESS * np.median(y[up])
     blue = r[..., 2] >= SKY_BLUE_RATIO * np.maximum(r[..., 0], 1e-12)
     sky = up & bright & blue
     if sources is not None:
