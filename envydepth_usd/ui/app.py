@@ -57,6 +57,8 @@ class MainWindow(QtWidgets.QMainWindow):
             sc.setEnabled(False)
         edit.addAction(undo)
         edit.addAction(redo)
+        edit.addSeparator()
+        act(edit, "propose", "&Propose layout…", None, lambda: self.panel.propose_layout())
         self.actions.update(undo=undo, redo=redo)
         self._key_menus()
         # The panel is the whole window here: its keys work wherever the

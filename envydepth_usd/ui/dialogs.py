@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from .qt import QtWidgets, Qt, exec_
 
-__all__ = ["ask", "ask_path", "ErrorDialogs"]
+__all__ = ["ask", "ask_path", "ask_number", "ErrorDialogs"]
 
 _FILTERS = {
     "open": ("Open", "Probes, documents, stages (*.exr *.hdr *.tif *.tiff *.pfm "
@@ -42,6 +42,13 @@ def ask_path(parent, kind: str) -> str | None:
               else QtWidgets.QFileDialog.getSaveFileName)
     p, _ = dialog(parent, title, "", filters)
     return p or None
+
+
+def ask_number(parent, title: str, text: str, value: float, lo: float, hi: float,
+               decimals: int = 2) -> float | None:
+    """A number from a dialog, ``lo`` to ``hi``; None when cancelled."""
+    x, ok = QtWidgets.QInputDialog.getDouble(parent, title, text, value, lo, hi, decimals)
+    return float(x) if ok else None
 
 
 class ErrorDialogs:

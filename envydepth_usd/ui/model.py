@@ -33,7 +33,7 @@ __all__ = ["LayerState", "Edit", "Document", "PALETTE", "Event",
            "add_stroke", "remove_stroke", "add_layer", "remove_layer", "rename_layer",
            "move_layer", "set_primitive", "set_colour", "parse_primitive_fields",
            "stroke_at", "exclude_strokes_of", "colour_text", "colour_value", "references_to",
-           "set_source_local", "UNCHANGED"]
+           "set_source_local", "replace_layers", "UNCHANGED"]
 
 #: Layer colours (RGB 0-255), reused in order; distinct on a grey probe.
 PALETTE = ((230, 80, 60), (60, 160, 230), (90, 200, 90), (240, 200, 40),
@@ -227,6 +227,15 @@ def set_primitive(layers, k: int, primitive: Primitive) -> Edit:
     new = list(layers)
     new[k] = replace(new[k], primitive=primitive)
     return _edit(f"Set primitive of {new[k].name}", layers, new)
+
+
+def replace_layers(layers, new_layers, label: str = "Propose layout") -> Edit:
+    """All layers at once (annotation :class:`Layer` objects, e.g. a
+    proposal's), coloured by position: one undoable edit."""
+    new = [LayerState(lay.name, lay.primitive, lay.strokes,
+                      colour_value(lay.colour) if lay.colour else PALETTE[i % len(PALETTE)])
+           for i, lay in enumerate(new_layers)]
+    return _edit(label, layers, new)
 
 
 def set_colour(layers, k: int, colour) -> Edit:

@@ -201,6 +201,15 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         """A file name from a dialog (:func:`.dialogs.ask_path`)."""
         return dialogs.ask_path(self, kind)
 
+    def ask_number(self, title: str, text: str, value: float, lo: float, hi: float):
+        """A number from a dialog (:func:`.dialogs.ask_number`), None when cancelled."""
+        return dialogs.ask_number(self, title, text, value, lo, hi)
+
+    def propose_layout(self, camera_height=None) -> bool:
+        """*Propose layout...*: every layer proposed from the probe, one undoable edit."""
+        from .proposing import propose_layout
+        return propose_layout(self, camera_height)
+
     def show_error(self, message: str) -> None:
         """A non-blocking warning dialog; the work goes on."""
         self.last_error = message
