@@ -115,15 +115,23 @@ def cmd_demo(args, progress) -> int:
     except OSError as e:  # a file in the way, no permission: bad input, not a bug
         raise InputError(f"cannot create the output folder ({e.strerror or e})", str(folder)) from None
     t0 = time.perf_counter()
-    stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
+    stem = args.sample
+    if args.propose:                            # the proposal instead of the hand annotation
+        import warnings as _w
+        from .propose.files import propose_sample
+        stem = f"{args.sample}_proposal"
+        with _w.catch_warnings():
+            _w.simplefilter("ignore", EnvyDepthWarning)     # the ceiling's estimate: in the document
+            sample, _ = propose_sample(sample, folder, stem)
+    stage = folder / f"{stem}.usdc"             # crate: a full-resolution VPL set is ~100 MB as text
     with _profiled(args) as prof:
         from .timing import step
         result = _run_extract(sample, stage, args.selection, progress)
         with step("pictures"):
-            pics = write_pictures(result.recon, folder, args.sample)
+            pics = write_pictures(result.recon, folder, stem)
         if args.preview:
             with step("preview"):
-                pics.append(write_preview(stage, folder, args.sample, progress))
+                pics.append(write_preview(stage, folder, stem, progress))
     print(summary_line(result.recon, time.perf_counter() - t0))
     _print_profile(prof, result.recon, time.perf_counter() - t0)
     print(f"wrote {stage}, {result.residual.name}, "
@@ -370,6 +378,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-preview", dest="preview", action="store_false",
                    help="skip the IBL / local lighting contact sheet (<sample>_preview.png), "
                         "the slowest step")
+    d.add_argument("--propose", action="store_true",
+                   help="run the sample from its proposal (envydepth propose, with the camera "
+                        "height of its hand annotation) instead of its hand annotation; writes "
+                        "<sample>_proposal.json and <sample>_proposal.* beside")
     _add_profile_option(d)
     d.set_defaults(func=cmd_demo)
 

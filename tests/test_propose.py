@@ -283,3 +283,25 @@ def test_the_ceiling_estimate_from_the_true_regions(room):
     assert not est.assumed and est.columns == 256
     assert abs(est.height - room.ceiling_y) <= 0.03 * room.ceiling_y, est
     assert est.low - 0.01 <= room.ceiling_y <= est.high + 0.01, est
+
+
+def test_demo_runs_the_sample_from_its_proposal(tmp_path, capsys):
+    """``envydepth demo --propose``: the room from its proposal (the camera
+    height from its hand annotation's floor), beside what the hand
+    annotation's run writes."""
+    from envydepth_usd.annotations import load_annotations
+    from envydepth_usd.cli import main
+    from envydepth_usd.propose.files import camera_height_of
+    from envydepth_usd.resources import sample_annotations
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        assert main(["-q", "demo", "--propose", "--no-preview", "-o", str(tmp_path)]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert [n for n in names if not n.startswith("room_proposal_residual.")] == [
+        "room_proposal.json", "room_proposal.usdc", "room_proposal_distance.png",
+        "room_proposal_selections.png"]
+    doc = load_annotations(tmp_path / "room_proposal.json")
+    hand = load_annotations(sample_annotations("room"))
+    assert doc.probe_path().resolve() == hand.probe_path().resolve()
+    assert doc.layers[0].primitive.params["height"] == -camera_height_of(hand) == -1.5
+    assert "room_proposal.usdc" in capsys.readouterr().out

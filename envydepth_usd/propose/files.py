@@ -11,7 +11,7 @@ from ..atomic import check_writable
 from ..errors import InputError
 from .layout import Proposal, propose
 
-__all__ = ["default_output", "propose_file", "summary"]
+__all__ = ["default_output", "propose_file", "propose_sample", "camera_height_of", "summary"]
 
 
 def default_output(probe) -> Path:
@@ -53,6 +53,27 @@ def propose_file(probe, output, camera_height: float, scene: str | None = None) 
     prop = propose(p.radiance, camera_height, scene=scene, probe=_probe_field(probe, output))
     save_annotations(parse_annotations(prop.document, source=str(output)), output)
     return prop
+
+
+def camera_height_of(annotations) -> float:
+    """The camera height a hand-made document implies: minus the height of
+    its first floor (a ``horizontal_plane`` below the probe)."""
+    for lay in annotations.layers:
+        p = lay.primitive
+        if p.type == "horizontal_plane" and p.params["height"] < 0:
+            return -float(p.params["height"])
+    raise InputError("the document has no floor or ground (a horizontal_plane below the probe) "
+                     "to take the camera height from", str(annotations.source))
+
+
+def propose_sample(annotations_path, folder, stem: str) -> tuple[Path, Proposal]:
+    """``envydepth demo --propose``: the proposal for a bundled sample's
+    probe, with the camera height of its hand annotation, written as
+    ``folder/<stem>.json``."""
+    from ..annotations import load_annotations
+    hand = load_annotations(annotations_path)
+    out = Path(folder) / f"{stem}.json"
+    return out, propose_file(hand.probe_path(), out, camera_height_of(hand))
 
 
 def summary(prop: Proposal, output, seconds: float) -> str:
