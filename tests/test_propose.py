@@ -305,3 +305,17 @@ def test_demo_runs_the_sample_from_its_proposal(tmp_path, capsys):
     assert doc.probe_path().resolve() == hand.probe_path().resolve()
     assert doc.layers[0].primitive.params["height"] == -camera_height_of(hand) == -1.5
     assert "room_proposal.usdc" in capsys.readouterr().out
+
+
+def test_a_surface_the_probe_does_not_show_is_no_layer():
+    """A uniform grey probe outdoors: nothing is sky, so no sky layer (it
+    would be empty); every layer left has an include stroke and owns pixels."""
+    rad = np.full((64, 128, 3), 0.5, np.float32)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always", EnvyDepthWarning)
+        prop = propose(rad, 1.5, scene="exterior")
+        rec = extract(parse_annotations(prop.document), probe=probe_from_array(rad))
+    names = [lay["name"] for lay in prop.document["layers"]]
+    assert "sky" not in names and names[0] == "ground"
+    assert not [w for w in record if "empty" in str(w.message)]
+    assert all(lr.selection.any() for lr in rec.layers)

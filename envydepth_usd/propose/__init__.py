@@ -7,8 +7,7 @@ engine, :mod:`.painting` paints them as strokes, :mod:`.layout` decides the
 scene, estimates the ceiling and builds the document. Pure numpy; no Qt, no pxr.
 """
 
-from .layout import (SCENES, SKY_SHARE, CeilingEstimate, Proposal, decide_scene, estimate_ceiling,
-                     proposal_partition, propose)
+from .layout import SCENES, SKY_SHARE, CeilingEstimate, Proposal, decide_scene, estimate_ceiling, propose
 
 __all__ = ["SCENES", "SKY_SHARE", "CeilingEstimate", "Proposal", "decide_scene", "estimate_ceiling",
-           "proposal_partition", "propose"]
+           "propose"]

@@ -35,15 +35,13 @@ import numpy as np
 from ..annotations import parse_annotations
 from ..errors import EnvyDepthWarning, InputError
 from ..limits import LENGTH_RANGE
-from ..pipeline import compute_selections
 from ..primitives import extrusion_foot
-from ..selection import partition
 from .painting import HORIZON_RING_DEG, latitude_ring, region_strokes
 from .regions import (HORIZON_BAND_DEG, NADIR_CAP_DEG, ZENITH_CAP_DEG, competing_labels, distance_to_outside,
                       latitude_map, sky_pixels, solid_angle_share, source_pixels, work_probe)
 
 __all__ = ["SCENES", "SKY_SHARE", "SKY_ELEVATION_DEG", "BRUSH_DEG", "MARGIN_DEG", "BORDER_DEG",
-           "CeilingEstimate", "Proposal", "decide_scene", "estimate_ceiling", "propose", "proposal_partition"]
+           "CeilingEstimate", "Proposal", "decide_scene", "estimate_ceiling", "propose"]
 
 SCENES = ("interior", "exterior")
 #: The interior/exterior rule: an exterior's sky, above SKY_ELEVATION_DEG,
@@ -252,17 +250,14 @@ def propose(radiance, camera_height: float, *, scene: str | None = None,
         layers, label, ceiling = _interior(small, hgt)
     else:
         layers, label, ceiling = _exterior(small, hgt)
+    # a surface the probe does not show (no region, so no include stroke)
+    # would be an empty layer: left out
+    layers = [lay for lay in layers if any(st["mode"] == "include" for st in lay["strokes"])]
+    if ceiling is not None and ceiling.names[0] not in [lay["name"] for lay in layers]:
+        ceiling = None
     doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
            "probe_colorspace": None, "layers": layers}
     parse_annotations(doc)          # a proposal is always a valid document
     if ceiling is not None:
         warnings.warn(ceiling.message(), EnvyDepthWarning, stacklevel=2)
     return Proposal(document=doc, scene=kind, sky_share=share, ceiling=ceiling, labels=label)
-
-
-def proposal_partition(proposal: Proposal, radiance) -> np.ndarray:
-    """The owner of every pixel of the reduced probe when the proposal's
-    strokes are propagated (the selection engine's test of them)."""
-    small = work_probe(radiance)
-    _, sel = compute_selections(parse_annotations(proposal.document), small)
-    return partition(sel)
