@@ -205,6 +205,12 @@ def test_real_probes_give_documents_that_extract_without_empty_layers(name, scen
     assert not [m for m in said if "empty" in m], said
     for lr in rec.layers:
         assert lr.selection.sum() > 0.01 * small.shape[0] * small.shape[1], lr.name
+    if scene == "interior":
+        # its lamps, which the sun rule finds, stay local: a cap of the layer around each
+        from envydepth_usd.sun import candidate_regions
+        lamps = candidate_regions(small)
+        assert lamps and rec.suns == []
+        assert all((rec.owner[m] >= 0).mean() > 0.9 for m in lamps)
 
 
 def test_the_scene_can_be_forced():

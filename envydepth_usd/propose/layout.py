@@ -14,7 +14,8 @@ ceiling (``horizontal_plane`` at its estimated height) and the walls (an
 ``extrusion`` on the floor); an exterior the ground (``horizontal_plane``),
 the facades (an ``extrusion`` on the ground) and the sky (``distant``), with
 no stroke on the compact sources, which the extraction then takes as
-DistantLights (:mod:`envydepth_usd.sun`). Each layer's include strokes paint
+DistantLights (:mod:`envydepth_usd.sun`); indoors such a source (a lamp) gets
+an include cap of the layer around it, so it stays local there. Each layer's include strokes paint
 its region (:mod:`.regions`) away from its edges, its exclude strokes the
 neighbouring regions near its edges (:mod:`.painting`).
 
@@ -36,9 +37,9 @@ from ..annotations import parse_annotations
 from ..errors import EnvyDepthWarning, InputError
 from ..limits import LENGTH_RANGE
 from ..primitives import extrusion_foot
-from .painting import HORIZON_RING_DEG, latitude_ring, region_strokes
+from .painting import HORIZON_RING_DEG, latitude_ring, region_strokes, stroke
 from .regions import (HORIZON_BAND_DEG, NADIR_CAP_DEG, ZENITH_CAP_DEG, competing_labels, distance_to_outside,
-                      latitude_map, sky_pixels, solid_angle_share, source_pixels, work_probe)
+                      find_sources, latitude_map, sky_pixels, solid_angle_share, work_probe)
 
 __all__ = ["SCENES", "SKY_SHARE", "SKY_ELEVATION_DEG", "BRUSH_DEG", "MARGIN_DEG", "BORDER_DEG",
            "CeilingEstimate", "Proposal", "decide_scene", "estimate_ceiling", "propose"]
@@ -107,10 +108,12 @@ class Proposal:
     labels: np.ndarray
 
 
-def decide_scene(radiance) -> tuple[str, float]:
-    """``('exterior' | 'interior', sky share)`` by the documented rule."""
+def decide_scene(radiance, sources=None) -> tuple[str, float]:
+    """``('exterior' | 'interior', sky share)`` by the documented rule
+    (``sources``: :func:`.regions.find_sources` of the probe, if known)."""
     small = work_probe(radiance)
-    sky = sky_pixels(small, source_pixels(small))
+    sources = find_sources(radiance) if sources is None else sources
+    sky = sky_pixels(small, sources.pixels)
     share = solid_angle_share(sky & (latitude_map(*sky.shape) > SKY_ELEVATION_DEG))
     return ("exterior" if share >= SKY_SHARE else "interior"), share
 
@@ -162,7 +165,7 @@ def _layer_strokes(label, k, blocked=None, side=None):
     return inc + exc
 
 
-def _interior(small, camera_height):
+def _interior(small, camera_height, sources):
     h, w = small.shape[:2]
     lat = latitude_map(h, w)
     cand = np.stack([lat < -90.0 + NADIR_CAP_DEG, lat > 90.0 - ZENITH_CAP_DEG,
@@ -172,22 +175,28 @@ def _interior(small, camera_height):
     label[(label == 0) & (lat >= 0)] = 2
     label[(label == 1) & (lat <= 0)] = 2
     ceiling = estimate_ceiling(label == 2, label == 0, label == 1, camera_height)
+    # a lamp stays local, on the surface around it: an include cap on it
+    lamps = [[], [], []]
+    h, w = label.shape
+    for (u, v), rad in zip(sources.centres, sources.radii):
+        k = label[min(int(v * h), h - 1), min(int(u * w), w - 1)]
+        lamps[k].append(stroke("include", max(rad, 0.25), [(u, v)]))
     layers = [
         {"name": "floor", "primitive": {"type": "horizontal_plane", "height": -camera_height},
-         "strokes": _layer_strokes(label, 0, side="below")},
+         "strokes": lamps[0] + _layer_strokes(label, 0, side="below")},
         {"name": "ceiling", "primitive": {"type": "horizontal_plane", "height": ceiling.height},
-         "strokes": _layer_strokes(label, 1, side="above")},
+         "strokes": lamps[1] + _layer_strokes(label, 1, side="above")},
         {"name": "walls", "primitive": {"type": "extrusion", "reference": "floor"},
-         "strokes": _layer_strokes(label, 2)},
+         "strokes": lamps[2] + _layer_strokes(label, 2)},
     ]
     return layers, label, ceiling
 
 
-def _exterior(small, camera_height):
+def _exterior(small, camera_height, sources):
     from scipy.ndimage import binary_dilation
     h, w = small.shape[:2]
     lat = latitude_map(h, w)
-    sources = source_pixels(small)
+    sources = sources.pixels
     sky = sky_pixels(small, sources)
     near_sky = binary_dilation(np.pad(sky, ((0, 0), (3, 3)), mode="wrap"), iterations=3)[:, 3:-3]
     zenith = lat > 90.0 - ZENITH_CAP_DEG
@@ -243,13 +252,13 @@ def propose(radiance, camera_height: float, *, scene: str | None = None,
     if scene is not None and scene not in SCENES:
         raise InputError(f"unknown scene {scene!r}; expected one of {', '.join(SCENES)}", "--scene")
     small = work_probe(radiance)
-    decided, share = decide_scene(small)
+    sources = find_sources(radiance)
+    decided, share = decide_scene(radiance, sources)
     kind = scene or decided
-    ceiling = None
     if kind == "interior":
-        layers, label, ceiling = _interior(small, hgt)
+        layers, label, ceiling = _interior(small, hgt, sources)
     else:
-        layers, label, ceiling = _exterior(small, hgt)
+        layers, label, ceiling = _exterior(small, hgt, sources)
     # a surface the probe does not show (no region, so no include stroke)
     # would be an empty layer: left out
     layers = [lay for lay in layers if any(st["mode"] == "include" for st in lay["strokes"])]

@@ -18,13 +18,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..colour import luminance
-from ..latlong import pixel_directions, row_latitudes, row_solid_angles
+from ..latlong import direction_to_uv, pixel_directions, row_latitudes, row_solid_angles
 from ..selection import propagate, range_guide
 from ..sun import candidate_regions
 
 __all__ = ["WORK_ROWS", "NADIR_CAP_DEG", "ZENITH_CAP_DEG", "HORIZON_BAND_DEG", "SKY_BLUE_RATIO",
            "SKY_BRIGHTNESS", "Labels", "latitude_map", "solid_angle_share", "work_probe",
-           "sky_pixels", "source_pixels", "competing_labels", "distance_to_outside"]
+           "sky_pixels", "Sources", "find_sources", "competing_labels", "distance_to_outside"]
 
 #: Rows of the reduced probe the labels are computed on (1.4 degrees a pixel).
 WORK_ROWS = 128
@@ -71,17 +71,42 @@ def latitude_map(h: int, w: int) -> np.ndarray:
     return np.broadcast_to(np.degrees(row_latitudes(h))[:, None], (h, w))
 
 
-def source_pixels(radiance) -> np.ndarray:
-    """The pixels of the compact, very bright sources the sun rule finds
-    (:func:`envydepth_usd.sun.candidate_regions`), one pixel wider."""
+@dataclass(frozen=True)
+class Sources:
+    """The compact, very bright sources the sun rule finds in the probe at
+    its own resolution (:func:`envydepth_usd.sun.candidate_regions`, as the
+    extraction will): ``pixels`` on the reduced probe (``(h, w)`` bool, two
+    pixels wider) and each source's ``centres`` (``(u, v)``) and angular
+    ``radii`` (degrees)."""
+
+    pixels: np.ndarray
+    centres: list
+    radii: list
+
+
+def find_sources(radiance, rows: int = WORK_ROWS) -> Sources:
+    """:class:`Sources` of the probe, its pixels on the probe reduced as
+    :func:`work_probe` reduces it."""
     from scipy.ndimage import binary_dilation
-    h, w = radiance.shape[:2]
-    out = np.zeros((h, w), dtype=bool)
-    for m in candidate_regions(radiance):
-        out |= m
+    r = np.asarray(radiance, dtype=np.float32)
+    h, w = r.shape[:2]
+    f = max(1, h // rows)
+    hh, ww = h // f, w // f
+    out = np.zeros((hh, ww), dtype=bool)
+    centres, radii = [], []
+    omega = row_solid_angles(h, w)
+    for m in candidate_regions(r):
+        out |= m[:hh * f, :ww * f].reshape(hh, f, ww, f).any(axis=(1, 3))
+        rows_, cols = np.nonzero(m)
+        wts = luminance(r[rows_, cols]) * omega[rows_]
+        d = (pixel_directions(h, w)[rows_, cols] * wts[:, None]).sum(axis=0)
+        u, v = direction_to_uv(d / np.linalg.norm(d))
+        centres.append((float(u) % 1.0, float(v)))
+        area = float(omega[rows_].sum())
+        radii.append(float(np.degrees(np.arccos(max(1.0 - area / (2.0 * np.pi), -1.0)))))
     if out.any():
         out = binary_dilation(np.pad(out, ((0, 0), (2, 2)), mode="wrap"), iterations=2)[:, 2:-2]
-    return out
+    return Sources(out, centres, radii)
 
 
 def sky_pixels(radiance, sources=None) -> np.ndarray:
