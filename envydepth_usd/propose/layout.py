@@ -162,6 +162,8 @@ def _layer_strokes(label, k, blocked=None, side=None):
     if side is not None:
         sign = 1.0 if side == "below" else -1.0
         exc += [latitude_ring("exclude", BRUSH_DEG, sign * lat) for lat in HORIZON_RING_DEG]
+        # and the first degree: a ray just past the horizon misses the plane
+        exc.append(latitude_ring("exclude", 1.0, sign * 1.0))
     return inc + exc
 
 

@@ -22,7 +22,8 @@ MAX_DU = 0.125
 
 #: Latitudes (degrees, on the side of the horizon a layer cannot reach) of
 #: the rings of exclude strokes that keep a floor below the horizon and a
-#: ceiling or the sky above it; a brush of 2 degrees covers 1 to 11 degrees.
+#: ceiling or the sky above it; a brush of 2 degrees covers 1 to 11 degrees
+#: (and a ring of 1 degree at 1 degree the first one).
 HORIZON_RING_DEG = (3.0, 6.0, 9.0)
 
 
