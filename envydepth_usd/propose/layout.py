@@ -264,6 +264,9 @@ def propose(radiance, camera_height: float, *, scene: str | None = None,
     # a surface the probe does not show (no region, so no include stroke)
     # would be an empty layer: left out
     layers = [lay for lay in layers if any(st["mode"] == "include" for st in lay["strokes"])]
+    kept = {lay["name"] for lay in layers}
+    layers = [lay for lay in layers                 # and an extrusion needs its reference
+              if lay["primitive"]["type"] != "extrusion" or lay["primitive"]["reference"] in kept]
     if ceiling is not None and ceiling.names[0] not in [lay["name"] for lay in layers]:
         ceiling = None
     doc = {"format": "envydepth-annotations", "version": 1, "probe": probe,
