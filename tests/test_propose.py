@@ -325,3 +325,14 @@ def test_a_surface_the_probe_does_not_show_is_no_layer():
     assert "sky" not in names and names[0] == "ground"
     assert not [w for w in record if "empty" in str(w.message)]
     assert all(lr.selection.any() for lr in rec.layers)
+
+
+def test_a_probe_whose_size_is_no_multiple_of_the_work_grid():
+    """1000 x 500 is reduced to 332 x 166 (2:1, like the probe)."""
+    room = synthetic.box_room()
+    rad, _, _ = room.render(500, 1000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        prop = propose(rad, 1.5)
+    assert prop.labels.shape == (166, 332)
+    assert abs(prop.ceiling.height - room.ceiling_y) <= 0.1 * room.ceiling_y

@@ -61,7 +61,8 @@ def work_probe(radiance, rows: int = WORK_ROWS) -> np.ndarray:
     f = max(1, h // rows)
     if f == 1:
         return r
-    hh, ww = h // f, w // f
+    hh = h // f
+    ww = min(2 * hh, w // f)          # 2:1 like the probe (a 1000x500 one is 332x166)
     return r[:hh * f, :ww * f].reshape(hh, f, ww, f, 3).mean(axis=(1, 3), dtype=np.float64) \
         .astype(np.float32)
 
@@ -91,7 +92,8 @@ def find_sources(radiance, rows: int = WORK_ROWS) -> Sources:
     r = np.asarray(radiance, dtype=np.float32)
     h, w = r.shape[:2]
     f = max(1, h // rows)
-    hh, ww = h // f, w // f
+    hh = h // f
+    ww = min(2 * hh, w // f)          # 2:1 like the probe (a 1000x500 one is 332x166)
     out = np.zeros((hh, ww), dtype=bool)
     centres, radii = [], []
     omega = row_solid_angles(h, w)
