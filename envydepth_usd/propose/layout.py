@@ -62,6 +62,9 @@ MIN_CEILING_COLUMNS = 0.05
 #: An exterior has a roof over the probe (a horizontal_plane layer) when at
 #: least this share of the zenith cap is not sky.
 ROOF_SHARE = 0.5
+#: Outdoors, the ground's ``max_distance`` in camera heights: beyond it (less
+#: than 1.2 degrees below the horizon) its pixels stay in the dome.
+GROUND_REACH = 50.0
 #: Ceiling height assumed when it cannot be measured: a 2.5 m room.
 ROOM_HEIGHT = 2.5
 
@@ -213,7 +216,10 @@ def _exterior(small, camera_height, sources):
     label[(label == 0) & (lat >= 0)] = 1
     label[(label == 2) & (lat <= 0)] = 0
     label[(label == 3) & (lat <= 0)] = 1
-    layers = [{"name": "ground", "primitive": {"type": "horizontal_plane", "height": -camera_height},
+    # the ground near the horizon is as good as distant (and its VPLs' d^2 huge)
+    far = min(GROUND_REACH * camera_height, LENGTH_RANGE[1])
+    layers = [{"name": "ground", "primitive": {"type": "horizontal_plane", "height": -camera_height,
+                                               "max_distance": round(far, 6)},
                "strokes": _layer_strokes(label, 0, sources, side="below")}]
     estimate = None
     if has_roof:
