@@ -4,7 +4,9 @@
 
     envydepth extract ANNOTATIONS.json -o STAGE.usda|.usdc [--selection fine|fast|exact] [--profile]
                       [--representation lights|emissive]
-    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview] [--representation R]
+    envydepth propose PROBE --camera-height H [--scene interior|exterior] [-o ANNOTATIONS.json]
+    envydepth demo [-o FOLDER] [--sample room|courtyard|city] [--no-preview] [--propose]
+                   [--representation R]
     envydepth info STAGE [--representation lights|emissive]
     envydepth gui [PROBE|ANNOTATIONS|STAGE] [--quit-when-ready]
     envydepth usdview [STAGE] [-- USDVIEW_ARGS] | --print-env
@@ -117,21 +119,57 @@ def cmd_demo(args, progress) -> int:
     except OSError as e:  # a file in the way, no permission: bad input, not a bug
         raise InputError(f"cannot create the output folder ({e.strerror or e})", str(folder)) from None
     t0 = time.perf_counter()
-    stage = folder / f"{args.sample}.usdc"      # crate: a full-resolution VPL set is ~100 MB as text
+    stem = args.sample
+    if args.propose:                            # the proposal instead of the hand annotation
+        import warnings as _w
+        from .propose.files import propose_sample
+        stem = f"{args.sample}_proposal"
+        with _w.catch_warnings():
+            _w.simplefilter("ignore", EnvyDepthWarning)     # the ceiling's estimate: in the document
+            sample, _ = propose_sample(sample, folder, stem)
+    stage = folder / f"{stem}.usdc"             # crate: a full-resolution VPL set is ~100 MB as text
     with _profiled(args) as prof:
         from .timing import step
         result = _run_extract(sample, stage, args.selection, progress,
                               representation=args.representation)
         with step("pictures"):
-            pics = write_pictures(result.recon, folder, args.sample)
+            pics = write_pictures(result.recon, folder, stem)
         if args.preview:
             with step("preview"):
-                pics.append(write_preview(stage, folder, args.sample, progress))
+                pics.append(write_preview(stage, folder, stem, progress))
     print(summary_line(result.recon, time.perf_counter() - t0))
     _print_profile(prof, result.recon, time.perf_counter() - t0)
     print(f"wrote {stage}, {result.residual.name}, "
           + ", ".join(p.name for p in pics) + f" in {folder}")
     return 0
+
+
+def cmd_propose(args, progress) -> int:
+    """``envydepth propose PROBE --camera-height H``: a whole annotation
+    document proposed from the probe (:mod:`.propose`)."""
+    from .propose.files import default_output, propose_file, summary
+    t0 = time.perf_counter()
+    out = Path(args.output) if args.output else default_output(args.probe)
+    progress("propose", 0.0, "proposing a layout")
+    prop = propose_file(args.probe, out, args.camera_height, scene=args.scene)
+    progress("propose", 1.0, "")
+    print(summary(prop, out, time.perf_counter() - t0))
+    return 0
+
+
+def _add_propose_parser(sub):
+    r = sub.add_parser("propose", help="propose a whole annotation document from the probe and "
+                                       "the camera height")
+    r.add_argument("probe", help="HDR lat-long probe")
+    r.add_argument("--camera-height", type=float, required=True, metavar="H",
+                   help="the probe's height above the floor or ground, metres")
+    r.add_argument("--scene", choices=("interior", "exterior"), default=None,
+                   help="force the kind of scene (default: decided from the probe: exterior "
+                        "when bluish sky more than 30 degrees up covers at least 1%% of the sphere)")
+    r.add_argument("-o", "--output", default=None,
+                   help="annotation document to write (default: ./<probe>_proposal.json)")
+    r.set_defaults(func=cmd_propose)
+    return r
 
 
 def cmd_info(args, progress) -> int:
@@ -362,6 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the IBL / local lighting contact sheet (<sample>_preview.png), "
                         "the slowest step")
     _add_representation_option(d, "the representation the stage selects (default: lights)")
+    d.add_argument("--propose", action="store_true",
+                   help="run the sample from its proposal (envydepth propose, with the camera "
+                        "height of its hand annotation) instead of its hand annotation; writes "
+                        "<sample>_proposal.json and <sample>_proposal.* beside")
     _add_profile_option(d)
     d.set_defaults(func=cmd_demo)
 
@@ -379,8 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="export N cluster lights instead of every VPL")
     x.set_defaults(func=cmd_export_vpls)
     v = _add_preview_parser(sub)
+    r = _add_propose_parser(sub)
     _add_ui_commands(sub)
-    for sp in (e, d, i, x, v):  # -q also after the subcommand
+    for sp in (e, d, i, x, v, r):  # -q also after the subcommand
         sp.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
                         help="no progress on stderr")
     return p
