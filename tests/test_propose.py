@@ -303,9 +303,11 @@ def test_demo_runs_the_sample_from_its_proposal(tmp_path, capsys):
         warnings.simplefilter("ignore", EnvyDepthWarning)
         assert main(["-q", "demo", "--propose", "--no-preview", "-o", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert [n for n in names if not n.startswith("room_proposal_residual.")] == [
+    textures = ("room_proposal_residual.", "room_proposal_filled.", "room_proposal_emissive.")
+    assert [n for n in names if not n.startswith(textures)] == [
         "room_proposal.json", "room_proposal.usdc", "room_proposal_distance.png",
         "room_proposal_selections.png"]
+    assert all(any(n.startswith(t) for n in names) for t in textures)
     doc = load_annotations(tmp_path / "room_proposal.json")
     hand = load_annotations(sample_annotations("room"))
     assert doc.probe_path().resolve() == hand.probe_path().resolve()
