@@ -50,6 +50,7 @@ class PreviewInput:
     ground: float | None       # floor height, or None
     label: str                 # what the local lights are
     suns: list = field(default_factory=list)   # DistantSource: the stage's DistantLights
+    emissive: object = None    # EmissiveRepresentation: the third panel, if any
 
 
 def original_probe(residual, vpl_sets) -> np.ndarray:
@@ -96,16 +97,32 @@ def floor_height(annotations) -> float | None:
 
 
 def render_panels(inp: PreviewInput, width: int = 320, height: int = 200):
-    """(ibl, local) linear renders of the default test scene."""
+    """(ibl, local) linear renders of the default test scene, and the
+    emissive representation's third when ``inp.emissive`` holds one.
+
+    Reflections see the same distant background in every panel, with the
+    suns painted in: the probe (IBL), the residual (the lights: black where
+    local layers took pixels, the lights themselves only as glossy
+    highlights), the filled dome past the proxies (emissive).
+    """
     scene = default_scene(inp.ground)
     cam = default_camera(scene)
     suns = tuple(inp.suns)
     background = paint_suns(inp.probe, suns)
-    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES, suns=suns), cam,
-                 background, width, height)
+    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES, suns=suns,
+                                 environment=background), cam, background, width, height)
     local = render(scene, Lighting(dome=inp.residual, samples=RESIDUAL_SAMPLES,
-                                   lights=inp.lights, suns=suns), cam, background, width, height)
-    return ibl, local
+                                   lights=inp.lights, suns=suns,
+                                   environment=paint_suns(inp.residual, suns)),
+                   cam, background, width, height)
+    if inp.emissive is None:
+        return ibl, local
+    from .proxy_light import proxy_scene
+    proxies = proxy_scene(inp.emissive)
+    emissive = render(scene, Lighting(suns=suns, proxies=proxies,
+                                      environment=paint_suns(proxies.dome, suns)),
+                      cam, background, width, height)
+    return ibl, local, emissive
 
 
 def compare_picture(panels, labels, gap: int = 4, band: int = 22) -> np.ndarray:

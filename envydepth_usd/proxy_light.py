@@ -82,6 +82,9 @@ class ProxyScene:
         The filled dome.
     bilinear : bool
         Texture filtering (bilinear or nearest).
+    probe : (H, W, 3) ndarray or None
+        What the probe centre sees (:func:`centre_probe`), for
+        :func:`sampled_irradiance`'s densities.
     """
 
     bvh: BVH
@@ -90,6 +93,7 @@ class ProxyScene:
     textures: np.ndarray
     dome: np.ndarray
     bilinear: bool = True
+    probe: np.ndarray | None = None
 
 
 def triangulate(counts, indices) -> np.ndarray:
@@ -127,7 +131,7 @@ def proxy_scene(rep, *, filtering: str = "bilinear") -> ProxyScene:
     tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3))
     return ProxyScene(build_bvh(tri), np.concatenate(sts) if sts else np.zeros((0, 3, 2)),
                       np.concatenate(surf) if surf else np.zeros(0, np.int64), textures, dome,
-                      filtering == "bilinear")
+                      filtering == "bilinear", centre_probe(rep))
 
 
 def centre_probe(rep) -> np.ndarray:

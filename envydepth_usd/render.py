@@ -49,7 +49,7 @@ from .lights import LightSet
 from .vpl import lobe_emission
 
 __all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "disk_samples",
-           "distant_samples", "irradiance",
+           "distant_samples", "irradiance", "lobe_directions", "reflection",
            "shade", "render", "default_scene", "default_camera", "camera_rays", "intersect_scene"]
 
 
@@ -62,6 +62,8 @@ class TestSphere:
     albedo: tuple = (0.8, 0.8, 0.8)
     specular: float = 0.0
     exponent: float = 64.0
+    mirror: float = 0.0        # reflectance of a reflection lobe (0: none)
+    gloss: float = 0.0         # its Phong exponent; 0: a perfect mirror (one ray)
 
 
 @dataclass
@@ -95,6 +97,15 @@ class Lighting:
     sun_samples : int
         Directions per distant source over its disk (1: its centre only, a
         hard shadow).
+    proxies : ProxyScene, optional
+        The emissive representation (:mod:`.proxy_light`): its textured
+        surfaces light and occlude, its filled dome lights past them, the
+        suns are shadowed by them; ``dome``, ``samples`` and ``lights`` are
+        then not used (``proxy_samples`` directions and ``proxy_emitters``
+        emitter samples, :func:`.proxy_light.sampled_irradiance`).
+    environment : (H, W, 3) ndarray, optional
+        What reflections see at infinity (default ``dome``; with ``proxies``,
+        what a reflected ray that meets no proxy sees, default their dome).
     """
 
     dome: np.ndarray | None = None
@@ -103,6 +114,10 @@ class Lighting:
     lobe: str = "cosine"
     suns: tuple = ()
     sun_samples: int = 16
+    proxies: object = None
+    environment: np.ndarray | None = None
+    proxy_samples: int = 1024
+    proxy_emitters: int = 1024
 
 
 @dataclass(frozen=True)
@@ -156,6 +171,13 @@ def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
     centre c blocks the segment when its foot ``b = (c - x).v / |v|`` lies
     in front within R. Pairs are float32, sums float64.
     """
+    if lighting.proxies is not None:
+        from .proxy_light import sampled_irradiance
+        sc = lighting.proxies
+        E, E0 = sampled_irradiance(sc, sc.probe, points, normals, spheres=spheres, skip=skip,
+                                   suns=lighting.suns, sun_samples=lighting.sun_samples,
+                                   samples=lighting.proxy_samples, emitters=lighting.proxy_emitters)
+        return E, E0, (np.zeros_like(E) if views is not None and exponent is not None else None)
     f32 = np.float32
     x = np.asarray(points, dtype=f32).reshape(-1, 3)
     n = np.asarray(normals, dtype=f32).reshape(-1, 3)
@@ -284,8 +306,12 @@ def intersect_scene(eye, d, scene: Scene):
 
 def shade(points, normals, views, sphere: TestSphere, lighting: Lighting, spheres=(),
           skip=None):
-    """Outgoing radiance of a test sphere's surface points toward the eye."""
+    """Outgoing radiance of a test sphere's surface points toward the eye
+    (the diffuse and Blinn-Phong parts; :func:`reflection` adds a
+    reflection lobe)."""
     rho = np.asarray(sphere.albedo, dtype=np.float64)
+    if not rho.any() and sphere.specular == 0:
+        return np.zeros((len(points), 3))
     want_gloss = sphere.specular > 0
     E, _, G = irradiance(points, normals, lighting, spheres,
                          views=views if want_gloss else None,
@@ -295,6 +321,74 @@ def shade(points, normals, views, sphere: TestSphere, lighting: Lighting, sphere
         m = sphere.exponent
         out = out + sphere.specular * (m + 8) / (8 * np.pi) * G
     return out
+
+
+def lobe_directions(normals, reflected, gloss: float, samples: int = 64):
+    """Directions of a reflection lobe: the reflected direction itself for a
+    mirror (``gloss`` 0), else ``samples`` directions drawn from the
+    normalised Phong lobe ``(m + 1) / (2 pi) cos^m`` around it (stratified,
+    the same pattern at every point); those below the surface are flagged.
+
+    Returns
+    -------
+    dirs : (P, G, 3) ndarray
+    valid : (P, G) bool ndarray
+    """
+    r = np.asarray(reflected, dtype=np.float64).reshape(-1, 1, 3)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 1, 3)
+    if gloss <= 0:
+        return r, np.ones(r.shape[:2], dtype=bool)
+    k = np.arange(samples)
+    cos_a = ((k + 0.5) / samples) ** (1.0 / (gloss + 1.0))
+    sin_a = np.sqrt(np.maximum(1 - cos_a * cos_a, 0))
+    phi = k * np.pi * (3 - np.sqrt(5))
+    a = np.where(np.abs(r[..., :1]) < 0.9, [[[1.0, 0.0, 0.0]]], [[[0.0, 1.0, 0.0]]])
+    t = np.cross(r, a)
+    t /= np.linalg.norm(t, axis=-1, keepdims=True)
+    b = np.cross(r, t)
+    d = (cos_a[None, :, None] * r + (sin_a * np.cos(phi))[None, :, None] * t
+         + (sin_a * np.sin(phi))[None, :, None] * b)
+    return d, (d * n).sum(-1) > 0
+
+
+def reflection(points, normals, views, sphere: TestSphere, lighting: Lighting,
+               samples: int = 64) -> np.ndarray:
+    """Radiance a test sphere's reflection lobe sends to the eye: ``mirror``
+    times the lobe's mean of what its rays see -- the proxies and past them
+    their dome (``lighting.proxies``), else ``lighting.environment`` at
+    infinity -- plus, for a glossy lobe, the point lights as highlights
+    (``mirror (m + 1) / (2 pi) cos^m`` of each light's irradiance at normal
+    incidence; a perfect mirror shows no point). Other test objects are not
+    reflected."""
+    n = np.asarray(normals, dtype=np.float64)
+    v = np.asarray(views, dtype=np.float64)
+    r = 2 * (n * v).sum(1, keepdims=True) * n - v
+    dirs, valid = lobe_directions(n, r, sphere.gloss, samples)
+    P, G = valid.shape
+    flat = dirs.reshape(-1, 3)
+    env = lighting.environment if lighting.environment is not None else lighting.dome
+    if lighting.proxies is not None:
+        from .proxy_light import trace_radiance
+        L = trace_radiance(lighting.proxies, np.repeat(points, G, axis=0), flat, dome=env)
+    elif env is not None:
+        L = _lookup(env, flat)
+    else:
+        L = np.zeros((P * G, 3))
+    out = (L.reshape(P, G, 3) * valid[..., None]).sum(1) / G
+    if sphere.gloss > 0 and lighting.proxies is None and lighting.lights is not None \
+            and len(lighting.lights):
+        ls, m = lighting.lights, sphere.gloss
+        x = np.asarray(points, dtype=np.float64)
+        for k0 in range(0, len(ls), 512):
+            y = ls.positions[k0:k0 + 512]
+            vv = y[None] - x[:, None]
+            d2 = np.maximum((vv * vv).sum(-1), 1e-12)
+            u = vv / np.sqrt(d2)[..., None]
+            cos_y = -(u * ls.axes[k0:k0 + 512][None]).sum(-1)
+            lobe = (m + 1) / (2 * np.pi) * np.maximum((u * r[:, None]).sum(-1), 0) ** m
+            g = lobe_emission(cos_y, lighting.lobe) / d2 * lobe * ((u * n[:, None]).sum(-1) > 0)
+            out += g @ ls.intensity[k0:k0 + 512]
+    return sphere.mirror * out
 
 
 def render(scene: Scene, lighting: Lighting, camera: Camera, background,
@@ -316,26 +410,35 @@ def render(scene: Scene, lighting: Lighting, camera: Camera, background,
         nrm = (p - np.asarray(s.centre)) / s.radius
         p = p + 1e-5 * nrm
         img[sel] = shade(p, nrm, -d[sel], s, lighting, scene.spheres, skip=i)
+        if s.mirror > 0:
+            img[sel] += reflection(p, nrm, -d[sel], s, lighting)
     sel = np.nonzero(obj == len(scene.spheres))[0]
     if len(sel):
-        p = hitp[sel] + np.array([0.0, 1e-5, 0.0])
-        nrm = np.tile([0.0, 1.0, 0.0], (len(sel), 1))
+        # traced proxies cost ~2000 rays a point: the shadow catcher's ratio
+        # (smooth but for the spheres' shadows) is computed once per 2 x 2
+        # pixels there
+        step = 2 if lighting.proxies is not None else 1
+        block = (sel // width) // step * width + (sel % width) // step
+        _, first, back = np.unique(block, return_index=True, return_inverse=True)
+        p = hitp[sel[first]] + np.array([0.0, 1e-5, 0.0])
+        nrm = np.tile([0.0, 1.0, 0.0], (len(p), 1))
         E, E0, _ = irradiance(p, nrm, lighting, scene.spheres)
         ratio = np.where(E0 > 0, E / np.maximum(E0, 1e-30), 1.0)
-        img[sel] = img[sel] * np.clip(ratio, 0.0, 1.0)
+        img[sel] = img[sel] * np.clip(ratio, 0.0, 1.0)[back.reshape(-1)]
     return img.reshape(height, width, 3)
 
 
 def default_scene(ground: float | None = -1.0) -> Scene:
-    """Diffuse and glossy spheres at several offsets from the probe centre,
+    """Diffuse spheres, a mirror (chrome) and a glossy one at several
+    offsets from the probe centre,
     standing on the ground (or floating at the centre's height without one)."""
     r = 0.22
     base = (ground + r) if ground is not None and ground > -2.5 else 0.0
     spheres = [TestSphere((-0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
                TestSphere((0.0, base, 0.5), r, (0.8, 0.8, 0.8)),
                TestSphere((0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
-               TestSphere((-0.45, base, -1.0), r, (0.2, 0.2, 0.2), specular=0.6, exponent=60.0),
-               TestSphere((0.45, base, -1.0), r, (0.6, 0.3, 0.15), specular=0.3, exponent=20.0)]
+               TestSphere((-0.45, base, -1.0), r, (0.0, 0.0, 0.0), mirror=0.9),
+               TestSphere((0.45, base, -1.0), r, (0.3, 0.15, 0.08), mirror=0.5, gloss=150.0)]
     return Scene(spheres=spheres, ground=ground if ground is not None and ground > -2.5 else None)
 
 

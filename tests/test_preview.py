@@ -68,7 +68,8 @@ def test_preview_renders_the_stages_sun(tmp_path):
     scene = default_scene(inp.ground)
     eye, rays = camera_rays(default_camera(scene), 96, 60)
     _, obj = intersect_scene(eye, rays, scene)
-    diffuse = np.isin(obj, [i for i, sp in enumerate(scene.spheres) if sp.specular == 0])
+    diffuse = np.isin(obj, [i for i, sp in enumerate(scene.spheres)
+                            if sp.specular == 0 and sp.mirror == 0])
     for a, b in zip(with_sun, without):
         added = (a - b).reshape(-1, 3) @ LUMINANCE
         assert added[diffuse].max() == pytest.approx(0.8 / np.pi * E @ LUMINANCE, rel=0.03)
