@@ -35,7 +35,8 @@ from .lights import LightSet, allocate_budget, reduce_vpls
 from .render import Lighting, default_camera, default_scene, render
 
 __all__ = ["PREVIEW_LIGHTS", "PreviewInput", "original_probe", "paint_suns", "floor_height",
-           "preview_input", "render_panels", "compare_picture", "preview_stage"]
+           "preview_input", "render_panels", "compare_picture", "preview_stage",
+           "emissive_label"]
 
 #: Dome samples: the probe (IBL panel) and the residual (local panel).
 IBL_SAMPLES = 1024
@@ -147,7 +148,7 @@ def preview_input(stage, *, variant: str | None = None,
     from . import usd
     from .imagefile import read_image
 
-    c = usd.read_stage(stage)
+    c = usd.read_stage(stage, emissive=True)
     sets = [v for v in c.layers.values() if len(v)]
     if not sets:
         raise InputError("the stage has no local layer with VPLs: nothing local to "
@@ -166,7 +167,16 @@ def preview_input(stage, *, variant: str | None = None,
     if suns:
         label += f" + {'sun' if len(suns) == 1 else f'{len(suns)} suns'}"
     return PreviewInput(original_probe(residual, sets), np.asarray(residual, np.float64),
-                        local, floor_height(c.annotations), label, suns)
+                        local, floor_height(c.annotations), label, suns, c.emissive)
+
+
+def emissive_label(inp: PreviewInput) -> str:
+    """The third panel's label."""
+    n = len(inp.emissive.surfaces)
+    label = f"emissive: {n} {'proxy' if n == 1 else 'proxies'} + filled dome"
+    if inp.suns:
+        label += f" + {'sun' if len(inp.suns) == 1 else f'{len(inp.suns)} suns'}"
+    return label
 
 
 def preview_stage(stage, output, *, variant: str | None = None, lights: int = PREVIEW_LIGHTS,
@@ -192,6 +202,9 @@ def preview_stage(stage, output, *, variant: str | None = None, lights: int = PR
                          str(output))
     check_output_dir(output)
     inp = preview_input(stage, variant=variant, lights=lights)
-    ibl, loc = render_panels(inp, width, height)
-    write_png(output, compare_picture([ibl, loc], ["plain IBL (original probe)", inp.label]))
+    panels = render_panels(inp, width, height)
+    labels = ["plain IBL (original probe)", inp.label]
+    if inp.emissive is not None:
+        labels.append(emissive_label(inp))
+    write_png(output, compare_picture(list(panels), labels))
     return output
