@@ -28,9 +28,10 @@ def test_preview_cli(tmp_path, capsys):
     args = ["-q", "preview", str(stage), "-o", str(out), "--width", "40", "--height", "24"]
     assert main(args) == 0
     img, _ = read_image(out)
-    assert img.shape == (24 + 22, 2 * 40 + 4, 3)
-    left, right = img[22:, :40], img[22:, 44:]
-    assert left.std() > 0 and right.std() > 0
+    # plain IBL | lights | emissive (the stage holds both representations)
+    assert img.shape == (24 + 22, 3 * 40 + 2 * 4, 3)
+    for k in range(3):
+        assert img[22:, k * 44:k * 44 + 40].std() > 0
     assert main(args + ["--variant", "spheres"]) == 0
     capsys.readouterr()
     # bad input: one error line each, exit 2
@@ -56,7 +57,12 @@ def test_preview_renders_the_stages_sun(tmp_path):
     recon = make_recon(tmp_path)
     d = np.array([0.0, 0.8, 0.6])
     E = np.array([40.0, 35.0, 30.0])
-    recon.suns = [DistantSource(direction=d, angle=0.53, irradiance=E, power_share=0.5)]
+    # the sun took the probe pixel toward it (the dome keeps its radiance as the fill)
+    from envydepth_usd.latlong import pixel_directions
+    near = pixel_directions(*recon.radiance.shape[:2]) @ d
+    took = near == near.max()
+    recon.suns = [DistantSource(direction=d, angle=0.53, irradiance=E, power_share=0.5,
+                                pixels=took, fill=recon.radiance[took].astype(np.float32))]
     stage = write_stage(recon, tmp_path / "sunny.usdc", lights=40)
     inp = preview_input(stage)
     (s,) = inp.suns
@@ -80,4 +86,4 @@ def test_preview_renders_the_stages_sun(tmp_path):
         before = b.reshape(-1, 3)[ground] @ LUMINANCE
         assert (added[ground] < -0.3 * before).sum() > 10
     out = preview_stage(stage, tmp_path / "sunny.png", width=48, height=30)
-    assert read_image(out)[0].shape == (30 + 22, 2 * 48 + 4, 3)
+    assert read_image(out)[0].shape == (30 + 22, 3 * 48 + 2 * 4, 3)

@@ -102,7 +102,7 @@ def sphere_surface(h, w, radius, texture, name="shell", rows=None):
                            np.asarray(texture, np.float32), 1)
 
 
-def rect_surface(corners, radiance, h=16, w=32, n=24):
+def rect_surface(corners, radiance, h=32, w=64, n=24):
     """A planar quad (corners (4, 3)) in n x n cells of uniform radiance;
     its st are placeholders (a uniform texture)."""
     a, b, c, d = np.asarray(corners, dtype=np.float64)
@@ -208,7 +208,7 @@ def test_a_blocker_shadows_the_dome_and_the_sun():
     h0, a = 1.0, 1.5
     corners = [[-a, h0, -a], [a, h0, -a], [a, h0, a], [-a, h0, a]]
     dome = np.ones((64, 128, 3))
-    rep = rep_of([rect_surface(corners, (0.0, 0.0, 0.0))], dome)
+    rep = rep_of([rect_surface(corners, (0.0, 0.0, 0.0), h=64, w=128)], dome)
     scene = proxy_scene(rep)
     up = [[0.0, 1.0, 0.0]]
     want = np.pi * (1 - 4 * rect_factor(a, a, h0))
