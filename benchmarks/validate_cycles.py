@@ -39,6 +39,16 @@ the preview of the same sphere under the stage's lights and residual dome.
 Its row also counts the meshes and point clouds Blender created (0 when the
 stage imports right).
 
+The ``emissive`` case selects the ``representation`` variant ``emissive``
+(textured proxies, the filled dome, every light inactive): the diffuse
+sphere as above plus a mirror sphere beside it, rendered by the preview
+(:mod:`envydepth_usd.proxy_light`: the proxies light and occlude) and by
+Cycles with the imported meshes kept (they are the lights now), the diffuse
+sphere invisible to glossy rays (the preview's mirror reflects the
+environment only). Compared: each sphere's pixels; reported: what the
+importer makes of the emissive material (node types, emission input, the
+texture's colour space), the light objects and meshes it creates.
+
 The ``distant-light`` case measures how the importer reads a UsdLux
 DistantLight: hand-authored stages, one DistantLight each (intensity,
 exposure, colour, angle, normalize varied, +Z toward a known direction),
@@ -77,7 +87,9 @@ CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.9, -0.3, -0.5], "fov_deg": 30.0}
 #: The "as-is" case: the sphere at the probe centre.
 CENTRE_SPHERE = {"centre": [0.0, 0.0, 0.0], "radius": 0.3, "albedo": 0.8}
 CENTRE_CAMERA = {"eye": [0.0, 0.1, 1.6], "target": [0.0, 0.0, 0.0], "fov_deg": 30.0}
-CASES = ("disks", "spheres", "instanced", "as-is", "distant-light", "sun")
+CASES = ("disks", "spheres", "instanced", "as-is", "distant-light", "sun", "emissive")
+#: The "emissive" case's mirror sphere, beside the diffuse one.
+MIRROR_SPHERE = {"centre": [0.45, -0.4, -0.3], "radius": 0.18}
 #: Hand-authored DistantLights: what Blender's importer makes of each input.
 DISTANT_LIGHTS = (
     {"name": "normalize off, 0.53 deg", "intensity": 1.0, "normalize": False, "angle": 0.53},
@@ -188,6 +200,94 @@ def blender_main(job: dict) -> None:
     print(json.dumps({"lights": n_lights, "instanced_lights": n_inst,
                       "imported_geometry": imported_geometry,
                       "render_s": round(time.time() - t0, 2)}))
+
+
+def blender_emissive(job: dict) -> None:
+    """The ``emissive`` case in Blender: import, keep the proxies, report
+    their material, add the diffuse and the mirror sphere, render."""
+    import math
+    import bpy
+    from mathutils import Vector
+
+    def b(p):                       # USD Y-up -> Blender Z-up
+        return Vector((p[0], -p[2], p[1]))
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.world = bpy.data.worlds.new("World")
+    bpy.ops.wm.usd_import(filepath=job["stage"])
+    meshes = [o for o in bpy.data.objects if o.type == "MESH"]
+    materials = {}
+    for o in meshes:
+        for slot in o.material_slots:
+            m = slot.material
+            if m is None or m.name in materials or not m.use_nodes:
+                continue
+            nodes = sorted({nd.type for nd in m.node_tree.nodes})
+            info = {"nodes": nodes}
+            for nd in m.node_tree.nodes:
+                if nd.type == "BSDF_PRINCIPLED":
+                    em = nd.inputs["Emission Color"]
+                    info["emission_linked_from"] = [lk.from_node.type for lk in em.links]
+                    info["emission_strength"] = nd.inputs["Emission Strength"].default_value
+                    info["base_color"] = list(nd.inputs["Base Color"].default_value)[:3]
+                    info["roughness"] = nd.inputs["Roughness"].default_value
+                elif nd.type == "TEX_IMAGE" and nd.image is not None:
+                    info["colorspace"] = nd.image.colorspace_settings.name
+                    info["interpolation"] = nd.interpolation
+                    info["extension"] = nd.extension
+            materials[m.name] = info
+    n_lights = sum(1 for o in bpy.data.objects if o.type == "LIGHT")
+    n_faces = sum(len(o.data.polygons) for o in meshes)
+
+    s = job["sphere"]
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=s["radius"],
+                                         location=b(s["centre"]))
+    bpy.ops.object.shade_smooth()
+    diffuse = bpy.context.active_object
+    diffuse.data.materials.append(diffuse_material(bpy, "diffuse", s["albedo"], roughness=0.0))
+    diffuse.visible_glossy = False
+    m = job["mirror"]
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=m["radius"],
+                                         location=b(m["centre"]))
+    bpy.ops.object.shade_smooth()
+    mat = bpy.data.materials.new("mirror")
+    mat.use_nodes = True
+    nt = mat.node_tree
+    for nd in list(nt.nodes):
+        nt.nodes.remove(nd)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    gl = nt.nodes.new("ShaderNodeBsdfGlossy")
+    gl.inputs["Color"].default_value = (job["mirror_reflectance"],) * 3 + (1.0,)
+    gl.inputs["Roughness"].default_value = 0.0
+    nt.links.new(gl.outputs["BSDF"], out.inputs["Surface"])
+    bpy.context.active_object.data.materials.append(mat)
+
+    c = job["camera"]
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.angle = math.radians(c["fov_deg"])
+    cam_data.sensor_fit = "HORIZONTAL"
+    cam = bpy.data.objects.new("cam", cam_data)
+    sc.collection.objects.link(cam)
+    cam.location = b(c["eye"])
+    cam.rotation_euler = (b(c["target"]) - b(c["eye"])).to_track_quat("-Z", "Y").to_euler()
+    sc.camera = cam
+    sc.render.engine = "CYCLES"
+    sc.cycles.device = "CPU"
+    sc.cycles.samples = job["samples"]
+    sc.cycles.use_denoising = False
+    sc.cycles.max_bounces = 0          # direct light only, like the preview
+    sc.cycles.light_sampling_threshold = 0.0
+    sc.view_settings.view_transform = "Standard"
+    sc.render.resolution_x = sc.render.resolution_y = job["size"]
+    sc.render.resolution_percentage = 100
+    sc.render.image_settings.file_format = "OPEN_EXR"
+    sc.render.image_settings.color_depth = "32"
+    sc.render.filepath = job["out"]
+    t0 = time.time()
+    bpy.ops.render.render(write_still=True)
+    print(json.dumps({"lights": n_lights, "meshes": len(meshes), "faces": n_faces,
+                      "materials": materials, "render_s": round(time.time() - t0, 2)}))
 
 
 def fix_suns(bpy):
@@ -415,6 +515,53 @@ def sun_rows(args, folder, size):
     return head, rows
 
 
+def emissive_rows(args, folder, size, rec):
+    """The room's stage with the ``emissive`` variant selected: the diffuse
+    sphere and a mirror, the preview against Cycles."""
+    import numpy as np
+    from envydepth_usd import render as R
+    from envydepth_usd import usd
+    from envydepth_usd.imagefile import read_image, write_exr
+    from envydepth_usd.proxy_light import proxy_scene
+
+    stage = folder / "room_emissive.usda"
+    usd.write_stage(rec, stage, lights=args.lights, representation="emissive")
+    c = usd.read_stage(stage, emissive=True)
+    proxies = proxy_scene(c.emissive)
+    reflectance = 0.9
+    sph = R.TestSphere(tuple(SPHERE["centre"]), SPHERE["radius"], (SPHERE["albedo"],) * 3)
+    mir = R.TestSphere(tuple(MIRROR_SPHERE["centre"]), MIRROR_SPHERE["radius"], (0.0,) * 3,
+                       mirror=reflectance)
+    cam = R.Camera(tuple(CAMERA["eye"]), tuple(CAMERA["target"]), CAMERA["fov_deg"])
+    scene = R.Scene([sph, mir])
+    lighting = R.Lighting(suns=tuple(c.suns), sun_samples=64, proxies=proxies,
+                          environment=proxies.dome, proxy_samples=8192, proxy_emitters=8192)
+    t0 = time.perf_counter()
+    ours = R.render(scene, lighting, cam, np.zeros_like(proxies.dome), size, size)
+    preview_s = time.perf_counter() - t0
+    write_exr(folder / "preview_emissive.exr", ours.astype(np.float32))
+    eye, d = R.camera_rays(cam, size, size)
+    _, obj = R.intersect_scene(eye, d, scene)
+    job = {"stage": str(stage), "sphere": SPHERE, "mirror": MIRROR_SPHERE,
+           "mirror_reflectance": reflectance, "camera": CAMERA, "samples": args.samples,
+           "size": size, "out": str(folder / "cycles_emissive.exr")}
+    info = run_blender("--blender-emissive", job, "emissive")
+    theirs, _ = read_image(job["out"])
+    rows = []
+    for k, what in enumerate(("diffuse sphere", "mirror sphere")):
+        ratio, rms, npx = compare(ours, theirs[..., :3], (obj == k).reshape(size, size))
+        rows.append(f"| {what} | {info['meshes']} meshes, {info['faces']} faces / "
+                    f"{info['lights']} | {ratio:.3f} | {rms:.1%} | {npx} | "
+                    f"{info['render_s']:.1f} | {preview_s:.1f} |")
+        print(rows[-1], flush=True)
+    for name, m in info["materials"].items():
+        print(f"material {name}: {json.dumps(m)}")
+    head = ("| emissive variant | imported meshes / light objects | Cycles / preview (mean "
+            "luminance) | per-pixel RMS difference | sphere pixels | Cycles render (s) | "
+            "preview render (s) |\n| --- | --- | --- | --- | --- | --- | --- |")
+    return head, rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", nargs="+", default=list(CASES), choices=CASES,
@@ -447,6 +594,9 @@ def main(argv=None):
         tables.append(sun_rows(args, folder, args.size))
     rooms = [c for c in args.variant if c not in ("distant-light", "sun")]
     rec = extract(load_annotations(sample_dir("room") / "room_256.json")) if rooms else None
+    if "emissive" in rooms:
+        tables.append(emissive_rows(args, folder, args.size, rec))
+        rooms.remove("emissive")
     rows = []
     for case in rooms:
         as_is = case == "as-is"
@@ -503,5 +653,7 @@ if __name__ == "__main__":
         blender_main(json.loads(sys.argv[2]))
     elif len(sys.argv) > 2 and sys.argv[1] == "--blender-distant":
         blender_distant(json.loads(sys.argv[2]))
+    elif len(sys.argv) > 2 and sys.argv[1] == "--blender-emissive":
+        blender_emissive(json.loads(sys.argv[2]))
     else:
         main()

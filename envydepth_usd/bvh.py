@@ -6,12 +6,13 @@ over a million triangles. The preview renderer and the measurements trace
 millions of rays against them (:mod:`.proxy_light`), so the triangles go
 into a binary BVH of axis-aligned boxes:
 
-* **build**: top down, each node split at the middle of its triangles'
-  centroid bounds along their longest axis (an O(n) partition), a median
-  split when that leaves one side empty, leaves of at most ``leaf_size``
-  triangles. The surfaces are nearly planar sheets, for which the middle
-  split is close to a surface-area split at a fraction of its cost
-  (benchmarks/bench_emissive.py measures it);
+* **build**: top down, each node split where a binned surface-area
+  heuristic (16 bins of the centroids per axis) puts it, a median split when
+  that leaves one side empty, leaves of at most ``leaf_size`` triangles. A
+  room's proxies are a closed shell around every ray's origin: splitting at
+  the middle of the longest axis kept boxes the height of the room for many
+  levels and ran 4x slower than separating the floor, the walls and the
+  ceiling first as the heuristic does (benchmarks/bench_emissive.py);
 * **traversal**: a stack per ray, the nearer child first, slab tests
   against the boxes and Moller-Trumbore against the triangles, both faces
   (a proxy occludes from either side). ``closest_hit`` returns the nearest
@@ -72,6 +73,65 @@ class BVH:
         return int(len(self.index))
 
 
+BINS = 16
+
+
+@numba.njit(cache=True)
+def _sah_split(tlo, thi, cen, order, s, e, cmin, cmax):
+    """The binned surface-area split of triangles ``order[s:e]``: (axis,
+    position), axis -1 when the centroids do not spread."""
+    best, best_axis, best_pos = np.inf, -1, 0.0
+    cnt = np.zeros(BINS, dtype=np.int64)
+    blo = np.empty((BINS, 3))
+    bhi = np.empty((BINS, 3))
+    right = np.zeros(BINS)
+    for a in range(3):
+        ext = cmax[a] - cmin[a]
+        if ext <= 0.0:
+            continue
+        cnt[:] = 0
+        blo[:] = np.inf
+        bhi[:] = -np.inf
+        scale = BINS / ext
+        for i in range(s, e):
+            j = order[i]
+            k = min(int((cen[j, a] - cmin[a]) * scale), BINS - 1)
+            cnt[k] += 1
+            for q in range(3):
+                blo[k, q] = min(blo[k, q], tlo[j, q])
+                bhi[k, q] = max(bhi[k, q], thi[j, q])
+        # sweep from the right: area x count of bins k.. end
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        n = 0
+        for k in range(BINS - 1, 0, -1):
+            n += cnt[k]
+            for q in range(3):
+                lo[q] = min(lo[q], blo[k, q])
+                hi[q] = max(hi[q], bhi[k, q])
+            right[k] = _area(lo, hi) * n
+        lo[:] = np.inf
+        hi[:] = -np.inf
+        n = 0
+        for k in range(BINS - 1):
+            n += cnt[k]
+            for q in range(3):
+                lo[q] = min(lo[q], blo[k, q])
+                hi[q] = max(hi[q], bhi[k, q])
+            if n == 0 or n == e - s:
+                continue
+            cost = _area(lo, hi) * n + right[k + 1]
+            if cost < best:
+                best, best_axis, best_pos = cost, a, cmin[a] + (k + 1) / scale
+    return best_axis, best_pos
+
+
+@numba.njit(cache=True, inline="always")
+def _area(lo, hi):
+    dx, dy, dz = max(hi[0] - lo[0], 0.0), max(hi[1] - lo[1], 0.0), max(hi[2] - lo[2], 0.0)
+    return dx * dy + dy * dz + dz * dx
+
+
 @numba.njit(cache=True)
 def _build(tlo, thi, cen, leaf_size):
     T = len(cen)
@@ -104,14 +164,12 @@ def _build(tlo, thi, cen, leaf_size):
         first[node], count[node] = s, e - s
         if e - s <= leaf_size or top + 2 > STACK:
             continue
-        axis = 0
-        for a in range(1, 3):
-            if cmax[a] - cmin[a] > cmax[axis] - cmin[axis]:
-                axis = a
-        mid = 0.5 * (cmin[axis] + cmax[axis])
+        axis, split = _sah_split(tlo, thi, cen, order, s, e, cmin, cmax)
+        if axis < 0:                       # the centroids coincide: a median split
+            axis, split = 0, np.inf
         m = s
-        for i in range(s, e):              # partition: centroids below the middle first
-            if cen[order[i], axis] < mid:
+        for i in range(s, e):              # partition: centroids below the split first
+            if cen[order[i], axis] < split:
                 order[i], order[m] = order[m], order[i]
                 m += 1
         if m == s or m == e:               # all on one side (equal centroids): median split
@@ -207,6 +265,8 @@ def ray_closest(lo, hi, child, first, count, v0, e1, e2, ox, oy, oz, dx, dy, dz,
     while top > 0:
         top -= 1
         k = stack[top]
+        if k != 0 and _box_entry(lo, hi, k, ox, oy, oz, ix, iy, iz, best) == np.inf:
+            continue                       # a nearer hit since it was pushed
         if child[k] < 0:
             for j in range(first[k], first[k] + count[k]):
                 t, b1, b2 = _triangle(v0, e1, e2, j, ox, oy, oz, dx, dy, dz)
