@@ -9,7 +9,7 @@ bundled pxr with usd-core in one process)::
 Run::
 
     .venv/bin/python benchmarks/validate_cycles.py [--variant disks spheres instanced as-is
-                                                    distant-light sun]
+                                                    distant-light sun emissive]
                                                    [--samples 256] [--size 96] [--no-sun-fix]
 
 It writes the bundled room (256 x 128) as a stage with 1024 lights, then for

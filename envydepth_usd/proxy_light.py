@@ -46,7 +46,7 @@ as the IBL panel's are.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba
 import numpy as np
@@ -85,6 +85,9 @@ class ProxyScene:
     probe : (H, W, 3) ndarray or None
         What the probe centre sees (:func:`centre_probe`), for
         :func:`sampled_irradiance`'s densities.
+    samplers : dict
+        :func:`sampled_irradiance`'s samples, kept per (probe, samples,
+        emitters): a render asks for them once per test object.
     """
 
     bvh: BVH
@@ -94,6 +97,7 @@ class ProxyScene:
     dome: np.ndarray
     bilinear: bool = True
     probe: np.ndarray | None = None
+    samplers: dict = field(default_factory=dict)
 
 
 def triangulate(counts, indices) -> np.ndarray:
@@ -412,6 +416,33 @@ def direction_samples(probe, samples: int, clip: float):
     return d, 1.0 / (half / (4 * np.pi) + n_l * dens)
 
 
+def _samples(scene, probe, samples, emitters):
+    """The bright triangles, the shared directions and the emitter samples."""
+    dwp = pixel_solid_angles(*probe.shape[:2])
+    mean = float(((probe @ LUMINANCE) * dwp).sum() / dwp.sum())
+    clip = BRIGHT * mean
+    centroid, normal, area = _triangle_geometry(scene)
+    # the triangles' radiance at their centroids (the texture at the st centroid)
+    rad = np.zeros((len(area), 3))
+    if len(area):
+        rad = _lookup_st(scene, scene.st.mean(axis=1))
+    lum = rad @ LUMINANCE
+    bright = lum > clip
+    epos, enrm, eint = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    if bright.any() and emitters > 0:
+        ids = np.nonzero(bright)[0]
+        pw = lum[ids] * area[ids]
+        cdf = np.cumsum(pw) / pw.sum()
+        u = (np.arange(emitters) + 0.5) / emitters
+        pick = ids[np.minimum(np.searchsorted(cdf, u), len(ids) - 1)]
+        prob = (lum[pick] * area[pick]) / pw.sum()
+        epos, enrm = centroid[pick], normal[pick]
+        eint = rad[pick] * (area[pick] / (prob * emitters))[:, None]
+    ddirs, dwts = direction_samples(probe, samples, clip)
+    c = np.ascontiguousarray
+    return bright, c(ddirs), c(dwts), c(epos), c(enrm), c(eint)
+
+
 def sampled_irradiance(scene: ProxyScene, probe, points, normals, *, spheres=(), skip=None,
                        suns=(), sun_samples: int = 16, samples: int = 1024,
                        emitters: int = 1024):
@@ -435,40 +466,19 @@ def sampled_irradiance(scene: ProxyScene, probe, points, normals, *, spheres=(),
     """
     x = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     n = np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 3)
-    probe = np.asarray(probe, dtype=np.float64)
-    dwp = pixel_solid_angles(*probe.shape[:2])
-    mean = float(((probe @ LUMINANCE) * dwp).sum() / dwp.sum())
-    clip = BRIGHT * mean
-    centroid, normal, area = _triangle_geometry(scene)
-    # the triangles' radiance at their centroids (the texture at the st centroid)
-    rad = np.zeros((len(area), 3))
-    if len(area):
-        stc = scene.st.mean(axis=1)
-        rad = _lookup_st(scene, stc)
-    lum = rad @ LUMINANCE
-    bright = lum > clip
-    epos, enrm, eint = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-    if bright.any() and emitters > 0:
-        ids = np.nonzero(bright)[0]
-        pw = lum[ids] * area[ids]
-        cdf = np.cumsum(pw) / pw.sum()
-        u = (np.arange(emitters) + 0.5) / emitters
-        pick = ids[np.minimum(np.searchsorted(cdf, u), len(ids) - 1)]
-        prob = (lum[pick] * area[pick]) / pw.sum()
-        epos, enrm = centroid[pick], normal[pick]
-        eint = rad[pick] * (area[pick] / (prob * emitters))[:, None]
-    ddirs, dwts = direction_samples(probe, samples, clip)
+    key = (id(probe), int(samples), int(emitters))
+    if key not in scene.samplers or scene.samplers[key][0] is not probe:
+        scene.samplers[key] = (probe,) + _samples(scene, np.asarray(probe, dtype=np.float64),
+                                                  samples, emitters)
+    _, bright, ddirs, dwts, epos, enrm, eint = scene.samplers[key]
     sdirs, swts = distant_samples(suns, sun_samples)
     centres = np.array([s.centre for s in spheres], dtype=np.float64).reshape(-1, 3)
     radii = np.array([s.radius for s in spheres], dtype=np.float64)
     sk = np.full(len(x), -1, dtype=np.int64) if skip is None else \
         np.ascontiguousarray(np.broadcast_to(np.asarray(skip, dtype=np.int64), (len(x),)))
     dome = np.ascontiguousarray(scene.dome, dtype=np.float32)
-    return _sampled(*_args(scene), dome, bright, x, n, centres, radii, sk,
-                    np.ascontiguousarray(ddirs), np.ascontiguousarray(dwts),
-                    np.ascontiguousarray(sdirs), np.ascontiguousarray(swts),
-                    np.ascontiguousarray(epos), np.ascontiguousarray(enrm),
-                    np.ascontiguousarray(eint))
+    return _sampled(*_args(scene), dome, bright, x, n, centres, radii, sk, ddirs, dwts,
+                    np.ascontiguousarray(sdirs), np.ascontiguousarray(swts), epos, enrm, eint)
 
 
 @numba.njit(cache=True, parallel=True)

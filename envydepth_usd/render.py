@@ -116,8 +116,8 @@ class Lighting:
     sun_samples: int = 16
     proxies: object = None
     environment: np.ndarray | None = None
-    proxy_samples: int = 1024
-    proxy_emitters: int = 1024
+    proxy_samples: int = 512
+    proxy_emitters: int = 512
 
 
 @dataclass(frozen=True)
