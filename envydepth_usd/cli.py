@@ -101,7 +101,7 @@ def write_pictures(recon, folder: Path, stem: str) -> list[Path]:
 def write_preview(stage: Path, folder: Path, stem: str, progress) -> Path:
     """The demo's contact sheet: IBL vs local lighting (preview.py)."""
     from .preview import preview_stage
-    progress("preview", 0.0, "rendering the IBL / local comparison")
+    progress("preview", 0.0, "rendering the IBL / lights / emissive comparison")
     out = preview_stage(stage, folder / f"{stem}_preview.png")
     progress("preview", 1.0, "")
     return out
@@ -305,7 +305,8 @@ def cmd_preview(args, progress) -> int:
 
 def _add_preview_parser(sub):
     from .defaults import PREVIEW_LIGHTS
-    v = sub.add_parser("preview", help="test objects under plain IBL vs the stage's local lights")
+    v = sub.add_parser("preview", help="test objects under plain IBL, the stage's lights and "
+                                         "its emissive representation")
     v.add_argument("stage")
     v.add_argument("-o", "--output", required=True, help="PNG to write")
     v.add_argument("--variant", choices=("disks", "spheres", "instanced"), default=None,

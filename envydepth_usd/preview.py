@@ -7,13 +7,15 @@ in the residual). Panel (a) lights the test scene with that probe as a
 dome; panel (b) with the local lights (the VPLs reduced to a light budget
 with :func:`~envydepth_usd.lights.reduce_vpls`, or an authored
 ``lightRepresentation`` variant read back from the stage) plus the residual
-dome. Both show the probe as background; the ground shadow catcher sits on
-the highest floor plane of the annotation (a ``horizontal_plane`` with a
-negative height), if any. Both panels are tone mapped together (Reinhard,
+dome; panel (c), when the stage holds the ``emissive`` representation,
+with its textured proxies (lighting and occluding) and its filled dome
+(:mod:`.proxy_light`). All show the probe as background; the ground shadow
+catcher sits on the highest floor plane of the annotation (a
+``horizontal_plane`` with a negative height), if any. The panels are tone mapped together (Reinhard,
 one exposure) so they compare.
 
-The stage's DistantLights (the sun, :attr:`StageContents.suns`) light both
-panels as distant sources with sharp, parallel shadows
+The stage's DistantLights (the sun, :attr:`StageContents.suns`) light every
+panel as distant sources with sharp, parallel shadows
 (:class:`~envydepth_usd.render.Lighting` ``suns``). In panel (a) that is
 plain IBL with the sun's pixels integrated as the light they became (the
 stage keeps only the sky's fill at those pixels): the same integral, without

@@ -22,12 +22,20 @@ hit with direct light only:
   disk's centre: ``E = irradiance max(0, n . d)`` exactly; more give the
   penumbra.
 
+* the *emissive representation* (``Lighting.proxies``, :mod:`.proxy_light`):
+  textured proxy meshes that light and occlude, the filled dome past them,
+  the distant sources shadowed by them.
+
 Each light and dome sample is tested for occlusion by the test spheres
-(shadow rays); the proxy geometry of the reconstruction is not an occluder.
-Materials: Lambertian albedo plus an optional normalised Blinn-Phong lobe
-``rho_s (m + 8) / (8 pi) (n . h)^m``. The ground is a shadow catcher: it
-shows the background (the probe seen through it) times the ratio of its
-shadowed to unshadowed irradiance, so only the test objects' shadows appear.
+(shadow rays); the lights representation's proxy geometry is not an
+occluder, the emissive representation's is. Materials: Lambertian albedo
+plus an optional normalised Blinn-Phong lobe ``rho_s (m + 8) / (8 pi) (n .
+h)^m``, and a reflection lobe (``mirror``, ``gloss``: :func:`reflection`),
+which traces what the environment shows along reflected rays: a mirror sees
+the room in the emissive representation, black holes in the lights' residual.
+The ground is a shadow catcher: it shows the background (the probe seen
+through it) times the ratio of its shadowed to unshadowed irradiance, so only
+the test objects' shadows appear.
 
 Radiometry: a receiver with normal n gets ``E = sum_k I_k lobe_k |v|^-2 max(0,
 n . v^)`` from point lights and ``sum_s w_s max(0, n . w_s)`` from a dome or

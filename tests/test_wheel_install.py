@@ -202,12 +202,12 @@ def test_extract_info_export_and_preview_from_the_installed_script(installed, tm
     np.testing.assert_allclose(exported["positions"], np.concatenate([v.positions for v in sets]),
                                rtol=1e-5, atol=1e-6)
 
-    # preview: two 64x40 panels, a 4 px gap, a 22 px label band
+    # preview: three 64x40 panels (IBL, lights, emissive), 4 px gaps, a 22 px label band
     p = installed.envydepth("preview", "room.usdc", "-o", "compare.png", "--width", "64",
                             "--height", "40", "--lights", "32")
     inp = oiio.ImageInput.open(str(home / "compare.png"))
     assert inp is not None, oiio.geterror()
-    assert (inp.spec().width, inp.spec().height) == (2 * 64 + 4, 40 + 22)
+    assert (inp.spec().width, inp.spec().height) == (3 * 64 + 2 * 4, 40 + 22)
     inp.close()
 
 
