@@ -19,12 +19,53 @@ Methods
 ``harmonic``
     The discrete Laplace equation on the hole's pixels, the pixels around it
     as boundary values (4-neighbours, across the seam and through the poles):
-    continuous at the border, never outside the border's range. Solved by
-    conjugate gradients from the pull-push fill (a good start converges in a
-    few hundred iterations at 4k).
+    continuous at the border, never outside the border's range. Solved
+    directly for small holes, else by conjugate gradients from the fill at
+    half resolution (nested iteration).
+``rows`` (the default)
+    Along each row (a constant elevation), the hole's pixels interpolated
+    linearly in longitude between the nearest pixels outside it to the left
+    and the right, across the u seam; rows wholly inside the hole (a
+    floor's cap) along the meridians, through the pole. A sky's radiance
+    changes mostly with elevation, which a harmonic fill of a tall hole (a
+    facade from the horizon up) bends toward its border's average; along a
+    row the fill keeps the sky's own elevation. A harmonic solve over a band
+    along the hole's border (:func:`harmonic_seam`) then makes it continuous
+    above and below too. O(N) but for the band's solve.
+``cross``
+    The row interpolation and the same along the meridians (each great
+    circle through the poles a cyclic line), blended by the inverse square
+    of the angular distance to each line's nearer border pixel: no solve,
+    continuous to the nearer border's weight.
 
-Both wrap across the u seam and through the poles. The measured choice is
-:data:`DEFAULT_METHOD` (``benchmarks/README.md``, "Filling the sky").
+Every method wraps across the u seam and through the poles, and stays within
+the range of the pixels it reads (no black, no overshoot: each value is a
+weighted mean of known pixels; the pull-push's too).
+
+What the fill reads
+-------------------
+:func:`fill_dome` reads the pixels ``known`` (default: all outside the
+hole) beyond ``margin`` pixels of the hole. A local layer's selection stops
+short of its surface's blurred edge, whose pixels mix the surface into the
+sky; read as the sky's border they tint the whole fill (the sunlit facade's
+hole comes out too bright, the shaded one's too dark). On the canyon at
+512x256, ``rows`` errs by 65 % reading every pixel outside the hole and by
+6.7 % reading the sky layer's beyond a pixel's margin (``harmonic``: 31 and
+7.6 %): the row interpolation takes each row's two nearest pixels, so it is
+the most sensitive to what it reads. The emissive representation passes the
+distant layers' pixels as ``known`` and the default margin of a pixel.
+
+The measured choice
+-------------------
+``benchmarks/bench_fill.py`` scores the methods (with scikit-image's
+``inpaint_biharmonic``) against the synthetic street canyon's sky behind its
+facades and against real skies behind facade-shaped holes; the figures are
+in ``benchmarks/README.md`` ("Filling the sky"). ``rows`` has the least error
+on the canyon, ties with ``harmonic`` and ``cross`` on the real skies, and
+costs a fraction of ``harmonic``'s solve. A row-median elevation profile
+plus a harmonic residual was tried and dropped: 2.5 % on the canyon (whose
+sky is a function of elevation alone), 15 to 40 % on the real skies, which
+change with azimuth too, and a step at the hole's top edge.
 """
 
 from __future__ import annotations
@@ -32,13 +73,19 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy import ndimage
 
 from .texture import wrap_pad
 
-__all__ = ["METHODS", "DEFAULT_METHOD", "fill_dome", "pull_push", "harmonic"]
+__all__ = ["METHODS", "DEFAULT_METHOD", "DEFAULT_MARGIN", "fill_dome", "pull_push", "harmonic",
+           "rows_fill", "cross_fill", "grow",
+           "seam_band", "harmonic_seam", "seam_width"]
 
-METHODS = ("pullpush", "harmonic")
-DEFAULT_METHOD = "pullpush"
+METHODS = ("pullpush", "harmonic", "rows", "cross")
+DEFAULT_METHOD = "rows"
+#: Pixels around the hole the fill does not read by default: the blurred
+#: edge a layer's selection leaves out (``benchmarks/README.md``).
+DEFAULT_MARGIN = 1
 
 
 def _down(values, weights):
@@ -60,20 +107,17 @@ def _down(values, weights):
 
 def _up(coarse, h, w):
     """Bilinear upsampling of a coarse level to ``(h, w)`` (centres aligned,
-    wrapping in columns, through the poles in rows)."""
+    wrapping in columns, through the poles in rows); separable, rows first."""
     ch, cw = coarse.shape[:2]
     p = wrap_pad(coarse, 1)
-    y = (np.arange(h) + 0.5) * ch / h - 0.5 + 1
-    x = (np.arange(w) + 0.5) * cw / w - 0.5 + 1
+    y = (np.arange(h) + 0.5) * ch / h + 0.5
+    x = (np.arange(w) + 0.5) * cw / w + 0.5
     y0 = np.floor(y).astype(np.int64)
     x0 = np.floor(x).astype(np.int64)
     fy = (y - y0)[:, None, None]
     fx = (x - x0)[None, :, None]
-    a = p[y0][:, x0]
-    b = p[y0][:, x0 + 1]
-    c = p[y0 + 1][:, x0]
-    d = p[y0 + 1][:, x0 + 1]
-    return (1 - fy) * ((1 - fx) * a + fx * b) + fy * ((1 - fx) * c + fx * d)
+    rows = (1 - fy) * p[y0] + fy * p[y0 + 1]
+    return (1 - fx) * rows[:, x0] + fx * rows[:, x0 + 1]
 
 
 def pull_push(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
@@ -110,19 +154,18 @@ def _neighbours(rows, cols, h, w):
     return out
 
 
-def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
-             maxiter: int = 4000) -> np.ndarray:
-    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
-    ``radiance`` outside ``hole``; conjugate gradients to ``rtol`` from the
-    pull-push fill."""
-    L = np.asarray(radiance, dtype=np.float64)
-    m = np.asarray(hole, dtype=bool)
-    out = pull_push(L, m)
-    h, w = m.shape
-    rows, cols = np.nonzero(m)
+#: Holes of at most this many pixels are solved directly (sparse LU); larger
+#: ones by conjugate gradients from the half-resolution fill (nested
+#: iteration: the coarse solution is smooth where the fine one is, so a few
+#: dozen iterations settle the detail).
+DIRECT_MAX = 40_000
+
+
+def _laplace_system(L, rows, cols, h, w):
+    """The 5-point Laplace system on the hole pixels ``(rows, cols)``: the
+    matrix (4 on the diagonal, -1 a hole neighbour) and the right-hand side
+    (the sum of the known neighbours' radiance), ``(n, 3)``."""
     n = rows.size
-    if n == 0:
-        return out
     index = -np.ones((h, w), dtype=np.int64)
     index[rows, cols] = np.arange(n)
     a_r, a_c = [], []
@@ -137,7 +180,36 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
     a = sp.csr_matrix((np.concatenate([-np.ones(ii.size), np.full(n, 4.0)]),
                        (np.concatenate([ii, np.arange(n)]),
                         np.concatenate(a_c + [np.arange(n)]))), shape=(n, n))
-    x0 = out[rows, cols]
+    return a, b
+
+
+def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-5,
+             maxiter: int = 2000) -> np.ndarray:
+    """The harmonic fill (module docstring): ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``. Small holes: a direct solve; large ones:
+    conjugate gradients to ``rtol`` from the fill of the image at half
+    resolution (:data:`DIRECT_MAX`)."""
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    out = L.copy()
+    h, w = m.shape
+    rows, cols = np.nonzero(m)
+    n = rows.size
+    if n == 0:
+        return out
+    if n == h * w:                          # no border: nothing to continue
+        out[:] = 0.0
+        return out
+    a, b = _laplace_system(L, rows, cols, h, w)
+    if n <= DIRECT_MAX or min(h, w) < 8:
+        solve = spla.factorized(a.tocsc())
+        for ch in range(3):
+            out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
+        return out
+    known = ~m
+    lc, kc = _down(L * known[..., None], known.astype(np.float64))
+    coarse = harmonic(lc, kc == 0, rtol=rtol, maxiter=maxiter)
+    x0 = _up(coarse, h, w)[rows, cols]
     for ch in range(3):
         if not np.any(b[:, ch]):
             out[rows, cols, ch] = 0.0
@@ -147,7 +219,131 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray, *, rtol: float = 1e-6,
     return out
 
 
-def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METHOD) -> np.ndarray:
+def seam_band(hole: np.ndarray, width: int) -> np.ndarray:
+    """The hole's pixels within ``width`` pixels (Euclidean, across the seam
+    and through the poles) of a pixel outside it."""
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    k = min(int(width) + 1, h)
+    dist = ndimage.distance_transform_edt(wrap_pad(m, k))
+    kw = min(k, w)
+    return m & (dist[k:k + h, kw:kw + w] <= width)
+
+
+def harmonic_seam(filled: np.ndarray, hole: np.ndarray, width: int) -> np.ndarray:
+    """``filled`` with the hole's pixels near its border (:func:`seam_band`)
+    solved again as a harmonic fill between the border and the rest of the
+    fill: continuous at the border as the harmonic fill is, at the cost of
+    a band's solve."""
+    return harmonic(filled, seam_band(hole, width))
+
+
+def seam_width(height: int) -> int:
+    """The default :func:`harmonic_seam` band: 4 pixels, or 1/128 of the
+    rows (16 at 4096x2048)."""
+    return max(4, int(height) // 128)
+
+
+def _line_interpolation(L, hole):
+    """Along axis 1, cyclically, each hole pixel linearly interpolated
+    between the nearest pixels outside the hole before and after it.
+
+    Returns the image (``L`` outside the hole), the distance in pixels to
+    the nearer of the two (inf on a line wholly in the hole) and the mask of
+    those lines' pixels.
+    """
+    known = ~hole
+    h, w = known.shape
+    big = np.iinfo(np.int64).max // 4
+    here = np.arange(w)[None, :]
+    col = np.arange(3 * w) - w                 # the line three times: it wraps
+    k3 = np.tile(known, (1, 3))
+    prev = np.maximum.accumulate(np.where(k3, col, -big), axis=1)[:, w:2 * w]
+    nxt = np.minimum.accumulate(np.where(k3, col, big)[:, ::-1], axis=1)[:, ::-1][:, w:2 * w]
+    reach = (prev > -big) & (nxt < big)
+    prev = np.where(reach, prev, here)
+    nxt = np.where(reach, nxt, here)
+    span = np.maximum(nxt - prev, 1)
+    f = ((here - prev) / span)[..., None]
+    rows = np.arange(h)[:, None]
+    out = (1 - f) * L[rows, prev % w] + f * L[rows, nxt % w]
+    out[known] = L[known]
+    dist = np.where(reach, np.minimum(here - prev, nxt - here), np.inf).astype(np.float64)
+    return out, dist, ~reach
+
+
+def _meridians(img):
+    """``(H, W, ...)`` -> ``(W / 2, 2 H, ...)``: each great circle through
+    the poles as one cyclic line, column ``c`` down and column ``c + W / 2``
+    back up."""
+    h, w = img.shape[:2]
+    half = w // 2
+    line = np.concatenate([img[:, :half], img[::-1, half:]], axis=0)
+    return np.swapaxes(line, 0, 1)
+
+
+def _from_meridians(line, h):
+    """The inverse of :func:`_meridians`."""
+    line = np.swapaxes(line, 0, 1)
+    return np.concatenate([line[:h], line[h:][::-1]], axis=1)
+
+
+def cross_fill(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The ``cross`` fill (module docstring): ``(H, W, 3)`` float64, equal
+    to ``radiance`` outside ``hole``."""
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    along, d_row, _ = _line_interpolation(L, m)
+    if w % 2:                                   # no meridian circles: rows alone
+        return np.where(np.isfinite(d_row)[..., None], along, pull_push(L, m))
+    down, d_col, _ = _line_interpolation(_meridians(L), _meridians(m))
+    down, d_col = _from_meridians(down, h), _from_meridians(d_col, h)
+    # angular distances: a row's pixel spans 2 pi cos(latitude) / W, a
+    # column's pi / H; weights 1 / d^2, so the nearer border's line wins
+    lat = np.pi / 2 - np.pi * (np.arange(h) + 0.5) / h
+    a_row = np.maximum(d_row * (2 * np.pi / w) * np.cos(lat)[:, None], 1e-12)
+    a_col = d_col * (np.pi / h)
+    w_row = np.where(np.isfinite(a_row), 1.0 / a_row ** 2, 0.0)
+    w_col = np.where(np.isfinite(a_col), 1.0 / np.maximum(a_col, 1e-12) ** 2, 0.0)
+    total = w_row + w_col
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (w_row[..., None] * along + w_col[..., None] * down) / total[..., None]
+    none = m & (total == 0)
+    if none.any():                              # reached by no line
+        out[none] = pull_push(L, m)[none]
+    out[~m] = L[~m]
+    return out
+
+
+def rows_fill(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The ``rows`` fill (module docstring): ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``."""
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    out, _, left = _line_interpolation(L, m)
+    left &= m
+    if left.any():
+        # rows wholly in the hole: from the meridians (through the poles)
+        down, _, _ = _line_interpolation(_meridians(out), _meridians(left))
+        out[left] = _from_meridians(down, m.shape[0])[left]
+    return harmonic_seam(out, m, seam_width(L.shape[0]))
+
+
+def grow(mask: np.ndarray, k: int) -> np.ndarray:
+    """``mask`` grown by ``k`` pixels (8-neighbours, across the seam and
+    through the poles)."""
+    m = np.asarray(mask, dtype=bool)
+    if k <= 0:
+        return m.copy()
+    h, w = m.shape
+    p = ndimage.binary_dilation(wrap_pad(m, k), structure=np.ones((3, 3), bool), iterations=k)
+    kh, kw = min(k, h), min(k, w)
+    return p[kh:kh + h, kw:kw + w]
+
+
+def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METHOD,
+              margin: int = DEFAULT_MARGIN, known: np.ndarray | None = None) -> np.ndarray:
     """The dome with its ``hole`` pixels filled in from the pixels around.
 
     Parameters
@@ -156,17 +352,40 @@ def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METH
         The dome's radiance; its values inside ``hole`` are ignored.
     hole : (H, W) bool ndarray
         The pixels to invent.
-    method : {'pullpush', 'harmonic'}
+    method : {'pullpush', 'harmonic', 'rows'}
+    margin : int
+        Pixels around the hole that the fill does not read (they keep their
+        own radiance).
+    known : (H, W) bool ndarray, optional
+        The pixels the fill may read (default: all outside ``hole``); the
+        others outside ``hole`` keep their radiance but are solved for like
+        the hole. :func:`~.representation.emissive_representation` passes
+        the distant layers' pixels: a local layer's selection stops short
+        of its surface's blurred edge, whose pixels, unowned, mix the
+        surface's radiance into the sky's; read as the sky's border they
+        would tint the whole fill.
 
     Returns
     -------
     (H, W, 3) float32 ndarray
         ``radiance`` outside ``hole``, non-negative everywhere.
     """
+    m = np.asarray(hole, dtype=bool)
+    grown = grow(m, int(margin))
+    if known is not None:
+        grown |= ~np.asarray(known, dtype=bool)
+    if grown.all():                         # nothing to read: the hole's own border
+        grown = m
     if method == "pullpush":
-        out = pull_push(radiance, hole)
+        out = pull_push(radiance, grown)
     elif method == "harmonic":
-        out = harmonic(radiance, hole)
+        out = harmonic(radiance, grown)
+    elif method == "rows":
+        out = rows_fill(radiance, grown)
+    elif method == "cross":
+        out = cross_fill(radiance, grown)
     else:
         raise ValueError(f"unknown fill method {method!r}; expected one of {', '.join(METHODS)}")
+    out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
     return np.maximum(out, 0.0).astype(np.float32)
+
