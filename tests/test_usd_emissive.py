@@ -180,6 +180,14 @@ def test_the_algorithms_representation_round_trips(tmp_path):
                           representation="emissive")
     c = read_stage(w.stage, emissive=True)
     assert c.representation == "emissive"
+    stage = Usd.Stage.Open(str(w.stage))
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.GetName() == "Emissive"]
+    assert len(meshes) == len(emissive.surfaces) == 5
+    for mesh in meshes:                    # USD's own topology check of the real meshes
+        ok, why = UsdGeom.Mesh.ValidateTopology(mesh.GetFaceVertexIndicesAttr().Get(),
+                                                mesh.GetFaceVertexCountsAttr().Get(),
+                                                len(mesh.GetPointsAttr().Get()))
+        assert ok, (mesh.GetPath(), why)
     assert [s.name for s in c.emissive.surfaces] == [s.name for s in emissive.surfaces]
     for a, b in zip(emissive.surfaces, c.emissive.surfaces):
         np.testing.assert_array_equal(b.pixels, a.pixels, err_msg=a.name)
@@ -224,7 +232,7 @@ def test_a_format_1_stage_reads_as_lights_alone(written, tmp_path):
     c = read_stage(path, emissive=True)
     assert c.format == 1 and c.representations == ("lights",) and c.representation == "lights"
     assert c.residual_path == w.residual and c.filled_path is None and c.emissive is None
-    assert "the only one (format 1)" in describe_stage(path)
+    assert "the only one (no representation variant set)" in describe_stage(path)
     with pytest.raises(InputError, match="no 'representation' variant set"):
         select_representation(path, "emissive")
 
@@ -361,3 +369,43 @@ def test_export_vpls_refuses_to_overwrite_an_emissive_texture(written, capsys):
     assert main(["export-vpls", str(w.stage), "-o", str(w.textures[1])]) == 2
     assert "a texture of the stage" in capsys.readouterr().err
     assert w.textures[1].read_bytes() == before
+
+
+def test_demo_passes_the_representation_to_the_export(tmp_path, monkeypatch, capsys):
+    import envydepth_usd.cli as cli
+
+    seen = []
+
+    def run_extract(*args, representation=None, **kwargs):
+        seen.append(representation)
+        raise InputError("stopped here")
+
+    monkeypatch.setattr(cli, "_run_extract", run_extract)
+    assert main(["-q", "demo", "-o", str(tmp_path / "d"), "--no-preview",
+                 "--representation", "emissive"]) == 2
+    assert main(["-q", "demo", "-o", str(tmp_path / "d"), "--no-preview"]) == 2
+    assert seen == ["emissive", None]          # None: export_stage's default, lights
+
+
+@pytest.mark.parametrize("ext, header", [(".usdc", b"PXR-USDC"), (".usd", b"PXR-USDC"),
+                                         (".usda", b"#usda")])
+def test_switching_keeps_the_file_format(tmp_path, ext, header):
+    recon = base.make_recon(tmp_path)
+    w = write_stage_files(recon, tmp_path / f"s{ext}", emissive=handmade_emissive(recon))
+    assert w.stage.read_bytes().startswith(header)
+    assert select_representation(w.stage, "emissive") == "lights"
+    assert w.stage.read_bytes().startswith(header)
+    assert read_stage(w.stage).representation == "emissive"
+    assert select_representation(w.stage, "emissive") == "emissive"     # nothing to do
+    from envydepth_usd.atomic import TEMP_MARK
+    assert not [p for p in tmp_path.iterdir() if TEMP_MARK in p.name]
+
+
+def test_a_texture_of_another_size_is_refused_before_anything_is_written(tmp_path):
+    recon = base.make_recon(tmp_path)
+    em = handmade_emissive(recon)
+    em.surfaces[0].texture = em.surfaces[0].texture[:, :-2]
+    with pytest.raises(InputError, match=r"the emissive texture of 'floor' must be an RGB image "
+                                         r"of 32x16 pixels like the residual"):
+        write_stage_files(recon, tmp_path / "s.usda", emissive=em)
+    assert not list(tmp_path.glob("s.*")) and not list(tmp_path.glob("s_*"))
