@@ -1,7 +1,7 @@
 """The emissive representation against the lights one, and its tracer.
 
     .venv/bin/python benchmarks/bench_emissive.py [--heights 128 256] [--receivers 24]
-        [--runs 3] [--skip-errors] [--skip-speed]
+        [--truth-height 512] [--quadrature 512] [--runs 3] [--skip-errors] [--skip-speed]
 
 Errors (``envydepth_usd/representation_error.py``): the synthetic box room
 and street canyon rendered at each height x 2 height, extracted with their
@@ -53,7 +53,7 @@ def pct(e):
     return f"{100 * e[1]:.2f} % ({100 * e[0]:.1f} %)"
 
 
-def errors(heights, n):
+def errors(heights, n, truth_height, quadrature):
     print("| scene | probe | receivers | lights: RMS (max) | emissive: RMS (max) | emissive / lights "
           "| emissive, nearest texels | against the disk's closed form: lights / emissive RMS |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -64,9 +64,10 @@ def errors(heights, n):
                 case = scene_case(name, h)
             pts, nrm = receivers(case, n)
             rep = emissive_representation(case.recon)
-            r = representation_errors(case, pts, nrm, emissive=rep)
+            r = representation_errors(case, pts, nrm, emissive=rep, truth_height=truth_height,
+                                      height=quadrature)
             near = proxy_irradiance(proxy_scene(rep, filtering="nearest"), pts, nrm,
-                                    suns=tuple(case.recon.suns), height=256)
+                                    suns=tuple(case.recon.suns), height=quadrature)
             from envydepth_usd.lights import relative_errors
             en = relative_errors(near, r.truth)
             print(f"| {name} | {2 * h}×{h} | {len(pts)} | {pct(r.lights_error)} | "
@@ -165,13 +166,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--heights", type=int, nargs="+", default=[128, 256])
     ap.add_argument("--receivers", type=int, default=24)
+    ap.add_argument("--truth-height", type=int, default=512,
+                    help="rows of the truth's probes (2x2 supersampled)")
+    ap.add_argument("--quadrature", type=int, default=512,
+                    help="rows of the emissive quadrature's grid of directions")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--skip-errors", action="store_true")
     ap.add_argument("--skip-speed", action="store_true")
     a = ap.parse_args(argv)
     print(f"commit {commit()}, {time.strftime('%Y-%m-%d')}")
     if not a.skip_errors:
-        errors(a.heights, a.receivers)
+        errors(a.heights, a.receivers, a.truth_height, a.quadrature)
     if not a.skip_speed:
         speed(a.runs)
         preview(a.runs)

@@ -55,10 +55,10 @@ def test_emissive_halves_the_lights_error_outdoors():
                                                                  res.lights_error)
 
 
-@pytest.mark.xfail(strict=True, reason="cracks between the layers' meshes (floor, walls, "
-                   "ceiling meet at different depths along a lattice ray) open off-centre onto "
-                   "the filled dome, black in a closed room: benchmarks/README.md, "
-                   "'Emissive against lights'")
+@pytest.mark.xfail(strict=True, reason="in the closed room the emissive representation's "
+                   "error is 1.4-1.9x the lights' small one (0.4-0.6 % RMS): the textures' "
+                   "resolution at the window's and the lamp's bright edges, shrinking with the "
+                   "probe's; benchmarks/README.md, 'Emissive against lights'")
 def test_emissive_is_no_worse_in_the_room():
     _, _, _, res = measure("room")
     assert res.emissive_error[1] <= res.lights_error[1], (res.emissive_error, res.lights_error)
