@@ -547,18 +547,25 @@ def emissive_rows(args, folder, size, rec):
            "size": size, "out": str(folder / "cycles_emissive.exr")}
     info = run_blender("--blender-emissive", job, "emissive")
     theirs, _ = read_image(job["out"])
+    from scipy.ndimage import binary_erosion
+    from envydepth_usd.lights import LUMINANCE
     rows = []
     for k, what in enumerate(("diffuse sphere", "mirror sphere")):
-        ratio, rms, npx = compare(ours, theirs[..., :3], (obj == k).reshape(size, size))
+        mask = (obj == k).reshape(size, size)
+        ratio, rms, npx = compare(ours, theirs[..., :3], mask)
+        inner = binary_erosion(mask, iterations=2)
+        per_px = (theirs[..., :3][inner] @ LUMINANCE) / np.maximum(ours[inner] @ LUMINANCE, 1e-12)
+        q1, med, q3 = np.percentile(per_px, [25, 50, 75])
         rows.append(f"| {what} | {info['meshes']} meshes, {info['faces']} faces / "
-                    f"{info['lights']} | {ratio:.3f} | {rms:.1%} | {npx} | "
-                    f"{info['render_s']:.1f} | {preview_s:.1f} |")
+                    f"{info['lights']} | {ratio:.3f} | {med:.3f} ({q1:.3f}–{q3:.3f}) | {rms:.1%} "
+                    f"| {npx} | {info['render_s']:.1f} | {preview_s:.1f} |")
         print(rows[-1], flush=True)
     for name, m in info["materials"].items():
         print(f"material {name}: {json.dumps(m)}")
     head = ("| emissive variant | imported meshes / light objects | Cycles / preview (mean "
-            "luminance) | per-pixel RMS difference | sphere pixels | Cycles render (s) | "
-            "preview render (s) |\n| --- | --- | --- | --- | --- | --- | --- |")
+            "luminance) | per pixel: median (quartiles) | per-pixel RMS difference | sphere "
+            "pixels | Cycles render (s) | preview render (s) |\n"
+            "| --- | --- | --- | --- | --- | --- | --- | --- |")
     return head, rows
 
 
