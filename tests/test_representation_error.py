@@ -90,3 +90,28 @@ def test_true_geometry_proxies_are_within_half_a_percent(measured):
     if case.name == "canyon":
         assert ideal.emissive_error[1] <= 0.5 * res.lights_error[1]
     assert relative_errors(ideal.emissive, res.truth)[1] == ideal.emissive_error[1]
+
+
+@pytest.mark.parametrize("name", ["canyon", "room"])
+def test_the_traced_representation_is_the_probe_at_the_centre(name):
+    """Traced from the probe centre through the probe's own pixel centres
+    (nearest texels), the extracted emissive representation gives the
+    probe's irradiance (its suns as DistantLights) for 512 normals within
+    1e-3."""
+    from envydepth_usd.emissive import emissive_representation
+    from envydepth_usd.lights import fibonacci_directions
+    from envydepth_usd.proxy_light import proxy_irradiance, proxy_scene
+    from envydepth_usd.vpl import envmap_irradiance
+    case, _, _, _ = measure(name)
+    rec = case.recon
+    probe = np.array(rec.radiance, dtype=np.float64)
+    for s in rec.suns:
+        probe[s.pixels] = s.fill
+    nrm = fibonacci_directions(512)
+    want = envmap_irradiance(probe, nrm)
+    for s in rec.suns:
+        want += np.maximum(nrm @ s.direction, 0)[:, None] * s.irradiance[None]
+    scene = proxy_scene(emissive_representation(rec), filtering="nearest")
+    got = proxy_irradiance(scene, np.zeros((1, 3)), nrm[None], suns=rec.suns, height=HEIGHT,
+                           sun_samples=1)[0]
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3 * want.max())
