@@ -179,3 +179,73 @@ def test_a_pixel_whose_corner_misses_stays_in_the_dome():
     assert m.pixels.sum() < floor.local.sum()
     assert (floor.local | ~m.pixels).all()
     assert np.linalg.norm(m.points, axis=1).max() <= 2.5 + 1e-12
+
+
+def test_the_default_lattice_bounds_the_cells():
+    from envydepth_usd.emissive.mesh import MAX_CELLS, default_lattice
+
+    assert [default_lattice(h, 2 * h) for h in (64, 512, 800, 1024, 2048)] == [1, 1, 2, 2, 4]
+    def cells(h, k):
+        return -(-h // k) * -(-2 * h // k)
+
+    for h in (300, 800, 1500, 2048, 4096):
+        L = default_lattice(h, 2 * h)
+        assert cells(h, L) <= MAX_CELLS and (L == 1 or cells(h, L - 1) > MAX_CELLS)
+
+
+def test_rays_across_each_pixel_read_its_texel(box):
+    """Not only the centre: 6 x 6 rays across each pixel of the floor and
+    the walls read that pixel's texel (the chords between a row's corners
+    shift the row's boundary by a few thousandths of a pixel here)."""
+    from emissive_trace import sample_directions
+
+    from envydepth_usd.latlong import direction_to_uv
+
+    _, rep = box
+    d, _ = sample_directions(H, W, 6)
+    d = d.reshape(-1, 3)
+    r, c = uv_to_pixel(*direction_to_uv(d), H, W)
+    for name in ("floor", "walls"):
+        s = surface(rep, name)
+        m = s.pixels[r, c]
+        hit, _, st = Tracer([s], H, W).trace(d[m])
+        rr, cc = uv_to_pixel(st[:, 0], 1.0 - st[:, 1], H, W)
+        assert (hit >= 0).all()
+        assert np.mean((rr != r[m]) | (cc != c[m])) < 1e-4, name
+
+
+def test_a_wall_across_the_seam_and_a_ceiling_over_the_zenith():
+    """Hand-made layers: a vertical plane z = -2 seen across the u seam (its
+    pixels at both image edges) and a ceiling y = 1 over the north pole."""
+    from types import SimpleNamespace
+
+    from envydepth_usd.latlong import pixel_directions
+
+    d = pixel_directions(H, W)
+    wall = (d[..., 2] < -0.5) & (np.abs(d[..., 1]) < 0.5)
+    assert wall[:, 0].any() and wall[:, -1].any()
+    lay = SimpleNamespace(primitive=SimpleNamespace(type="vertical_plane", params={"distance": 2.0},
+                                                    max_distance=None))
+    lr = SimpleNamespace(layer=lay, local=wall, geometry={"plane_axis": [0.0, 0.0, -1.0],
+                                                          "distance": 2.0})
+    m = layer_mesh(lr, H, W)
+    np.testing.assert_array_equal(m.pixels, wall)            # every corner hits
+    np.testing.assert_allclose(m.points[:, 2], -2.0, rtol=1e-12)
+    tri = triangles(m)
+    assert (np.ptp(m.st[tri, 0], axis=1) <= 1.0 / W + 1e-6).all()
+    assert np.isclose(m.st[:, 0], 1.0).any() and np.isclose(m.st[:, 0], 0.0).any()
+    r, c = np.nonzero(wall)
+    hit, _, st = Tracer([m], H, W).trace(d[r, c])
+    assert (hit >= 0).all()
+    np.testing.assert_array_equal(uv_to_pixel(st[:, 0], 1.0 - st[:, 1], H, W)[1], c)
+
+    cap = d[..., 1] > 0.7
+    lay = SimpleNamespace(primitive=SimpleNamespace(type="horizontal_plane", params={"height": 1.0},
+                                                    max_distance=None))
+    m = layer_mesh(SimpleNamespace(layer=lay, local=cap, geometry={}), H, W)
+    np.testing.assert_array_equal(m.pixels, cap)
+    assert (m.face_vertex_counts == 3).sum() == W                # the zenith's fan
+    pole = m.st[:, 1] == 1.0
+    np.testing.assert_allclose(m.points[pole], [[0, 1, 0]] * W, atol=1e-12)
+    n, cen = face_normals(m)
+    assert ((n * cen).sum(1) < 0).all()

@@ -19,12 +19,15 @@ Exactness seen from the centre
 A face's edges along a pixel column lie in the meridian plane through the
 origin that bounds the column, so they are exact. The edges along a pixel
 row are chords of the curve where the row's latitude cone meets the
-primitive (a circle around the nadir on a floor, a hyperbola on a wall); the
-chord bows off it by about ``rho (pi lattice / W)^2 / 2`` at horizontal
-distance ``rho`` (the *chord-versus-parallel* approximation). Neighbouring
-faces share those chords, so from the centre the mesh's cells shift by a
-sliver but tile the layer without a gap; ``tests/test_emissive_mesh.py``
-measures it.
+primitive (a circle around the nadir on a floor, a hyperbola on a wall);
+seen from the centre a chord's middle sits off the row's boundary by about
+``sin(2 delta) pi L / (8 W)`` of a cell's height on a floor (``delta`` the
+depression angle; at most 2.5e-4 of a pixel at 1600x800): the
+*chord-versus-parallel* approximation. Neighbouring faces share those
+chords, so the mesh tiles the layer without a gap, and a ray in the sliver
+meets the neighbour's face at its edge, reading the texture there. No ray of
+16 x 16 a pixel reads another pixel's texel at 128x64
+(``tests/test_emissive_mesh.py`` checks 6 x 6).
 
 The primitives
 --------------
@@ -49,6 +52,15 @@ The primitives
                      less than a pixel at the contact.
 ===================  ======================================================
 
+The lattice
+-----------
+A cell of ``lattice x lattice`` pixels keeps a plane's faces on the plane
+but the interpolated ``st`` drifts off the true lat-long coordinate inside
+a large cell (perspective), an extruded wall's faces span more of its
+outline, and the layers' partial border cells drop back into the dome. The
+default, :func:`default_lattice`, bounds the probe's cells at half a
+million: lattice 1 up to 1024x512 (measured in ``benchmarks/README.md``).
+
 Texture coordinates are :mod:`.representation`'s (``s = c / W``,
 ``t = 1 - r / H`` at corner ``(r, c)``; column ``W``'s corners are separate
 vertices). Faces are wound so that their right-handed normal faces the
@@ -57,6 +69,7 @@ probe centre.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,11 +77,31 @@ import numpy as np
 from ..latlong import column_longitudes, uv_to_direction
 from ..primitives import MIN_COSINE, intersect_extrusion
 
-__all__ = ["LayerMesh", "DEFAULT_LATTICE", "corner_points", "layer_mesh", "lattice_edges"]
+__all__ = ["LayerMesh", "MAX_CELLS", "default_lattice", "corner_points", "layer_mesh",
+           "lattice_edges"]
 
-#: The default lattice (pixels per mesh cell side): a vertex at every pixel
-#: corner (measured in ``benchmarks/README.md``, "Emissive mesh lattice").
-DEFAULT_LATTICE = 1
+#: The default lattice keeps the probe's lattice to at most this many cells
+#: (:func:`default_lattice`).
+MAX_CELLS = 2 ** 19
+
+
+def default_lattice(height: int, width: int) -> int:
+    """The default lattice: the smallest ``L`` whose ``ceil(H / L) x
+    ceil(W / L)`` cells number at most :data:`MAX_CELLS` (half a million):
+    1 up to 1024x512, 2 at 1600x800 and 2048x1024, 4 at 4096x2048.
+
+    Measured on the box room (``benchmarks/README.md``, "The emissive
+    meshes' lattice"): at 1600x800 lattice 1 is 1.28 M faces and 26 MB of
+    meshes, lattice 2 a quarter of that, 99.7 % of the VPL pixels still
+    covered (the rest, in the layers' partial border cells, stay in the
+    dome) and the centre still exact (cells of 2.8 degrees read their own
+    texel from every pixel centre); the error grows with a cell's angle, so
+    a bound on the cells' number is a bound on the angle too.
+    """
+    lattice = 1
+    while -(-height // lattice) * -(-width // lattice) > MAX_CELLS:
+        lattice += 1
+    return lattice
 
 
 @dataclass
@@ -93,6 +126,16 @@ def lattice_edges(n: int, lattice: int) -> np.ndarray:
     cell (the last cell holds the remainder)."""
     e = np.arange(0, n, lattice)
     return np.r_[e, n].astype(np.int64)
+
+
+@functools.lru_cache(maxsize=4)
+def _lattice_directions(height, width, lattice):
+    """:func:`_corner_directions` of a whole lattice, shared by the layers
+    (read-only)."""
+    d = _corner_directions(height, width, lattice_edges(height, lattice),
+                           lattice_edges(width, lattice))
+    d.flags.writeable = False
+    return d
 
 
 def _corner_directions(height, width, rows, cols):
@@ -184,7 +227,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         The hits, NaN where the corner's ray misses.
     """
     rows, cols = lattice_edges(height, lattice), lattice_edges(width, lattice)
-    d = _corner_directions(height, width, rows, cols)
+    d = _lattice_directions(height, width, lattice)
     p = layer_result.layer.primitive
     if p.type == "horizontal_plane":
         t = _horizontal_plane(d, p.params["height"], p.max_distance)
@@ -195,8 +238,8 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         if reference_selection is None:
             raise ValueError("an extrusion's mesh needs its reference's selection")
         rho = extrusion_outline(layer_result, reference_selection, height, width)
-        full = np.full((rows.size, width + 1, 3), np.nan)
-        full[:] = _corner_directions(height, width, rows, np.arange(width + 1))
+        full = (d if lattice == 1 else
+                _corner_directions(height, width, rows, np.arange(width + 1)))
         t_all = _extrusion(full, rho, width)
         t = t_all[:, cols]
     else:
@@ -206,7 +249,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
     return rows, cols, d * t[..., None]
 
 
-def layer_mesh(layer_result, height: int, width: int, lattice: int = DEFAULT_LATTICE,
+def layer_mesh(layer_result, height: int, width: int, lattice: int = 1,
                reference_selection=None) -> LayerMesh:
     """The mesh of one local layer over the pixels it covers (module
     docstring).
@@ -294,9 +337,11 @@ def _wind(points, faces):
     if faces.shape[0] == 0:
         return faces
     p = points[faces]                                   # (F, n, 3)
-    # Newell's normal: robust for quads and triangles alike
-    nxt = np.roll(p, -1, axis=1)
-    n = np.cross(p, nxt).sum(axis=1)
+    # the normal from the diagonals (a quad) or two edges (a triangle)
+    if faces.shape[1] == 4:
+        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    else:
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     away = (n * p.mean(axis=1)).sum(axis=1) > 0
     out = faces.copy()
     out[away] = out[away][:, ::-1]
