@@ -56,7 +56,7 @@ def test_emissive_halves_the_lights_error_outdoors():
 
 
 @pytest.mark.xfail(strict=True, reason="in the closed room the emissive representation's "
-                   "error is 1.4-1.9x the lights' small one (0.4-0.6 % RMS): the textures' "
+                   "error is 1.3-1.9x the lights' small one (0.3-0.6 % RMS): the textures' "
                    "resolution at the window's and the lamp's bright edges, shrinking with the "
                    "probe's; benchmarks/README.md, 'Emissive against lights'")
 def test_emissive_is_no_worse_in_the_room():
