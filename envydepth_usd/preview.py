@@ -7,13 +7,15 @@ in the residual). Panel (a) lights the test scene with that probe as a
 dome; panel (b) with the local lights (the VPLs reduced to a light budget
 with :func:`~envydepth_usd.lights.reduce_vpls`, or an authored
 ``lightRepresentation`` variant read back from the stage) plus the residual
-dome. Both show the probe as background; the ground shadow catcher sits on
-the highest floor plane of the annotation (a ``horizontal_plane`` with a
-negative height), if any. Both panels are tone mapped together (Reinhard,
+dome; panel (c), when the stage holds the ``emissive`` representation,
+with its textured proxies (lighting and occluding) and its filled dome
+(:mod:`.proxy_light`). All show the probe as background; the ground shadow
+catcher sits on the highest floor plane of the annotation (a
+``horizontal_plane`` with a negative height), if any. The panels are tone mapped together (Reinhard,
 one exposure) so they compare.
 
-The stage's DistantLights (the sun, :attr:`StageContents.suns`) light both
-panels as distant sources with sharp, parallel shadows
+The stage's DistantLights (the sun, :attr:`StageContents.suns`) light every
+panel as distant sources with sharp, parallel shadows
 (:class:`~envydepth_usd.render.Lighting` ``suns``). In panel (a) that is
 plain IBL with the sun's pixels integrated as the light they became (the
 stage keeps only the sky's fill at those pixels): the same integral, without
@@ -35,7 +37,8 @@ from .lights import LightSet, allocate_budget, reduce_vpls
 from .render import Lighting, default_camera, default_scene, render
 
 __all__ = ["PREVIEW_LIGHTS", "PreviewInput", "original_probe", "paint_suns", "floor_height",
-           "preview_input", "render_panels", "compare_picture", "preview_stage"]
+           "preview_input", "render_panels", "compare_picture", "preview_stage",
+           "emissive_label"]
 
 #: Dome samples: the probe (IBL panel) and the residual (local panel).
 IBL_SAMPLES = 1024
@@ -50,6 +53,7 @@ class PreviewInput:
     ground: float | None       # floor height, or None
     label: str                 # what the local lights are
     suns: list = field(default_factory=list)   # DistantSource: the stage's DistantLights
+    emissive: object = None    # EmissiveRepresentation: the third panel, if any
 
 
 def original_probe(residual, vpl_sets) -> np.ndarray:
@@ -96,16 +100,32 @@ def floor_height(annotations) -> float | None:
 
 
 def render_panels(inp: PreviewInput, width: int = 320, height: int = 200):
-    """(ibl, local) linear renders of the default test scene."""
+    """(ibl, local) linear renders of the default test scene, and the
+    emissive representation's third when ``inp.emissive`` holds one.
+
+    Reflections see the same distant background in every panel, with the
+    suns painted in: the probe (IBL), the residual (the lights: black where
+    local layers took pixels, the lights themselves only as glossy
+    highlights), the filled dome past the proxies (emissive).
+    """
     scene = default_scene(inp.ground)
     cam = default_camera(scene)
     suns = tuple(inp.suns)
     background = paint_suns(inp.probe, suns)
-    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES, suns=suns), cam,
-                 background, width, height)
+    ibl = render(scene, Lighting(dome=inp.probe, samples=IBL_SAMPLES, suns=suns,
+                                 environment=background), cam, background, width, height)
     local = render(scene, Lighting(dome=inp.residual, samples=RESIDUAL_SAMPLES,
-                                   lights=inp.lights, suns=suns), cam, background, width, height)
-    return ibl, local
+                                   lights=inp.lights, suns=suns,
+                                   environment=paint_suns(inp.residual, suns)),
+                   cam, background, width, height)
+    if inp.emissive is None:
+        return ibl, local
+    from .proxy_light import proxy_scene
+    proxies = proxy_scene(inp.emissive)
+    emissive = render(scene, Lighting(suns=suns, proxies=proxies,
+                                      environment=paint_suns(proxies.dome, suns)),
+                      cam, background, width, height)
+    return ibl, local, emissive
 
 
 def compare_picture(panels, labels, gap: int = 4, band: int = 22) -> np.ndarray:
@@ -130,7 +150,7 @@ def preview_input(stage, *, variant: str | None = None,
     from . import usd
     from .imagefile import read_image
 
-    c = usd.read_stage(stage)
+    c = usd.read_stage(stage, emissive=True)
     sets = [v for v in c.layers.values() if len(v)]
     if not sets:
         raise InputError("the stage has no local layer with VPLs: nothing local to "
@@ -149,7 +169,16 @@ def preview_input(stage, *, variant: str | None = None,
     if suns:
         label += f" + {'sun' if len(suns) == 1 else f'{len(suns)} suns'}"
     return PreviewInput(original_probe(residual, sets), np.asarray(residual, np.float64),
-                        local, floor_height(c.annotations), label, suns)
+                        local, floor_height(c.annotations), label, suns, c.emissive)
+
+
+def emissive_label(inp: PreviewInput) -> str:
+    """The third panel's label."""
+    n = len(inp.emissive.surfaces)
+    label = f"emissive: {n} {'proxy' if n == 1 else 'proxies'} + filled dome"
+    if inp.suns:
+        label += f" + {'sun' if len(inp.suns) == 1 else f'{len(inp.suns)} suns'}"
+    return label
 
 
 def preview_stage(stage, output, *, variant: str | None = None, lights: int = PREVIEW_LIGHTS,
@@ -175,6 +204,9 @@ def preview_stage(stage, output, *, variant: str | None = None, lights: int = PR
                          str(output))
     check_output_dir(output)
     inp = preview_input(stage, variant=variant, lights=lights)
-    ibl, loc = render_panels(inp, width, height)
-    write_png(output, compare_picture([ibl, loc], ["plain IBL (original probe)", inp.label]))
+    panels = render_panels(inp, width, height)
+    labels = ["plain IBL (original probe)", inp.label]
+    if inp.emissive is not None:
+        labels.append(emissive_label(inp))
+    write_png(output, compare_picture(list(panels), labels))
     return output

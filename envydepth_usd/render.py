@@ -22,12 +22,20 @@ hit with direct light only:
   disk's centre: ``E = irradiance max(0, n . d)`` exactly; more give the
   penumbra.
 
+* the *emissive representation* (``Lighting.proxies``, :mod:`.proxy_light`):
+  textured proxy meshes that light and occlude, the filled dome past them,
+  the distant sources shadowed by them.
+
 Each light and dome sample is tested for occlusion by the test spheres
-(shadow rays); the proxy geometry of the reconstruction is not an occluder.
-Materials: Lambertian albedo plus an optional normalised Blinn-Phong lobe
-``rho_s (m + 8) / (8 pi) (n . h)^m``. The ground is a shadow catcher: it
-shows the background (the probe seen through it) times the ratio of its
-shadowed to unshadowed irradiance, so only the test objects' shadows appear.
+(shadow rays); the lights representation's proxy geometry is not an
+occluder, the emissive representation's is. Materials: Lambertian albedo
+plus an optional normalised Blinn-Phong lobe ``rho_s (m + 8) / (8 pi) (n .
+h)^m``, and a reflection lobe (``mirror``, ``gloss``: :func:`reflection`),
+which traces what the environment shows along reflected rays: a mirror sees
+the room in the emissive representation, black holes in the lights' residual.
+The ground is a shadow catcher: it shows the background (the probe seen
+through it) times the ratio of its shadowed to unshadowed irradiance, so only
+the test objects' shadows appear.
 
 Radiometry: a receiver with normal n gets ``E = sum_k I_k lobe_k |v|^-2 max(0,
 n . v^)`` from point lights and ``sum_s w_s max(0, n . w_s)`` from a dome or
@@ -43,12 +51,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .latlong import direction_to_uv, pixel_directions, pixel_solid_angles
-from .lights import LUMINANCE, LightSet
+from .latlong import direction_to_uv
+from .light_samples import disk_samples, distant_samples, dome_samples
+from .lights import LightSet
 from .vpl import lobe_emission
 
 __all__ = ["TestSphere", "Scene", "Lighting", "Camera", "dome_samples", "disk_samples",
-           "distant_samples", "irradiance",
+           "distant_samples", "irradiance", "lobe_directions", "reflection",
            "shade", "render", "default_scene", "default_camera", "camera_rays", "intersect_scene"]
 
 
@@ -61,6 +70,8 @@ class TestSphere:
     albedo: tuple = (0.8, 0.8, 0.8)
     specular: float = 0.0
     exponent: float = 64.0
+    mirror: float = 0.0        # reflectance of a reflection lobe (0: none)
+    gloss: float = 0.0         # its Phong exponent; 0: a perfect mirror (one ray)
 
 
 @dataclass
@@ -94,6 +105,15 @@ class Lighting:
     sun_samples : int
         Directions per distant source over its disk (1: its centre only, a
         hard shadow).
+    proxies : ProxyScene, optional
+        The emissive representation (:mod:`.proxy_light`): its textured
+        surfaces light and occlude, its filled dome lights past them, the
+        suns are shadowed by them; ``dome``, ``samples`` and ``lights`` are
+        then not used (``proxy_samples`` directions and ``proxy_emitters``
+        emitter samples, :func:`.proxy_light.sampled_irradiance`).
+    environment : (H, W, 3) ndarray, optional
+        What reflections see at infinity (default ``dome``; with ``proxies``,
+        what a reflected ray that meets no proxy sees, default their dome).
     """
 
     dome: np.ndarray | None = None
@@ -102,6 +122,10 @@ class Lighting:
     lobe: str = "cosine"
     suns: tuple = ()
     sun_samples: int = 16
+    proxies: object = None
+    environment: np.ndarray | None = None
+    proxy_samples: int = 512
+    proxy_emitters: int = 512
 
 
 @dataclass(frozen=True)
@@ -109,98 +133,6 @@ class Camera:
     eye: tuple
     target: tuple
     fov_deg: float = 55.0
-
-
-def dome_samples(radiance, samples: int | None = 1024):
-    """Directional samples of a lat-long dome.
-
-    Returns
-    -------
-    dirs : (S, 3) ndarray
-        Unit directions.
-    weights : (S, 3) ndarray
-        ``L dOmega / p`` (importance sampling, averaged over S) or
-        ``L dOmega`` (every pixel, ``samples=None``): ``sum_s weights_s
-        max(0, n . dirs_s)`` estimates the irradiance.
-    """
-    L = np.asarray(radiance, dtype=np.float64)
-    h, w = L.shape[:2]
-    dirs = pixel_directions(h, w).reshape(-1, 3)
-    dw = pixel_solid_angles(h, w).reshape(-1)
-    Lw = L.reshape(-1, 3) * dw[:, None]
-    if samples is None:
-        keep = Lw.max(axis=1) > 0
-        return dirs[keep], Lw[keep]
-    p = np.maximum(Lw @ LUMINANCE, 0.0)
-    total = p.sum()
-    if total <= 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    cdf = np.cumsum(p) / total
-    u = (np.arange(samples) + 0.5) / samples          # stratified, deterministic
-    idx = np.minimum(np.searchsorted(cdf, u), len(p) - 1)
-    prob = p[idx] / total
-    return dirs[idx], Lw[idx] / (prob[:, None] * samples)
-
-
-def disk_samples(direction, angle_deg: float, samples: int = 16) -> np.ndarray:
-    """Stratified, deterministic unit directions over a cone.
-
-    The cone is centred on ``direction`` with angular diameter ``angle_deg``.
-    The samples come in pairs on opposite sides of the axis (so that their
-    mean is on it and a tilted receiver's mean cosine is the centre's): pair
-    k of ``S / 2`` (an odd count is rounded up) sits at polar angle
-    ``theta_k`` with ``1 - cos theta_k = (k + 1/2) / (S / 2) (1 - cos(angle /
-    2))`` and azimuths ``k`` times the golden angle and that plus pi (a
-    sunflower pattern): equal solid angle each. One sample, or an angle of
-    0, is the centre itself.
-
-    Returns
-    -------
-    (S, 3) ndarray
-        ``S = samples`` rounded up to even (1 stays 1).
-    """
-    d = np.asarray(direction, dtype=np.float64).reshape(3)
-    d = d / np.linalg.norm(d)
-    samples = max(int(samples), 1)
-    half = np.radians(max(float(angle_deg), 0.0)) / 2
-    if samples == 1 or half == 0:
-        return np.tile(d, (samples, 1))
-    pairs = (samples + 1) // 2
-    k = np.arange(pairs)
-    one_minus_cos = (k + 0.5) / pairs * (1 - np.cos(half))
-    theta = np.repeat(np.arccos(1 - one_minus_cos), 2)
-    phi = np.repeat(k * np.pi * (3 - np.sqrt(5)), 2) + np.tile([0.0, np.pi], pairs)
-    # an orthonormal frame around d
-    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    t = np.cross(d, a)
-    t /= np.linalg.norm(t)
-    b = np.cross(d, t)
-    st = np.sin(theta)
-    out = (np.cos(theta)[:, None] * d + (st * np.cos(phi))[:, None] * t
-           + (st * np.sin(phi))[:, None] * b)
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
-def distant_samples(suns, samples: int = 16):
-    """Directional samples of distant sources, like :func:`dome_samples`'s.
-
-    Each source gives ``samples`` directions over its disk
-    (:func:`disk_samples`), each weighted ``irradiance / samples``, so that
-    ``sum_s weights_s max(0, n . dirs_s)`` is its irradiance on a surface of
-    normal n (``irradiance (n . d)`` for a surface the whole disk lights).
-
-    Returns
-    -------
-    dirs : (S, 3) ndarray
-    weights : (S, 3) ndarray
-    """
-    dirs, wts = [np.zeros((0, 3))], [np.zeros((0, 3))]
-    for sun in suns:
-        e = np.asarray(sun.irradiance, dtype=np.float64).reshape(3)
-        d = disk_samples(sun.direction, sun.angle, samples)
-        dirs.append(d)
-        wts.append(np.tile(e / len(d), (len(d), 1)))
-    return np.concatenate(dirs), np.concatenate(wts)
 
 
 def _blocked(b, c2, tmax, skip, i):
@@ -247,6 +179,13 @@ def irradiance(points, normals, lighting: Lighting, spheres=(), *, views=None,
     centre c blocks the segment when its foot ``b = (c - x).v / |v|`` lies
     in front within R. Pairs are float32, sums float64.
     """
+    if lighting.proxies is not None:
+        from .proxy_light import sampled_irradiance
+        sc = lighting.proxies
+        E, E0 = sampled_irradiance(sc, sc.probe, points, normals, spheres=spheres, skip=skip,
+                                   suns=lighting.suns, sun_samples=lighting.sun_samples,
+                                   samples=lighting.proxy_samples, emitters=lighting.proxy_emitters)
+        return E, E0, (np.zeros_like(E) if views is not None and exponent is not None else None)
     f32 = np.float32
     x = np.asarray(points, dtype=f32).reshape(-1, 3)
     n = np.asarray(normals, dtype=f32).reshape(-1, 3)
@@ -375,8 +314,12 @@ def intersect_scene(eye, d, scene: Scene):
 
 def shade(points, normals, views, sphere: TestSphere, lighting: Lighting, spheres=(),
           skip=None):
-    """Outgoing radiance of a test sphere's surface points toward the eye."""
+    """Outgoing radiance of a test sphere's surface points toward the eye
+    (the diffuse and Blinn-Phong parts; :func:`reflection` adds a
+    reflection lobe)."""
     rho = np.asarray(sphere.albedo, dtype=np.float64)
+    if not rho.any() and sphere.specular == 0:
+        return np.zeros((len(points), 3))
     want_gloss = sphere.specular > 0
     E, _, G = irradiance(points, normals, lighting, spheres,
                          views=views if want_gloss else None,
@@ -386,6 +329,74 @@ def shade(points, normals, views, sphere: TestSphere, lighting: Lighting, sphere
         m = sphere.exponent
         out = out + sphere.specular * (m + 8) / (8 * np.pi) * G
     return out
+
+
+def lobe_directions(normals, reflected, gloss: float, samples: int = 64):
+    """Directions of a reflection lobe: the reflected direction itself for a
+    mirror (``gloss`` 0), else ``samples`` directions drawn from the
+    normalised Phong lobe ``(m + 1) / (2 pi) cos^m`` around it (stratified,
+    the same pattern at every point); those below the surface are flagged.
+
+    Returns
+    -------
+    dirs : (P, G, 3) ndarray
+    valid : (P, G) bool ndarray
+    """
+    r = np.asarray(reflected, dtype=np.float64).reshape(-1, 1, 3)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 1, 3)
+    if gloss <= 0:
+        return r, np.ones(r.shape[:2], dtype=bool)
+    k = np.arange(samples)
+    cos_a = ((k + 0.5) / samples) ** (1.0 / (gloss + 1.0))
+    sin_a = np.sqrt(np.maximum(1 - cos_a * cos_a, 0))
+    phi = k * np.pi * (3 - np.sqrt(5))
+    a = np.where(np.abs(r[..., :1]) < 0.9, [[[1.0, 0.0, 0.0]]], [[[0.0, 1.0, 0.0]]])
+    t = np.cross(r, a)
+    t /= np.linalg.norm(t, axis=-1, keepdims=True)
+    b = np.cross(r, t)
+    d = (cos_a[None, :, None] * r + (sin_a * np.cos(phi))[None, :, None] * t
+         + (sin_a * np.sin(phi))[None, :, None] * b)
+    return d, (d * n).sum(-1) > 0
+
+
+def reflection(points, normals, views, sphere: TestSphere, lighting: Lighting,
+               samples: int = 64) -> np.ndarray:
+    """Radiance a test sphere's reflection lobe sends to the eye: ``mirror``
+    times the lobe's mean of what its rays see -- the proxies and past them
+    their dome (``lighting.proxies``), else ``lighting.environment`` at
+    infinity -- plus, for a glossy lobe, the point lights as highlights
+    (``mirror (m + 1) / (2 pi) cos^m`` of each light's irradiance at normal
+    incidence; a perfect mirror shows no point). Other test objects are not
+    reflected."""
+    n = np.asarray(normals, dtype=np.float64)
+    v = np.asarray(views, dtype=np.float64)
+    r = 2 * (n * v).sum(1, keepdims=True) * n - v
+    dirs, valid = lobe_directions(n, r, sphere.gloss, samples)
+    P, G = valid.shape
+    flat = dirs.reshape(-1, 3)
+    env = lighting.environment if lighting.environment is not None else lighting.dome
+    if lighting.proxies is not None:
+        from .proxy_light import trace_radiance
+        L = trace_radiance(lighting.proxies, np.repeat(points, G, axis=0), flat, dome=env)
+    elif env is not None:
+        L = _lookup(env, flat)
+    else:
+        L = np.zeros((P * G, 3))
+    out = (L.reshape(P, G, 3) * valid[..., None]).sum(1) / G
+    if sphere.gloss > 0 and lighting.proxies is None and lighting.lights is not None \
+            and len(lighting.lights):
+        ls, m = lighting.lights, sphere.gloss
+        x = np.asarray(points, dtype=np.float64)
+        for k0 in range(0, len(ls), 512):
+            y = ls.positions[k0:k0 + 512]
+            vv = y[None] - x[:, None]
+            d2 = np.maximum((vv * vv).sum(-1), 1e-12)
+            u = vv / np.sqrt(d2)[..., None]
+            cos_y = -(u * ls.axes[k0:k0 + 512][None]).sum(-1)
+            lobe = (m + 1) / (2 * np.pi) * np.maximum((u * r[:, None]).sum(-1), 0) ** m
+            g = lobe_emission(cos_y, lighting.lobe) / d2 * lobe * ((u * n[:, None]).sum(-1) > 0)
+            out += g @ ls.intensity[k0:k0 + 512]
+    return sphere.mirror * out
 
 
 def render(scene: Scene, lighting: Lighting, camera: Camera, background,
@@ -407,26 +418,35 @@ def render(scene: Scene, lighting: Lighting, camera: Camera, background,
         nrm = (p - np.asarray(s.centre)) / s.radius
         p = p + 1e-5 * nrm
         img[sel] = shade(p, nrm, -d[sel], s, lighting, scene.spheres, skip=i)
+        if s.mirror > 0:
+            img[sel] += reflection(p, nrm, -d[sel], s, lighting)
     sel = np.nonzero(obj == len(scene.spheres))[0]
     if len(sel):
-        p = hitp[sel] + np.array([0.0, 1e-5, 0.0])
-        nrm = np.tile([0.0, 1.0, 0.0], (len(sel), 1))
+        # traced proxies cost ~2000 rays a point: the shadow catcher's ratio
+        # (smooth but for the spheres' shadows) is computed once per 2 x 2
+        # pixels there
+        step = 2 if lighting.proxies is not None else 1
+        block = (sel // width) // step * width + (sel % width) // step
+        _, first, back = np.unique(block, return_index=True, return_inverse=True)
+        p = hitp[sel[first]] + np.array([0.0, 1e-5, 0.0])
+        nrm = np.tile([0.0, 1.0, 0.0], (len(p), 1))
         E, E0, _ = irradiance(p, nrm, lighting, scene.spheres)
         ratio = np.where(E0 > 0, E / np.maximum(E0, 1e-30), 1.0)
-        img[sel] = img[sel] * np.clip(ratio, 0.0, 1.0)
+        img[sel] = img[sel] * np.clip(ratio, 0.0, 1.0)[back.reshape(-1)]
     return img.reshape(height, width, 3)
 
 
 def default_scene(ground: float | None = -1.0) -> Scene:
-    """Diffuse and glossy spheres at several offsets from the probe centre,
+    """Diffuse spheres, a mirror (chrome) and a glossy one at several
+    offsets from the probe centre,
     standing on the ground (or floating at the centre's height without one)."""
     r = 0.22
     base = (ground + r) if ground is not None and ground > -2.5 else 0.0
     spheres = [TestSphere((-0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
                TestSphere((0.0, base, 0.5), r, (0.8, 0.8, 0.8)),
                TestSphere((0.9, base, -0.2), r, (0.8, 0.8, 0.8)),
-               TestSphere((-0.45, base, -1.0), r, (0.2, 0.2, 0.2), specular=0.6, exponent=60.0),
-               TestSphere((0.45, base, -1.0), r, (0.6, 0.3, 0.15), specular=0.3, exponent=20.0)]
+               TestSphere((-0.45, base, -1.0), r, (0.0, 0.0, 0.0), mirror=0.9),
+               TestSphere((0.45, base, -1.0), r, (0.3, 0.15, 0.08), mirror=0.5, gloss=150.0)]
     return Scene(spheres=spheres, ground=ground if ground is not None and ground > -2.5 else None)
 
 
