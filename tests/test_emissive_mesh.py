@@ -38,6 +38,12 @@ def box():
     return rec, emissive_representation(rec)
 
 
+@pytest.fixture(scope="module")
+def unwelded(box):
+    """The box room's meshes each on its own primitive (no weld)."""
+    return emissive_representation(box[0], weld=None)
+
+
 def surface(rep, name):
     return next(s for s in rep.surfaces if s.name == name)
 
@@ -56,22 +62,84 @@ def face_normals(s):
     return n, cen
 
 
-def test_vertices_lie_on_the_primitives(box):
-    rec, rep = box
+def corner_keys(s, h=H, w=W):
+    """Each vertex's lattice corner ``r * (w + 1) + c`` from its st (the
+    representation's convention), the u seam's column ``w`` as column 0 and
+    a pole row's corners (its pole vertices) as one."""
+    c = np.rint(s.st[:, 0] * w).astype(np.int64) % w
+    r = np.rint((1.0 - s.st[:, 1]) * h).astype(np.int64)
+    c[(r == 0) | (r == h)] = 0
+    return r * (w + 1) + c
+
+
+def shared_corners(rep):
+    """The corners two or more surfaces' vertices sit at, found from the
+    meshes alone."""
+    keys = [np.unique(corner_keys(s)) for s in rep.surfaces]
+    k, n = np.unique(np.concatenate(keys), return_counts=True)
+    return k[n >= 2]
+
+
+def on_primitives(rec, rep, keep):
+    """The closed-form checks: ``keep(s)`` the vertices of surface ``s``
+    that must lie on its primitive."""
     assert {s.name for s in rep.surfaces} == {"window", "lamp", "floor", "ceiling", "walls"}
-    np.testing.assert_allclose(surface(rep, "floor").points[:, 1], -1.5, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(surface(rep, "ceiling").points[:, 1], 1.3, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(surface(rep, "lamp").points[:, 1], 1.3, rtol=0, atol=1e-12)
+    for name, y in (("floor", -1.5), ("ceiling", 1.3), ("lamp", 1.3)):
+        s = surface(rep, name)
+        np.testing.assert_allclose(s.points[keep(s), 1], y, rtol=0, atol=1e-12)
     win = next(lr for lr in rec.layers if lr.name == "window")
     m = np.asarray(win.geometry["plane_axis"])
-    np.testing.assert_allclose(surface(rep, "window").points @ m, 3.0, rtol=1e-12)
+    s = surface(rep, "window")
+    np.testing.assert_allclose(s.points[keep(s)] @ m, 3.0, rtol=1e-12)
     # the walls: the box's x = +-2.5, z = +-3, to the accuracy of the foot
     # (the contact is found to a pixel row: 64 rows here)
-    p = surface(rep, "walls").points
+    s = surface(rep, "walls")
+    p = s.points[keep(s)]
     q = np.maximum(np.abs(p[:, 0]) / 2.5, np.abs(p[:, 2]) / 3.0)
     assert np.median(np.abs(q - 1)) < 0.04 and np.abs(q - 1).max() < 0.1
     # vertical edges: every wall vertex pair of a corner column shares x, z
-    assert np.ptp(surface(rep, "walls").st[:, 0]) == pytest.approx(1.0)
+    assert np.ptp(s.st[:, 0]) == pytest.approx(1.0)
+
+
+def test_unwelded_vertices_lie_on_the_primitives(box, unwelded):
+    on_primitives(box[0], unwelded, lambda s: slice(None))
+
+
+def test_vertices_lie_on_the_primitives_but_at_welded_corners(box, unwelded):
+    """Welded: on the primitive except at the lattice corners two layers
+    share, where every layer's vertex is one point on the corner's ray, the
+    nearest of the layers' own hits there (within their range)."""
+    from envydepth_usd.latlong import uv_to_direction
+
+    rec, rep = box
+    shared = shared_corners(unwelded)
+    assert shared.size > 2 * W              # floor-walls, walls-ceiling, the window, the lamp
+    on_primitives(rec, rep, lambda s: ~np.isin(corner_keys(s), shared))
+    # the layers' own distances at each shared corner, from the unwelded meshes
+    own = {}
+    for s in unwelded.surfaces:
+        for k, t in zip(corner_keys(s), np.linalg.norm(s.points, axis=1)):
+            own.setdefault(int(k), []).append(t)
+    moved = 0
+    for s, s0 in zip(rep.surfaces, unwelded.surfaces):
+        np.testing.assert_array_equal(s.st, s0.st)              # the same vertices
+        k = corner_keys(s)
+        at = np.isin(k, shared)
+        t = np.linalg.norm(s.points, axis=1)
+        # on the corner's ray: the direction of its st (a pole: the pole)
+        u, v = s.st[at, 0].astype(np.float64), 1.0 - s.st[at, 1].astype(np.float64)
+        ray = uv_to_direction(u, v)
+        ray[v < 1e-9] = (0, 1, 0)
+        ray[v > 1 - 1e-9] = (0, -1, 0)
+        np.testing.assert_allclose(s.points[at] / t[at, None], ray, atol=1e-6)
+        lo = np.array([min(own[int(j)]) for j in k[at]])
+        hi = np.array([max(own[int(j)]) for j in k[at]])
+        np.testing.assert_allclose(t[at], lo, rtol=1e-12)         # the nearest
+        assert (t[at] <= hi * (1 + 1e-12)).all()
+        # elsewhere untouched
+        np.testing.assert_array_equal(s.points[~at], s0.points[~at])
+        moved += int((np.abs(s.points - s0.points).max(1) > 1e-9).sum())
+    assert moved > W                        # the weld moved vertices: there were cracks
 
 
 def test_pixel_centres_hit_their_own_face_and_texel(box):
@@ -93,24 +161,37 @@ def test_pixel_centres_hit_their_own_face_and_texel(box):
         assert (hit < 0).mean() > 0.999, s.name
 
 
-def test_hits_agree_with_the_vpls(box):
+def test_hits_agree_with_the_vpls(box, unwelded):
     """A pixel centre's ray meets the mesh where the pixel's VPL is: exactly
     on the planes; on the extruded walls to the outline's sagitta over a
     cell (the foot points are found to a pixel row, so the outline through
-    them is jagged: a per mille here, a few per cent at the room's corners)."""
+    them is jagged: a per mille here, a few per cent at the room's corners).
+    Welded, the same away from the shared corners; in a cell at one, no
+    farther than on the layer's own primitive (the nearest hit)."""
     rec, rep = box
     d = pixel_directions(H, W)
+    shared = shared_corners(unwelded)
     for lr in rec.local_layers:
-        s = surface(rep, lr.name)
+        s = surface(unwelded, lr.name)
         r, c = lr.vpls.pixels.T
         inside = s.pixels[r, c]
         assert inside.mean() > 0.95, lr.name
-        _, t, _ = Tracer([s], H, W).trace(d[r[inside], c[inside]])
+        r, c = r[inside], c[inside]
+        _, t, _ = Tracer([s], H, W).trace(d[r, c])
         err = np.abs(t - lr.vpls.distance[inside]) / lr.vpls.distance[inside]
         if lr.layer.primitive.type == "extrusion":
             assert np.median(err) < 2e-3 and err.max() < 0.05
         else:
             assert err.max() < 1e-12, lr.name
+        _, tw, _ = Tracer([surface(rep, lr.name)], H, W).trace(d[r, c])
+        corners = [(rr * (W + 1) + (cc % W)) for rr, cc in
+                   ((r, c), (r, c + 1), (r + 1, c), (r + 1, c + 1))]
+        for k, rr in zip(corners, (r, r, r + 1, r + 1)):
+            k[(rr == 0) | (rr == H)] = rr[(rr == 0) | (rr == H)] * (W + 1)
+        near = np.isin(np.stack(corners), shared).any(0)
+        assert near.any() and not near.all(), lr.name
+        np.testing.assert_allclose(tw[~near], t[~near], rtol=1e-12, err_msg=lr.name)
+        assert (tw[near] <= t[near] * (1 + 1e-9)).all(), lr.name
 
 
 def test_faces_face_the_centre(box):

@@ -77,8 +77,8 @@ import numpy as np
 from ..latlong import column_longitudes, uv_to_direction
 from ..primitives import MIN_COSINE, intersect_extrusion
 
-__all__ = ["LayerMesh", "MAX_CELLS", "default_lattice", "corner_points", "layer_mesh",
-           "lattice_edges"]
+__all__ = ["LayerMesh", "LayerCells", "MAX_CELLS", "default_lattice", "corner_points",
+           "layer_cells", "cells_mesh", "layer_mesh", "lattice_edges", "lattice_directions"]
 
 #: The default lattice keeps the probe's lattice to at most this many cells
 #: (:func:`default_lattice`).
@@ -129,9 +129,10 @@ def lattice_edges(n: int, lattice: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=4)
-def _lattice_directions(height, width, lattice):
-    """:func:`_corner_directions` of a whole lattice, shared by the layers
-    (read-only)."""
+def lattice_directions(height: int, width: int, lattice: int) -> np.ndarray:
+    """Unit directions of a whole lattice's corners, ``(R, C, 3)`` (rows
+    and columns :func:`lattice_edges`), exact at the poles; shared by the
+    layers (read-only)."""
     d = _corner_directions(height, width, lattice_edges(height, lattice),
                            lattice_edges(width, lattice))
     d.flags.writeable = False
@@ -227,7 +228,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         The hits, NaN where the corner's ray misses.
     """
     rows, cols = lattice_edges(height, lattice), lattice_edges(width, lattice)
-    d = _lattice_directions(height, width, lattice)
+    d = lattice_directions(height, width, lattice)
     p = layer_result.layer.primitive
     if p.type == "horizontal_plane":
         t = _horizontal_plane(d, p.params["height"], p.max_distance)
@@ -249,10 +250,79 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
     return rows, cols, d * t[..., None]
 
 
+@dataclass
+class LayerCells:
+    """A layer's lattice before its mesh is assembled: the corners' points
+    and which cells are in (:func:`layer_cells`).
+
+    Attributes
+    ----------
+    rows, cols : ndarray of int
+        The corners' pixel boundaries (:func:`lattice_edges`).
+    points : (R, C, 3) float64 ndarray
+        Each corner's vertex, NaN where its ray misses the primitive.
+    cells : (R - 1, C - 1) bool ndarray
+        The cells in the mesh.
+    pixels : (H, W) bool ndarray
+        The pixels those cells cover.
+    lattice : int
+        Pixels per cell side.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    points: np.ndarray
+    cells: np.ndarray
+    pixels: np.ndarray
+    lattice: int
+
+    def corners_used(self) -> np.ndarray:
+        """``(R, C)`` bool: the corners a cell of the mesh touches (a pole
+        cell's pole corners included: its pole vertex is that point)."""
+        used = np.zeros(self.points.shape[:2], dtype=bool)
+        c = self.cells
+        used[:-1, :-1] |= c
+        used[:-1, 1:] |= c
+        used[1:, :-1] |= c
+        used[1:, 1:] |= c
+        return used
+
+
+def layer_cells(layer_result, height: int, width: int, lattice: int = 1,
+                reference_selection=None) -> LayerCells:
+    """The cells of one local layer's mesh and their corners' points on its
+    primitive (module docstring: which pixels). Parameters as
+    :func:`layer_mesh`."""
+    lattice = int(lattice)
+    if lattice < 1:
+        raise ValueError(f"lattice must be >= 1, not {lattice}")
+    rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
+    local = np.asarray(layer_result.local, dtype=bool)
+    # a cell is in when every pixel of it is local
+    cum = np.zeros((height + 1, width + 1), dtype=np.int64)
+    cum[1:, 1:] = np.cumsum(np.cumsum(local, axis=0), axis=1)
+    count = (cum[rows[1:]][:, cols[1:]] - cum[rows[:-1]][:, cols[1:]]
+             - cum[rows[1:]][:, cols[:-1]] + cum[rows[:-1]][:, cols[:-1]])
+    area = np.diff(rows)[:, None] * np.diff(cols)[None, :]
+    hit = np.isfinite(pts).all(axis=-1)
+    cell = ((count == area) & hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:])
+    pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
+    return LayerCells(rows=rows, cols=cols, points=pts, cells=cell, pixels=pixels,
+                      lattice=lattice)
+
+
+def cells_mesh(cells: LayerCells, height: int, width: int) -> LayerMesh:
+    """The mesh of a layer's cells (:func:`layer_cells`, possibly welded to
+    its neighbours' by :func:`~.weld.weld_corners`)."""
+    ci, cj = np.nonzero(cells.cells)
+    return _assemble(cells.points, cells.rows, cells.cols, ci, cj, height, width,
+                     cells.pixels, cells.lattice)
+
+
 def layer_mesh(layer_result, height: int, width: int, lattice: int = 1,
                reference_selection=None) -> LayerMesh:
     """The mesh of one local layer over the pixels it covers (module
-    docstring).
+    docstring), on its own: every vertex on its primitive.
 
     Parameters
     ----------
@@ -269,22 +339,8 @@ def layer_mesh(layer_result, height: int, width: int, lattice: int = 1,
     -------
     LayerMesh
     """
-    lattice = int(lattice)
-    if lattice < 1:
-        raise ValueError(f"lattice must be >= 1, not {lattice}")
-    rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
-    local = np.asarray(layer_result.local, dtype=bool)
-    # a cell is in when every pixel of it is local
-    cum = np.zeros((height + 1, width + 1), dtype=np.int64)
-    cum[1:, 1:] = np.cumsum(np.cumsum(local, axis=0), axis=1)
-    count = (cum[rows[1:]][:, cols[1:]] - cum[rows[:-1]][:, cols[1:]]
-             - cum[rows[1:]][:, cols[:-1]] + cum[rows[:-1]][:, cols[:-1]])
-    area = np.diff(rows)[:, None] * np.diff(cols)[None, :]
-    hit = np.isfinite(pts).all(axis=-1)
-    cell = ((count == area) & hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:])
-    ci, cj = np.nonzero(cell)
-    pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
-    return _assemble(pts, rows, cols, ci, cj, height, width, pixels, lattice)
+    return cells_mesh(layer_cells(layer_result, height, width, lattice, reference_selection),
+                      height, width)
 
 
 def _assemble(pts, rows, cols, ci, cj, height, width, pixels, lattice):

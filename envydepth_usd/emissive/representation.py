@@ -32,7 +32,9 @@ class EmissiveSurface:
     name : str
         The layer's name (as in the annotation document).
     points : (V, 3) float64 ndarray
-        Mesh vertices on the layer's primitive, probe frame.
+        Mesh vertices, probe frame: on the layer's primitive, except at the
+        lattice corners it shares with another layer's mesh, welded to one
+        point on the corner's ray (:mod:`.weld`).
     st : (V, 2) float32 ndarray
         Each vertex's lat-long texture coordinate (module docstring).
     face_vertex_counts : (F,) int32 ndarray
@@ -83,7 +85,8 @@ class EmissiveRepresentation:
     filled: np.ndarray
 
 
-def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRepresentation:
+def emissive_representation(recon, *, lattice: int | None = None,
+                            weld: str | None = "nearest") -> EmissiveRepresentation:
     """The emissive representation of a reconstruction.
 
     Parameters
@@ -93,32 +96,45 @@ def emissive_representation(recon, *, lattice: int | None = None) -> EmissiveRep
     lattice : int, optional
         Pixels per mesh cell side; by default
         :func:`~.mesh.default_lattice` (1 up to 1024x512).
+    weld : {"nearest", "farthest"} or None
+        How the layers' meshes are welded where they meet
+        (:func:`~.weld.weld_corners`: one vertex on each shared corner's
+        ray, the nearest of the layers' hits by default); None leaves every
+        vertex on its own primitive and cracks between the layers.
 
     Returns
     -------
     EmissiveRepresentation
     """
     from .fill import fill_dome
-    from .mesh import default_lattice, layer_mesh
+    from .mesh import cells_mesh, default_lattice, layer_cells
     from .texture import layer_texture
+    from .weld import weld_corners
 
     radiance = np.asarray(recon.radiance, dtype=np.float32)
     h, w = radiance.shape[:2]
     lattice = default_lattice(h, w) if lattice is None else int(lattice)
     by_name = {lr.name: lr for lr in recon.layers}
-    surfaces = []
-    covered = np.zeros((h, w), dtype=bool)
+    names, cells = [], []
     for lr in recon.local_layers:
         if not lr.local.any():
             continue
         ref = None
         if lr.layer.primitive.type == "extrusion":
             ref = by_name[lr.layer.primitive.params["reference"]].selection
-        m = layer_mesh(lr, h, w, lattice, reference_selection=ref)
-        if m.n_faces == 0:
-            continue
+        c = layer_cells(lr, h, w, lattice, reference_selection=ref)
+        if c.cells.any():
+            names.append(lr.name)
+            cells.append(c)
+    # where layers meet, one vertex on the corner's ray for all (no crack)
+    if weld is not None:
+        cells, _ = weld_corners(cells, h, w, rule=weld)
+    surfaces = []
+    covered = np.zeros((h, w), dtype=bool)
+    for name, c in zip(names, cells):
+        m = cells_mesh(c, h, w)
         surfaces.append(EmissiveSurface(
-            name=lr.name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
+            name=name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
             face_vertex_indices=m.face_vertex_indices, pixels=m.pixels,
             texture=layer_texture(radiance, m.pixels), lattice=lattice))
         covered |= m.pixels
