@@ -55,10 +55,11 @@ def test_emissive_halves_the_lights_error_outdoors():
                                                                  res.lights_error)
 
 
-@pytest.mark.xfail(strict=True, reason="in the closed room the emissive representation's "
-                   "error is 1.3-1.9x the lights' small one (0.3-0.6 % RMS): the textures' "
-                   "resolution at the window's and the lamp's bright edges, shrinking with the "
-                   "probe's; benchmarks/README.md, 'Emissive against lights'")
+@pytest.mark.xfail(strict=True, reason="in the closed room, its meshes welded, the emissive "
+                   "representation's error is still 1.2-1.4x the lights' small one (0.3-0.5 % "
+                   "RMS) at this probe's 256x128 (at 512x256 with 512-row truth: 0.95x): the "
+                   "textures' resolution at the window's and the lamp's bright edges; "
+                   "benchmarks/README.md, 'Welding the layers' meshes'")
 def test_emissive_is_no_worse_in_the_room():
     _, _, _, res = measure("room")
     assert res.emissive_error[1] <= res.lights_error[1], (res.emissive_error, res.lights_error)

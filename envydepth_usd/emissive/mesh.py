@@ -2,7 +2,10 @@
 
 Every vertex is where the ray through a pixel-lattice *corner* meets the
 layer's primitive, so that from the probe centre a face covers its pixel's
-cell (or its block of ``lattice x lattice`` pixels).
+cell (or its block of ``lattice x lattice`` pixels). Where layers meet, the
+corners they share are then welded to one point on their ray
+(:mod:`.weld`, composed by :func:`~.representation.emissive_representation`):
+those vertices leave the primitive, nothing else changes.
 
 Which pixels
 ------------

@@ -1,0 +1,103 @@
+"""Welding the emissive meshes where layers meet: the rules against no weld.
+
+    .venv/bin/python benchmarks/bench_weld.py [--heights 128 256] [--receivers 24]
+        [--truth-height 512] [--quadrature 512]
+
+For the box room and the street canyon rendered at each height x 2 height
+and extracted with their annotations (``envydepth_usd/representation_error.py``),
+the RMS (max) relative luminance error at ``--receivers`` receivers
+0.3-1.5 m from the probe centre against the scene's own irradiance, of the
+lights representation and of the emissive one unwelded and welded at the
+nearest and at the farthest of the layers' hits (``emissive/weld.py``);
+and the meshes' open edges (edges only one face has, over all the layers:
+the cracks, and the borders with pixels no mesh covers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from envydepth_usd.emissive import emissive_representation  # noqa: E402
+from envydepth_usd.lights import relative_errors  # noqa: E402
+from envydepth_usd.proxy_light import proxy_irradiance, proxy_scene  # noqa: E402
+from envydepth_usd.representation_error import (lights_irradiance, receivers,  # noqa: E402
+                                                scene_case, true_irradiance)
+
+RULES = (None, "nearest", "farthest")
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
+def open_edges(rep) -> int:
+    """Edges one face alone has, over all the surfaces (end points matched
+    by position to a micrometre)."""
+    pts, ends, base = [], [], 0
+    for s in rep.surfaces:
+        starts = np.r_[0, np.cumsum(s.face_vertex_counts)[:-1]]
+        for k in range(4):
+            f = s.face_vertex_counts > k
+            i = s.face_vertex_indices[starts[f] + k]
+            j = s.face_vertex_indices[starts[f] + (k + 1) % s.face_vertex_counts[f]]
+            ends.append(np.stack([i, j], axis=1) + base)
+        pts.append(np.round(s.points * 1e6).astype(np.int64))
+        base += len(s.points)
+    _, place = np.unique(np.concatenate(pts), axis=0, return_inverse=True)
+    e = np.sort(place.reshape(-1)[np.concatenate(ends)], axis=1)
+    _, count = np.unique(e, axis=0, return_counts=True)
+    return int((count == 1).sum())
+
+
+def pct(e):
+    return f"{100 * e[1]:.2f} % ({100 * e[0]:.1f} %)"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--heights", type=int, nargs="+", default=[128, 256])
+    ap.add_argument("--receivers", type=int, default=24)
+    ap.add_argument("--truth-height", type=int, default=512)
+    ap.add_argument("--quadrature", type=int, default=512)
+    a = ap.parse_args(argv)
+    print(f"commit {commit()}; receivers {a.receivers}, truth {a.truth_height} rows, "
+          f"quadrature {a.quadrature} rows")
+    print("| scene | probe | lights | unwelded | nearest | farthest | emissive / lights: "
+          "unwelded, nearest, farthest | open edges: unwelded, nearest |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name in ("room", "canyon"):
+        for h in a.heights:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                case = scene_case(name, h)
+            pts, nrm = receivers(case, a.receivers)
+            truth = true_irradiance(case.scene, pts, nrm, a.truth_height, suns=case.recon.suns)
+            lights = relative_errors(lights_irradiance(case.recon, pts, nrm), truth)
+            errs, edges = [], []
+            for rule in RULES:
+                rep = emissive_representation(case.recon, weld=rule)
+                e = proxy_irradiance(proxy_scene(rep), pts, nrm, suns=tuple(case.recon.suns),
+                                     height=a.quadrature)
+                errs.append(relative_errors(e, truth))
+                edges.append(open_edges(rep))
+            ratios = ", ".join(f"{e[1] / lights[1]:.2f}" for e in errs)
+            print(f"| {name} | {2 * h}×{h} | {pct(lights)} | "
+                  + " | ".join(pct(e) for e in errs)
+                  + f" | {ratios} | {edges[0]}, {edges[1]} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
