@@ -147,3 +147,29 @@ def test_bad_weld_arguments():
     with pytest.raises(ValueError, match="lattice"):
         weld_corners([a, b], H, W)
     assert weld_corners([], H, W)[0] == []
+
+
+def test_layers_meeting_at_a_pole_share_it():
+    """Two ceilings over the zenith, y = 1 on the image's left half and
+    y = 2 on its right: the north pole is one corner for both (and the
+    meridians between the halves, across the u seam too, are shared
+    edges), nearest puts every pole vertex at (0, 1, 0)."""
+    d = pixel_directions(H, W)
+    cap = d[..., 1] > 0.7
+    left = np.zeros((H, W), bool)
+    left[:, : W // 2] = True
+    lo, hi = plane(1.0, cap & left), plane(2.0, cap & ~left)
+    welded, shared = weld_corners([layer_cells(lr, H, W) for lr in (lo, hi)], H, W)
+    assert shared[0].all()
+    rows = np.nonzero(cap.any(1))[0]
+    assert shared[rows, 0].all() and shared[rows, W].all() and shared[rows, W // 2].all()
+    for c in welded:
+        m = cells_mesh(c, H, W)
+        pole = m.st[:, 1] == 1.0
+        assert pole.sum() == W // 2
+        np.testing.assert_allclose(m.points[pole], [[0, 1, 0]] * (W // 2), atol=1e-12)
+    # the right half's meridians at the halves' borders and its pole: pulled down onto y = 1
+    m = cells_mesh(welded[1], H, W)
+    edge = np.isclose(m.st[:, 0], 0.5) | np.isclose(m.st[:, 0], 1.0) | (m.st[:, 1] == 1.0)
+    np.testing.assert_allclose(m.points[edge, 1], 1.0, rtol=1e-12)
+    np.testing.assert_allclose(m.points[~edge, 1], 2.0, rtol=1e-12)
