@@ -18,6 +18,8 @@ module                 contents
 ``representation``     :class:`EmissiveSurface`, :class:`EmissiveRepresentation`,
                        :func:`emissive_representation` (the composition)
 ``mesh``               the mesh on a layer's primitive over its pixel lattice
+``weld``               the layers' meshes made to share the corners where they
+                       meet (no crack between them off-centre)
 ``texture``            the layer's radiance texture, dilated so filtering
                        never bleeds black or another layer into it
 ``fill``               the dome's invented background behind local layers
