@@ -7,7 +7,7 @@ change them). Not shipped: the samples are package data, this script is not.
   at 1024x512 with 2x2 supersampling, and its annotation document: window,
   lamp, floor, ceiling, walls (extruded from the floor).
 * ``room/room_256.*``: the same room at 256x128 and its ready-made stage
-  (``room_256.usdc`` + ``room_256_residual.<hash8>.exr``) to open at once.
+  (``room_256.usdc`` + its residual and emissive textures) to open at once.
 * ``courtyard/``: Poly Haven's CC0 "courtyard" HDRI as shipped by Debian's
   blender-data (licence in courtyard/LICENSE.txt), with a ground plane, a distant sky,
   the porch roof and the walls extruded from the ground.
