@@ -8,8 +8,8 @@ as an EXR with a six-layer annotation document (window, lamp, floor,
 ceiling, walls and a distant ``rest``); then, in a fresh process per size
 (so that its peak resident memory, ``ru_maxrss``, is that size's alone), the
 export the CLI runs (``export.export_stage``: probe read, selection,
-primitives and VPLs, light-budget reduction, authoring, finite check,
-residual and layer writes) runs ``--runs`` times under ``timing.collect``.
+primitives and VPLs, the emissive representation, light-budget reduction,
+authoring, finite check, residual, texture and layer writes) runs ``--runs`` times under ``timing.collect``.
 Printed per size: each step's median, the whole's median, the median ratio
 whole / selection (each run's own), and the peak RSS. The imports a cold
 ``envydepth extract`` pays before any work (numba, the engine, pxr) are
@@ -42,8 +42,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-STEPS = ("probe read", "distant sources", "selection", "primitives + VPLs", "residual (copy)", "reduction",
-         "authoring", "finite check", "residual write", "layer write", "other")
+STEPS = ("probe read", "distant sources", "selection", "primitives + VPLs", "residual (copy)",
+         "emissive representation", "reduction", "authoring", "finite check", "residual write",
+         "texture write", "layer write", "other")
 
 
 def prepare(folder: Path, width: int) -> Path:
