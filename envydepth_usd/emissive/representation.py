@@ -16,6 +16,7 @@ corners are those of rows and columns ``0, L, 2L, ...`` and the last.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,22 +130,29 @@ def emissive_representation(recon, *, lattice: int | None = None,
     # where layers meet, one vertex on the corner's ray for all (no crack)
     if weld is not None:
         cells, _ = weld_corners(cells, h, w, rule=weld)
-    surfaces = []
     covered = np.zeros((h, w), dtype=bool)
-    for name, c in zip(names, cells):
-        m = cells_mesh(c, h, w)
-        surfaces.append(EmissiveSurface(
-            name=name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
-            face_vertex_indices=m.face_vertex_indices, pixels=m.pixels,
-            texture=layer_texture(radiance, m.pixels), lattice=lattice))
-        covered |= m.pixels
+    for c in cells:
+        covered |= c.pixels
     # The distant part as the lights residual has it, but with the true
     # radiance at the local pixels no mesh covers (exact at the centre).
     dome = radiance.copy()
     for s in recon.suns:
         dome[s.pixels] = s.fill
-    if covered.any():
-        dome = fill_dome(dome, covered, known=_distant_pixels(recon))
+    # The fill needs only the covered pixels, so it runs beside the meshes
+    # and textures (numpy and scipy release the GIL: about half the time
+    # on two cores).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        filled = (pool.submit(fill_dome, dome, covered, known=_distant_pixels(recon))
+                  if covered.any() else None)
+        surfaces = []
+        for name, c in zip(names, cells):
+            m = cells_mesh(c, h, w)
+            surfaces.append(EmissiveSurface(
+                name=name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
+                face_vertex_indices=m.face_vertex_indices, pixels=m.pixels,
+                texture=layer_texture(radiance, m.pixels), lattice=lattice))
+        if filled is not None:
+            dome = filled.result()
     return EmissiveRepresentation(surfaces=surfaces, dome=dome, filled=covered)
 
 
