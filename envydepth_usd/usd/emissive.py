@@ -16,7 +16,8 @@ variants hold only what differs:
     - ``over Layers/<name>/Lights (active = false)``: no renderer-facing light;
     - ``def Mesh Layers/<name>/Emissive``: the layer's surface on its primitive
       (welded to its neighbours' where layers meet) over the pixels it
-      covers: ``points``, ``faceVertexCounts`` / ``faceVertexIndices``, vertex ``primvars:st`` (texCoord2f, lat-long),
+      covers: ``points``, ``faceVertexCounts`` / ``faceVertexIndices``,
+      vertex ``primvars:st`` (texCoord2f, lat-long),
       ``subdivisionScheme = "none"``, ``doubleSided = false``, ``extent``,
       ``uniform int envydepth:lattice`` (pixels per cell side), and
       ``material:binding`` to
