@@ -21,12 +21,12 @@ import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from envydepth_usd.emissive import emissive_representation  # noqa: E402
+from envydepth_usd.emissive.weld import open_edges  # noqa: E402
 from envydepth_usd.lights import relative_errors  # noqa: E402
 from envydepth_usd.proxy_light import proxy_irradiance, proxy_scene  # noqa: E402
 from envydepth_usd.representation_error import (lights_irradiance, receivers,  # noqa: E402
@@ -41,25 +41,6 @@ def commit() -> str:
                               capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "?"
-
-
-def open_edges(rep) -> int:
-    """Edges one face alone has, over all the surfaces (end points matched
-    by position to a micrometre)."""
-    pts, ends, base = [], [], 0
-    for s in rep.surfaces:
-        starts = np.r_[0, np.cumsum(s.face_vertex_counts)[:-1]]
-        for k in range(4):
-            f = s.face_vertex_counts > k
-            i = s.face_vertex_indices[starts[f] + k]
-            j = s.face_vertex_indices[starts[f] + (k + 1) % s.face_vertex_counts[f]]
-            ends.append(np.stack([i, j], axis=1) + base)
-        pts.append(np.round(s.points * 1e6).astype(np.int64))
-        base += len(s.points)
-    _, place = np.unique(np.concatenate(pts), axis=0, return_inverse=True)
-    e = np.sort(place.reshape(-1)[np.concatenate(ends)], axis=1)
-    _, count = np.unique(e, axis=0, return_counts=True)
-    return int((count == 1).sum())
 
 
 def pct(e):
@@ -92,7 +73,7 @@ def main(argv=None):
                 e = proxy_irradiance(proxy_scene(rep), pts, nrm, suns=tuple(case.recon.suns),
                                      height=a.quadrature)
                 errs.append(relative_errors(e, truth))
-                edges.append(open_edges(rep))
+                edges.append(open_edges(rep.surfaces))
             ratios = ", ".join(f"{e[1] / lights[1]:.2f}" for e in errs)
             print(f"| {name} | {2 * h}×{h} | {pct(lights)} | "
                   + " | ".join(pct(e) for e in errs)

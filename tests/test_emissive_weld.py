@@ -16,7 +16,7 @@ from envydepth_usd import synthetic
 from envydepth_usd.annotations import parse_annotations
 from envydepth_usd.emissive import emissive_representation
 from envydepth_usd.emissive.mesh import cells_mesh, layer_cells, layer_mesh
-from envydepth_usd.emissive.weld import weld_corners
+from envydepth_usd.emissive.weld import open_edges, weld_corners
 from envydepth_usd.errors import EnvyDepthWarning
 from envydepth_usd.latlong import pixel_directions
 from envydepth_usd.pipeline import extract
@@ -52,25 +52,6 @@ def escaping(rep, points, n=4000, seed=1):
     return out
 
 
-def boundary_edges(rep):
-    """Edges (by their end points' positions, to a micrometre) that one face
-    alone has, over all the surfaces together."""
-    pts, ends, base = [], [], 0
-    for s in rep.surfaces:
-        starts = np.r_[0, np.cumsum(s.face_vertex_counts)[:-1]]
-        for k in range(4):
-            f = s.face_vertex_counts > k
-            i = s.face_vertex_indices[starts[f] + k]
-            j = s.face_vertex_indices[starts[f] + (k + 1) % s.face_vertex_counts[f]]
-            ends.append(np.stack([i, j], axis=1) + base)
-        pts.append(np.round(s.points * 1e6).astype(np.int64))
-        base += len(s.points)
-    _, place = np.unique(np.concatenate(pts), axis=0, return_inverse=True)
-    e = np.sort(place.reshape(-1)[np.concatenate(ends)], axis=1)
-    _, count = np.unique(e, axis=0, return_counts=True)
-    return int((count == 1).sum())
-
-
 def test_the_welded_room_is_closed_from_anywhere_inside(room):
     """Every pixel of the room is a mesh's; unwelded, the rays from points
     0.3-1 m off-centre escape through the cracks where the floor, walls and
@@ -80,7 +61,7 @@ def test_the_welded_room_is_closed_from_anywhere_inside(room):
     pts = np.array([[0.3, 0.0, 0.0], [-0.6, -0.5, 0.4], [0.5, 0.6, -0.8], [0.0, -1.0, 0.0]])
     assert escaping(bare, pts) > 20
     assert escaping(rep, pts) == 0
-    assert boundary_edges(bare) > W and boundary_edges(rep) == 0
+    assert open_edges(bare.surfaces) > W and open_edges(rep.surfaces) == 0
 
 
 def test_the_centre_still_sees_every_pixel_once(room):
@@ -173,3 +154,22 @@ def test_layers_meeting_at_a_pole_share_it():
     edge = np.isclose(m.st[:, 0], 0.5) | np.isclose(m.st[:, 0], 1.0) | (m.st[:, 1] == 1.0)
     np.testing.assert_allclose(m.points[edge, 1], 1.0, rtol=1e-12)
     np.testing.assert_allclose(m.points[~edge, 1], 2.0, rtol=1e-12)
+
+
+def test_open_edges_counts_the_edges_one_face_alone_has():
+    """A lone quad has four open edges; two quads sharing an edge (here as
+    two surfaces with their own copies of its end points) six; a closed
+    tetrahedron none."""
+    from types import SimpleNamespace as Surf
+    quad = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    one = Surf(points=quad, face_vertex_counts=np.array([4]),
+               face_vertex_indices=np.arange(4))
+    other = Surf(points=quad + [1, 0, 0], face_vertex_counts=np.array([4]),
+                 face_vertex_indices=np.arange(4))
+    tet = Surf(points=np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float),
+               face_vertex_counts=np.full(4, 3),
+               face_vertex_indices=np.array([0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3]))
+    assert open_edges([one]) == 4
+    assert open_edges([one, other]) == 6
+    assert open_edges([tet]) == 0
+    assert open_edges([]) == 0

@@ -37,7 +37,7 @@ import numpy as np
 
 from .mesh import LayerCells, lattice_directions
 
-__all__ = ["WELD_RULES", "weld_corners"]
+__all__ = ["WELD_RULES", "weld_corners", "open_edges"]
 
 #: The rules for a shared corner's distance along its ray.
 WELD_RULES = ("nearest", "farthest")
@@ -100,3 +100,32 @@ def weld_corners(cells: list[LayerCells], height: int, width: int,
         move = shared & u
         out.append(replace(c, points=np.where(move[..., None], p, c.points)))
     return out, shared
+
+
+def open_edges(surfaces) -> int:
+    """The edges that one face alone has, over all ``surfaces`` together
+    (end points matched by position to a micrometre): the cracks between
+    layers, and their borders with pixels no surface covers. A closed room's
+    welded meshes have none.
+
+    Parameters
+    ----------
+    surfaces : sequence of EmissiveSurface
+    """
+    pts, ends, base = [], [], 0
+    for s in surfaces:
+        counts = np.asarray(s.face_vertex_counts)
+        starts = np.r_[0, np.cumsum(counts)[:-1]]
+        for k in range(4):
+            f = counts > k
+            i = s.face_vertex_indices[starts[f] + k]
+            j = s.face_vertex_indices[starts[f] + (k + 1) % counts[f]]
+            ends.append(np.stack([i, j], axis=1) + base)
+        pts.append(np.round(np.asarray(s.points) * 1e6).astype(np.int64))
+        base += len(s.points)
+    if not pts:
+        return 0
+    _, place = np.unique(np.concatenate(pts), axis=0, return_inverse=True)
+    e = np.sort(place.reshape(-1)[np.concatenate(ends)], axis=1)
+    _, count = np.unique(e, axis=0, return_counts=True)
+    return int((count == 1).sum())
