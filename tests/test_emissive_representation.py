@@ -149,3 +149,17 @@ def test_centre_irradiance_with_the_sun_is_the_probes(canyon):
     clear = np.all(np.sign(n @ d.T) == np.sign(n @ sun.direction)[:, None], axis=1)
     assert clear.sum() > 450
     np.testing.assert_allclose(E[clear], E0[clear], rtol=1e-3)
+
+
+def test_a_source_without_its_pixels_leaves_the_dome_alone(box):
+    """A DistantSource read back from a stage has no pixels nor fill: the
+    dome is what it is without the source (finite, the same arrays)."""
+    from dataclasses import replace
+
+    from envydepth_usd.reconstruction import DistantSource
+    rec, rep = box
+    bare = DistantSource(direction=np.array([0.0, 1.0, 0.0]), angle=0.5,
+                         irradiance=np.ones(3))
+    again = emissive_representation(replace(rec, suns=[bare]))
+    assert np.isfinite(again.dome).all()
+    np.testing.assert_array_equal(again.dome, rep.dome)

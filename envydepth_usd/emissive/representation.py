@@ -137,7 +137,8 @@ def emissive_representation(recon, *, lattice: int | None = None,
     # radiance at the local pixels no mesh covers (exact at the centre).
     dome = radiance.copy()
     for s in recon.suns:
-        dome[s.pixels] = s.fill
+        if s.pixels is not None and s.fill is not None:   # None: read back from a stage
+            dome[s.pixels] = s.fill
     # The fill needs only the covered pixels, so it runs beside the meshes
     # and textures (numpy and scipy release the GIL: about half the time
     # on two cores).
