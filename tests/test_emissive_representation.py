@@ -151,15 +151,17 @@ def test_centre_irradiance_with_the_sun_is_the_probes(canyon):
     np.testing.assert_allclose(E[clear], E0[clear], rtol=1e-3)
 
 
-def test_a_source_without_its_pixels_leaves_the_dome_alone(box):
+def test_a_source_without_its_pixels_leaves_the_dome_alone(canyon):
     """A DistantSource read back from a stage has no pixels nor fill: the
-    dome is what it is without the source (finite, the same arrays)."""
+    dome is the one without that source (finite), not NaN."""
     from dataclasses import replace
 
     from envydepth_usd.reconstruction import DistantSource
-    rec, rep = box
+    rec = canyon[0]
     bare = DistantSource(direction=np.array([0.0, 1.0, 0.0]), angle=0.5,
                          irradiance=np.ones(3))
+    without = emissive_representation(replace(rec, suns=[]))
     again = emissive_representation(replace(rec, suns=[bare]))
+    assert not without.filled.all()            # the sky: pixels the fill keeps
     assert np.isfinite(again.dome).all()
-    np.testing.assert_array_equal(again.dome, rep.dome)
+    np.testing.assert_array_equal(again.dome, without.dome)
