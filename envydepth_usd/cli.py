@@ -139,8 +139,10 @@ def cmd_demo(args, progress) -> int:
                 pics.append(write_preview(stage, folder, stem, progress))
     print(summary_line(result.recon, time.perf_counter() - t0))
     _print_profile(prof, result.recon, time.perf_counter() - t0)
+    emissive = f" (and the {len(result.textures)} textures of the emissive representation)" \
+        if result.textures else ""
     print(f"wrote {stage}, {result.residual.name}, "
-          + ", ".join(p.name for p in pics) + f" in {folder}")
+          + ", ".join(p.name for p in pics) + f"{emissive} in {folder}")
     return 0
 
 

@@ -312,7 +312,10 @@ def test_demo_runs_the_sample_from_its_proposal(tmp_path, capsys):
     hand = load_annotations(sample_annotations("room"))
     assert doc.probe_path().resolve() == hand.probe_path().resolve()
     assert doc.layers[0].primitive.params["height"] == -camera_height_of(hand) == -1.5
-    assert "room_proposal.usdc" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "room_proposal.usdc" in out
+    n = sum(n.startswith(textures[1:]) for n in names)          # filled dome + layers
+    assert f"(and the {n} textures of the emissive representation)" in out
 
 
 def test_a_surface_the_probe_does_not_show_is_no_layer():
