@@ -16,7 +16,6 @@ the cracks, and the borders with pixels no mesh covers).
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import warnings
 from pathlib import Path
@@ -24,6 +23,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_emissive import commit, pct  # noqa: E402  (the same table's conventions)
 
 from envydepth_usd.emissive import emissive_representation  # noqa: E402
 from envydepth_usd.emissive.weld import open_edges  # noqa: E402
@@ -33,18 +35,6 @@ from envydepth_usd.representation_error import (lights_irradiance, receivers,  #
                                                 scene_case, true_irradiance)
 
 RULES = (None, "nearest", "farthest")
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
-
-
-def pct(e):
-    return f"{100 * e[1]:.2f} % ({100 * e[0]:.1f} %)"
 
 
 def main(argv=None):
