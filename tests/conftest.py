@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
+from ui_room import recovery_dir, room_probe  # noqa: F401  (the panel tests' fixtures)
 
 #: Debian's blender-data ships the CC0 studio-light HDRIs here
 #: (`scripts/setup.sh`, which `make test` runs, installs it).

@@ -18,7 +18,6 @@ pytest.importorskip("pytestqt")
 
 from envydepth_usd import synthetic                                   # noqa: E402
 from envydepth_usd.annotations import Primitive, Stroke, load_annotations  # noqa: E402
-from envydepth_usd.probe import write_probe_exr                       # noqa: E402
 from envydepth_usd.strokes import rasterize_strokes                   # noqa: E402
 from envydepth_usd.ui import files                                    # noqa: E402
 from envydepth_usd.ui import model as m                               # noqa: E402
@@ -27,32 +26,15 @@ from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E4
 from envydepth_usd.ui.qt import QtCore, QtGui, QtWidgets, Qt          # noqa: E402
 from envydepth_usd.ui.widgets import STATS_ROLE                       # noqa: E402
 
-H, W = 128, 256
+from ui_room import H, W, WAIT_MS                                  # noqa: E402
 
-#: How long a test waits for an event (ms): generous, so a loaded machine
-#: only makes a test slower, never fails it; a test that passes never waits
-#: it out.
-WAIT_MS = 120_000
+pytestmark = pytest.mark.usefixtures("recovery_dir")
+
 WAIT_S = WAIT_MS / 1000
 
 
 def iou(a, b):
     return (a & b).sum() / max((a | b).sum(), 1)
-
-
-@pytest.fixture(scope="module")
-def room_probe(tmp_path_factory):
-    room = synthetic.box_room()
-    rad, _, sid = room.render(H, W, supersample=2)
-    path = tmp_path_factory.mktemp("probe") / "room.exr"
-    write_probe_exr(path, rad)
-    return path, sid
-
-
-@pytest.fixture(autouse=True)
-def recovery_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "recovery"))
-    return tmp_path / "recovery"
 
 
 @pytest.fixture

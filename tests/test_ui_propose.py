@@ -10,28 +10,14 @@ pytest.importorskip("pytestqt")
 
 from envydepth_usd import synthetic                                   # noqa: E402
 from envydepth_usd.annotations import load_annotations                # noqa: E402
-from envydepth_usd.probe import write_probe_exr                       # noqa: E402
 from envydepth_usd.ui import dialogs                                  # noqa: E402
 from envydepth_usd.ui.app import MainWindow                           # noqa: E402
 from envydepth_usd.ui.panel import EnvyDepthPanel                     # noqa: E402
 from envydepth_usd.ui.qt import QtWidgets                             # noqa: E402
 
-H, W = 128, 256
-WAIT_MS = 120_000
+from ui_room import W, WAIT_MS                                  # noqa: E402
 
-
-@pytest.fixture(scope="module")
-def room_probe(tmp_path_factory):
-    room = synthetic.box_room()
-    rad, _, sid = room.render(H, W, supersample=2)
-    path = tmp_path_factory.mktemp("probe") / "room.exr"
-    write_probe_exr(path, rad)
-    return path, sid
-
-
-@pytest.fixture(autouse=True)
-def recovery_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv("ENVYDEPTH_RECOVERY_DIR", str(tmp_path / "recovery"))
+pytestmark = pytest.mark.usefixtures("recovery_dir")
 
 
 @pytest.fixture
