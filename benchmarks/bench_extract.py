@@ -8,9 +8,11 @@ as an EXR with a six-layer annotation document (window, lamp, floor,
 ceiling, walls and a distant ``rest``); then, in a fresh process per size
 (so that its peak resident memory, ``ru_maxrss``, is that size's alone), the
 export the CLI runs (``export.export_stage``: probe read, selection,
-primitives and VPLs, the emissive representation, light-budget reduction,
-authoring, finite check, residual, texture and layer writes) runs ``--runs`` times under ``timing.collect``.
-Printed per size: each step's median, the whole's median, the median ratio
+primitives and VPLs, light-budget reduction, authoring, finite check, layer
+write; on the writer's second thread beside them the emissive representation
+and the residual and texture writes) runs ``--runs`` times under
+``timing.collect``. Printed per size: each step's median (the second
+thread's apart), the whole's median, the median ratio
 whole / selection (each run's own), and the peak RSS. The imports a cold
 ``envydepth extract`` pays before any work (numba, the engine, pxr) are
 timed once per process, apart. Then the start-up of ``envydepth --help``
@@ -43,8 +45,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 STEPS = ("probe read", "distant sources", "selection", "primitives + VPLs", "residual (copy)",
-         "emissive representation", "reduction", "authoring", "finite check", "residual write",
-         "texture write", "layer write", "other")
+         "emissive representation", "reduction", "authoring",
+         "waiting for the emissive representation", "finite check", "residual write",
+         "texture write", "layer write", "waiting for the textures", "other")
+#: The steps the writer runs on its second thread, overlapping the others.
+BESIDE = ("emissive representation", "residual write", "texture write")
 
 
 def prepare(folder: Path, width: int) -> Path:
@@ -160,10 +165,12 @@ def child(folder: str, runs: int, lights: int) -> None:
                 with timing.collect() as prof:
                     res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(prof.seconds)
+                beside = dict(prof.beside)
             else:
                 res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(old)
                 steps["authoring"] = steps.pop("authoring (with reduction)") - steps["reduction"]
+                beside = {}
             whole = time.perf_counter() - t1
         labels = {"probe": "probe read", "sun": "distant sources", "selection": "selection",
                   "primitives": "primitives + VPLs", "residual": "residual (copy)"}
@@ -171,7 +178,8 @@ def child(folder: str, runs: int, lights: int) -> None:
             if k in res.recon.timings:          # an older tree may not time every step
                 steps[label] = res.recon.timings[k]
         steps["other"] = whole - sum(steps.values())
-        results.append({"steps": steps, "whole": whole, "vpls": res.recon.vpl_count(),
+        results.append({"steps": steps, "beside": beside, "whole": whole,
+                        "vpls": res.recon.vpl_count(),
                         "load": os.getloadavg()[0]})
         if i + 1 < runs:            # a new stage name each run: its residual is written too
             res.stage.unlink()
@@ -248,8 +256,14 @@ def main(argv=None) -> int:
             names = [s for s in STEPS if any(s in x["steps"] for x in r["runs"])]
             for s in names:
                 v = statistics.median(x["steps"].get(s, 0.0) for x in r["runs"])
-                print(f"  {s:<18} {v:7.3f} s  {100 * v / statistics.median(whole):5.1f} %")
-            print(f"  {'whole':<18} {statistics.median(whole):7.3f} s  "
+                print(f"  {s:<40} {v:7.3f} s  {100 * v / statistics.median(whole):5.1f} %")
+            beside = [s for s in BESIDE if any(s in x.get("beside", {}) for x in r["runs"])]
+            if beside:
+                print("  on the writer's second thread, overlapping the steps above:")
+            for s in beside:
+                v = statistics.median(x["beside"].get(s, 0.0) for x in r["runs"])
+                print(f"    {s:<38} {v:7.3f} s")
+            print(f"  {'whole':<40} {statistics.median(whole):7.3f} s  "
                   f"(spread {max(whole) - min(whole):.3f} s; the first run {whole[0]:.3f} s)")
             print(f"  whole / selection {statistics.median(ratio):.2f}x (each run's: "
                   f"{', '.join(f'{x:.2f}' for x in ratio)}); peak RSS {r['peak'] / 2 ** 30:.2f} GiB; "

@@ -7,12 +7,19 @@ the residual and layer writes, ...). Without a collector a step costs one
 context-variable look-up. Each step's seconds exclude the steps nested in it,
 so the steps add up to the run. A context variable, not a global: the
 panel's export thread and a CLI run in the same process do not mix.
+
+Work handed to a second thread (the stage write's textures, beside the
+lights' authoring) runs in a copy of the collector's context; its steps are
+kept apart, in :attr:`Profile.beside`, because they overlap the main
+thread's: the main thread's steps (with the time it waited for the second
+thread as a step of its own) still add up to the run.
 """
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
+import threading
 import time
 
 __all__ = ["Profile", "collect", "step"]
@@ -21,14 +28,27 @@ _current: contextvars.ContextVar = contextvars.ContextVar("envydepth_profile", d
 
 
 class Profile:
-    """Seconds per step name (exclusive of nested steps), in first-seen order."""
+    """Seconds per step name (exclusive of nested steps), in first-seen order.
+
+    Attributes
+    ----------
+    seconds : dict of str to float
+        The steps of the thread that made the collector.
+    beside : dict of str to float
+        The steps other threads ran in its context, overlapping those.
+    """
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
-        self._nested: list[float] = []
+        self.beside: dict[str, float] = {}
+        self._thread = threading.get_ident()
+        self._nested: dict[int, list[float]] = {}
+        self._lock = threading.Lock()
 
-    def add(self, name: str, seconds: float) -> None:
-        self.seconds[name] = self.seconds.get(name, 0.0) + float(seconds)
+    def add(self, name: str, seconds: float, beside: bool = False) -> None:
+        with self._lock:
+            into = self.beside if beside else self.seconds
+            into[name] = into.get(name, 0.0) + float(seconds)
 
 
 @contextlib.contextmanager
@@ -50,16 +70,18 @@ def step(name: str):
     if prof is None:
         yield
         return
+    thread = threading.get_ident()
+    stack = prof._nested.setdefault(thread, [])     # one thread's nesting each
     t0 = time.perf_counter()
-    prof._nested.append(0.0)
+    stack.append(0.0)
     try:
         yield
     finally:
-        nested = prof._nested.pop()
+        nested = stack.pop()
         total = time.perf_counter() - t0
-        prof.add(name, total - nested)
-        if prof._nested:
-            prof._nested[-1] += total
+        prof.add(name, total - nested, beside=thread != prof._thread)
+        if stack:
+            stack[-1] += total
 
 
 #: The extraction's own timings (``Reconstruction.timings``) and their labels.
@@ -95,4 +117,8 @@ def profile_table(prof: Profile, extract_timings: dict, total: float) -> str:
     sel = float(extract_timings.get("selection", 0.0))
     ratio = f" ({total / sel:.1f}x the selection)" if sel > 0 else ""
     lines.append(f"  {'total':<{width}}  {total:7.3f} s{ratio}")
+    if prof.beside:
+        lines.append("  on a second thread, overlapping the steps above:")
+        for k, v in prof.beside.items():
+            lines.append(f"    {k:<{width - 2}}  {v:7.3f} s")
     return "\n".join(lines) + "\n"

@@ -8,7 +8,10 @@ from envydepth_usd import timing
 from envydepth_usd.cli import main
 
 STEPS = ("imports", "probe read", "distant sources", "selection", "primitives + VPLs", "reduction",
-         "authoring", "finite check", "residual write", "layer write", "other")
+         "authoring", "waiting for the emissive representation", "finite check", "layer write",
+         "waiting for the textures", "other")
+#: The steps of the textures' thread, overlapping the steps above.
+BESIDE = ("emissive representation", "residual write", "texture write")
 
 
 def _table(err):
@@ -28,6 +31,9 @@ def test_extract_profile_names_every_step_and_adds_up(tmp_path, capsys):
     total = rows.pop("total")
     assert sum(rows.values()) == pytest.approx(total, abs=0.01)
     assert re.search(r"total .* \(\d+\.\dx the selection\)", err)
+    beside = err.split("overlapping the steps above:")[1]
+    rows = dict(re.findall(r"^    (\S.*?)\s+(\d+\.\d+) s", beside, flags=re.M))
+    assert set(rows) == set(BESIDE), err
 
 
 def test_without_profile_nothing_is_printed(tmp_path, capsys):
@@ -52,6 +58,31 @@ def test_steps_exclude_their_nested_steps(monkeypatch):
     with timing.step("after"):
         pass
     assert "after" not in prof.seconds
+
+
+def test_a_second_threads_steps_are_kept_beside_the_first_threads(monkeypatch):
+    import contextvars
+    import threading
+
+    clock = iter(range(100))
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: float(next(clock)))
+
+    def second():
+        with timing.step("texture write"):      # t = 1 .. 4
+            with timing.step("inner"):          # t = 2 .. 3
+                pass
+    with timing.collect() as prof:
+        with timing.step("authoring"):          # t = 0 .. 5, the thread inside it
+            t = threading.Thread(target=contextvars.copy_context().run, args=(second,))
+            t.start()
+            t.join()
+    # the second thread's steps neither count as nested in the first's nor
+    # add to its sum
+    assert prof.seconds == {"authoring": 5.0}
+    assert prof.beside == {"inner": 1.0, "texture write": 2.0}
+    table = timing.profile_table(prof, {}, 5.0)
+    assert "on a second thread, overlapping the steps above:" in table
+    assert re.search(r"^    texture write\s+2\.000 s$", table, flags=re.M)
 
 
 def test_profile_table_reports_other_and_the_ratio():

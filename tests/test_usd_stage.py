@@ -646,7 +646,7 @@ def test_rewrites_keep_one_residual_per_stage(tmp_path):
     assert read_stage(tmp_path / "room.usda").residual_path.is_file()
 
 
-def test_a_non_finite_value_is_refused_before_anything_is_written(tmp_path, recon):
+def test_a_non_finite_value_is_refused_and_the_folder_left_as_it_was(tmp_path, recon):
     import dataclasses
     path = write_stage(recon, tmp_path / "room.usda")
     before = sorted((p.name, p.read_bytes()) for p in tmp_path.iterdir() if p.is_file())

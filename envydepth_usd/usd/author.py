@@ -87,11 +87,12 @@ filled dome and layer radiances) are switched together by one rename. Each
 texture's name carries a hash of its content,
 ``<stem>_residual.<hash8>.exr`` (:func:`residual_path_for`), ``_filled.``,
 ``_emissive.`` (:mod:`.emissive`), so a new texture never overwrites one the
-previous stage uses. The stage is built in memory referring to those names;
-then the textures are written (each atomically, under its final name;
-skipped when a file of that name and content is already there), the stage
-is written to a temporary file beside them and renamed over the old stage
-in one ``os.replace``: the commit. Only then are textures of this stage's
+previous stage uses. The textures are computed and written on a second
+thread (:mod:`.textures`: each atomically, under its final name; skipped
+when a file of that name and content is already there) while the stage is
+built in memory referring to their names; the stage is written to a
+temporary file beside them and, once every texture is written, renamed over
+the old stage in one ``os.replace``: the commit. Only then are textures of this stage's
 naming that no stage of the same stem refers to any more removed (the old
 stage's, or one orphaned by a killed run). A failure or a kill at any point
 leaves either the old stage with its old textures or the new stage with its
@@ -100,10 +101,10 @@ written nor removed. Temporary
 files of a killed run are removed by the next write into the folder
 (:func:`~envydepth_usd.atomic.remove_stale_temps`).
 
-Every value of the stage is checked finite before anything is written: an
+Every value of the stage is checked finite before the stage is written: an
 overflow (a radiance times a squared distance beyond float32) is an
 :class:`~envydepth_usd.errors.InputError` naming the prim, never an ``inf``
-in the file.
+in the file (the textures already written for it are then removed).
 """
 
 from __future__ import annotations
@@ -123,7 +124,6 @@ from ..annotations import Annotations, sanitize_prim_name
 from .. import atomic
 from ..atomic import check_writable
 from ..errors import EnvyDepthWarning, InputError
-from ..imagefile import write_exr
 from ..lights import DEFAULT_BUDGET, allocate_budget, reduce_vpls
 from ..reconstruction import LayerResult, Reconstruction
 from ..timing import step
@@ -131,11 +131,11 @@ from .finite import FiniteChecks, non_finite_attributes
 from .geometry import GUIDE_PURPOSE, author_proxy, author_vpls, proxy_faces, vec3f
 from .lights import DEFAULT_VARIANT, VARIANT_SET, VARIANTS, BulkLights, lights_layer, place_lights
 from .emissive import (DEFAULT_REPRESENTATION, REPRESENTATION_SET, REPRESENTATIONS,
-                       EmissiveFiles, Texture, author_representations, check_representation,
-                       plan_emissive)
+                       EmissiveFiles, author_representations, check_representation)
 from .sun import author_suns
-from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals, residual_digest,
-                       residual_path_for, same_residual)
+from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals,
+                       residual_digest, residual_path_for)
+from .textures import TextureWrite, plan_residual, plan_textures
 
 __all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
            "LAYERS_PATH", "VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT",
@@ -246,7 +246,8 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
         ``lights`` is not a positive integer, if the output folder does not
         exist or cannot be written, if ``representation`` is unknown, if a
         value of the stage would not be finite, or if the files cannot be
-        written. Nothing is changed on disk then.
+        written. Nothing is changed on disk then (a texture written before
+        the failure is removed).
 
     Notes
     -----
@@ -274,43 +275,36 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     report = progress if progress is not None else (lambda f, m: None)
 
     report(0.0, "the emissive representation")
-    with step("emissive representation"):
-        res, em = plan_textures(recon, path, emissive, lattice)
-    residual, colorspace = res.path, recon.colorspace or None
-
-    report(0.05, "building the stage")
-    checks = _Build()
-    with np.errstate(over="ignore", invalid="ignore"), step("authoring"):
-        stage = _build_stage(recon, path, residual, report, int(lights), checks, em,
-                             representation)
-    with step("finite check"):
-        bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
-    if bad:
-        raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
-                         "times a squared distance beyond float32); lower the probe's "
-                         "exposure or the layer's height / distance", str(path))
-
-    textures = [res, *em.textures()]
-    keep = {t.path for t in textures}
-    for p in (*protect, recon.annotations.probe_path(), recon.annotations.source):
-        if p is not None:
-            keep.add(Path(p))
+    res = plan_residual(recon, path)
+    residual = res.path
+    # The textures are computed and written on a second thread while this
+    # one builds the stage (.textures); the stage needs only their names.
+    textures = TextureWrite(recon, path, res, emissive, lattice)
     tmp_stage = atomic.temp_path_for(path)
-    created, committed = [], False
+    committed = False
     try:
-        for i, t in enumerate(textures):
-            report(0.9 + 0.05 * i / len(textures), f"writing {t.path.name}")
-            if not same_residual(t.path, t.pixels, colorspace):
-                # A new name: the old stage still refers to its own textures.
-                # (A file of that name with other pixels is damaged, or a 1 in
-                # 4e9 hash collision: it is replaced, not removed on failure.)
-                if not t.path.exists():
-                    created.append(t.path)
-                with step("residual write" if t.path == residual else "texture write"):
-                    _write_residual(t.path, t.pixels, colorspace)
-        report(0.95, f"writing {path.name}")
+        report(0.05, "building the stage")
+        checks = _Build()
+        with np.errstate(over="ignore", invalid="ignore"), step("authoring"):
+            stage = _build_stage(recon, path, residual, report, int(lights), checks,
+                                 textures, representation)
+        with step("finite check"):
+            bad = sorted({*checks.bad, *non_finite_attributes(stage, skip=checks.checked)})
+        if bad:
+            raise InputError(f"the stage would hold non-finite values at {bad[0]} (a radiance "
+                             "times a squared distance beyond float32); lower the probe's "
+                             "exposure or the layer's height / distance", str(path))
+        written = [res, *textures.files().textures()]
+        keep = {t.path for t in written}
+        for p in (*protect, recon.annotations.probe_path(), recon.annotations.source):
+            if p is not None:
+                keep.add(Path(p))
+        report(0.9, f"writing {path.name}")
         with step("layer write"):
             _export_layer(stage.GetRootLayer(), tmp_stage, fmt, path)
+        report(0.95, f"writing {len(written)} textures")
+        with step("waiting for the textures"):
+            textures.wait()
         try:
             with atomic.deferred_signals():
                 atomic.replace(tmp_stage, path)              # the commit
@@ -321,34 +315,13 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
             e.stage_written = committed
             raise
     finally:
+        textures.close(committed)
         if tmp_stage.exists():
             tmp_stage.unlink()
-        if not committed:
-            for p in created:
-                if p.exists():
-                    p.unlink()              # no stage refers to it
-    report(1.0, f"wrote {path.name}, {residual.name} and {len(textures) - 1} emissive "
+    report(1.0, f"wrote {path.name}, {residual.name} and {len(written) - 1} emissive "
                 "textures")
     return WrittenStage(stage=path, residual=residual,
-                        textures=tuple(t.path for t in textures[1:]))
-
-
-def plan_textures(recon: Reconstruction, path, emissive=None,
-                  lattice: int | None = None) -> tuple[Texture, EmissiveFiles]:
-    """The textures a stage of ``recon`` at ``path`` is written with, named by
-    their content (nothing is written): the residual, and the emissive
-    representation (``emissive``, or computed from ``recon`` at ``lattice``)
-    with its filled dome and layer radiances."""
-    path = Path(path).absolute()
-    pixels = np.ascontiguousarray(recon.residual, dtype=np.float32)
-    if pixels.ndim != 3 or pixels.shape[2] != 3:
-        raise InputError(f"the residual must be an (H, W, 3) image, found shape {pixels.shape}")
-    colorspace = recon.colorspace or None
-    if emissive is None:
-        from ..emissive import emissive_representation
-        emissive = emissive_representation(recon, lattice=lattice)
-    residual = Texture(residual_path_for(path, residual_digest(pixels, colorspace)), pixels)
-    return residual, plan_emissive(path, emissive, pixels.shape[:2], colorspace)
+                        textures=tuple(t.path for t in written[1:]))
 
 
 def check_light_budget(lights) -> None:
@@ -379,10 +352,6 @@ def stage_format(path: Path) -> str:
     return STAGE_EXTENSIONS[ext]
 
 
-def _write_residual(path: Path, pixels: np.ndarray, colorspace) -> None:
-    write_exr(path, pixels, colorspace=colorspace)
-
-
 def _export_layer(layer: Sdf.Layer, tmp: Path, fmt: str, final: Path) -> None:
     args = {"format": fmt} if tmp.suffix.lower() == ".usd" else {}
     try:
@@ -407,9 +376,11 @@ def tf_message(e: Exception) -> str:
 
 def _build_stage(recon: Reconstruction, path: Path, residual: Path,
                  report: ProgressFn, budget: int = DEFAULT_BUDGET,
-                 checks: _Build | None = None, emissive: EmissiveFiles | None = None,
+                 checks: _Build | None = None,
+                 emissive: EmissiveFiles | TextureWrite | None = None,
                  representation: str = DEFAULT_REPRESENTATION) -> Usd.Stage:
-    # ``emissive`` None: the ``lights`` representation alone (tests)
+    # ``emissive`` None: the ``lights`` representation alone (tests); a
+    # TextureWrite: its files, waited for only once everything else is built
     checks = checks if checks is not None else _Build()
     shares = allocate_budget([lr.vpls for lr in recon.local_layers], budget)
     stage = _open_stage(path, recon.local_layers, shares, checks)
@@ -436,6 +407,9 @@ def _build_stage(recon: Reconstruction, path: Path, residual: Path,
     for i, lr in enumerate(local):
         report(0.05 + 0.85 * i / max(len(local), 1), f"layer {lr.name}")
         _author_layer(stage, lr, (height, width), schema_ok, shares[i], checks)
+    if isinstance(emissive, TextureWrite):
+        with step("waiting for the emissive representation"):
+            emissive = emissive.files()
     author_representations(stage, ROOT_PATH, residual, emissive, [lr.name for lr in local],
                            representation)
 

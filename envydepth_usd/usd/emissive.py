@@ -87,10 +87,11 @@ _T = Sdf.ValueTypeNames
 
 @dataclass(frozen=True)
 class Texture:
-    """An EXR beside the stage: where it goes and the float32 pixels it holds."""
+    """An EXR beside the stage: where it goes and the float32 pixels it holds
+    (None where only its name is needed: the stage is built from names)."""
 
     path: Path
-    pixels: np.ndarray
+    pixels: np.ndarray | None
 
 
 @dataclass(frozen=True)
