@@ -59,3 +59,58 @@ def test_dilation_stops_black_from_bleeding_in():
     assert all(tuple(v) in values for v in tex[ring])
     # through the pole: the pixels half way round at the bottom row are dilated
     assert (tex[31, 28:35].sum(-1) > 0).all() and (tex[0].sum(-1) == 0).all()
+
+
+def test_disc_offsets_are_the_disc_nearest_first():
+    from envydepth_usd.emissive.texture import disc_offsets
+
+    o = disc_offsets(4)
+    d2 = (o ** 2).sum(axis=1)
+    # every offset of the disc but its centre, once (49 of the 9 x 9 square)
+    assert len({tuple(x) for x in o}) == len(o) == 48
+    assert d2.min() == 1 and d2.max() == 16
+    # nearest first; equally near, the smaller column offset, then row
+    keys = list(zip(d2, o[:, 1], o[:, 0]))
+    assert keys == sorted(keys)
+    assert [tuple(x) for x in o[:4]] == [(0, -1), (-1, 0), (1, 0), (0, 1)]
+
+
+def test_the_dilation_matches_the_exact_feature_transform():
+    """The compiled rings against scipy's exact Euclidean feature transform
+    of the padded probe that they replaced (tests/reference_emissive.py),
+    texel for texel: blocky masks (many equally near pixels: the tie rule)
+    and scattered ones, at the seam and the poles, dilations 0 to 6. (A
+    probe fewer rows high than the dilation is left out: the reference
+    cropped its padding wrongly there.)"""
+    from reference_emissive import reference_layer_texture
+
+    rng = np.random.default_rng(7)
+    ties = 0
+    for trial in range(150):
+        h, w = int(rng.integers(6, 40)), int(rng.integers(6, 80))
+        rad = rng.random((h, w, 3)).astype(np.float32)
+        if trial % 2:
+            blocks = rng.random((5, 5)) < 0.4
+            m = blocks[np.arange(h) * 5 // h][:, np.arange(w) * 5 // w]
+        else:
+            m = rng.random((h, w)) < rng.uniform(0.0, 0.3)
+        k = int(rng.integers(0, 7)) if h >= 6 else 4
+        got, want = layer_texture(rad, m, k), reference_layer_texture(rad, m, k)
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")
+        ties += equally_near(m, k)
+    assert ties > 500          # the tie rule is exercised, not only the nearest
+
+
+def equally_near(m, k):
+    """Pixels away from the image's edges (no wrap) with two or more layer
+    pixels at the same least distance, at most ``k`` (brute force)."""
+    h, w = m.shape
+    fr, fc = np.nonzero(m)
+    n = 0
+    for r in range(k, h - k):
+        for c in range(k, w - k):
+            if m[r, c] or fr.size == 0:
+                continue
+            d2 = (fr - r) ** 2 + (fc - c) ** 2
+            n += d2.min() <= k * k and (d2 == d2.min()).sum() > 1
+    return n

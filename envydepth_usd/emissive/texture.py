@@ -14,14 +14,30 @@ measures the bleed with and without dilation. At the probe centre of the
 box room (128x64, 512 normals), bilinear reads give the probe's irradiance
 within 3.5 % without dilation and 0.14 % with it (the rest: blending with
 the layer's own neighbouring texels); nearest reads are exact either way.
+
+Of several layer pixels equally near, the ring pixel takes the one of the
+leftmost column (in the padded image: across the seam, the column beyond
+it), then of the topmost row: scipy's ``distance_transform_edt`` (an exact
+feature transform) breaks ties so, and the texture was once made with it
+(``tests/reference_texture.py`` keeps that implementation, and the tests
+compare the two). The rings are found and filled by a compiled loop over
+the layer's neighbourhood alone: the pixels within ``dilation`` pixels of
+the layer (a running count over a ``(2 dilation + 1)`` square of the mask,
+padded across the seam and the poles) each test the offsets of the disc of
+radius ``dilation`` in that order, the first layer pixel met being the
+nearest. No distance transform of the whole probe and no padded copy of
+its radiance (``benchmarks/README.md``, "The emissive representation's
+cost").
 """
 
 from __future__ import annotations
 
-import numpy as np
-from scipy import ndimage
+import functools
 
-__all__ = ["DILATION", "layer_texture", "wrap_pad", "bilinear_lookup"]
+import numba
+import numpy as np
+
+__all__ = ["DILATION", "layer_texture", "disc_offsets", "wrap_pad", "bilinear_lookup"]
 
 #: Rings of texels beyond the layer's pixels that repeat its nearest pixel.
 DILATION = 4
@@ -58,22 +74,92 @@ def layer_texture(radiance: np.ndarray, pixels: np.ndarray, dilation: int = DILA
     -------
     (H, W, 3) float32 ndarray
     """
-    L = np.asarray(radiance, dtype=np.float32)
-    m = np.asarray(pixels, dtype=bool)
+    L = np.ascontiguousarray(radiance, dtype=np.float32)
+    m = np.ascontiguousarray(pixels, dtype=bool)
     h, w = m.shape
     out = np.zeros((h, w, 3), dtype=np.float32)
-    out[m] = L[m]
-    if dilation <= 0 or not m.any():
-        return out
-    k = int(dilation)
+    k = max(int(dilation), 0)
+    # the mask alone padded across the seam and the poles (a byte a pixel)
     pm = wrap_pad(m, k)
-    pl = wrap_pad(out, k)
-    dist, (ir, ic) = ndimage.distance_transform_edt(~pm, return_indices=True)
-    ring = (dist > 0) & (dist <= k)
-    grown = pl.copy()
-    grown[ring] = pl[ir[ring], ic[ring]]
-    kh, kw = min(k, h), min(k, w)
-    return grown[kh:kh + h, kw:kw + w]
+    _dilate(L, m, pm, (pm.shape[0] - h) // 2, (pm.shape[1] - w) // 2, k, disc_offsets(k), out)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def disc_offsets(k: int) -> np.ndarray:
+    """The offsets ``(dr, dc)`` of the disc of radius ``k`` but its centre,
+    ``(n, 2)`` int64, nearest first; equally near, the smaller ``dc``
+    first, then the smaller ``dr`` (the tie rule, module docstring)."""
+    r = np.arange(-k, k + 1)
+    dr, dc = (a.ravel() for a in np.meshgrid(r, r, indexing="ij"))
+    d2 = dr * dr + dc * dc
+    keep = (d2 > 0) & (d2 <= k * k)
+    order = np.lexsort((dr[keep], dc[keep], d2[keep]))
+    out = np.stack([dr[keep][order], dc[keep][order]], axis=1).astype(np.int64)
+    out.flags.writeable = False
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _dilate(L, m, pm, kh, kw, k, offsets, out):
+    """``out`` (zeros) given ``L`` at the pixels ``m`` and, at the other
+    pixels within ``k`` of one, the nearest one's (``offsets`` in order);
+    ``pm`` is ``m`` padded by ``(kh, kw)`` (:func:`wrap_pad`)."""
+    h, w = m.shape
+    ph, pw = pm.shape
+    half = w // 2
+    # cnt[pc]: the layer pixels of padded column pc in rows r - k .. r + k
+    cnt = np.zeros(pw, dtype=np.int64)
+    for pr in range(max(kh - k, 0), min(kh + k + 1, ph)):
+        for pc in range(pw):
+            cnt[pc] += pm[pr, pc]
+    for r in range(h):
+        if r > 0:
+            pa, ps = r + kh + k, r + kh - k - 1
+            if pa < ph:
+                for pc in range(pw):
+                    cnt[pc] += pm[pa, pc]
+            if ps >= 0:
+                for pc in range(pw):
+                    cnt[pc] -= pm[ps, pc]
+        # run: the layer pixels in the square of side 2k + 1 around (r, c)
+        run = 0
+        for pc in range(max(kw - k, 0), min(kw + k + 1, pw)):
+            run += cnt[pc]
+        for c in range(w):
+            if c > 0:
+                pa, ps = c + kw + k, c + kw - k - 1
+                if pa < pw:
+                    run += cnt[pa]
+                if ps >= 0:
+                    run -= cnt[ps]
+            if m[r, c]:
+                out[r, c, 0] = L[r, c, 0]
+                out[r, c, 1] = L[r, c, 1]
+                out[r, c, 2] = L[r, c, 2]
+                continue
+            if run == 0:
+                continue
+            for i in range(offsets.shape[0]):
+                pr = r + kh + offsets[i, 0]
+                pc = c + kw + offsets[i, 1]
+                if pr < 0 or pr >= ph or pc < 0 or pc >= pw or not pm[pr, pc]:
+                    continue
+                # the padded pixel's own: wrap_pad's rows beyond a pole are
+                # the rows inside it, half way round
+                sc = (pc - kw) % w
+                if pr < kh:
+                    sr = kh - 1 - pr
+                    sc = (sc - half) % w
+                elif pr >= kh + h:
+                    sr = h - 1 - (pr - kh - h)
+                    sc = (sc - half) % w
+                else:
+                    sr = pr - kh
+                out[r, c, 0] = L[sr, sc, 0]
+                out[r, c, 1] = L[sr, sc, 1]
+                out[r, c, 2] = L[sr, sc, 2]
+                break
 
 
 def bilinear_lookup(texture: np.ndarray, s, t) -> np.ndarray:
