@@ -330,3 +330,32 @@ def test_a_wall_across_the_seam_and_a_ceiling_over_the_zenith():
     np.testing.assert_allclose(m.points[pole], [[0, 1, 0]] * W, atol=1e-12)
     n, cen = face_normals(m)
     assert ((n * cen).sum(1) < 0).all()
+
+
+@pytest.mark.parametrize("lattice", [1, 3, 4])
+def test_cells_match_the_reference(box, lattice):
+    """The compiled cell test against the summed-area tables it replaced
+    (tests/reference_emissive.py), every layer of the box room, with holes
+    punched into the VPL masks so that partly local cells occur in every
+    layer, and lattices that leave a remainder (3) or not (4)."""
+    from dataclasses import replace
+
+    from reference_emissive import reference_layer_cells
+
+    from envydepth_usd.emissive.mesh import layer_cells
+
+    rec, _ = box
+    by_name = {lr.name: lr for lr in rec.layers}
+    holes = np.random.default_rng(lattice).random((H, W)) < 0.02
+    for lr in rec.local_layers:
+        ref = None
+        if lr.layer.primitive.type == "extrusion":
+            ref = by_name[lr.layer.primitive.params["reference"]].selection
+        for local in (lr.local, lr.local & ~holes):
+            lr2 = replace(lr, local=local)
+            got = layer_cells(lr2, H, W, lattice, reference_selection=ref)
+            want = reference_layer_cells(lr2, H, W, lattice, reference_selection=ref)
+            assert 0 < got.cells.sum() < got.cells.size, lr.name
+            for f in ("rows", "cols", "points", "cells", "pixels"):
+                np.testing.assert_array_equal(getattr(got, f), getattr(want, f),
+                                              err_msg=f"{lr.name}.{f}")

@@ -75,6 +75,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..latlong import column_longitudes, uv_to_direction
@@ -181,13 +182,12 @@ def extrusion_outline(layer_result, reference_selection, height: int, width: int
     return hits.t
 
 
-def _extrusion(d, rho_centres, width):
-    """Rays through corners (``(R, W + 1, 3)``) against the polygon through
-    the column centres' foot points: corner column ``b`` lies between
-    columns ``b - 1`` and ``b`` (cyclically)."""
+def _extrusion(d, rho_centres, width, b):
+    """Rays through corners (``(R, len(b), 3)``, corner columns ``b``)
+    against the polygon through the column centres' foot points: corner
+    column ``b`` lies between columns ``b - 1`` and ``b`` (cyclically)."""
     phi = column_longitudes(width)
     px, pz = rho_centres * np.sin(phi), rho_centres * np.cos(phi)
-    b = np.arange(width + 1)
     lo, hi = (b - 1) % width, b % width
     ex, ez = px[hi] - px[lo], pz[hi] - pz[lo]
     phib = np.pi - 2.0 * np.pi * b / width
@@ -242,10 +242,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         if reference_selection is None:
             raise ValueError("an extrusion's mesh needs its reference's selection")
         rho = extrusion_outline(layer_result, reference_selection, height, width)
-        full = (d if lattice == 1 else
-                _corner_directions(height, width, rows, np.arange(width + 1)))
-        t_all = _extrusion(full, rho, width)
-        t = t_all[:, cols]
+        t = _extrusion(d, rho, width, cols)
     else:
         raise ValueError(f"primitive {p.type!r} has no surface")
     if p.max_distance is not None:
@@ -300,18 +297,39 @@ def layer_cells(layer_result, height: int, width: int, lattice: int = 1,
     if lattice < 1:
         raise ValueError(f"lattice must be >= 1, not {lattice}")
     rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
-    local = np.asarray(layer_result.local, dtype=bool)
-    # a cell is in when every pixel of it is local
-    cum = np.zeros((height + 1, width + 1), dtype=np.int64)
-    cum[1:, 1:] = np.cumsum(np.cumsum(local, axis=0), axis=1)
-    count = (cum[rows[1:]][:, cols[1:]] - cum[rows[:-1]][:, cols[1:]]
-             - cum[rows[1:]][:, cols[:-1]] + cum[rows[:-1]][:, cols[:-1]])
-    area = np.diff(rows)[:, None] * np.diff(cols)[None, :]
+    local = np.ascontiguousarray(layer_result.local, dtype=bool)
     hit = np.isfinite(pts).all(axis=-1)
-    cell = ((count == area) & hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:])
-    pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
+    # a cell is in when its four corners hit and every pixel of it is local
+    cell = hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:]
+    pixels = np.zeros((height, width), dtype=bool)
+    _full_cells(local, rows, cols, cell, pixels)
     return LayerCells(rows=rows, cols=cols, points=pts, cells=cell, pixels=pixels,
                       lattice=lattice)
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_cells(local, rows, cols, cell, pixels):
+    """Clear the cells of ``cell`` (``(R - 1, C - 1)``, corners ``rows``,
+    ``cols``) with a pixel not ``local``; mark the others' pixels in
+    ``pixels``. Each pixel is read at most once (no summed-area table of
+    the whole probe)."""
+    for i in range(rows.size - 1):
+        r0, r1 = rows[i], rows[i + 1]
+        for j in range(cols.size - 1):
+            if not cell[i, j]:
+                continue
+            c0, c1 = cols[j], cols[j + 1]
+            full = True
+            for r in range(r0, r1):
+                for c in range(c0, c1):
+                    if not local[r, c]:
+                        full = False
+                        break
+                if not full:
+                    break
+            cell[i, j] = full
+            if full:
+                pixels[r0:r1, c0:c1] = True
 
 
 def cells_mesh(cells: LayerCells, height: int, width: int) -> LayerMesh:
