@@ -1,30 +1,36 @@
-"""The emissive representation's texture dilation and mesh cells as they
-were first written, frozen as the reference of
-:func:`envydepth_usd.emissive.texture.layer_texture` and
-:func:`envydepth_usd.emissive.mesh.layer_cells`.
+"""The emissive representation's texture dilation, mesh cells and
+harmonic fill as they were first written, frozen as the reference of
+:func:`envydepth_usd.emissive.texture.layer_texture`,
+:func:`envydepth_usd.emissive.mesh.layer_cells` and
+:func:`envydepth_usd.emissive.fill.fill_dome` (``harmonic``).
 
 The texture's rings come from scipy's exact Euclidean feature transform of
 the whole probe padded across the seam and the poles (mask and radiance);
 the cells from two cumulative sums of the whole probe's VPL mask, and an
 extrusion's corners from its primitive met at every column of the lattice's
-rows. The product finds the same rings and cells by compiled loops over
-the layer's neighbourhood and its cells (tests/test_emissive_texture.py and
-tests/test_emissive_mesh.py compare the two; benchmarks/bench_representation.py
-times them). Do not edit this copy to follow the product: it is the
+rows; the fill's pull and push steps over whole images and its band from
+a feature transform of the whole padded hole. The product computes the
+same by compiled loops over the layer's neighbourhood, its cells, the
+hole's pixels and the band's neighbourhood (tests/test_emissive_texture.py,
+test_emissive_mesh.py and test_emissive_fill.py compare the two;
+benchmarks/bench_representation.py times them). Do not edit this copy to follow the product: it is the
 yardstick.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy import ndimage
 
 from envydepth_usd.emissive.mesh import (LayerCells, extrusion_outline, lattice_directions,
                                          lattice_edges)
-from envydepth_usd.latlong import column_longitudes, uv_to_direction
+from envydepth_usd.latlong import column_longitudes, grid_neighbours, uv_to_direction
 from envydepth_usd.primitives import MIN_COSINE
 
-__all__ = ["reference_layer_texture", "reference_corner_points", "reference_layer_cells"]
+__all__ = ["reference_layer_texture", "reference_corner_points", "reference_layer_cells",
+           "reference_fill_dome", "reference_harmonic", "reference_seam_band"]
 
 
 def _wrap_pad(image: np.ndarray, k: int) -> np.ndarray:
@@ -196,3 +202,148 @@ def reference_layer_cells(layer_result, height: int, width: int, lattice: int = 
     pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
     return LayerCells(rows=rows, cols=cols, points=pts, cells=cell, pixels=pixels,
                       lattice=lattice)
+
+
+def _down(values, weights):
+    """One pull step: 2x2 blocks (an odd last row/column wraps or repeats)."""
+    h, w = weights.shape
+    if h % 2:
+        values = np.concatenate([values, values[-1:]], axis=0)
+        weights = np.concatenate([weights, weights[-1:]], axis=0)
+    if w % 2:
+        values = np.concatenate([values, values[:, :1]], axis=1)
+        weights = np.concatenate([weights, weights[:, :1]], axis=1)
+    H, W = weights.shape
+    wv = (values * weights[..., None]).reshape(H // 2, 2, W // 2, 2, -1).sum(axis=(1, 3))
+    ws = weights.reshape(H // 2, 2, W // 2, 2).sum(axis=(1, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.where(ws[..., None] > 0, wv / np.maximum(ws, 1e-300)[..., None], 0.0)
+    return v, np.minimum(ws, 1.0)
+
+
+def _up(coarse, h, w):
+    """Bilinear upsampling of a coarse level to ``(h, w)`` (centres aligned,
+    wrapping in columns, through the poles in rows); separable, rows first."""
+    ch, cw = coarse.shape[:2]
+    p = _wrap_pad(coarse, 1)
+    y = (np.arange(h) + 0.5) * ch / h + 0.5
+    x = (np.arange(w) + 0.5) * cw / w + 0.5
+    y0 = np.floor(y).astype(np.int64)
+    x0 = np.floor(x).astype(np.int64)
+    fy = (y - y0)[:, None, None]
+    fx = (x - x0)[None, :, None]
+    rows = (1 - fy) * p[y0] + fy * p[y0 + 1]
+    return (1 - fx) * rows[:, x0] + fx * rows[:, x0 + 1]
+
+
+#: The reference's direct-solve limit (fill.DIRECT_MAX when frozen).
+DIRECT_MAX = 40_000
+
+
+def _laplace_system(L, rows, cols, h, w):
+    """The 5-point Laplace system on the hole pixels ``(rows, cols)``: the
+    matrix (4 on the diagonal, -1 a hole neighbour) and the right-hand side
+    (the sum of the known neighbours' radiance), ``(n, 3)``."""
+    n = rows.size
+    index = -np.ones((h, w), dtype=np.int64)
+    index[rows, cols] = np.arange(n)
+    a_r, a_c = [], []
+    b = np.zeros((n, 3))
+    for r, c in grid_neighbours(rows, cols, h, w):
+        j = index[r, c]
+        inside = j >= 0
+        a_r.append(np.nonzero(inside)[0])
+        a_c.append(j[inside])
+        b[~inside] += L[r[~inside], c[~inside]]
+    ii = np.concatenate(a_r)
+    a = sp.csr_matrix((np.concatenate([-np.ones(ii.size), np.full(n, 4.0)]),
+                       (np.concatenate([ii, np.arange(n)]),
+                        np.concatenate(a_c + [np.arange(n)]))), shape=(n, n))
+    return a, b
+
+
+def _direct(L, m):
+    """``L`` with the pixels ``m`` replaced by the harmonic fill from the
+    pixels around them (a sparse LU solve)."""
+    out = np.array(L, dtype=np.float64)
+    h, w = m.shape
+    rows, cols = np.nonzero(m)
+    if rows.size == 0:
+        return out
+    a, b = _laplace_system(out, rows, cols, h, w)
+    solve = spla.factorized(a.tocsc())
+    for ch in range(3):
+        out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
+    return out
+
+
+def reference_harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
+    """The harmonic fill as it was: ``(H, W, 3)`` float64, equal to
+    ``radiance`` outside ``hole``.
+
+    A hole of up to :data:`DIRECT_MAX` pixels is solved exactly. A larger
+    one is filled at half resolution (recursively), upsampled bilinearly,
+    and its band of :func:`reference_seam_width` pixels along the border solved again
+    at full resolution between the border and the upsampled rest: harmonic
+    to the coarse level's resolution inside, exact at the border (where the
+    border's detail is), in a few direct solves of bands.
+    """
+    L = np.asarray(radiance, dtype=np.float64)
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    n = int(m.sum())
+    if n == 0:
+        return L.copy()
+    if n == h * w:                          # no border: nothing to continue
+        return np.zeros_like(L)
+    if n <= DIRECT_MAX or min(h, w) < 16:
+        return _direct(L, m)
+    known = ~m
+    lc, kc = _down(L * known[..., None], known.astype(np.float64))
+    coarse = reference_harmonic(lc, kc == 0)
+    out = L.copy()
+    out[m] = _up(coarse, h, w)[m]
+    return _direct(out, reference_seam_band(m, reference_seam_width(h)))
+
+
+def reference_seam_band(hole: np.ndarray, width: int) -> np.ndarray:
+    """The hole's pixels within ``width`` pixels (Euclidean, across the seam
+    and through the poles) of a pixel outside it."""
+    m = np.asarray(hole, dtype=bool)
+    h, w = m.shape
+    k = min(int(width) + 1, h)
+    dist = ndimage.distance_transform_edt(_wrap_pad(m, k))
+    kw = min(k, w)
+    return m & (dist[k:k + h, kw:kw + w] <= width)
+
+
+def reference_seam_width(height: int) -> int:
+    """The default band: 4 pixels, or 1/128 of the
+    rows (16 at 4096x2048)."""
+    return max(4, int(height) // 128)
+
+
+def reference_grow(mask: np.ndarray, k: int) -> np.ndarray:
+    """``mask`` grown by ``k`` pixels (8-neighbours, across the seam and
+    through the poles)."""
+    m = np.asarray(mask, dtype=bool)
+    if k <= 0:
+        return m.copy()
+    h, w = m.shape
+    p = ndimage.binary_dilation(_wrap_pad(m, k), structure=np.ones((3, 3), bool), iterations=k)
+    kh, kw = min(k, h), min(k, w)
+    return p[kh:kh + h, kw:kw + w]
+
+
+def reference_fill_dome(radiance, hole, margin=1, known=None):
+    """The harmonic ``fill_dome`` as it was (float32, ``radiance`` outside
+    ``hole``)."""
+    m = np.asarray(hole, dtype=bool)
+    grown = reference_grow(m, int(margin))
+    if known is not None:
+        grown |= ~np.asarray(known, dtype=bool)
+    if grown.all():
+        grown = m
+    out = reference_harmonic(radiance, grown)
+    out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
+    return np.maximum(out, 0.0).astype(np.float32)

@@ -118,3 +118,50 @@ def test_the_multiresolution_harmonic_fill_is_close_to_the_exact_solve(monkeypat
     r, c = np.nonzero(band)
     mean = sum(multi[rr, cc] for rr, cc in grid_neighbours(r, c, H, W)) / 4
     np.testing.assert_allclose(multi[r, c], mean, atol=1e-9)
+
+
+def test_the_band_matches_the_feature_transform():
+    """The compiled band against the feature transform of the padded hole
+    it replaced (tests/reference_emissive.py): blocky and scattered holes,
+    at the seam and the poles, widths 1 to 9."""
+    from reference_emissive import reference_seam_band
+
+    from envydepth_usd.emissive.fill import seam_band
+
+    rng = np.random.default_rng(3)
+    for trial in range(120):
+        h, w = int(rng.integers(12, 48)), int(rng.integers(12, 96))
+        if trial % 2:
+            blocks = rng.random((6, 6)) < 0.6
+            hole = blocks[np.arange(h) * 6 // h][:, np.arange(w) * 6 // w]
+        else:
+            hole = rng.random((h, w)) < rng.uniform(0.7, 1.0)
+        width = int(rng.integers(1, 10))
+        np.testing.assert_array_equal(seam_band(hole, width), reference_seam_band(hole, width),
+                                      err_msg=f"trial {trial}")
+
+
+@pytest.mark.parametrize("shape", [(128, 256), (101, 203)])
+def test_the_harmonic_fill_matches_the_reference(monkeypatch, shape):
+    """The compiled pull, push and band against the whole-image numpy steps
+    they replaced (tests/reference_emissive.py), bit for bit through three
+    levels (even and odd sizes: the pull's repeated row and wrapped
+    column), the distant pixels given as ``known``."""
+    from reference_emissive import reference_fill_dome
+
+    from envydepth_usd.emissive import fill
+
+    h, w = shape
+    rng = np.random.default_rng(h)
+    sky = (rng.random((h, w, 3)) * np.linspace(0.5, 2.0, w)[None, :, None]).astype(np.float32)
+    rr, cc = np.mgrid[0:h, 0:w]
+    hole = (rr > 0.6 * h) | ((cc > 0.3 * w) & (cc < 0.5 * w) & (rr > 0.2 * h))
+    hole |= (cc > 0.9 * w) & (rr < 0.4 * h)                  # across the seam
+    known = ~hole & (rng.random((h, w)) > 0.01)
+    monkeypatch.setattr(fill, "DIRECT_MAX", 1000)           # three levels down
+    import reference_emissive
+    monkeypatch.setattr(reference_emissive, "DIRECT_MAX", 1000)
+    got = fill.fill_dome(sky, hole, known=known)
+    want = reference_fill_dome(sky, hole, known=known)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))

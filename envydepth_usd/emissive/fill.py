@@ -77,6 +77,7 @@ step at the hole's top edge.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -181,15 +182,20 @@ def _direct(L, m):
     """``L`` with the pixels ``m`` replaced by the harmonic fill from the
     pixels around them (a sparse LU solve)."""
     out = np.array(L, dtype=np.float64)
+    _solve_into(out, m)
+    return out
+
+
+def _solve_into(out, m):
+    """:func:`_direct` in place on ``out`` (float64)."""
     h, w = m.shape
     rows, cols = np.nonzero(m)
     if rows.size == 0:
-        return out
+        return
     a, b = _laplace_system(out, rows, cols, h, w)
     solve = spla.factorized(a.tocsc())
     for ch in range(3):
         out[rows, cols, ch] = solve(b[:, ch]) if np.any(b[:, ch]) else 0.0
-    return out
 
 
 def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
@@ -203,33 +209,150 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     to the coarse level's resolution inside, exact at the border (where the
     border's detail is), in a few direct solves of bands.
     """
-    L = np.asarray(radiance, dtype=np.float64)
-    m = np.asarray(hole, dtype=bool)
+    L = np.asarray(radiance)
+    if L.dtype not in (np.float32, np.float64):
+        L = L.astype(np.float64)
+    m = np.ascontiguousarray(hole, dtype=bool)
     h, w = m.shape
-    n = int(m.sum())
+    n = int(np.count_nonzero(m))
     if n == 0:
-        return L.copy()
+        return np.array(L, dtype=np.float64)
     if n == h * w:                          # no border: nothing to continue
-        return np.zeros_like(L)
+        return np.zeros(L.shape)
     if n <= DIRECT_MAX or min(h, w) < 16:
         return _direct(L, m)
-    known = ~m
-    lc, kc = _down(L * known[..., None], known.astype(np.float64))
-    coarse = harmonic(lc, kc == 0)
-    out = L.copy()
-    out[m] = _up(coarse, h, w)[m]
-    return _direct(out, seam_band(m, seam_width(h)))
+    # _down and _up as compiled loops: the same sums in the same order, the
+    # bilinear reads only at the hole's pixels (no full-size temporaries)
+    lc, hc = _pull(L, m)
+    coarse = harmonic(lc, hc)
+    out = np.array(L, dtype=np.float64)
+    _push(out, m, wrap_pad(coarse, 1), coarse.shape[0], coarse.shape[1])
+    _solve_into(out, seam_band(m, seam_width(h)))
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _pull(L, hole):
+    """:func:`_down` of ``(L * known, known)`` (``known = ~hole``) for the
+    harmonic fill: the coarse values and the coarse hole (blocks without a
+    known pixel). Each block's sums in numpy's order for the same reshaped
+    sum, so the values are bitwise :func:`_down`'s."""
+    h, w = hole.shape
+    hc, wc = (h + 1) // 2, (w + 1) // 2
+    v = np.zeros((hc, wc, 3))
+    hole_c = np.zeros((hc, wc), dtype=np.bool_)
+    for i in range(hc):
+        r0 = 2 * i
+        r1 = min(r0 + 1, h - 1)             # an odd last row repeats
+        for j in range(wc):
+            c0 = 2 * j
+            c1 = c0 + 1 if c0 + 1 < w else 0     # an odd last column wraps
+            k00 = 0.0 if hole[r0, c0] else 1.0
+            k01 = 0.0 if hole[r0, c1] else 1.0
+            k10 = 0.0 if hole[r1, c0] else 1.0
+            k11 = 0.0 if hole[r1, c1] else 1.0
+            ws = (k00 + k01) + (k10 + k11)
+            if ws == 0.0:
+                hole_c[i, j] = True
+                continue
+            for ch in range(3):
+                # (L * known) * known, as _down weights the premultiplied values
+                wv = (((np.float64(L[r0, c0, ch]) * k00) * k00
+                       + (np.float64(L[r0, c1, ch]) * k01) * k01)
+                      + (np.float64(L[r1, c0, ch]) * k10) * k10) \
+                    + (np.float64(L[r1, c1, ch]) * k11) * k11
+                v[i, j, ch] = wv / max(ws, 1e-300)
+    return v, hole_c
+
+
+@numba.njit(cache=True, nogil=True)
+def _push(out, hole, padded, ch, cw):
+    """``out`` at the ``hole`` pixels set to :func:`_up`'s bilinear reads
+    of the coarse level (``padded``: it through :func:`wrap_pad` by one
+    pixel, ``(ch + 2, cw + 2, 3)``), the same products in the same order."""
+    h, w = hole.shape
+    for r in range(h):
+        y = (r + 0.5) * ch / h + 0.5
+        y0 = int(np.floor(y))
+        fy = y - y0
+        for c in range(w):
+            if not hole[r, c]:
+                continue
+            x = (c + 0.5) * cw / w + 0.5
+            x0 = int(np.floor(x))
+            fx = x - x0
+            for k in range(3):
+                left = (1 - fy) * padded[y0, x0, k] + fy * padded[y0 + 1, x0, k]
+                right = (1 - fy) * padded[y0, x0 + 1, k] + fy * padded[y0 + 1, x0 + 1, k]
+                out[r, c, k] = (1 - fx) * left + fx * right
 
 
 def seam_band(hole: np.ndarray, width: int) -> np.ndarray:
     """The hole's pixels within ``width`` pixels (Euclidean, across the seam
     and through the poles) of a pixel outside it."""
-    m = np.asarray(hole, dtype=bool)
+    m = np.ascontiguousarray(hole, dtype=bool)
     h, w = m.shape
-    k = min(int(width) + 1, h)
-    dist = ndimage.distance_transform_edt(wrap_pad(m, k))
-    kw = min(k, w)
-    return m & (dist[k:k + h, kw:kw + w] <= width)
+    width = int(width)
+    k = min(width + 1, h)
+    pm = wrap_pad(m, k)
+    band = np.zeros((h, w), dtype=bool)
+    _band(m, pm, k, min(k, w), width, band)
+    return band
+
+
+@numba.njit(cache=True, nogil=True)
+def _band(m, pm, kh, kw, width, band):
+    """:func:`seam_band` given the hole ``m`` padded by ``(kh, kw)``
+    (``pm``): a hole pixel is in when a pixel outside lies within
+    ``width`` (Euclidean). Per column, the nearest outside pixel up or down;
+    then along the row, only where a running count finds one in the square
+    of side ``2 width + 1``."""
+    h, w = m.shape
+    ph, pw = pm.shape
+    far = width + 1
+    # vertical distance to the nearest outside pixel of each padded column
+    # from each row, capped at width + 1
+    vd = np.full((h, pw), far, dtype=np.int64)
+    last = np.full(pw, -10 * far, dtype=np.int64)
+    for pr in range(ph):
+        r = pr - kh
+        for pc in range(pw):
+            if not pm[pr, pc]:
+                last[pc] = pr
+            if 0 <= r < h:
+                vd[r, pc] = min(pr - last[pc], far)
+    last[:] = 10 * ph + 10 * far
+    for pr in range(ph - 1, -1, -1):
+        r = pr - kh
+        for pc in range(pw):
+            if not pm[pr, pc]:
+                last[pc] = pr
+            if 0 <= r < h:
+                vd[r, pc] = min(vd[r, pc], last[pc] - pr)
+    w2 = width * width
+    for r in range(h):
+        # run: columns with an outside pixel within width rows, near column c
+        run = 0
+        for pc in range(max(kw - width, 0), min(kw + width + 1, pw)):
+            run += vd[r, pc] <= width
+        for c in range(w):
+            if c > 0:
+                pa, ps = c + kw + width, c + kw - width - 1
+                if pa < pw:
+                    run += vd[r, pa] <= width
+                if ps >= 0:
+                    run -= vd[r, ps] <= width
+            if run == 0 or not m[r, c]:
+                continue
+            for dc in range(width + 1):
+                if dc * dc > w2:
+                    break
+                for pc in (c + kw - dc, c + kw + dc):
+                    if 0 <= pc < pw and vd[r, pc] * vd[r, pc] + dc * dc <= w2:
+                        band[r, c] = True
+                        break
+                if band[r, c]:
+                    break
 
 
 def harmonic_seam(filled: np.ndarray, hole: np.ndarray, width: int) -> np.ndarray:
@@ -388,6 +511,6 @@ def fill_dome(radiance: np.ndarray, hole: np.ndarray, method: str = DEFAULT_METH
         out = cross_fill(radiance, grown)
     else:
         raise ValueError(f"unknown fill method {method!r}; expected one of {', '.join(METHODS)}")
-    out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
-    return np.maximum(out, 0.0).astype(np.float32)
+    np.copyto(out, radiance, where=~m[..., None])
+    return np.maximum(out, 0.0, out=out).astype(np.float32)
 
