@@ -413,13 +413,42 @@ def _wind(points, faces):
     normal faces the origin."""
     if faces.shape[0] == 0:
         return faces
-    p = points[faces]                                   # (F, n, 3)
-    # the normal from the diagonals (a quad) or two edges (a triangle)
-    if faces.shape[1] == 4:
-        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    else:
-        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    away = (n * p.mean(axis=1)).sum(axis=1) > 0
-    out = faces.copy()
-    out[away] = out[away][:, ::-1]
+    out = np.ascontiguousarray(faces, dtype=np.int64)
+    _wind_faces(np.ascontiguousarray(points, dtype=np.float64), out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _wind_faces(points, faces):
+    """Reverse, in place, the faces whose normal (from the diagonals of a
+    quad, two edges of a triangle) points away from the origin as seen from
+    the face's centroid; the products and sums in numpy's order for
+    ``np.cross`` and ``mean`` (the same faces flip)."""
+    n = faces.shape[1]
+    for f in range(faces.shape[0]):
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        if n == 4:
+            i3 = faces[f, 3]
+            a0, a1, a2 = (points[i2, 0] - points[i0, 0], points[i2, 1] - points[i0, 1],
+                          points[i2, 2] - points[i0, 2])
+            b0, b1, b2 = (points[i3, 0] - points[i1, 0], points[i3, 1] - points[i1, 1],
+                          points[i3, 2] - points[i1, 2])
+        else:
+            a0, a1, a2 = (points[i1, 0] - points[i0, 0], points[i1, 1] - points[i0, 1],
+                          points[i1, 2] - points[i0, 2])
+            b0, b1, b2 = (points[i2, 0] - points[i0, 0], points[i2, 1] - points[i0, 1],
+                          points[i2, 2] - points[i0, 2])
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        dot = 0.0
+        for k in range(3):
+            centroid = points[faces[f, 0], k]
+            for v in range(1, n):
+                centroid += points[faces[f, v], k]
+            centroid /= n
+            ck = c0 if k == 0 else (c1 if k == 1 else c2)
+            dot = ck * centroid if k == 0 else dot + ck * centroid
+        if dot > 0:
+            for v in range(n // 2):
+                faces[f, v], faces[f, n - 1 - v] = faces[f, n - 1 - v], faces[f, v]
