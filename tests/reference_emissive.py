@@ -19,18 +19,23 @@ yardstick.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy import ndimage
 
-from envydepth_usd.emissive.mesh import (LayerCells, extrusion_outline, lattice_directions,
-                                         lattice_edges)
+from envydepth_usd.emissive import EmissiveRepresentation, EmissiveSurface
+from envydepth_usd.emissive.mesh import (LayerCells, LayerMesh, default_lattice, extrusion_outline,
+                                         lattice_directions, lattice_edges)
+from envydepth_usd.emissive.weld import weld_corners
 from envydepth_usd.latlong import column_longitudes, grid_neighbours, uv_to_direction
 from envydepth_usd.primitives import MIN_COSINE
 
 __all__ = ["reference_layer_texture", "reference_corner_points", "reference_layer_cells",
-           "reference_fill_dome", "reference_harmonic", "reference_seam_band"]
+           "reference_fill_dome", "reference_harmonic", "reference_seam_band",
+           "reference_cells_mesh", "reference_emissive_representation"]
 
 
 def _wrap_pad(image: np.ndarray, k: int) -> np.ndarray:
@@ -347,3 +352,152 @@ def reference_fill_dome(radiance, hole, margin=1, known=None):
     out = reference_harmonic(radiance, grown)
     out[~m] = np.asarray(radiance, dtype=np.float64)[~m]
     return np.maximum(out, 0.0).astype(np.float32)
+
+
+def reference_cells_mesh(cells, height, width):
+    """:func:`envydepth_usd.emissive.mesh.cells_mesh` as it was (faces
+    wound by numpy)."""
+    ci, cj = np.nonzero(cells.cells)
+    return _assemble(cells.points, cells.rows, cells.cols, ci, cj, height, width,
+                     cells.pixels, cells.lattice)
+
+
+def _assemble(pts, rows, cols, ci, cj, height, width, pixels, lattice):
+    """Vertices, texture coordinates and faces of the cells ``(ci, cj)``."""
+    nr1, nc1 = pts.shape[:2]
+    used = np.zeros((nr1, nc1), dtype=bool)
+    north = rows[ci] == 0                  # cells whose top corners are the north pole
+    south = rows[ci + 1] == height         # cells whose bottom corners are the south pole
+    # corners each cell uses: top two unless at the north pole, bottom two unless south
+    for di, dj, skip in ((0, 0, north), (0, 1, north), (1, 1, south), (1, 0, south)):
+        used[ci[~skip] + di, cj[~skip] + dj] = True
+    index = -np.ones((nr1, nc1), dtype=np.int64)
+    ur, uc = np.nonzero(used)
+    index[ur, uc] = np.arange(ur.size)
+    points = [pts[ur, uc]]
+    st = [np.stack([cols[uc] / width, 1.0 - rows[ur] / height], axis=1)]
+    nv = ur.size
+    # one pole vertex per pole cell, at the cell's middle s
+    pole_cells = np.nonzero(north | south)[0]
+    pole_index = -np.ones(ci.size, dtype=np.int64)
+    pole_index[pole_cells] = nv + np.arange(pole_cells.size)
+    if pole_cells.size:
+        pr = np.where(north[pole_cells], 0, nr1 - 1)
+        points.append(pts[pr, cj[pole_cells]])
+        smid = 0.5 * (cols[cj[pole_cells]] + cols[cj[pole_cells] + 1]) / width
+        st.append(np.stack([smid, np.where(north[pole_cells], 1.0, 0.0)], axis=1))
+    points = np.concatenate(points) if ci.size else np.zeros((0, 3))
+    st = np.concatenate(st).astype(np.float32) if ci.size else np.zeros((0, 2), np.float32)
+    a = index[ci, cj]
+    b = index[ci, cj + 1]
+    c = index[ci + 1, cj + 1]
+    d = index[ci + 1, cj]
+    quad = ~(north | south)
+    # north pole: (pole, bottom-right, bottom-left); south: (top-left, top-right,
+    # pole); a cell spanning both poles (a lattice as tall as the probe) has none
+    blocks = [np.stack([a, b, c, d], axis=1)[quad],
+              np.stack([pole_index, c, d], axis=1)[north & ~south],
+              np.stack([a, b, pole_index], axis=1)[south & ~north]]
+    blocks = [_wind(points, f) for f in blocks]
+    counts = np.concatenate([np.full(f.shape[0], f.shape[1]) for f in blocks])
+    indices = np.concatenate([f.reshape(-1) for f in blocks])
+    return LayerMesh(points=points, st=st, face_vertex_counts=counts.astype(np.int32),
+                     face_vertex_indices=indices.astype(np.int32), pixels=pixels,
+                     lattice=lattice)
+
+
+def _wind(points, faces):
+    """The faces (``(F, n)`` vertex indices) in the order whose right-handed
+    normal faces the origin."""
+    if faces.shape[0] == 0:
+        return faces
+    p = points[faces]                                   # (F, n, 3)
+    # the normal from the diagonals (a quad) or two edges (a triangle)
+    if faces.shape[1] == 4:
+        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    else:
+        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    away = (n * p.mean(axis=1)).sum(axis=1) > 0
+    out = faces.copy()
+    out[away] = out[away][:, ::-1]
+    return out
+
+
+def reference_emissive_representation(recon, *, lattice: int | None = None,
+                            weld: str | None = "nearest") -> EmissiveRepresentation:
+    """:func:`envydepth_usd.emissive.emissive_representation` composed of
+    the reference steps (the cells, meshes, textures and fill as they were;
+    the weld and the composition are the product's, unchanged).
+
+    Parameters
+    ----------
+    recon : Reconstruction
+        The extraction result (:func:`envydepth_usd.pipeline.extract`).
+    lattice : int, optional
+        Pixels per mesh cell side; by default
+        :func:`~.mesh.default_lattice` (1 up to 1024x512).
+    weld : {"nearest", "farthest"} or None
+        How the layers' meshes are welded where they meet
+        (:func:`~.weld.weld_corners`: one vertex on each shared corner's
+        ray, the nearest of the layers' hits by default); None leaves every
+        vertex on its own primitive and cracks between the layers.
+
+    Returns
+    -------
+    EmissiveRepresentation
+    """
+    radiance = np.asarray(recon.radiance, dtype=np.float32)
+    h, w = radiance.shape[:2]
+    lattice = default_lattice(h, w) if lattice is None else int(lattice)
+    by_name = {lr.name: lr for lr in recon.layers}
+    names, cells = [], []
+    for lr in recon.local_layers:
+        if not lr.local.any():
+            continue
+        ref = None
+        if lr.layer.primitive.type == "extrusion":
+            ref = by_name[lr.layer.primitive.params["reference"]].selection
+        c = reference_layer_cells(lr, h, w, lattice, reference_selection=ref)
+        if c.cells.any():
+            names.append(lr.name)
+            cells.append(c)
+    # where layers meet, one vertex on the corner's ray for all (no crack)
+    if weld is not None:
+        cells, _ = weld_corners(cells, h, w, rule=weld)
+    covered = np.zeros((h, w), dtype=bool)
+    for c in cells:
+        covered |= c.pixels
+    # The distant part as the lights residual has it, but with the true
+    # radiance at the local pixels no mesh covers (exact at the centre).
+    dome = radiance.copy()
+    for s in recon.suns:
+        if s.pixels is not None and s.fill is not None:   # None: read back from a stage
+            dome[s.pixels] = s.fill
+    # The fill needs only the covered pixels, so it runs beside the meshes
+    # and textures (numpy and scipy release the GIL: about half the time
+    # on two cores).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        filled = (pool.submit(reference_fill_dome, dome, covered, known=_distant_pixels(recon))
+                  if covered.any() else None)
+        surfaces = []
+        for name, c in zip(names, cells):
+            m = reference_cells_mesh(c, h, w)
+            surfaces.append(EmissiveSurface(
+                name=name, points=m.points, st=m.st, face_vertex_counts=m.face_vertex_counts,
+                face_vertex_indices=m.face_vertex_indices, pixels=m.pixels,
+                texture=reference_layer_texture(radiance, m.pixels), lattice=lattice))
+        if filled is not None:
+            dome = filled.result()
+    return EmissiveRepresentation(surfaces=surfaces, dome=dome, filled=covered)
+
+
+def _distant_pixels(recon):
+    """The pixels the fill reads: those of the distant layers, when any owns
+    a pixel (the artist's word for what is far), else None (every pixel no
+    surface covers). Unowned pixels between layers hold their surfaces'
+    blurred edges."""
+    distant = [k for k, lr in enumerate(recon.layers) if not lr.is_local]
+    if not distant:
+        return None
+    known = np.isin(recon.owner, distant)
+    return known if known.any() else None

@@ -165,3 +165,41 @@ def test_a_source_without_its_pixels_leaves_the_dome_alone(canyon):
     assert not without.filled.all()            # the sky: pixels the fill keeps
     assert np.isfinite(again.dome).all()
     np.testing.assert_array_equal(again.dome, without.dome)
+
+
+def assert_same_representation(got, want):
+    """Every array of two representations bit for bit (dtype included)."""
+    def same(a, b, what):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape, what
+        np.testing.assert_array_equal(a.view(np.uint8), b.view(np.uint8), err_msg=what)
+
+    assert [s.name for s in got.surfaces] == [s.name for s in want.surfaces]
+    for g, r in zip(got.surfaces, want.surfaces):
+        assert g.lattice == r.lattice
+        for f in ("points", "st", "face_vertex_counts", "face_vertex_indices", "pixels",
+                  "texture"):
+            same(getattr(g, f), getattr(r, f), f"{g.name}.{f}")
+    same(got.dome, want.dome, "dome")
+    same(got.filled, want.filled, "filled")
+
+
+@pytest.mark.parametrize("case, lattice", [("box", None), ("box", 3), ("canyon", None)])
+def test_the_representation_matches_the_reference(box, canyon, monkeypatch, case, lattice):
+    """The compiled steps (cells, winding, dilation, fill) against the numpy
+    and scipy steps they replaced (tests/reference_emissive.py), bit for
+    bit: the box room (the walls an extrusion, every pixel a surface's) on
+    its default lattice and on one that leaves a remainder, and the canyon
+    (a sun, the fill reading the sky layer); the fill taken down two
+    levels of its multiresolution solve."""
+    import reference_emissive
+
+    from envydepth_usd.emissive import fill
+
+    rec = (box if case == "box" else canyon)[0]
+    monkeypatch.setattr(fill, "DIRECT_MAX", 1500)
+    monkeypatch.setattr(reference_emissive, "DIRECT_MAX", 1500)
+    got = emissive_representation(rec, lattice=lattice)
+    want = reference_emissive.reference_emissive_representation(rec, lattice=lattice)
+    assert got.filled.sum() > 4 * 1500
+    assert_same_representation(got, want)
