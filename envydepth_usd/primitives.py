@@ -156,16 +156,23 @@ def extrusion_foot(selection, reference, height, max_gap=None):
     if not floor:                      # a ceiling: flip so the logic is one case
         sel, ref = sel[::-1], ref[::-1]
     best = np.full(w, -1.0)
+    # only the rows where both selections have pixels can hold a contact
+    sel_rows, ref_rows = np.flatnonzero(sel.any(axis=1)), np.flatnonzero(ref.any(axis=1))
     # A contact: sel at row r, ref at row r + 1 + g, rows between owned by neither.
     for g in range(max_gap + 1):
         if h - 1 - g <= 0:
             break
-        a = sel[: h - 1 - g]
-        b = ref[1 + g:]
-        ok = a & b
+        if sel_rows.size == 0 or ref_rows.size == 0:
+            break
+        lo = max(int(sel_rows[0]), int(ref_rows[0]) - 1 - g, 0)
+        hi = min(int(sel_rows[-1]) + 1, int(ref_rows[-1]) - g, h - 1 - g)
+        if hi <= lo:
+            continue
+        ok = sel[lo:hi] & ref[lo + 1 + g:hi + 1 + g]
         for q in range(g):
-            ok &= ~sel[1 + q: h - 1 - g + 1 + q] & ~ref[1 + q: h - 1 - g + 1 + q]
+            ok &= ~sel[lo + 1 + q:hi + 1 + q] & ~ref[lo + 1 + q:hi + 1 + q]
         rows, cols = np.nonzero(ok)
+        rows = rows + lo
         if rows.size:
             edge = rows + 1 + g / 2.0         # boundary in rows from the top
             # nearest the nadir = largest row

@@ -47,3 +47,36 @@ def test_bridging_is_exact_for_a_straight_wall():
     gap = rho.copy()
     gap[np.nonzero(front)[0][3:6]] = np.nan                # lose three columns
     np.testing.assert_allclose(prim._bridge_outline(gap, w)[front], rho[front], rtol=1e-12)
+
+
+def test_extrusion_foot_finds_every_contact_a_column_scan_finds(monkeypatch):
+    """The foot's contacts against a plain scan of each column (the nearest
+    contact to the nadir, gaps of up to ``max_gap`` unowned rows), on random
+    selections that leave many rows without a pixel of one or the other (the
+    search keeps to the rows where both have pixels); the running median
+    left out, so that every contact found is compared."""
+    monkeypatch.setattr(prim, "_despeckle", lambda rho, half: rho)
+    rng = np.random.default_rng(5)
+    compared = 0
+    for _ in range(60):
+        h, w = int(rng.integers(8, 64)), int(rng.integers(8, 64))
+        sel = rng.random((h, w)) < 0.3
+        ref = (rng.random((h, w)) < 0.3) & ~sel
+        for m in (sel, ref):                          # rows with no pixel of one
+            a, b = np.sort(rng.integers(0, h + 1, 2))
+            m[:a] = False
+            m[b:] = False
+        max_gap = int(rng.integers(0, 4))
+        rho, contact = prim.extrusion_foot(sel, ref, -1.0, max_gap=max_gap)
+        best = np.full(w, -1.0)
+        for c in range(w):
+            for r in range(h):
+                for g in range(max_gap + 1):
+                    if (r + 1 + g < h and sel[r, c] and ref[r + 1 + g, c]
+                            and not (sel[r + 1:r + 1 + g, c] | ref[r + 1:r + 1 + g, c]).any()):
+                        best[c] = max(best[c], r + 1 + g / 2.0)
+        below = best > h / 2                          # below the horizon: a floor's foot
+        np.testing.assert_array_equal(np.isfinite(rho), below)
+        np.testing.assert_array_equal(contact[below], best[below].astype(np.int64))   # rows down
+        compared += below.sum()
+    assert compared > 300
