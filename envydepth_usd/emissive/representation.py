@@ -127,9 +127,6 @@ def emissive_representation(recon, *, lattice: int | None = None,
         if c.cells.any():
             names.append(lr.name)
             cells.append(c)
-    # where layers meet, one vertex on the corner's ray for all (no crack)
-    if weld is not None:
-        cells, _ = weld_corners(cells, h, w, rule=weld)
     covered = np.zeros((h, w), dtype=bool)
     for c in cells:
         covered |= c.pixels
@@ -139,12 +136,15 @@ def emissive_representation(recon, *, lattice: int | None = None,
     for s in recon.suns:
         if s.pixels is not None and s.fill is not None:   # None: read back from a stage
             dome[s.pixels] = s.fill
-    # The fill needs only the covered pixels, so it runs beside the meshes
-    # and textures (numpy and scipy release the GIL: about half the time
-    # on two cores).
+    # The fill needs only the covered pixels (the weld moves vertices, not
+    # pixels), so it runs beside the weld, the meshes and the textures (its
+    # solves and the compiled loops release the GIL; the fill is the longer).
     with ThreadPoolExecutor(max_workers=1) as pool:
         filled = (pool.submit(fill_dome, dome, covered, known=_distant_pixels(recon))
                   if covered.any() else None)
+        # where layers meet, one vertex on the corner's ray for all (no crack)
+        if weld is not None:
+            cells, _ = weld_corners(cells, h, w, rule=weld)
         surfaces = []
         for name, c in zip(names, cells):
             m = cells_mesh(c, h, w)
