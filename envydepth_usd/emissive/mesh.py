@@ -75,6 +75,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..latlong import column_longitudes, uv_to_direction
@@ -181,13 +182,12 @@ def extrusion_outline(layer_result, reference_selection, height: int, width: int
     return hits.t
 
 
-def _extrusion(d, rho_centres, width):
-    """Rays through corners (``(R, W + 1, 3)``) against the polygon through
-    the column centres' foot points: corner column ``b`` lies between
-    columns ``b - 1`` and ``b`` (cyclically)."""
+def _extrusion(d, rho_centres, width, b):
+    """Rays through corners (``(R, len(b), 3)``, corner columns ``b``)
+    against the polygon through the column centres' foot points: corner
+    column ``b`` lies between columns ``b - 1`` and ``b`` (cyclically)."""
     phi = column_longitudes(width)
     px, pz = rho_centres * np.sin(phi), rho_centres * np.cos(phi)
-    b = np.arange(width + 1)
     lo, hi = (b - 1) % width, b % width
     ex, ez = px[hi] - px[lo], pz[hi] - pz[lo]
     phib = np.pi - 2.0 * np.pi * b / width
@@ -242,10 +242,7 @@ def corner_points(layer_result, height: int, width: int, lattice: int = 1,
         if reference_selection is None:
             raise ValueError("an extrusion's mesh needs its reference's selection")
         rho = extrusion_outline(layer_result, reference_selection, height, width)
-        full = (d if lattice == 1 else
-                _corner_directions(height, width, rows, np.arange(width + 1)))
-        t_all = _extrusion(full, rho, width)
-        t = t_all[:, cols]
+        t = _extrusion(d, rho, width, cols)
     else:
         raise ValueError(f"primitive {p.type!r} has no surface")
     if p.max_distance is not None:
@@ -300,18 +297,39 @@ def layer_cells(layer_result, height: int, width: int, lattice: int = 1,
     if lattice < 1:
         raise ValueError(f"lattice must be >= 1, not {lattice}")
     rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
-    local = np.asarray(layer_result.local, dtype=bool)
-    # a cell is in when every pixel of it is local
-    cum = np.zeros((height + 1, width + 1), dtype=np.int64)
-    cum[1:, 1:] = np.cumsum(np.cumsum(local, axis=0), axis=1)
-    count = (cum[rows[1:]][:, cols[1:]] - cum[rows[:-1]][:, cols[1:]]
-             - cum[rows[1:]][:, cols[:-1]] + cum[rows[:-1]][:, cols[:-1]])
-    area = np.diff(rows)[:, None] * np.diff(cols)[None, :]
+    local = np.ascontiguousarray(layer_result.local, dtype=bool)
     hit = np.isfinite(pts).all(axis=-1)
-    cell = ((count == area) & hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:])
-    pixels = np.repeat(np.repeat(cell, np.diff(rows), axis=0), np.diff(cols), axis=1)
+    # a cell is in when its four corners hit and every pixel of it is local
+    cell = hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:]
+    pixels = np.zeros((height, width), dtype=bool)
+    _full_cells(local, rows, cols, cell, pixels)
     return LayerCells(rows=rows, cols=cols, points=pts, cells=cell, pixels=pixels,
                       lattice=lattice)
+
+
+@numba.njit(cache=True, nogil=True)
+def _full_cells(local, rows, cols, cell, pixels):
+    """Clear the cells of ``cell`` (``(R - 1, C - 1)``, corners ``rows``,
+    ``cols``) with a pixel not ``local``; mark the others' pixels in
+    ``pixels``. Each pixel is read at most once (no summed-area table of
+    the whole probe)."""
+    for i in range(rows.size - 1):
+        r0, r1 = rows[i], rows[i + 1]
+        for j in range(cols.size - 1):
+            if not cell[i, j]:
+                continue
+            c0, c1 = cols[j], cols[j + 1]
+            full = True
+            for r in range(r0, r1):
+                for c in range(c0, c1):
+                    if not local[r, c]:
+                        full = False
+                        break
+                if not full:
+                    break
+            cell[i, j] = full
+            if full:
+                pixels[r0:r1, c0:c1] = True
 
 
 def cells_mesh(cells: LayerCells, height: int, width: int) -> LayerMesh:
@@ -395,13 +413,42 @@ def _wind(points, faces):
     normal faces the origin."""
     if faces.shape[0] == 0:
         return faces
-    p = points[faces]                                   # (F, n, 3)
-    # the normal from the diagonals (a quad) or two edges (a triangle)
-    if faces.shape[1] == 4:
-        n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-    else:
-        n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    away = (n * p.mean(axis=1)).sum(axis=1) > 0
-    out = faces.copy()
-    out[away] = out[away][:, ::-1]
+    out = np.ascontiguousarray(faces, dtype=np.int64)
+    _wind_faces(np.ascontiguousarray(points, dtype=np.float64), out)
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _wind_faces(points, faces):
+    """Reverse, in place, the faces whose normal (from the diagonals of a
+    quad, two edges of a triangle) points away from the origin as seen from
+    the face's centroid; the products and sums in numpy's order for
+    ``np.cross`` and ``mean`` (the same faces flip)."""
+    n = faces.shape[1]
+    for f in range(faces.shape[0]):
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        if n == 4:
+            i3 = faces[f, 3]
+            a0, a1, a2 = (points[i2, 0] - points[i0, 0], points[i2, 1] - points[i0, 1],
+                          points[i2, 2] - points[i0, 2])
+            b0, b1, b2 = (points[i3, 0] - points[i1, 0], points[i3, 1] - points[i1, 1],
+                          points[i3, 2] - points[i1, 2])
+        else:
+            a0, a1, a2 = (points[i1, 0] - points[i0, 0], points[i1, 1] - points[i0, 1],
+                          points[i1, 2] - points[i0, 2])
+            b0, b1, b2 = (points[i2, 0] - points[i0, 0], points[i2, 1] - points[i0, 1],
+                          points[i2, 2] - points[i0, 2])
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        dot = 0.0
+        for k in range(3):
+            centroid = points[faces[f, 0], k]
+            for v in range(1, n):
+                centroid += points[faces[f, v], k]
+            centroid /= n
+            ck = c0 if k == 0 else (c1 if k == 1 else c2)
+            dot = ck * centroid if k == 0 else dot + ck * centroid
+        if dot > 0:
+            for v in range(n // 2):
+                faces[f, v], faces[f, n - 1 - v] = faces[f, n - 1 - v], faces[f, v]
