@@ -10,6 +10,7 @@ random one, a mirror-symmetric one (whose clusters tie) and degenerate ones.
 
 import warnings
 
+import numba
 import numpy as np
 import pytest
 
@@ -187,3 +188,31 @@ def test_layers_reduced_side_by_side_are_the_same_lights(sample_sets):
     for threads in (1, 2, 3):
         for a, b in zip(L.reduce_layers(sets, shares, threads=threads), alone):
             _assert_same(a, b)
+
+
+def test_every_compiled_kernel_releases_the_gil_and_is_cached():
+    # the writer reduces the lights beside other work on another thread:
+    # a kernel holding the GIL (or compiling on each run) would stall it
+    kernels = {name: k for name, k in vars(lightcuts).items()
+               if isinstance(k, numba.core.registry.CPUDispatcher)}
+    assert {"_run", "stats_with_bounds", "features", "centre_terms", "cluster_sums"} <= set(kernels)
+    for name, kernel in kernels.items():
+        assert kernel.targetoptions.get("nogil") is True, name
+        assert kernel.targetoptions.get("nopython") is True, name
+        assert type(kernel._cache).__name__ != "NullCache", name
+
+
+def test_a_reduction_beside_numpy_work_on_another_thread_is_the_same(sample_sets):
+    from concurrent.futures import ThreadPoolExecutor
+
+    sets = sample_sets[0]
+    shares = L.allocate_budget(sets, L.DEFAULT_BUDGET)
+    alone = [L.reduce_vpls(v, b) for v, b in zip(sets, shares)]
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        fut = pool.submit(lambda: [L.reduce_vpls(v, b) for v, b in zip(sets, shares)])
+        # the main thread reads the same arrays meanwhile
+        sums = [float(np.asarray(v.positions).sum()) for _ in range(20) for v in sets]
+        beside = fut.result()
+    assert all(np.isfinite(sums))
+    for a, b in zip(beside, alone):
+        _assert_same(a, b)
