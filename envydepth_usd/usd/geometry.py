@@ -71,50 +71,9 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
         ``c, (c + 1) mod W`` (the u seam wraps when ``W > 2``). Each quad is
         wound so its right-handed normal points toward the origin.
     """
-    height, width = int(shape[0]), int(shape[1])
-    pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    if len(pixels) == 0 or height < 2:
-        return np.zeros((0, 4), dtype=np.int32)
-    # Only the band of rows the pixels span: the whole map's quads, in order.
-    top = int(pixels[:, 0].min())
-    index = np.full((int(pixels[:, 0].max()) - top + 1, width), -1, dtype=np.int32)
-    index[pixels[:, 0] - top, pixels[:, 1]] = np.arange(len(pixels), dtype=np.int32)
-    ncols = width if width > 2 else width - 1  # wrap only when it adds a block
-    if ncols <= 0:
-        return np.zeros((0, 4), dtype=np.int32)
-    right = np.roll(index, -1, axis=1)[:, :ncols]
-    left = index[:, :ncols]
-    a, b = left[:-1], right[:-1]          # row r: (r, c), (r, c+1)
-    d, c = left[1:], right[1:]            # row r+1: (r+1, c), (r+1, c+1)
-    ok = (a >= 0) & (b >= 0) & (c >= 0) & (d >= 0)
-    corners = [a[ok], b[ok], c[ok], d[ok]]
-    quads = np.stack(corners, axis=1)
-    if len(quads) == 0:
-        return quads
-    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
-    # np.cross's and the sum's operations in order, the same einsum on (F, 3) arrays (so the
-    # same flips), in chunks that stay in cache, one coordinate's gathers at a time.
-    coords, chunk = positions.T.copy(), 1 << 15
-    flip = np.empty(len(quads), dtype=bool)
-    for lo in range(0, len(quads), chunk):
-        index_of = [k[lo:lo + chunk].astype(np.intp) for k in corners]
-        e, f = [], []
-        total = np.empty((len(index_of[0]), 3))
-        for i, x in enumerate(coords):
-            x0, x1, x2, x3 = (x[k] for k in index_of)
-            e.append(x2 - x0)
-            f.append(x3 - x1)
-            x0 += x1
-            x0 += x2
-            x0 += x3
-            total[:, i] = x0
-        normal = np.empty_like(total)
-        normal[:, 0] = e[1] * f[2] - e[2] * f[1]
-        normal[:, 1] = e[2] * f[0] - e[0] * f[2]
-        normal[:, 2] = e[0] * f[1] - e[1] * f[0]
-        flip[lo:lo + chunk] = np.einsum("ij,ij->i", normal, total) > 0
-    return np.where(flip[:, None], quads[:, ::-1], quads)
+    from ..proxy_quads import proxy_quads   # numba: only where a stage is written
+
+    return proxy_quads(pixels, positions, shape)
 
 
 def author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) -> None:

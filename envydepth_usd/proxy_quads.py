@@ -1,0 +1,122 @@
+"""The proxy mesh's quads, compiled (numba): :func:`.usd.geometry.proxy_faces`.
+
+Written with numpy, the quads of a 1600x800 room's layers took a tenth of a
+second of the stage write (an index map of the pixels' rows, its shifted
+copy, four masks, a dozen gathers per chunk of quads). :func:`quad_corners`
+finds them in one pass over that index map, in numpy's order (row by row,
+column by column), and :func:`normals_and_sums` computes each quad's
+normal and the sum of its corners with numpy's operations in numpy's order
+(the same bits); the dot product that decides a quad's winding stays
+numpy's ``einsum`` (its sums are not sequential), so the windings are
+numpy's, and :func:`reverse_flipped` reverses the quads they flip.
+Compiled once per install (``cache=True``, :mod:`.selection.warmup`);
+``nogil``: the writer may author beside other work on another thread. No
+pxr here (tests/test_proxy_quads.py compares with the numpy writer's).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["proxy_quads", "quad_corners", "normals_and_sums", "reverse_flipped"]
+
+
+@numba.njit(cache=True, nogil=True)
+def quad_corners(rows, cols, height, width):
+    """(F, 4) int32 vertex indices ``(r, c), (r, c+1), (r+1, c+1), (r+1, c)``
+    of each 2 x 2 block of pixels all present, columns wrapping when
+    ``width > 2``; ``rows``, ``cols``: each VPL's pixel (no pixel twice)."""
+    n = rows.shape[0]
+    top = height
+    bottom = -1
+    for k in range(n):
+        top = min(top, rows[k])
+        bottom = max(bottom, rows[k])
+    ncols = width if width > 2 else width - 1      # wrap only when it adds a block
+    if n == 0 or ncols <= 0 or bottom <= top:
+        return np.zeros((0, 4), dtype=np.int32)
+    band = bottom - top + 1
+    index = np.full((band, width), -1, dtype=np.int32)
+    for k in range(n):
+        index[rows[k] - top, cols[k]] = k
+    count = 0
+    for r in range(band - 1):
+        for c in range(ncols):
+            c1 = c + 1 if c + 1 < width else 0
+            if (index[r, c] >= 0 and index[r, c1] >= 0 and index[r + 1, c1] >= 0
+                    and index[r + 1, c] >= 0):
+                count += 1
+    quads = np.empty((count, 4), dtype=np.int32)
+    f = 0
+    for r in range(band - 1):
+        for c in range(ncols):
+            c1 = c + 1 if c + 1 < width else 0
+            a, b = index[r, c], index[r, c1]
+            cc, d = index[r + 1, c1], index[r + 1, c]
+            if a >= 0 and b >= 0 and cc >= 0 and d >= 0:
+                quads[f, 0] = a
+                quads[f, 1] = b
+                quads[f, 2] = cc
+                quads[f, 3] = d
+                f += 1
+    return quads
+
+
+@numba.njit(cache=True, nogil=True)
+def normals_and_sums(quads, positions, lo, hi, normal, total):
+    """For the quads ``lo:hi``, into rows ``0:hi-lo`` of ``normal`` and
+    ``total``: ``(p2 - p0) x (p3 - p1)`` (``np.cross``'s operations) and
+    ``((p0 + p1) + p2) + p3``."""
+    for q in range(lo, hi):
+        i0, i1, i2, i3 = quads[q, 0], quads[q, 1], quads[q, 2], quads[q, 3]
+        e0 = positions[i2, 0] - positions[i0, 0]
+        e1 = positions[i2, 1] - positions[i0, 1]
+        e2 = positions[i2, 2] - positions[i0, 2]
+        f0 = positions[i3, 0] - positions[i1, 0]
+        f1 = positions[i3, 1] - positions[i1, 1]
+        f2 = positions[i3, 2] - positions[i1, 2]
+        j = q - lo
+        normal[j, 0] = e1 * f2 - e2 * f1
+        normal[j, 1] = e2 * f0 - e0 * f2
+        normal[j, 2] = e0 * f1 - e1 * f0
+        for k in range(3):
+            total[j, k] = ((positions[i0, k] + positions[i1, k]) + positions[i2, k]) \
+                + positions[i3, k]
+
+
+@numba.njit(cache=True, nogil=True)
+def reverse_flipped(quads, flip):
+    """Reverse, in place, the corners of the quads where ``flip``."""
+    for q in range(quads.shape[0]):
+        if flip[q]:
+            a, b = quads[q, 0], quads[q, 1]
+            quads[q, 0], quads[q, 1] = quads[q, 3], quads[q, 2]
+            quads[q, 2], quads[q, 3] = b, a
+
+
+def proxy_quads(pixels, positions, shape) -> np.ndarray:
+    """:func:`envydepth_usd.usd.geometry.proxy_faces` (its parameters and
+    result): the quads over a layer's pixels, each wound so that its
+    right-handed normal points toward the origin."""
+    height, width = int(shape[0]), int(shape[1])
+    pixels = np.asarray(pixels, dtype=np.int64).reshape(-1, 2)
+    positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(pixels) == 0 or height < 2:
+        return np.zeros((0, 4), dtype=np.int32)
+    quads = quad_corners(np.ascontiguousarray(pixels[:, 0]), np.ascontiguousarray(pixels[:, 1]),
+                         height, width)
+    if len(quads) == 0:
+        return quads
+    # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
+    # np.cross's and the sum's operations in order (compiled), numpy's einsum for the dot
+    # product (so the same flips), in chunks that stay in cache.
+    chunk = 1 << 15
+    normal, total = np.empty((chunk, 3)), np.empty((chunk, 3))
+    flip = np.empty(len(quads), dtype=bool)
+    for lo in range(0, len(quads), chunk):
+        hi = min(lo + chunk, len(quads))
+        normals_and_sums(quads, positions, lo, hi, normal, total)
+        flip[lo:hi] = np.einsum("ij,ij->i", normal[:hi - lo], total[:hi - lo]) > 0
+    reverse_flipped(quads, flip)
+    return quads
