@@ -55,48 +55,66 @@ def light_values(L: np.ndarray, r: np.ndarray, q: np.ndarray | None = None,
 
 _HEAD = {"DiskLight": 'def DiskLight "%s"\n{\n',
          "SphereLight": 'def SphereLight "%s" (\nprepend apiSchemas = ["ShapingAPI"]\n)\n{\n'}
-_BODY = ("float inputs:intensity = %r\ncolor3f inputs:color = (%r, %r, %r)\n"
-         "float inputs:radius = %r\nbool inputs:normalize = 0\n")
+_BODY = ("float inputs:intensity = %s\ncolor3f inputs:color = (%s, %s, %s)\n"
+         "float inputs:radius = %s\nbool inputs:normalize = 0\n")
 _SHAPING = ("float inputs:shaping:cone:angle = 90\nfloat inputs:shaping:cone:softness = 0\n"
             "float inputs:shaping:focus = 1\n")
-_XFORM = ("double3 xformOp:translate = (%r, %r, %r)\nquatf xformOp:orient = (%r, %r, %r, %r)\n"
+_EXTENT = {"DiskLight": "float3[] extent = [(%s, %s, 0), (%s, %s, 0)]\n",
+           "SphereLight": "float3[] extent = [(%s, %s, %s), (%s, %s, %s)]\n"}
+_XFORM = ("double3 xformOp:translate = (%s, %s, %s)\nquatf xformOp:orient = (%s, %s, %s, %s)\n"
           'uniform token[] xformOpOrder = ["xformOp:translate", "xformOp:orient"]\n')
 
 
-def _formatted(values: dict) -> list[tuple]:
-    """Per light, its numbers as text once (the variants share them):
-    (body, radius, minus radius, xform or "")."""
-    intensity = values["inputs:intensity"].astype(np.float64).tolist()
-    colour = values["inputs:color"].astype(np.float64).tolist()
-    radius = values["inputs:radius"].astype(np.float64).tolist()
-    placed = "xformOp:translate" in values
-    n = len(radius)
-    pos = values["xformOp:translate"].tolist() if placed else [()] * n
-    q = values["xformOp:orient"].astype(np.float64).tolist() if placed else [()] * n
-    out = []
-    for t, c, rr, p, qq in zip(intensity, colour, radius, pos, q):
-        xf = _XFORM % (p[0], p[1], p[2], qq[3], qq[0], qq[1], qq[2]) if placed else ""
-        out.append((_BODY % (t, c[0], c[1], c[2], rr), repr(rr), repr(-rr), xf))
+def _reprs(a) -> np.ndarray:
+    """``repr`` of each element of ``a`` (widened to float64: a float32's
+    repr is its exact value), as an object array of ``a``'s shape.
+
+    Python's shortest round-trip repr is most of the text's cost, and the
+    lights share many numbers (a plane's orientation, a colour, a capped
+    radius), so each distinct value is formatted once (distinct bits:
+    ``-0.0`` and ``0.0`` keep their own text)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    bits, inverse = np.unique(a.view(np.int64).ravel(), return_inverse=True)
+    text = np.array(list(map(repr, bits.view(np.float64).tolist())) or [""], dtype=object)
+    return text[inverse.ravel()].reshape(a.shape)
+
+
+def _formatted(values: dict) -> dict:
+    """The lights' numbers as text, once (the variants share them): object
+    arrays of one column per number."""
+    colour = _reprs(values["inputs:color"]).reshape(-1, 3)
+    radius = values["inputs:radius"]
+    out = {"intensity": _reprs(values["inputs:intensity"]), "colour": list(colour.T),
+           "r": _reprs(radius), "m": _reprs(-radius.astype(np.float64))}
+    if "xformOp:translate" in values:
+        p = _reprs(values["xformOp:translate"]).reshape(-1, 3)
+        q = _reprs(values["xformOp:orient"]).reshape(-1, 4)
+        out["xform"] = [p[:, 0], p[:, 1], p[:, 2], q[:, 3], q[:, 0], q[:, 1], q[:, 2]]
     return out
 
 
-def _lights(kind: str, names, formatted: list[tuple]) -> list[str]:
-    """One ``def <kind>`` block per light."""
-    head, shaping = _HEAD[kind], _SHAPING if kind == "SphereLight" else ""
-    disk = kind == "DiskLight"
-    out = []
-    for name, (body, r, m, xf) in zip(names, formatted):
-        ext = (f"float3[] extent = [({m}, {m}, 0), ({r}, {r}, 0)]\n" if disk else
-               f"float3[] extent = [({m}, {m}, {m}), ({r}, {r}, {r})]\n")
-        out.append(head % name + body + shaping + ext + xf + "}\n")
-    return out
+def _lights(kind: str, names: list[str], formatted: dict) -> str:
+    """One ``def <kind>`` block per light, all by one ``%``: the block's
+    template repeated, filled from the lights' texts in one flat tuple."""
+    if not names:
+        return ""
+    f = formatted
+    r, m = f["r"], f["m"]
+    ext = [m, m, r, r] if kind == "DiskLight" else [m, m, m, r, r, r]
+    columns = [np.array(names, dtype=object), f["intensity"], *f["colour"], r, *ext]
+    columns += f.get("xform", [])
+    template = (_HEAD[kind] + _BODY + (_SHAPING if kind == "SphereLight" else "")
+                + _EXTENT[kind] + (_XFORM if "xform" in f else "") + "}\n")
+    return (template * len(names)) % tuple(np.stack(columns, axis=1).ravel().tolist())
 
 
 def _vectors(a: np.ndarray) -> str:
+    """``(x, y, z), ...``: each row's numbers as their ``repr``."""
     if len(a) == 0:
         return ""
-    rows = np.asarray(a, dtype=np.float64).reshape(len(a), -1).tolist()
-    return ", ".join("(" + ", ".join(map(repr, row)) + ")" for row in rows)
+    text = _reprs(np.asarray(a).reshape(len(a), -1))
+    row = "(" + ", ".join(["%s"] * text.shape[1]) + ")"
+    return ", ".join([row] * len(text)) % tuple(text.ravel().tolist())
 
 
 def _instancer(final: Sdf.Path, pos, q, pal, radius: float) -> list[str]:
@@ -123,8 +141,8 @@ def _instancer(final: Sdf.Path, pos, q, pal, radius: float) -> list[str]:
         out.append(f"float3[] extent = [{_vectors(np.array([lo, hi], dtype=np.float32))}]\n")
     out.append('def Scope "Prototypes"\n{\n')
     radiance = [pal.radiance[p] * colour for p, colour in enumerate(pal.colours)]
-    out += _lights("SphereLight", protos, _formatted(
-        light_values(np.array(radiance).reshape(-1, 3), np.full(len(protos), radius))))
+    out.append(_lights("SphereLight", protos, _formatted(
+        light_values(np.array(radiance).reshape(-1, 3), np.full(len(protos), radius)))))
     out.append("}\n}\n")
     return out
 
@@ -140,7 +158,7 @@ def lights_prim_text(name: str, final: Sdf.Path, variant_set: str, default: str,
            f'prepend variantSets = "{variant_set}"\n)\n{{\nvariantSet "{variant_set}" = {{\n']
     for variant, kind in (("disks", "DiskLight"), ("spheres", "SphereLight")):
         out.append(f'"{variant}" {{\n')
-        out += _lights(kind, names, formatted)
+        out.append(_lights(kind, names, formatted))
         out.append("}\n")
     out.append('"instanced" {\n')
     out += _instancer(final, *instancer)
