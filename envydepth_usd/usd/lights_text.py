@@ -12,6 +12,11 @@ Numbers are Python's shortest round-trip ``repr`` of the value held (a
 float32 widened to float64 is exact), and USD's parser reads each back as
 a double and narrows it to the attribute's type: the same bits as the
 Sdf API would store.
+
+That ``repr`` is most of the text's cost, so each distinct number is
+formatted once (:func:`_reprs`: the lights of a plane share their
+orientation, often their colour and radius) and each variant's blocks are
+filled by one ``%`` of a repeated template.
 """
 
 from __future__ import annotations
