@@ -1,6 +1,6 @@
 """The output stage's write: the writer against the frozen reference writer.
 
-    .venv/bin/python benchmarks/bench_write.py [--runs 5] [--width 1600] [--profile]
+    .venv/bin/python benchmarks/bench_write.py [--runs 5] [--width 1600] [--profile] [--room-only]
 
 Cases: the synthetic box room with six layers (window, lamp, floor, ceiling,
 walls and a distant catch-all) at ``--width`` x ``width / 2``, and the
@@ -57,8 +57,10 @@ STEPS = {"write_stage_files": "whole write",
          "parse_usda": "  of which: its parse",
          "place_lights": "  moving them into place",
          "_author_proxy": "proxy mesh",
+         "author_proxy": "proxy mesh",
          "proxy_faces": "  of which: its quads (proxy_faces)",
          "_author_vpls": "VPL points",
+         "author_vpls": "VPL points",
          "non_finite_attributes": "non-finite check (walk of the layer)",
          "_write_residual": "residual EXR",
          "_export_layer": "usdc write (Sdf.Layer.Export)"}
@@ -120,9 +122,13 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--width", type=int, default=1600)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--room-only", action="store_true",
+                    help="only the synthetic room (the bundled samples left out)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", EnvyDepthWarning)
-    cases = [room_case(args.width), sample_case("room"), sample_case("courtyard")]
+    cases = [room_case(args.width)]
+    if not args.room_only:
+        cases += [sample_case("room"), sample_case("courtyard")]
     print(f"median of {args.runs} runs, default light budget, .usdc\n")
     print(f"{'case':<42} {'VPLs':>9} {'writer':>9} {'reference':>10} {'ratio':>6}  same stage")
     for name, recon in cases:

@@ -3,7 +3,7 @@
 ``python -m envydepth_usd.selection.warmup`` (the set-up runs it) takes
 about 12 s, so that neither the first selection of ``envydepth extract``, its
 light-budget reduction (:mod:`envydepth_usd.lightcuts`), its proxy meshes'
-quads (:mod:`envydepth_usd.proxy_quads`) nor the panel's first
+quads and points (:mod:`envydepth_usd.stage_kernels`) nor the panel's first
 stroke waits for the compiler. It lives apart from
 :mod:`.kernels` because it runs the engine, which imports the kernels.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from .. import synthetic
 from ..annotations import Stroke
 from ..lights import reduce_vpls
-from ..proxy_quads import proxy_quads
+from ..stage_kernels import padded_bounds, proxy_quads, vpl_widths
 from ..reconstruction import VPLSet
 from ..strokes import rasterize_strokes
 from .engine import select
@@ -51,7 +51,10 @@ def warm_up() -> float:
     n = np.tile([0.0, 1.0, 0.0], (64, 1))
     reduce_vpls(VPLSet(p, n, np.ones((64, 3)), np.ones((64, 3)), np.ones(64), np.ones(64),
                        np.zeros((64, 2), np.int64)), 16)
-    proxy_quads(np.argwhere(np.ones((3, 4), bool)), np.ones((12, 3)), (3, 4))   # the stage's mesh
+    # the stage's mesh and points
+    proxy_quads(np.argwhere(np.ones((3, 4), bool)), np.ones((12, 3)), (3, 4))
+    vpl_widths(p, np.ones(64), np.ones(64))
+    padded_bounds(p), padded_bounds(p, np.ones(64))
     return time.perf_counter() - t0
 
 

@@ -42,13 +42,11 @@ def extent(lo: np.ndarray, hi: np.ndarray) -> Vt.Vec3fArray:
 
 
 def bounds(positions: np.ndarray, pad=None) -> Vt.Vec3fArray:
-    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,), one axis at a time (faster)."""
-    lo, hi = [], []
-    for k in range(3):
-        x = positions[:, k]
-        lo.append((x if pad is None else x - pad).min())
-        hi.append((x if pad is None else x + pad).max())
-    return extent(lo, hi)
+    """The extent of (N, 3) ``positions`` grown by ``pad`` (N,): numpy's
+    ``(x - pad).min()`` and ``(x + pad).max()`` per axis, in one compiled pass."""
+    from ..stage_kernels import padded_bounds   # numba: only where a stage is written
+
+    return extent(*padded_bounds(positions, pad))
 
 
 def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -71,7 +69,7 @@ def proxy_faces(pixels: np.ndarray, positions: np.ndarray, shape: tuple[int, int
         ``c, (c + 1) mod W`` (the u seam wraps when ``W > 2``). Each quad is
         wound so its right-handed normal points toward the origin.
     """
-    from ..proxy_quads import proxy_quads   # numba: only where a stage is written
+    from ..stage_kernels import proxy_quads   # numba: only where a stage is written
 
     return proxy_quads(pixels, positions, shape)
 
@@ -96,22 +94,15 @@ def author_proxy(stage, path, vpls: VPLSet, shape, positions, points, checks) ->
         checks.attr(mesh.CreateExtentAttr(extent), extent)
 
 
-def _cos_to_probe(positions: np.ndarray, normals: np.ndarray):
-    """Distance to the origin and cos(theta) between each normal and the
-    direction back to the probe."""
-    x, y, z = positions[:, 0], positions[:, 1], positions[:, 2]
-    d = np.sqrt(x * x + y * y + z * z)      # np.linalg.norm's sum, in its order
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = -np.einsum("ij,ij->i", normals, positions) / d
-    return d, np.nan_to_num(cos, nan=0.0)
-
-
 def author_vpls(stage, path, vpls: VPLSet, positions, normals, points_array, checks) -> None:
     points = UsdGeom.Points.Define(stage, path)
+    from ..stage_kernels import vpl_widths
+
     solid_angle = np.asarray(vpls.solid_angle, dtype=np.float64).ravel()
-    d, cos = _cos_to_probe(positions, normals)
-    area = solid_angle * d * d / np.maximum(cos, 1e-6)
-    widths = np.sqrt(4.0 * area / np.pi)
+    # the disc of each VPL's surface area (dOmega d^2 / cos theta, cos theta between
+    # its normal and the direction back to the probe); the dot product is numpy's
+    widths = vpl_widths(np.ascontiguousarray(positions), np.einsum("ij,ij->i", normals, positions),
+                        np.ascontiguousarray(solid_angle))
 
     points.CreatePurposeAttr(GUIDE_PURPOSE)
     checks.attr(points.CreatePointsAttr(points_array), points_array)

@@ -1,17 +1,24 @@
-"""The proxy mesh's quads, compiled (numba): :func:`.usd.geometry.proxy_faces`.
+"""The output stage's per-VPL loops, compiled (numba): no pxr here.
 
-Written with numpy, the quads of a 1600x800 room's layers took a tenth of a
-second of the stage write (an index map of the pixels' rows, its shifted
-copy, four masks, a dozen gathers per chunk of quads). :func:`quad_corners`
-finds them in one pass over that index map, in numpy's order (row by row,
-column by column), and :func:`normals_and_sums` computes each quad's
-normal and the sum of its corners with numpy's operations in numpy's order
-(the same bits); the dot product that decides a quad's winding stays
-numpy's ``einsum`` (its sums are not sequential), so the windings are
-numpy's, and :func:`reverse_flipped` reverses the quads they flip.
+* The proxy mesh's quads (:func:`proxy_quads`, which
+  :func:`.usd.geometry.proxy_faces` runs). Written with numpy they took a
+  tenth of a second of a 1600x800 room's write (an index map of the pixels'
+  rows, its shifted copy, four masks, a dozen gathers per chunk of quads).
+  :func:`quad_corners` finds them in one pass over that index map, in
+  numpy's order (row by row, column by column), and
+  :func:`normals_and_sums` computes each quad's normal and the sum of its
+  corners with numpy's operations in numpy's order (the same bits); the dot
+  product that decides a quad's winding stays numpy's ``einsum`` (its sums
+  are not sequential), so the windings are numpy's, and
+  :func:`reverse_flipped` reverses the quads they flip.
+* The VPL points' widths (:func:`vpl_widths`) and the extents
+  (:func:`padded_bounds`): one pass each where numpy made a temporary per
+  operation, the same operations in the same order. An extent bound that
+  comes out zero is numpy's own (its SIMD minimum may keep either sign).
+
 Compiled once per install (``cache=True``, :mod:`.selection.warmup`);
-``nogil``: the writer may author beside other work on another thread. No
-pxr here (tests/test_proxy_quads.py compares with the numpy writer's).
+``nogil``: the writer may author beside other work on another thread
+(tests/test_stage_kernels.py compares everything with numpy's).
 """
 
 from __future__ import annotations
@@ -19,7 +26,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["proxy_quads", "quad_corners", "normals_and_sums", "reverse_flipped"]
+__all__ = ["proxy_quads", "quad_corners", "normals_and_sums", "reverse_flipped",
+           "vpl_widths", "padded_bounds"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -120,3 +128,67 @@ def proxy_quads(pixels, positions, shape) -> np.ndarray:
         flip[lo:hi] = np.einsum("ij,ij->i", normal[:hi - lo], total[:hi - lo]) > 0
     reverse_flipped(quads, flip)
     return quads
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def vpl_widths(positions, dot, solid_angle):
+    """Each VPL's disc diameter ``sqrt(4 A / pi)``, ``A = dOmega d^2 /
+    max(cos, 1e-6)``, ``d = |p|``, ``cos = -dot / d`` (NaN as 0, infinities
+    as the largest floats: ``np.nan_to_num``); ``dot`` is ``n . p``."""
+    n = positions.shape[0]
+    widths = np.empty(n)
+    big = np.finfo(np.float64).max
+    for i in range(n):
+        x, y, z = positions[i, 0], positions[i, 1], positions[i, 2]
+        d = np.sqrt((x * x + y * y) + z * z)
+        c = -dot[i] / d
+        if c != c:
+            c = 0.0
+        elif c == np.inf:
+            c = big
+        elif c == -np.inf:
+            c = -big
+        if not (c > 1e-6):
+            c = 1e-6
+        area = solid_angle[i] * d * d / c
+        widths[i] = np.sqrt(4.0 * area / np.pi)
+    return widths
+
+
+@numba.njit(cache=True, nogil=True)
+def _bounds(positions, pad, padded):
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    nan = np.zeros(3, dtype=np.bool_)
+    for i in range(positions.shape[0]):
+        r = pad[i] if padded else 0.0
+        for k in range(3):
+            a = positions[i, k] - r if padded else positions[i, k]
+            b = positions[i, k] + r if padded else positions[i, k]
+            if a != a or b != b:
+                nan[k] = True
+            if a < lo[k]:
+                lo[k] = a
+            if b > hi[k]:
+                hi[k] = b
+    for k in range(3):
+        if nan[k]:
+            lo[k] = np.nan
+            hi[k] = np.nan
+    return lo, hi
+
+
+def padded_bounds(positions, pad=None):
+    """Per axis, ``(x - pad).min()`` and ``(x + pad).max()`` of (N, 3)
+    ``positions`` (N >= 1), numpy's values: ``(lo, hi)`` lists."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    padded = pad is not None
+    pad_ = np.ascontiguousarray(pad, dtype=np.float64) if padded else np.zeros(0)
+    lo, hi = _bounds(positions, pad_, padded)
+    lo, hi = lo.tolist(), hi.tolist()
+    for k in range(3):
+        if lo[k] == 0.0 or hi[k] == 0.0:         # the sign of a zero: numpy's
+            x = positions[:, k]
+            lo[k] = (x if pad is None else x - pad_).min()
+            hi[k] = (x if pad is None else x + pad_).max()
+    return lo, hi
