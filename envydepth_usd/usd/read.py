@@ -45,8 +45,8 @@ from ..reconstruction import DistantSource, VPLSet
 from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, READ_FORMATS,
                      KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
                      VARIANTS, tf_message)
-from .read_emissive import (asset_file, emissive_summary, read_emissive, representation_names,
-                            resolved_asset, selected_representation, with_representation)
+from .read_emissive import (asset_file, composed_with, emissive_summary, read_emissive,
+                            representation_names, resolved_asset, selected_representation)
 from .sun import read_suns, sun_path
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
@@ -138,11 +138,18 @@ def read_stage(path, *, emissive: bool = False) -> StageContents:
     """
     with _usd_errors(path):
         stage, path = _open(path)
-        c = _contents(stage, path)
-        if emissive and "emissive" in c.representations:
-            c.emissive = read_emissive(stage, path, c.prim_paths, c.emissive_textures,
-                                       c.filled_path)
+        stages = _representation_stages(stage)
+        c = _contents(stage, path, stages)
+        if emissive and "emissive" in stages:
+            c.emissive = read_emissive(stages["emissive"], path, c.prim_paths,
+                                       c.emissive_textures, c.filled_path)
         return c
+
+
+def _representation_stages(stage: Usd.Stage) -> dict:
+    """The stage composed with each of its representations selected, by name
+    (``stage`` itself for the one selected; :func:`.read_emissive.composed_with`)."""
+    return {name: composed_with(stage, name) for name in representation_names(stage)}
 
 
 @contextlib.contextmanager
@@ -173,7 +180,7 @@ def read_stage_lights(path, variant: str) -> dict:
     from .lights import read_lights
     with _usd_errors(path):
         stage, path = _open(path)
-        c = _contents(stage, path)
+        c = _contents(stage, path, _representation_stages(stage))
         try:
             return {name: read_lights(stage, f"{c.prim_paths[name]}/Lights", variant)
                     for name in c.layers}
@@ -208,7 +215,11 @@ def _not_envydepth(path: Path, why: str) -> InputError:
                       "expected a stage written by 'envydepth extract'", str(path))
 
 
-def _contents(stage: Usd.Stage, path: Path) -> StageContents:
+def _contents(stage: Usd.Stage, path: Path, stages: dict, read_vpls=None) -> StageContents:
+    """The stage's contents; ``stages`` from :func:`_representation_stages`;
+    ``StageContents.layers`` holds ``read_vpls(layer_prim, path)`` per layer
+    (default :func:`_read_vpls`, the whole VPLSet)."""
+    read_vpls = read_vpls or _read_vpls
     root_layer = stage.GetRootLayer()
     data = dict(root_layer.customLayerData)
     root = stage.GetPrimAtPath(ROOT_PATH)
@@ -243,26 +254,23 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
             attrs = _layer_attributes(prim)
             name = attrs.get("envydepth:layerName") or prim.GetName()
             attributes[name] = attrs
-            layers[name] = _read_vpls(prim, path)
+            layers[name] = read_vpls(prim, path)
             prim_paths[name] = str(prim.GetPath())
 
-    names = representation_names(stage)
-    with with_representation(stage, "lights"):
-        residual = _residual_path(stage, path)
+    residual = _residual_path(stages["lights"], path)
     filled, textures = None, {}
-    if "emissive" in names:
-        with with_representation(stage, "emissive"):
-            filled = _residual_path(stage, path)
-            for name, prim_path in prim_paths.items():
-                texture = asset_file(stage, path, prim_path)
-                if texture is not None:
-                    textures[name] = texture
+    if "emissive" in stages:
+        filled = _residual_path(stages["emissive"], path)
+        for name, prim_path in prim_paths.items():
+            texture = asset_file(stages["emissive"], path, prim_path)
+            if texture is not None:
+                textures[name] = texture
     return StageContents(stage_path=path, annotations=annotations, layers=layers,
                          layer_attributes=attributes, residual_path=residual,
                          prim_paths=prim_paths, format=int(fmt),
                          working_colorspace=data.get(KEY_COLORSPACE),
                          suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [],
-                         representations=names, representation=selected_representation(stage),
+                         representations=tuple(stages), representation=selected_representation(stage),
                          filled_path=filled, emissive_textures=textures)
 
 
@@ -343,6 +351,33 @@ def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
                   pixels=pixels)
 
 
+@dataclass
+class _VPLTotals:
+    """What ``envydepth info`` prints of a layer's VPLs: their number and
+    total power per channel."""
+
+    count: int
+    power: np.ndarray
+
+
+def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
+    """The VPL count and ``pi * sum(I)`` of a layer (the
+    :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points
+    and the radiant intensity alone: the other arrays are not read."""
+    prim = layer_prim.GetChild("VPLs")
+    if not prim or not prim.IsA(UsdGeom.Points):
+        raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
+    pts_value = UsdGeom.Points(prim).GetPointsAttr().Get()
+    n = len(pts_value) if pts_value is not None else 0
+    intensity = _array(UsdGeom.PrimvarsAPI(prim).GetPrimvar("envydepth:radiantIntensity")
+                       .GetAttr(), 3, np.float64, "primvars:envydepth:radiantIntensity",
+                       prim, path, n)
+    if not np.isfinite(intensity).all():
+        raise InputError(f"{prim.GetPath()}.primvars:envydepth:radiantIntensity holds NaN or "
+                         "infinite values; re-export the stage", str(path))
+    return _VPLTotals(count=n, power=np.pi * intensity.sum(axis=0))
+
+
 def _residual_path(stage: Usd.Stage, path: Path) -> Path:
     dome = stage.GetPrimAtPath(DISTANT_PATH)
     if not dome or not dome.IsA(UsdLux.DomeLight):
@@ -394,11 +429,13 @@ def _lights_summary(stage: Usd.Stage, layer_path: str, path=None) -> str:
     names = list(vset.GetVariantNames()) if vset else []
     names.sort(key=lambda v: (VARIANTS.index(v) if v in VARIANTS else len(VARIANTS), v))
     selected = vset.GetVariantSelection() if vset else ""
-    disks = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.DiskLight))
-    spheres = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.SphereLight))
-    instanced = protos = 0
-    for p in Usd.PrimRange(prim):
-        if p.IsA(UsdGeom.PointInstancer):
+    disks = spheres = instanced = protos = 0
+    for p in Usd.PrimRange(prim):           # one pass: thousands of lights
+        if p.IsA(UsdLux.DiskLight):
+            disks += 1
+        elif p.IsA(UsdLux.SphereLight):
+            spheres += 1
+        elif p.IsA(UsdGeom.PointInstancer):
             pi = UsdGeom.PointInstancer(p)
             idx = pi.GetProtoIndicesAttr().Get()
             instanced += len(idx) if idx is not None else 0
@@ -479,7 +516,8 @@ def describe_stage(path) -> str:
 
 def _describe(path) -> str:
     stage, path = _open(path)
-    c = _contents(stage, path)
+    stages = _representation_stages(stage)
+    c = _contents(stage, path, stages, read_vpls=_vpl_totals)
     lines = [f"EnvyDepth stage {path} (format {c.format}, "
              f"{_format_bytes(path.stat().st_size)})"]
     lines.append(f"  working colour space: {c.working_colorspace}")
@@ -498,11 +536,12 @@ def _describe(path) -> str:
         attrs = c.layer_attributes[name]
         lines.append(f"    {name} [{_primitive_summary(attrs)}]")
         lines.append(f"      pixels {attrs.get('envydepth:pixelCount', '?')}, "
-                     f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
-        lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
+                     f"VPLs {vpls.count}, missed {attrs.get('envydepth:missedCount', '?')}")
+        lines.append(f"      total power (R, G, B): {_triple(vpls.power)}")
         lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name], path)}")
-        if "emissive" in c.representations:
-            summary = emissive_summary(stage, c.prim_paths[name], c.emissive_textures.get(name))
+        if "emissive" in stages:
+            summary = emissive_summary(stages["emissive"], c.prim_paths[name],
+                                       c.emissive_textures.get(name))
             lines.append(f"      emissive: {summary}")
     lines.extend(_sun_lines(c.suns))
     distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]

@@ -10,13 +10,15 @@ its texture through the bound material (``emissiveColor`` <- UsdUVTexture
 cells its faces span in ``st`` (each face covers the cells between its
 corners' texture coordinates), and ``filled`` is their union.
 
-The variant is chosen in the stage's session layer for the time of the read
-(:func:`with_representation`): the file is not changed.
+A representation other than the one selected is read from a second stage
+composed on the same root layer with that variant selected in its session
+layer (:func:`composed_with`): the file is not changed, and the stage read
+is not recomposed (switching a variant of an open stage recomposes every
+prim below ``/EnvyDepth``, thousands of lights, twice: set and clear).
 """
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from pxr import Sdf, Usd, UsdGeom, UsdShade
 from ..errors import InputError
 from .emissive import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET
 
-__all__ = ["representation_names", "selected_representation", "with_representation",
+__all__ = ["representation_names", "selected_representation", "composed_with",
            "resolved_asset", "asset_file", "emissive_summary", "read_emissive", "covered_pixels"]
 
 _ROOT = Sdf.Path("/EnvyDepth")
@@ -54,22 +56,22 @@ def selected_representation(stage: Usd.Stage) -> str:
     return vset.GetVariantSelection() if vset is not None else "lights"
 
 
-@contextlib.contextmanager
-def with_representation(stage: Usd.Stage, name: str):
-    """Compose ``stage`` with representation ``name`` selected (in its session
-    layer, cleared afterwards); nothing happens for a stage without the
-    variant set."""
+def composed_with(stage: Usd.Stage, name: str) -> Usd.Stage:
+    """``stage`` composed with representation ``name`` selected.
+
+    ``stage`` itself when ``name`` is selected already, or when the stage
+    has no such variant (a format-1 stage: ``lights`` alone); else a second
+    stage on the same root layer (already open: only the composition is
+    new) whose session layer, a copy of ``stage``'s, selects ``name``.
+    """
     vset = _vset(stage)
-    if vset is None or name not in vset.GetVariantNames():
-        yield
-        return
-    with Usd.EditContext(stage, stage.GetSessionLayer()):
-        vset.SetVariantSelection(name)
-    try:
-        yield
-    finally:
-        with Usd.EditContext(stage, stage.GetSessionLayer()):
-            vset.ClearVariantSelection()
+    if vset is None or name not in vset.GetVariantNames() or vset.GetVariantSelection() == name:
+        return stage
+    session = Sdf.Layer.CreateAnonymous(".usda")
+    session.TransferContent(stage.GetSessionLayer())
+    Sdf.CreatePrimInLayer(session, _ROOT).variantSelections[REPRESENTATION_SET] = name
+    return Usd.Stage.Open(stage.GetRootLayer(), session, stage.GetPathResolverContext(),
+                          Usd.Stage.LoadAll)
 
 
 def resolved_asset(stage: Usd.Stage, value: Sdf.AssetPath) -> Path:
@@ -150,29 +152,30 @@ def read_emissive(stage: Usd.Stage, path: Path, prim_paths: dict, textures: dict
                   filled: Path):
     """The stage's emissive representation (module docstring); ``prim_paths``
     and ``textures`` by layer name and ``filled`` the dome, as
-    :func:`.read.read_stage` found them."""
+    :func:`.read.read_stage` found them; ``stage`` composed with any
+    representation (:func:`composed_with`)."""
     from ..emissive import EmissiveRepresentation, EmissiveSurface
     from ..imagefile import read_image
 
     dome, _ = read_image(filled)
     shape = dome.shape[:2]
     surfaces = []
-    with with_representation(stage, "emissive"):
-        for name, prim_path in prim_paths.items():
-            prim = stage.GetPrimAtPath(f"{prim_path}/{MESH_NAME}")
-            if not prim or name not in textures:
-                continue
-            points, st, counts, indices, lattice = _mesh_arrays(prim, path)
-            texture, _ = read_image(textures[name])
-            if texture.shape[:2] != shape:
-                raise InputError(f"the emissive texture of {name!r} is "
-                                 f"{texture.shape[1]}x{texture.shape[0]}, the dome "
-                                 f"{shape[1]}x{shape[0]}", str(textures[name]))
-            surfaces.append(EmissiveSurface(
-                name=name, points=points, st=st, face_vertex_counts=counts,
-                face_vertex_indices=indices, pixels=covered_pixels(st, counts, indices, shape),
-                texture=np.ascontiguousarray(texture[..., :3], dtype=np.float32),
-                lattice=lattice))
+    stage = composed_with(stage, "emissive")
+    for name, prim_path in prim_paths.items():
+        prim = stage.GetPrimAtPath(f"{prim_path}/{MESH_NAME}")
+        if not prim or name not in textures:
+            continue
+        points, st, counts, indices, lattice = _mesh_arrays(prim, path)
+        texture, _ = read_image(textures[name])
+        if texture.shape[:2] != shape:
+            raise InputError(f"the emissive texture of {name!r} is "
+                             f"{texture.shape[1]}x{texture.shape[0]}, the dome "
+                             f"{shape[1]}x{shape[0]}", str(textures[name]))
+        surfaces.append(EmissiveSurface(
+            name=name, points=points, st=st, face_vertex_counts=counts,
+            face_vertex_indices=indices, pixels=covered_pixels(st, counts, indices, shape),
+            texture=np.ascontiguousarray(texture[..., :3], dtype=np.float32),
+            lattice=lattice))
     covered = np.zeros(shape, dtype=bool)
     for s in surfaces:
         covered |= s.pixels
@@ -182,16 +185,18 @@ def read_emissive(stage: Usd.Stage, path: Path, prim_paths: dict, textures: dict
 
 
 def emissive_summary(stage: Usd.Stage, layer_prim_path: str, texture: Path | None) -> str:
-    """``envydepth info``'s line for a layer's emissive surface."""
-    with with_representation(stage, "emissive"):
-        prim = stage.GetPrimAtPath(f"{layer_prim_path}/{MESH_NAME}")
-        if not prim:
-            return "no surface (its pixels stay in the dome)"
-        mesh = UsdGeom.Mesh(prim)
-        faces = len(mesh.GetFaceVertexCountsAttr().Get() or [])
-        vertices = len(mesh.GetPointsAttr().Get() or [])
-        lattice = prim.GetAttribute(LATTICE_ATTRIBUTE).Get() if prim.HasAttribute(
-            LATTICE_ATTRIBUTE) else "?"
+    """``envydepth info``'s line for a layer's emissive surface; ``stage``
+    composed with any representation, best with ``emissive``
+    (:func:`composed_with`)."""
+    stage = composed_with(stage, "emissive")
+    prim = stage.GetPrimAtPath(f"{layer_prim_path}/{MESH_NAME}")
+    if not prim:
+        return "no surface (its pixels stay in the dome)"
+    mesh = UsdGeom.Mesh(prim)
+    faces = len(mesh.GetFaceVertexCountsAttr().Get() or [])
+    vertices = len(mesh.GetPointsAttr().Get() or [])
+    lattice = prim.GetAttribute(LATTICE_ATTRIBUTE).Get() if prim.HasAttribute(
+        LATTICE_ATTRIBUTE) else "?"
     where = "(no texture)" if texture is None else (
         f"{texture.name}{'' if texture.is_file() else ' (missing)'}")
     return f"{faces} faces, {vertices} vertices, lattice {lattice}, texture {where}"
