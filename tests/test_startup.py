@@ -1,6 +1,7 @@
 """Each command imports what it runs: ``envydepth --help`` and ``info`` start
-without the selection engine (numba, scipy), and ``--help`` without numpy,
-pxr or OpenImageIO (their start-up time: benchmarks/bench_extract.py)."""
+without the selection engine (numba, scipy), ``--help`` without numpy, pxr
+or OpenImageIO, and ``info`` without the stage writer (their start-up time:
+benchmarks/bench_extract.py)."""
 
 import json
 import subprocess
@@ -44,10 +45,47 @@ def test_help_imports_no_engine_numpy_pxr_or_openimageio(args):
     assert not {m for m in mods if m.startswith("envydepth_usd.selection")}
 
 
-def test_info_imports_pxr_but_not_the_selection_engine():
-    stage = ROOT / "sample_stages" / "room" / "room_256.usdc"
-    out, mods = _modules("info", str(stage))
-    assert "local layers" in out
-    assert "pxr" in _roots(mods)
+#: What writes a stage, and the engines: ``info`` only reads.
+WRITER = {"envydepth_usd.usd.author", "envydepth_usd.usd.lights", "envydepth_usd.usd.lights_text",
+          "envydepth_usd.usd.geometry", "envydepth_usd.usd.emissive", "envydepth_usd.usd.residual",
+          "envydepth_usd.usd.finite", "envydepth_usd.lights", "envydepth_usd.lightcuts",
+          "envydepth_usd.vpl", "envydepth_usd.pipeline", "envydepth_usd.export",
+          "envydepth_usd.timing", "envydepth_usd.emissive"}
+
+
+#: What selecting a representation in the file needs of the writer: the
+#: variant set's module (and the few it imports).
+SWITCH = {"envydepth_usd.usd.emissive", "envydepth_usd.usd.geometry", "envydepth_usd.usd.residual",
+          "envydepth_usd.usd.finite"}
+
+
+@pytest.mark.parametrize("args, allowed", [([], set()), (["--representation", "lights"], SWITCH)],
+                         ids=["info", "info-representation"])
+def test_info_imports_the_reader_alone(args, allowed):
+    stage = ROOT / "sample_stages" / "room" / "room_256.usdc"   # selects lights: not rewritten
+    out, mods = _modules("info", str(stage), *args)
+    assert "local layers" in out and "emissive: " in out
+    assert {"pxr", "numpy"} <= _roots(mods) and "envydepth_usd.usd.read" in mods
     assert not {"numba", "scipy", "PySide6"} & _roots(mods)
     assert not {m for m in mods if m.startswith("envydepth_usd.selection")}
+    assert not (WRITER - allowed) & mods, sorted((WRITER - allowed) & mods)
+    pxr = {m.split(".")[1] for m in mods if m.startswith("pxr.")}
+    assert {"Usd", "UsdGeom", "UsdLux"} <= pxr      # the viewer's and the utilities' are not
+    assert not {"UsdUtils", "UsdImaging", "UsdImagingGL", "UsdAppUtils", "Usdviewq", "Glf"} & pxr
+
+
+def test_the_readers_names_are_the_writers():
+    # usd/names.py repeats the writer's names so that reading does not import
+    # the writer; they must not drift apart.
+    from envydepth_usd.usd import author, emissive, lights, names
+    for name in ("FORMAT_VERSION", "READ_FORMATS", "ROOT_PATH", "DISTANT_PATH", "LAYERS_PATH",
+                 "KEY_FORMAT", "KEY_ANNOTATIONS", "KEY_COLORSPACE"):
+        assert getattr(names, name) == getattr(author, name), name
+    assert names.SCHEMA_ATTRIBUTE_NAMES == tuple(author.SCHEMA_ATTRIBUTES)
+    assert (names.VARIANT_SET, names.VARIANTS) == (lights.VARIANT_SET, lights.VARIANTS)
+    for name in ("REPRESENTATION_SET", "MESH_NAME", "LATTICE_ATTRIBUTE"):
+        assert getattr(names, name) == getattr(emissive, name), name
+    for text in ("Error in 'pxrInternal::Sdf_Foo' at line 3 in file x.cpp : 'bad layer'",
+                 "no quote here\nsecond", ""):
+        e = RuntimeError(text)
+        assert names.tf_message(e) == author.tf_message(e)

@@ -17,6 +17,11 @@ stage, format 2 (docs/formats/output-stage.md), and reads one back:
   ``EnvyDepthLayerAPI`` (:data:`SCHEMA_DIR`, shipped with the package) known
   to USD.
 
+The writer (:mod:`.author`) and the reader (:mod:`.read`) are imported on
+first use of their names (``usd.write_stage``, ``usd.read_stage``,
+``usd.author``, ...): reading a stage (``envydepth info``) imports neither
+the writer nor what only the writer needs (``tests/test_startup.py``).
+
 Schema registration
 -------------------
 USD builds its schema registry once, the first time a schema is looked up
@@ -111,5 +116,24 @@ def schema_available() -> bool:
 # touched here; the registry is built later, when the first stage is made.
 _register_plugin()
 
-from .author import write_stage  # noqa: E402
-from .read import StageContents, describe_stage, read_stage, read_stage_lights  # noqa: E402
+_READER = ("read_stage", "describe_stage", "StageContents", "read_stage_lights")
+
+
+def __getattr__(name: str):
+    """The writer and the reader, imported on first use (PEP 562): ``envydepth
+    info`` reads a stage without importing the writer (the light-budget
+    reduction, the texture writes), an extraction writes one without the
+    reader."""
+    if name in ("write_stage", "author"):
+        from .author import write_stage  # noqa: F401  (binds the submodule too)
+    elif name in (*_READER, "read"):
+        from .read import read_stage  # noqa: F401
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = globals()["author" if name in ("write_stage", "author") else "read"]
+    return module if name in ("author", "read") else getattr(module, name)
+
+
+def __dir__():
+    """The module's names, the lazy ones included."""
+    return sorted({*globals(), *__all__, "author", "read"})

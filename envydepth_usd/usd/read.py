@@ -42,9 +42,9 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
 from ..annotations import Annotations, decode_json, parse_annotations
 from ..errors import EnvyDepthWarning, InputError
 from ..reconstruction import DistantSource, VPLSet
-from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, READ_FORMATS,
-                     KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
-                     VARIANTS, tf_message)
+from .names import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, KEY_FORMAT,
+                    LAYERS_PATH, READ_FORMATS, ROOT_PATH, SCHEMA_ATTRIBUTE_NAMES, VARIANT_SET,
+                    VARIANTS, tf_message)
 from .read_emissive import (asset_file, composed_with, emissive_summary, read_emissive,
                             representation_names, resolved_asset, selected_representation)
 from .sun import read_suns, sun_path
@@ -296,7 +296,7 @@ def _py(value):
 
 def _layer_attributes(prim: Usd.Prim) -> dict:
     out = {}
-    for name in SCHEMA_ATTRIBUTES:
+    for name in SCHEMA_ATTRIBUTE_NAMES:
         attr = prim.GetAttribute(name)
         if attr and attr.HasAuthoredValue():
             value = attr.Get()
@@ -461,10 +461,9 @@ def _sun_lines(suns) -> list[str]:
     azimuth (0 toward +Z, the probe image's centre column; +90 toward +X, a
     quarter from its left) and elevation (+90 up), degrees; angular
     diameter; irradiance (working-space RGB); share of the probe's power."""
-    from ..latlong import angles_of_direction
-
     lines = [f"  distant sources (DistantLight): {len(suns)}"]
     for i, s in enumerate(suns):
+        from ..latlong import angles_of_direction
         az, el = (round(a, 2) + 0.0 for a in angles_of_direction(s.direction))   # no "-0.00"
         lines.append(f"    {sun_path(ROOT_PATH, i).name} [{s.origin}]: azimuth {az:.2f} deg, "
                      f"elevation {el:.2f} deg, angle {s.angle:.3g} deg, irradiance (R, G, B) "

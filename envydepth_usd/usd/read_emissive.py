@@ -25,16 +25,13 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdShade
 
 from ..errors import InputError
-from .emissive import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET
+from .names import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET, ROOT_PATH
 
 __all__ = ["representation_names", "selected_representation", "composed_with",
            "resolved_asset", "asset_file", "emissive_summary", "read_emissive", "covered_pixels"]
 
-_ROOT = Sdf.Path("/EnvyDepth")
-
-
 def _vset(stage: Usd.Stage):
-    root = stage.GetPrimAtPath(_ROOT)
+    root = stage.GetPrimAtPath(ROOT_PATH)
     if not root or not root.GetVariantSets().HasVariantSet(REPRESENTATION_SET):
         return None
     return root.GetVariantSets().GetVariantSet(REPRESENTATION_SET)
@@ -69,7 +66,7 @@ def composed_with(stage: Usd.Stage, name: str) -> Usd.Stage:
         return stage
     session = Sdf.Layer.CreateAnonymous(".usda")
     session.TransferContent(stage.GetSessionLayer())
-    Sdf.CreatePrimInLayer(session, _ROOT).variantSelections[REPRESENTATION_SET] = name
+    Sdf.CreatePrimInLayer(session, ROOT_PATH).variantSelections[REPRESENTATION_SET] = name
     return Usd.Stage.Open(stage.GetRootLayer(), session, stage.GetPathResolverContext(),
                           Usd.Stage.LoadAll)
 

@@ -1,0 +1,59 @@
+"""The output stage's names, for its readers: prim paths, customLayerData
+keys, schema attribute names, variant sets and variants
+(docs/formats/output-stage.md).
+
+:mod:`.read` and :mod:`.read_emissive` take them from here, not from the
+writer's modules (:mod:`.author`, :mod:`.lights`, :mod:`.emissive`), so that
+``envydepth info`` does not import the writer and what it imports (the
+light-budget reduction, the texture and atomic writes, the geometry). The
+writer defines the same names; ``tests/test_startup.py`` keeps both equal.
+"""
+
+from __future__ import annotations
+
+from pxr import Sdf
+
+__all__ = ["FORMAT_VERSION", "READ_FORMATS", "ROOT_PATH", "DISTANT_PATH", "LAYERS_PATH",
+           "KEY_FORMAT", "KEY_ANNOTATIONS", "KEY_COLORSPACE", "SCHEMA_ATTRIBUTE_NAMES",
+           "VARIANT_SET", "VARIANTS", "REPRESENTATION_SET", "MESH_NAME", "LATTICE_ATTRIBUTE",
+           "tf_message"]
+
+#: Output stage format number (customLayerData ``envydepth:format``).
+FORMAT_VERSION = 2
+#: Formats the reader reads (a format-1 stage is a format-2 stage without a sun).
+READ_FORMATS = (1, 2)
+
+ROOT_PATH = Sdf.Path("/EnvyDepth")
+DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
+LAYERS_PATH = ROOT_PATH.AppendChild("Layers")
+
+#: customLayerData keys.
+KEY_FORMAT = "envydepth:format"
+KEY_ANNOTATIONS = "envydepth:annotations"
+KEY_COLORSPACE = "envydepth:workingColorspace"
+
+#: The EnvyDepthLayerAPI attributes, in the writer's order.
+SCHEMA_ATTRIBUTE_NAMES = (
+    "envydepth:primitive", "envydepth:layerName", "envydepth:height", "envydepth:distance",
+    "envydepth:reference", "envydepth:maxDistance", "envydepth:normal",
+    "envydepth:footAzimuths", "envydepth:footDistances", "envydepth:pixelCount",
+    "envydepth:vplCount", "envydepth:missedCount")
+
+#: The variant set of each layer's ``Lights`` prim and its variants, in order.
+VARIANT_SET = "lightRepresentation"
+VARIANTS = ("disks", "spheres", "instanced", "none")
+
+#: The variant set on ``/EnvyDepth``; a layer's emissive mesh and its
+#: ``uniform int`` lattice attribute (pixels per cell side).
+REPRESENTATION_SET = "representation"
+MESH_NAME = "Emissive"
+LATTICE_ATTRIBUTE = "envydepth:lattice"
+
+
+def tf_message(e: Exception) -> str:
+    """The first quoted message of a Tf error, without the C++ location."""
+    text = str(e).strip()
+    for line in text.splitlines():
+        if ": '" in line:
+            return line.split(": '", 1)[1].rstrip("'")
+    return text.splitlines()[0] if text else type(e).__name__
