@@ -261,15 +261,19 @@ def parse_primitive(obj, where: str = "primitive") -> Primitive:
 
 def _stroke_work(stroke: Stroke) -> tuple[float, int]:
     """Polyline length (the bound of strokes.sample_polyline) and number of
-    brush samples of one stroke."""
-    import numpy as np
-    pts = np.asarray(stroke.points, dtype=np.float64).reshape(-1, 2)
+    brush samples of one stroke. Plain Python: reading a stage validates
+    its embedded document, and ``envydepth info`` does not import numpy."""
+    pts = stroke.points
     if len(pts) < 2:
         return 0.0, 1
-    du = (np.diff(pts[:, 0]) + 0.5) % 1.0 - 0.5
-    length = np.hypot(2 * np.pi * du, np.pi * np.diff(pts[:, 1]))
     step = max(math.radians(stroke.radius_deg) * 0.25, 1e-4)
-    return float(length.sum()), 1 + int(np.maximum(1, np.ceil(length / step)).sum())
+    length, samples = 0.0, 1
+    for (u0, v0), (u1, v1) in zip(pts, pts[1:]):
+        du = (u1 - u0 + 0.5) % 1.0 - 0.5
+        segment = math.hypot(2 * math.pi * du, math.pi * (v1 - v0))
+        length += segment
+        samples += max(1, math.ceil(segment / step))
+    return length, samples
 
 
 def _check_stroke_work(layers) -> None:

@@ -1,7 +1,8 @@
 """Each command imports what it runs: ``envydepth --help`` and ``info`` start
 without the selection engine (numba, scipy), ``--help`` without numpy, pxr
-or OpenImageIO, and ``info`` without the stage writer (their start-up time:
-benchmarks/bench_extract.py)."""
+or OpenImageIO, and ``info`` with pxr alone: no stage writer, and no numpy
+or OpenImageIO for a stage of at most a million VPLs a layer (their start-up
+time: benchmarks/bench_extract.py)."""
 
 import json
 import subprocess
@@ -54,9 +55,9 @@ WRITER = {"envydepth_usd.usd.author", "envydepth_usd.usd.lights", "envydepth_usd
 
 
 #: What selecting a representation in the file needs of the writer: the
-#: variant set's module (and the few it imports).
+#: variant set's module (and the few it imports, numpy among them).
 SWITCH = {"envydepth_usd.usd.emissive", "envydepth_usd.usd.geometry", "envydepth_usd.usd.residual",
-          "envydepth_usd.usd.finite"}
+          "envydepth_usd.usd.finite", "numpy"}
 
 
 @pytest.mark.parametrize("args, allowed", [([], set()), (["--representation", "lights"], SWITCH)],
@@ -64,9 +65,10 @@ SWITCH = {"envydepth_usd.usd.emissive", "envydepth_usd.usd.geometry", "envydepth
 def test_info_imports_the_reader_alone(args, allowed):
     stage = ROOT / "sample_stages" / "room" / "room_256.usdc"   # selects lights: not rewritten
     out, mods = _modules("info", str(stage), *args)
-    assert "local layers" in out and "emissive: " in out
-    assert {"pxr", "numpy"} <= _roots(mods) and "envydepth_usd.usd.read" in mods
-    assert not {"numba", "scipy", "PySide6"} & _roots(mods)
+    assert "local layers" in out and "emissive: " in out and "x128, " in out   # texture sizes
+    assert "pxr" in _roots(mods) and "envydepth_usd.usd.read" in mods
+    heavy = {"numba", "scipy", "PySide6", "numpy", "OpenImageIO"} - allowed
+    assert not heavy & _roots(mods), heavy & _roots(mods)
     assert not {m for m in mods if m.startswith("envydepth_usd.selection")}
     assert not (WRITER - allowed) & mods, sorted((WRITER - allowed) & mods)
     pxr = {m.split(".")[1] for m in mods if m.startswith("pxr.")}

@@ -16,7 +16,7 @@ from pxr import Sdf
 __all__ = ["FORMAT_VERSION", "READ_FORMATS", "ROOT_PATH", "DISTANT_PATH", "LAYERS_PATH",
            "KEY_FORMAT", "KEY_ANNOTATIONS", "KEY_COLORSPACE", "SCHEMA_ATTRIBUTE_NAMES",
            "VARIANT_SET", "VARIANTS", "REPRESENTATION_SET", "MESH_NAME", "LATTICE_ATTRIBUTE",
-           "tf_message"]
+           "SUN_NAME", "tf_message"]
 
 #: Output stage format number (customLayerData ``envydepth:format``).
 FORMAT_VERSION = 2
@@ -26,6 +26,8 @@ READ_FORMATS = (1, 2)
 ROOT_PATH = Sdf.Path("/EnvyDepth")
 DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
 LAYERS_PATH = ROOT_PATH.AppendChild("Layers")
+#: The first sun's DistantLight, ``ROOT_PATH/Sun`` (then ``Sun1``, ...).
+SUN_NAME = "Sun"
 
 #: customLayerData keys.
 KEY_FORMAT = "envydepth:format"

@@ -32,22 +32,24 @@ stage (no ``/EnvyDepth`` prim or no embedded annotation document).
 from __future__ import annotations
 
 import contextlib
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
 
 from ..annotations import Annotations, decode_json, parse_annotations
 from ..errors import EnvyDepthWarning, InputError
-from ..reconstruction import DistantSource, VPLSet
 from .names import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, KEY_FORMAT,
-                    LAYERS_PATH, READ_FORMATS, ROOT_PATH, SCHEMA_ATTRIBUTE_NAMES, VARIANT_SET,
-                    VARIANTS, tf_message)
+                    LAYERS_PATH, READ_FORMATS, ROOT_PATH, SCHEMA_ATTRIBUTE_NAMES, SUN_NAME,
+                    VARIANT_SET, VARIANTS, tf_message)
 from .read_emissive import (asset_file, composed_with, emissive_summary, read_emissive,
                             representation_names, resolved_asset, selected_representation)
-from .sun import read_suns, sun_path
+
+if TYPE_CHECKING:
+    from ..reconstruction import DistantSource, VPLSet
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
 
@@ -269,9 +271,18 @@ def _contents(stage: Usd.Stage, path: Path, stages: dict, read_vpls=None) -> Sta
                          layer_attributes=attributes, residual_path=residual,
                          prim_paths=prim_paths, format=int(fmt),
                          working_colorspace=data.get(KEY_COLORSPACE),
-                         suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [],
+                         suns=_read_suns(stage, path) if fmt >= 2 else [],
                          representations=tuple(stages), representation=selected_representation(stage),
                          filled_path=filled, emissive_textures=textures)
+
+
+def _read_suns(stage: Usd.Stage, path: Path) -> list:
+    """The stage's suns (:func:`.sun.read_suns`); their reader (and numpy)
+    imported only when there is one."""
+    if not stage.GetPrimAtPath(ROOT_PATH.AppendChild(SUN_NAME)):
+        return []
+    from .sun import read_suns
+    return read_suns(stage, ROOT_PATH, str(path))
 
 
 def _has_layer_api(prim: Usd.Prim) -> bool:
@@ -284,14 +295,24 @@ def _has_layer_api(prim: Usd.Prim) -> bool:
 
 
 def _py(value):
+    """An attribute's value as Python: a Gf vector of 3 as a tuple of floats,
+    an array (of numbers or of vectors) as a flat list, else as it is."""
     if isinstance(value, (bool, int, float, str)):
         return value
-    if hasattr(value, "__len__") and not isinstance(value, str):
-        arr = np.asarray(value)
-        if arr.shape == (3,) and type(value).__name__.startswith("Vec"):
-            return tuple(float(v) for v in arr)
-        return [v.item() if hasattr(v, "item") else v for v in arr.ravel()]
+    if hasattr(value, "__len__"):
+        kind = type(value).__name__
+        if kind.startswith("Vec") and not kind.endswith("Array") and len(value) == 3:
+            return tuple(float(v) for v in value)
+        return list(_flat(value))
     return value
+
+
+def _flat(value):
+    for v in value:
+        if hasattr(v, "__len__") and not isinstance(v, str):
+            yield from _flat(v)
+        else:
+            yield v
 
 
 def _layer_attributes(prim: Usd.Prim) -> dict:
@@ -305,6 +326,7 @@ def _layer_attributes(prim: Usd.Prim) -> dict:
 
 
 def _array(attr, width: int, dtype, what: str, prim: Usd.Prim, path: Path, n=None):
+    import numpy as np
     value = attr.Get() if attr else None
     if value is None:
         if n == 0:
@@ -319,6 +341,8 @@ def _array(attr, width: int, dtype, what: str, prim: Usd.Prim, path: Path, n=Non
 
 
 def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
+    import numpy as np
+    from ..reconstruction import VPLSet
     prim = layer_prim.GetChild("VPLs")
     if not prim or not prim.IsA(UsdGeom.Points):
         raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
@@ -357,25 +381,55 @@ class _VPLTotals:
     total power per channel."""
 
     count: int
-    power: np.ndarray
+    power: tuple
+
+
+#: VPLs in a layer from which its sums are taken by numpy: below, Python's
+#: loop over the array (about 60 ns a VPL) costs less than importing numpy
+#: (about 0.1 s) and its pass.
+_NUMPY_FROM = 1_000_000
 
 
 def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
     """The VPL count and ``pi * sum(I)`` of a layer (the
-    :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points
-    and the radiant intensity alone: the other arrays are not read."""
+    :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points'
+    count and the radiant intensity alone: the other arrays are not read."""
     prim = layer_prim.GetChild("VPLs")
     if not prim or not prim.IsA(UsdGeom.Points):
         raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
     pts_value = UsdGeom.Points(prim).GetPointsAttr().Get()
     n = len(pts_value) if pts_value is not None else 0
-    intensity = _array(UsdGeom.PrimvarsAPI(prim).GetPrimvar("envydepth:radiantIntensity")
-                       .GetAttr(), 3, np.float64, "primvars:envydepth:radiantIntensity",
-                       prim, path, n)
-    if not np.isfinite(intensity).all():
-        raise InputError(f"{prim.GetPath()}.primvars:envydepth:radiantIntensity holds NaN or "
-                         "infinite values; re-export the stage", str(path))
-    return _VPLTotals(count=n, power=np.pi * intensity.sum(axis=0))
+    what = "primvars:envydepth:radiantIntensity"
+    attr = UsdGeom.PrimvarsAPI(prim).GetPrimvar("envydepth:radiantIntensity").GetAttr()
+    value = attr.Get() if attr else None
+    sums = _channel_sums(value) if hasattr(value, "__len__") and len(value) == n else None
+    if sums is None:        # missing, mismatched or another type: numpy's reading and errors
+        import numpy as np
+        sums = _array(attr, 3, np.float64, what, prim, path, n).sum(axis=0).tolist()
+    # A sum is finite exactly when its terms are (float32 terms cannot
+    # overflow a float64 sum).
+    if not all(math.isfinite(x) for x in sums):
+        raise InputError(f"{prim.GetPath()}.{what} holds NaN or infinite values; "
+                         "re-export the stage", str(path))
+    return _VPLTotals(count=n, power=tuple(math.pi * x for x in sums))
+
+
+def _channel_sums(value):
+    """The per-channel float64 sums of a Vt array of 3-vectors of float32 or
+    float64 (in array order, as numpy's ``sum(axis=0)``), or None for any
+    other value."""
+    try:
+        view = memoryview(value)
+    except TypeError:
+        return None
+    if view.ndim != 2 or view.shape[1] != 3 or view.format not in ("f", "d") \
+            or not view.c_contiguous:
+        return None
+    if len(view) >= _NUMPY_FROM:
+        import numpy as np
+        return np.asarray(view, dtype=np.float64).sum(axis=0).tolist()
+    flat = view.cast("B").cast(view.format)
+    return [sum(flat[c::3]) for c in range(3)]
 
 
 def _residual_path(stage: Usd.Stage, path: Path) -> Path:
@@ -464,6 +518,7 @@ def _sun_lines(suns) -> list[str]:
     lines = [f"  distant sources (DistantLight): {len(suns)}"]
     for i, s in enumerate(suns):
         from ..latlong import angles_of_direction
+        from .sun import sun_path
         az, el = (round(a, 2) + 0.0 for a in angles_of_direction(s.direction))   # no "-0.00"
         lines.append(f"    {sun_path(ROOT_PATH, i).name} [{s.origin}]: azimuth {az:.2f} deg, "
                      f"elevation {el:.2f} deg, angle {s.angle:.3g} deg, irradiance (R, G, B) "
@@ -475,6 +530,10 @@ def _texture_line(res: Path) -> str:
     if not res.is_file():
         return f"{res} (missing)"
     size = _format_bytes(res.stat().st_size)
+    from ..exrheader import exr_size
+    shape = exr_size(res)           # OpenImageIO (and numpy) only for what it cannot read
+    if shape is not None:
+        return f"{res} ({shape[1]}x{shape[0]}, {size})"
     try:
         from ..imagefile import image_size
         h, w = image_size(res)

@@ -20,12 +20,15 @@ prim below ``/EnvyDepth``, thousands of lights, twice: set and clear).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdShade
 
 from ..errors import InputError
 from .names import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET, ROOT_PATH
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["representation_names", "selected_representation", "composed_with",
            "resolved_asset", "asset_file", "emissive_summary", "read_emissive", "covered_pixels"]
@@ -107,6 +110,7 @@ def asset_file(stage: Usd.Stage, path: Path, layer_prim_path: str) -> Path | Non
 
 
 def _mesh_arrays(prim: Usd.Prim, path: Path):
+    import numpy as np
     mesh = UsdGeom.Mesh(prim)
     points = np.asarray(mesh.GetPointsAttr().Get() or [], dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int32)
@@ -126,6 +130,7 @@ def _mesh_arrays(prim: Usd.Prim, path: Path):
 def covered_pixels(st: np.ndarray, counts: np.ndarray, indices: np.ndarray, shape) -> np.ndarray:
     """``(H, W)`` bool: the lattice cells each face spans in ``st`` (between
     its corners' rounded pixel coordinates)."""
+    import numpy as np
     h, w = int(shape[0]), int(shape[1])
     mask = np.zeros((h, w), dtype=bool)
     if len(counts) == 0:
@@ -151,6 +156,7 @@ def read_emissive(stage: Usd.Stage, path: Path, prim_paths: dict, textures: dict
     and ``textures`` by layer name and ``filled`` the dome, as
     :func:`.read.read_stage` found them; ``stage`` composed with any
     representation (:func:`composed_with`)."""
+    import numpy as np
     from ..emissive import EmissiveRepresentation, EmissiveSurface
     from ..imagefile import read_image
 
