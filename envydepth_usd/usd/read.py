@@ -32,22 +32,24 @@ stage (no ``/EnvyDepth`` prim or no embedded annotation document).
 from __future__ import annotations
 
 import contextlib
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux
 
 from ..annotations import Annotations, decode_json, parse_annotations
 from ..errors import EnvyDepthWarning, InputError
-from ..reconstruction import DistantSource, VPLSet
-from .author import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, READ_FORMATS,
-                     KEY_FORMAT, LAYERS_PATH, ROOT_PATH, SCHEMA_ATTRIBUTES, VARIANT_SET,
-                     VARIANTS, tf_message)
-from .read_emissive import (asset_file, emissive_summary, read_emissive, representation_names,
-                            resolved_asset, selected_representation, with_representation)
-from .sun import read_suns, sun_path
+from .names import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, KEY_FORMAT,
+                    LAYERS_PATH, READ_FORMATS, ROOT_PATH, SCHEMA_ATTRIBUTE_NAMES, SUN_NAME,
+                    VARIANT_SET, VARIANTS, tf_message)
+from .read_emissive import (asset_file, composed_with, emissive_summary, read_emissive,
+                            representation_names, resolved_asset, selected_representation)
+
+if TYPE_CHECKING:
+    from ..reconstruction import DistantSource, VPLSet
 
 __all__ = ["StageContents", "read_stage", "describe_stage", "read_stage_lights"]
 
@@ -138,11 +140,18 @@ def read_stage(path, *, emissive: bool = False) -> StageContents:
     """
     with _usd_errors(path):
         stage, path = _open(path)
-        c = _contents(stage, path)
-        if emissive and "emissive" in c.representations:
-            c.emissive = read_emissive(stage, path, c.prim_paths, c.emissive_textures,
-                                       c.filled_path)
+        stages = _representation_stages(stage)
+        c = _contents(stage, path, stages)
+        if emissive and "emissive" in stages:
+            c.emissive = read_emissive(stages["emissive"], path, c.prim_paths,
+                                       c.emissive_textures, c.filled_path)
         return c
+
+
+def _representation_stages(stage: Usd.Stage) -> dict:
+    """The stage composed with each of its representations selected, by name
+    (``stage`` itself for the one selected; :func:`.read_emissive.composed_with`)."""
+    return {name: composed_with(stage, name) for name in representation_names(stage)}
 
 
 @contextlib.contextmanager
@@ -173,7 +182,7 @@ def read_stage_lights(path, variant: str) -> dict:
     from .lights import read_lights
     with _usd_errors(path):
         stage, path = _open(path)
-        c = _contents(stage, path)
+        c = _contents(stage, path, _representation_stages(stage))
         try:
             return {name: read_lights(stage, f"{c.prim_paths[name]}/Lights", variant)
                     for name in c.layers}
@@ -208,7 +217,11 @@ def _not_envydepth(path: Path, why: str) -> InputError:
                       "expected a stage written by 'envydepth extract'", str(path))
 
 
-def _contents(stage: Usd.Stage, path: Path) -> StageContents:
+def _contents(stage: Usd.Stage, path: Path, stages: dict, read_vpls=None) -> StageContents:
+    """The stage's contents; ``stages`` from :func:`_representation_stages`;
+    ``StageContents.layers`` holds ``read_vpls(layer_prim, path)`` per layer
+    (default :func:`_read_vpls`, the whole VPLSet)."""
+    read_vpls = read_vpls or _read_vpls
     root_layer = stage.GetRootLayer()
     data = dict(root_layer.customLayerData)
     root = stage.GetPrimAtPath(ROOT_PATH)
@@ -243,27 +256,33 @@ def _contents(stage: Usd.Stage, path: Path) -> StageContents:
             attrs = _layer_attributes(prim)
             name = attrs.get("envydepth:layerName") or prim.GetName()
             attributes[name] = attrs
-            layers[name] = _read_vpls(prim, path)
+            layers[name] = read_vpls(prim, path)
             prim_paths[name] = str(prim.GetPath())
 
-    names = representation_names(stage)
-    with with_representation(stage, "lights"):
-        residual = _residual_path(stage, path)
+    residual = _residual_path(stages["lights"], path)
     filled, textures = None, {}
-    if "emissive" in names:
-        with with_representation(stage, "emissive"):
-            filled = _residual_path(stage, path)
-            for name, prim_path in prim_paths.items():
-                texture = asset_file(stage, path, prim_path)
-                if texture is not None:
-                    textures[name] = texture
+    if "emissive" in stages:
+        filled = _residual_path(stages["emissive"], path)
+        for name, prim_path in prim_paths.items():
+            texture = asset_file(stages["emissive"], path, prim_path)
+            if texture is not None:
+                textures[name] = texture
     return StageContents(stage_path=path, annotations=annotations, layers=layers,
                          layer_attributes=attributes, residual_path=residual,
                          prim_paths=prim_paths, format=int(fmt),
                          working_colorspace=data.get(KEY_COLORSPACE),
-                         suns=read_suns(stage, ROOT_PATH, str(path)) if fmt >= 2 else [],
-                         representations=names, representation=selected_representation(stage),
+                         suns=_read_suns(stage, path) if fmt >= 2 else [],
+                         representations=tuple(stages), representation=selected_representation(stage),
                          filled_path=filled, emissive_textures=textures)
+
+
+def _read_suns(stage: Usd.Stage, path: Path) -> list:
+    """The stage's suns (:func:`.sun.read_suns`); their reader (and numpy)
+    imported only when there is one."""
+    if not stage.GetPrimAtPath(ROOT_PATH.AppendChild(SUN_NAME)):
+        return []
+    from .sun import read_suns
+    return read_suns(stage, ROOT_PATH, str(path))
 
 
 def _has_layer_api(prim: Usd.Prim) -> bool:
@@ -276,19 +295,29 @@ def _has_layer_api(prim: Usd.Prim) -> bool:
 
 
 def _py(value):
+    """An attribute's value as Python: a Gf vector of 3 as a tuple of floats,
+    an array (of numbers or of vectors) as a flat list, else as it is."""
     if isinstance(value, (bool, int, float, str)):
         return value
-    if hasattr(value, "__len__") and not isinstance(value, str):
-        arr = np.asarray(value)
-        if arr.shape == (3,) and type(value).__name__.startswith("Vec"):
-            return tuple(float(v) for v in arr)
-        return [v.item() if hasattr(v, "item") else v for v in arr.ravel()]
+    if hasattr(value, "__len__"):
+        kind = type(value).__name__
+        if kind.startswith("Vec") and not kind.endswith("Array") and len(value) == 3:
+            return tuple(float(v) for v in value)
+        return list(_flat(value))
     return value
+
+
+def _flat(value):
+    for v in value:
+        if hasattr(v, "__len__") and not isinstance(v, str):
+            yield from _flat(v)
+        else:
+            yield v
 
 
 def _layer_attributes(prim: Usd.Prim) -> dict:
     out = {}
-    for name in SCHEMA_ATTRIBUTES:
+    for name in SCHEMA_ATTRIBUTE_NAMES:
         attr = prim.GetAttribute(name)
         if attr and attr.HasAuthoredValue():
             value = attr.Get()
@@ -297,6 +326,7 @@ def _layer_attributes(prim: Usd.Prim) -> dict:
 
 
 def _array(attr, width: int, dtype, what: str, prim: Usd.Prim, path: Path, n=None):
+    import numpy as np
     value = attr.Get() if attr else None
     if value is None:
         if n == 0:
@@ -311,6 +341,8 @@ def _array(attr, width: int, dtype, what: str, prim: Usd.Prim, path: Path, n=Non
 
 
 def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
+    import numpy as np
+    from ..reconstruction import VPLSet
     prim = layer_prim.GetChild("VPLs")
     if not prim or not prim.IsA(UsdGeom.Points):
         raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
@@ -341,6 +373,63 @@ def _read_vpls(layer_prim: Usd.Prim, path: Path) -> VPLSet:
     return VPLSet(positions=positions, normals=normals, intensity=intensity,
                   radiance=radiance, solid_angle=solid_angle, distance=distance,
                   pixels=pixels)
+
+
+@dataclass
+class _VPLTotals:
+    """What ``envydepth info`` prints of a layer's VPLs: their number and
+    total power per channel."""
+
+    count: int
+    power: tuple
+
+
+#: VPLs in a layer from which its sums are taken by numpy: below, Python's
+#: loop over the array (about 60 ns a VPL) costs less than importing numpy
+#: (about 0.1 s) and its pass.
+_NUMPY_FROM = 1_000_000
+
+
+def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
+    """The VPL count and ``pi * sum(I)`` of a layer (the
+    :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points'
+    count and the radiant intensity alone: the other arrays are not read."""
+    prim = layer_prim.GetChild("VPLs")
+    if not prim or not prim.IsA(UsdGeom.Points):
+        raise InputError(f"{layer_prim.GetPath()} has no VPLs Points prim", str(path))
+    pts_value = UsdGeom.Points(prim).GetPointsAttr().Get()
+    n = len(pts_value) if pts_value is not None else 0
+    what = "primvars:envydepth:radiantIntensity"
+    attr = UsdGeom.PrimvarsAPI(prim).GetPrimvar("envydepth:radiantIntensity").GetAttr()
+    value = attr.Get() if attr else None
+    sums = _channel_sums(value) if hasattr(value, "__len__") and len(value) == n else None
+    if sums is None:        # missing, mismatched or another type: numpy's reading and errors
+        import numpy as np
+        sums = _array(attr, 3, np.float64, what, prim, path, n).sum(axis=0).tolist()
+    # A sum is finite exactly when its terms are (float32 terms cannot
+    # overflow a float64 sum).
+    if not all(math.isfinite(x) for x in sums):
+        raise InputError(f"{prim.GetPath()}.{what} holds NaN or infinite values; "
+                         "re-export the stage", str(path))
+    return _VPLTotals(count=n, power=tuple(math.pi * x for x in sums))
+
+
+def _channel_sums(value):
+    """The per-channel float64 sums of a Vt array of 3-vectors of float32 or
+    float64 (in array order, as numpy's ``sum(axis=0)``), or None for any
+    other value."""
+    try:
+        view = memoryview(value)
+    except TypeError:
+        return None
+    if view.ndim != 2 or view.shape[1] != 3 or view.format not in ("f", "d") \
+            or not view.c_contiguous:
+        return None
+    if len(view) >= _NUMPY_FROM:
+        import numpy as np
+        return np.asarray(view, dtype=np.float64).sum(axis=0).tolist()
+    flat = view.cast("B").cast(view.format)
+    return [sum(flat[c::3]) for c in range(3)]
 
 
 def _residual_path(stage: Usd.Stage, path: Path) -> Path:
@@ -394,11 +483,13 @@ def _lights_summary(stage: Usd.Stage, layer_path: str, path=None) -> str:
     names = list(vset.GetVariantNames()) if vset else []
     names.sort(key=lambda v: (VARIANTS.index(v) if v in VARIANTS else len(VARIANTS), v))
     selected = vset.GetVariantSelection() if vset else ""
-    disks = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.DiskLight))
-    spheres = sum(1 for p in Usd.PrimRange(prim) if p.IsA(UsdLux.SphereLight))
-    instanced = protos = 0
-    for p in Usd.PrimRange(prim):
-        if p.IsA(UsdGeom.PointInstancer):
+    disks = spheres = instanced = protos = 0
+    for p in Usd.PrimRange(prim):           # one pass: thousands of lights
+        if p.IsA(UsdLux.DiskLight):
+            disks += 1
+        elif p.IsA(UsdLux.SphereLight):
+            spheres += 1
+        elif p.IsA(UsdGeom.PointInstancer):
             pi = UsdGeom.PointInstancer(p)
             idx = pi.GetProtoIndicesAttr().Get()
             instanced += len(idx) if idx is not None else 0
@@ -424,10 +515,10 @@ def _sun_lines(suns) -> list[str]:
     azimuth (0 toward +Z, the probe image's centre column; +90 toward +X, a
     quarter from its left) and elevation (+90 up), degrees; angular
     diameter; irradiance (working-space RGB); share of the probe's power."""
-    from ..latlong import angles_of_direction
-
     lines = [f"  distant sources (DistantLight): {len(suns)}"]
     for i, s in enumerate(suns):
+        from ..latlong import angles_of_direction
+        from .sun import sun_path
         az, el = (round(a, 2) + 0.0 for a in angles_of_direction(s.direction))   # no "-0.00"
         lines.append(f"    {sun_path(ROOT_PATH, i).name} [{s.origin}]: azimuth {az:.2f} deg, "
                      f"elevation {el:.2f} deg, angle {s.angle:.3g} deg, irradiance (R, G, B) "
@@ -439,6 +530,10 @@ def _texture_line(res: Path) -> str:
     if not res.is_file():
         return f"{res} (missing)"
     size = _format_bytes(res.stat().st_size)
+    from ..exrheader import exr_size
+    shape = exr_size(res)           # OpenImageIO (and numpy) only for what it cannot read
+    if shape is not None:
+        return f"{res} ({shape[1]}x{shape[0]}, {size})"
     try:
         from ..imagefile import image_size
         h, w = image_size(res)
@@ -479,7 +574,8 @@ def describe_stage(path) -> str:
 
 def _describe(path) -> str:
     stage, path = _open(path)
-    c = _contents(stage, path)
+    stages = _representation_stages(stage)
+    c = _contents(stage, path, stages, read_vpls=_vpl_totals)
     lines = [f"EnvyDepth stage {path} (format {c.format}, "
              f"{_format_bytes(path.stat().st_size)})"]
     lines.append(f"  working colour space: {c.working_colorspace}")
@@ -498,11 +594,12 @@ def _describe(path) -> str:
         attrs = c.layer_attributes[name]
         lines.append(f"    {name} [{_primitive_summary(attrs)}]")
         lines.append(f"      pixels {attrs.get('envydepth:pixelCount', '?')}, "
-                     f"VPLs {len(vpls)}, missed {attrs.get('envydepth:missedCount', '?')}")
-        lines.append(f"      total power (R, G, B): {_triple(vpls.total_power())}")
+                     f"VPLs {vpls.count}, missed {attrs.get('envydepth:missedCount', '?')}")
+        lines.append(f"      total power (R, G, B): {_triple(vpls.power)}")
         lines.append(f"      lights: {_lights_summary(stage, c.prim_paths[name], path)}")
-        if "emissive" in c.representations:
-            summary = emissive_summary(stage, c.prim_paths[name], c.emissive_textures.get(name))
+        if "emissive" in stages:
+            summary = emissive_summary(stages["emissive"], c.prim_paths[name],
+                                       c.emissive_textures.get(name))
             lines.append(f"      emissive: {summary}")
     lines.extend(_sun_lines(c.suns))
     distant = [lay.name for lay in c.annotations.layers if not lay.primitive.is_local]
