@@ -31,23 +31,23 @@ __all__ = ["proxy_quads", "quad_corners", "normals_and_sums", "reverse_flipped",
 
 
 @numba.njit(cache=True, nogil=True)
-def quad_corners(rows, cols, height, width):
+def quad_corners(pixels, height, width):
     """(F, 4) int32 vertex indices ``(r, c), (r, c+1), (r+1, c+1), (r+1, c)``
     of each 2 x 2 block of pixels all present, columns wrapping when
-    ``width > 2``; ``rows``, ``cols``: each VPL's pixel (no pixel twice)."""
-    n = rows.shape[0]
+    ``width > 2``; ``pixels``: (N, 2) each VPL's (row, column), no pixel twice."""
+    n = pixels.shape[0]
     top = height
     bottom = -1
     for k in range(n):
-        top = min(top, rows[k])
-        bottom = max(bottom, rows[k])
+        top = min(top, pixels[k, 0])
+        bottom = max(bottom, pixels[k, 0])
     ncols = width if width > 2 else width - 1      # wrap only when it adds a block
     if n == 0 or ncols <= 0 or bottom <= top:
         return np.zeros((0, 4), dtype=np.int32)
     band = bottom - top + 1
     index = np.full((band, width), -1, dtype=np.int32)
     for k in range(n):
-        index[rows[k] - top, cols[k]] = k
+        index[pixels[k, 0] - top, pixels[k, 1]] = k
     count = 0
     for r in range(band - 1):
         for c in range(ncols):
@@ -112,8 +112,7 @@ def proxy_quads(pixels, positions, shape) -> np.ndarray:
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(pixels) == 0 or height < 2:
         return np.zeros((0, 4), dtype=np.int32)
-    quads = quad_corners(np.ascontiguousarray(pixels[:, 0]), np.ascontiguousarray(pixels[:, 1]),
-                         height, width)
+    quads = quad_corners(np.ascontiguousarray(pixels), height, width)
     if len(quads) == 0:
         return quads
     # Flip where the normal (p2 - p0) x (p3 - p1) faces away from the origin (n . sum p_k > 0):
