@@ -30,7 +30,10 @@ per-cluster sums of the lights (a dozen ``np.bincount`` passes) -- are
 compiled too, as the same operations in the same order: numpy's bits. The
 sums numpy does through BLAS or einsum (the weights, the normals' dot
 products) stay numpy's. Compiled once per install (``cache=True``;
-:mod:`envydepth_usd.selection.warmup`).
+:mod:`envydepth_usd.selection.warmup`), without the GIL (``nogil``): layers
+reduce side by side (:func:`~envydepth_usd.lights.reduce_layers`) or beside
+other work on another thread; only :func:`exact_stats` (numpy, a few
+hundred calls a stage) holds it.
 """
 
 from __future__ import annotations

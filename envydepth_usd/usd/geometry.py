@@ -14,6 +14,9 @@ the u seam (column ``W - 1`` neighbours column 0). Every quad is wound so
 that its right-handed normal points toward the probe centre (the origin),
 which is the side the VPLs emit to. ``subdivisionScheme`` is ``none``: it is
 a faceted proxy.
+
+The per-VPL loops (the quads, the points' widths, the extents) are compiled
+in :mod:`envydepth_usd.stage_kernels`, imported when a stage is written.
 """
 
 from __future__ import annotations
