@@ -207,7 +207,12 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     and its band of :func:`seam_width` pixels along the border solved again
     at full resolution between the border and the upsampled rest: harmonic
     to the coarse level's resolution inside, exact at the border (where the
-    border's detail is), in a few direct solves of bands.
+    border's detail is), in a few direct solves of bands. The steps
+    between the solves (the pull to the coarse level, the bilinear push back
+    into the hole, the band) are compiled loops over the hole that compute
+    bit for bit what their numpy statement computed
+    (``tests/reference_emissive.py``); the sparse LU factorisation of the
+    bands is most of the time left (at 4096x2048, a band of 330,000 pixels).
     """
     L = np.asarray(radiance)
     if L.dtype not in (np.float32, np.float64):

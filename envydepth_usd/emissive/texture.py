@@ -15,19 +15,20 @@ box room (128x64, 512 normals), bilinear reads give the probe's irradiance
 within 3.5 % without dilation and 0.14 % with it (the rest: blending with
 the layer's own neighbouring texels); nearest reads are exact either way.
 
-Of several layer pixels equally near, the ring pixel takes the one of the
-leftmost column (in the padded image: across the seam, the column beyond
-it), then of the topmost row: scipy's ``distance_transform_edt`` (an exact
-feature transform) breaks ties so, and the texture was once made with it
-(``tests/reference_texture.py`` keeps that implementation, and the tests
-compare the two). The rings are found and filled by a compiled loop over
-the layer's neighbourhood alone: the pixels within ``dilation`` pixels of
-the layer (a running count over a ``(2 dilation + 1)`` square of the mask,
-padded across the seam and the poles) each test the offsets of the disc of
-radius ``dilation`` in that order, the first layer pixel met being the
-nearest. No distance transform of the whole probe and no padded copy of
-its radiance (``benchmarks/README.md``, "The emissive representation's
-cost").
+Of several layer pixels equally near, a ring pixel takes the one to its
+left, then the one above (offsets in the image padded across the seam and
+the poles: at column 0, a layer pixel in column ``W - 1`` wins over one in
+column 1): the tie rule of scipy's exact
+feature transform (``distance_transform_edt``), with which the textures
+were first made (``tests/reference_emissive.py`` keeps that version; the
+tests compare the two texel for texel). A compiled loop finds the rings
+without a distance transform of the whole probe or a padded copy of its
+radiance: only the mask is padded (across the seam and the poles), a
+running count over the ``(2 dilation + 1)``-pixel square says which pixels
+have a layer pixel near, and each of those tests the offsets of the disc
+of radius ``dilation`` in the tie rule's order (:func:`disc_offsets`): the
+first layer pixel met is the nearest. About 35 ms a layer at 4096x2048
+(``benchmarks/README.md``, "The emissive representation's cost").
 """
 
 from __future__ import annotations
