@@ -158,3 +158,6 @@ def test_the_set_up_compiles_the_kernels_into_the_cache(tmp_path):
                 and not n.startswith("_")}              # (helpers inlined into the kernels)
     indexed = {p.name.split(".")[1].split("-")[0] for p in (tmp_path / "numba").rglob("*.nbi")}
     assert len(compiled) >= 9 and compiled <= indexed, compiled - indexed
+    # and the emissive representation's (cells, winding, texture rings, the fill's steps)
+    emissive = {"_full_cells", "_wind_faces", "_dilate", "_pull", "_push", "_band"}
+    assert emissive <= indexed, emissive - indexed

@@ -29,7 +29,8 @@ def warm_up() -> float:
     """Run the engines on a small synthetic probe (the fine and fast node
     models, the exact filter, a session stroke and its preview, the strokes'
     rasterisation) and the light-budget reduction, so that every kernel is
-    compiled into the cache. Returns the seconds it took."""
+    compiled into the cache, then the emissive representation's. Returns the
+    seconds it took."""
     t0 = time.perf_counter()
     rad = synthetic.box_room().render(128, 256)[0]
     strokes = [Stroke("include", 4.0, ((0.2, 0.85), (0.3, 0.85))),
@@ -49,7 +50,32 @@ def warm_up() -> float:
     n = np.tile([0.0, 1.0, 0.0], (64, 1))
     reduce_vpls(VPLSet(p, n, np.ones((64, 3)), np.ones((64, 3)), np.ones(64), np.ones(64),
                        np.zeros((64, 2), np.int64)), 16)
+    _warm_emissive()
     return time.perf_counter() - t0
+
+
+def _warm_emissive():
+    """The emissive representation's kernels: a small box room's meshes and
+    textures, and a fill whose hole is large enough to go down two levels
+    of its multiresolution solve (float32 and float64 pulls)."""
+    import warnings
+
+    from ..annotations import parse_annotations
+    from ..emissive import emissive_representation
+    from ..emissive.fill import fill_dome
+    from ..errors import EnvyDepthWarning
+    from ..pipeline import extract
+    from ..probe import probe_from_array
+
+    room = synthetic.box_room()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        rec = extract(parse_annotations(synthetic.room_annotation(room, window_distance=3.0)),
+                      probe=probe_from_array(room.render(64, 128)[0]))
+    emissive_representation(rec)
+    hole = np.zeros((512, 1024), dtype=bool)
+    hole[150:, :] = True
+    fill_dome(np.ones((512, 1024, 3), dtype=np.float32), hole)
 
 
 if __name__ == "__main__":
