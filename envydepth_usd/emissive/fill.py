@@ -66,7 +66,7 @@ default: at most 1.3 points from the best method on every case (``rows``:
 6.7 % against its 7.7 % on the canyon, whose sky is a function of elevation
 alone; but 6.9 % against its 3.2 % on ``sunrise``), the least sensitive to
 what it reads, and it spreads a bright feature at the border (the sun's
-halo) as a soft glow where ``rows`` draws a streak along the row; 0.6 s at
+halo) as a soft glow where ``rows`` draws a streak along the row; 0.2 s at
 1600x800. ``cross`` bends the zenith's blue down into a floor's cap;
 ``pullpush`` errs more on every case; ``biharmonic`` (no maximum principle)
 errs 18.7 % on the canyon and is several times slower. A row-median elevation
