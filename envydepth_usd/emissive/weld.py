@@ -54,6 +54,14 @@ def _fold(a: np.ndarray, reduce) -> np.ndarray:
     return a
 
 
+def _distance(points):
+    """``np.linalg.norm(points, axis=-1)`` for ``(..., 3)``, bit for bit (its
+    sum of squares in the same order), without the reduction's overhead
+    over an axis of three: half the time."""
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    return np.sqrt((x * x + y * y) + z * z)
+
+
 def weld_corners(cells: list[LayerCells], height: int, width: int,
                  rule: str = "nearest") -> tuple[list[LayerCells], np.ndarray]:
     """Give every lattice corner that two or more layers' cells touch one
@@ -91,7 +99,7 @@ def weld_corners(cells: list[LayerCells], height: int, width: int,
     pick, none = (np.fmin, np.inf) if rule == "nearest" else (np.fmax, -np.inf)
     t = np.full(shared.shape, none)
     for c, u in zip(cells, used):
-        tk = np.linalg.norm(c.points, axis=-1)
+        tk = _distance(c.points)
         t = pick(t, np.where(u, _fold(tk, pick), none))
     # one product for every layer: the shared points are bitwise equal
     p = lattice_directions(height, width, lattice) * np.where(shared, t, 0.0)[..., None]
