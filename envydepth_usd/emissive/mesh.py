@@ -298,7 +298,8 @@ def layer_cells(layer_result, height: int, width: int, lattice: int = 1,
         raise ValueError(f"lattice must be >= 1, not {lattice}")
     rows, cols, pts = corner_points(layer_result, height, width, lattice, reference_selection)
     local = np.ascontiguousarray(layer_result.local, dtype=bool)
-    hit = np.isfinite(pts).all(axis=-1)
+    # (three ANDs: a reduction over an axis of three is several times slower)
+    hit = np.isfinite(pts[..., 0]) & np.isfinite(pts[..., 1]) & np.isfinite(pts[..., 2])
     # a cell is in when its four corners hit and every pixel of it is local
     cell = hit[:-1, :-1] & hit[:-1, 1:] & hit[1:, :-1] & hit[1:, 1:]
     pixels = np.zeros((height, width), dtype=bool)
