@@ -215,8 +215,9 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     bands is most of the time left (at 4096x2048, a band of 330,000 pixels).
     """
     L = np.asarray(radiance)
-    if L.dtype not in (np.float32, np.float64):
-        L = L.astype(np.float64)
+    # float32 or float64, C-contiguous: the compiled pull's two signatures
+    L = np.ascontiguousarray(L, dtype=L.dtype if L.dtype in (np.float32, np.float64)
+                             else np.float64)
     m = np.ascontiguousarray(hole, dtype=bool)
     h, w = m.shape
     n = int(np.count_nonzero(m))
