@@ -66,7 +66,7 @@ default: at most 1.3 points from the best method on every case (``rows``:
 6.7 % against its 7.7 % on the canyon, whose sky is a function of elevation
 alone; but 6.9 % against its 3.2 % on ``sunrise``), the least sensitive to
 what it reads, and it spreads a bright feature at the border (the sun's
-halo) as a soft glow where ``rows`` draws a streak along the row; 0.6 s at
+halo) as a soft glow where ``rows`` draws a streak along the row; 0.2 s at
 1600x800. ``cross`` bends the zenith's blue down into a floor's cap;
 ``pullpush`` errs more on every case; ``biharmonic`` (no maximum principle)
 errs 18.7 % on the canyon and is several times slower. A row-median elevation
@@ -207,11 +207,17 @@ def harmonic(radiance: np.ndarray, hole: np.ndarray) -> np.ndarray:
     and its band of :func:`seam_width` pixels along the border solved again
     at full resolution between the border and the upsampled rest: harmonic
     to the coarse level's resolution inside, exact at the border (where the
-    border's detail is), in a few direct solves of bands.
+    border's detail is), in a few direct solves of bands. The steps
+    between the solves (the pull to the coarse level, the bilinear push back
+    into the hole, the band) are compiled loops over the hole that compute
+    bit for bit what their numpy statement computed
+    (``tests/reference_emissive.py``); the sparse LU factorisation of the
+    bands is most of the time left (at 4096x2048, a band of 330,000 pixels).
     """
     L = np.asarray(radiance)
-    if L.dtype not in (np.float32, np.float64):
-        L = L.astype(np.float64)
+    # float32 or float64, C-contiguous: the compiled pull's two signatures
+    L = np.ascontiguousarray(L, dtype=L.dtype if L.dtype in (np.float32, np.float64)
+                             else np.float64)
     m = np.ascontiguousarray(hole, dtype=bool)
     h, w = m.shape
     n = int(np.count_nonzero(m))
