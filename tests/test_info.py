@@ -47,9 +47,7 @@ def _layer_prims(path):
     return stage, path, list(stage.GetPrimAtPath("/EnvyDepth/Layers").GetChildren())
 
 
-@pytest.mark.parametrize("numpy_from", [1, read._NUMPY_FROM], ids=["numpy", "python"])
-def test_totals_are_the_vpl_sets_count_and_power(sample, text_stage, monkeypatch, numpy_from):
-    monkeypatch.setattr(read, "_NUMPY_FROM", numpy_from)
+def test_totals_are_the_vpl_sets_count_and_power(sample, text_stage):
     for stage in (sample, text_stage):
         contents = read_stage(stage)
         _held, path, prims = _layer_prims(stage)
@@ -161,11 +159,12 @@ def test_exr_size_leaves_what_it_cannot_read_to_openimageio(tmp_path):
     assert "unreadable" in read._texture_line(tmp_path / "cut.exr")
 
 
-@pytest.mark.parametrize("n", [read._NUMPY_FROM - 1, read._NUMPY_FROM], ids=["python", "numpy"])
-def test_no_magnitude_overflows_the_sums(n):
+def test_no_magnitude_overflows_the_sums():
     # The finite check is on the sums: float32 terms cannot overflow them.
-    big = np.full((n, 3), np.finfo(np.float32).max, dtype=np.float32)
+    big = np.full((1000, 3), np.finfo(np.float32).max, dtype=np.float32)
     sums = read._channel_sums(big)
-    assert sums == pytest.approx([n * float(np.finfo(np.float32).max)] * 3, rel=1e-12)
+    assert sums == pytest.approx([1000 * float(np.finfo(np.float32).max)] * 3, rel=1e-12)
     assert all(math.isfinite(x) for x in sums)
     assert read._channel_sums(np.zeros((4, 2), dtype=np.float32)) is None     # not 3-vectors
+    assert read._channel_sums(np.zeros((4, 3), dtype=np.int32)) is None
+    assert read._channel_sums(3.0) is None

@@ -1,8 +1,7 @@
 """Each command imports what it runs: ``envydepth --help`` and ``info`` start
 without the selection engine (numba, scipy), ``--help`` without numpy, pxr
-or OpenImageIO, and ``info`` with pxr alone: no stage writer, and no numpy
-or OpenImageIO for a stage of at most a million VPLs a layer (their start-up
-time: benchmarks/bench_extract.py)."""
+or OpenImageIO, and ``info`` with pxr alone: no stage writer, numpy or
+OpenImageIO (their start-up time: benchmarks/bench_extract.py)."""
 
 import json
 import subprocess

@@ -384,12 +384,6 @@ class _VPLTotals:
     power: tuple
 
 
-#: VPLs in a layer from which its sums are taken by numpy: below, Python's
-#: loop over the array (about 60 ns a VPL) costs less than importing numpy
-#: (about 0.1 s) and its pass.
-_NUMPY_FROM = 1_000_000
-
-
 def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
     """The VPL count and ``pi * sum(I)`` of a layer (the
     :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points'
@@ -416,8 +410,12 @@ def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
 
 def _channel_sums(value):
     """The per-channel float64 sums of a Vt array of 3-vectors of float32 or
-    float64 (in array order, as numpy's ``sum(axis=0)``), or None for any
-    other value."""
+    float64, in array order (the bits of numpy's ``sum(axis=0)``), or None
+    for any other value.
+
+    Python's loop over the array's buffer: about 40 ns a VPL on the 2-core
+    machine, as fast as numpy's ``sum(axis=0)`` over 3 channels, without
+    numpy's import (about 0.1 s of ``envydepth info``'s start-up)."""
     try:
         view = memoryview(value)
     except TypeError:
@@ -425,9 +423,6 @@ def _channel_sums(value):
     if view.ndim != 2 or view.shape[1] != 3 or view.format not in ("f", "d") \
             or not view.c_contiguous:
         return None
-    if len(view) >= _NUMPY_FROM:
-        import numpy as np
-        return np.asarray(view, dtype=np.float64).sum(axis=0).tolist()
     flat = view.cast("B").cast(view.format)
     return [sum(flat[c::3]) for c in range(3)]
 
