@@ -47,7 +47,10 @@ def _layer_prims(path):
     return stage, path, list(stage.GetPrimAtPath("/EnvyDepth/Layers").GetChildren())
 
 
-def test_totals_are_the_vpl_sets_count_and_power(sample, text_stage):
+@pytest.mark.parametrize("numpy_from", [1, read._NUMPY_FROM], ids=["numpy", "python"])
+def test_totals_are_the_vpl_sets_count_and_power(sample, text_stage, monkeypatch, numpy_from):
+    monkeypatch.setattr(read, "_NUMPY_FROM", numpy_from)
+    rel = 1e-13 if numpy_from == 1 else 0.0       # Python's loop: numpy's axis-0 sums, bit for bit
     for stage in (sample, text_stage):
         contents = read_stage(stage)
         _held, path, prims = _layer_prims(stage)
@@ -55,7 +58,8 @@ def test_totals_are_the_vpl_sets_count_and_power(sample, text_stage):
         for prim, vpls in zip(prims, contents.layers.values()):
             totals = read._vpl_totals(prim, path)
             assert totals.count == len(vpls) > 0
-            assert totals.power == tuple(vpls.total_power().tolist())     # the same sums
+            assert totals.power == pytest.approx(tuple(vpls.total_power().tolist()), rel=rel,
+                                                 abs=0.0)
         text = describe_stage(stage)
         for name, vpls in contents.layers.items():
             assert f"    {name} [" in text and f"VPLs {len(vpls)}, " in text
@@ -159,12 +163,15 @@ def test_exr_size_leaves_what_it_cannot_read_to_openimageio(tmp_path):
     assert "unreadable" in read._texture_line(tmp_path / "cut.exr")
 
 
-def test_no_magnitude_overflows_the_sums():
+@pytest.mark.parametrize("numpy_from", [1, read._NUMPY_FROM], ids=["numpy", "python"])
+def test_no_magnitude_overflows_the_sums(monkeypatch, numpy_from):
     # The finite check is on the sums: float32 terms cannot overflow them.
+    monkeypatch.setattr(read, "_NUMPY_FROM", numpy_from)
     big = np.full((1000, 3), np.finfo(np.float32).max, dtype=np.float32)
     sums = read._channel_sums(big)
     assert sums == pytest.approx([1000 * float(np.finfo(np.float32).max)] * 3, rel=1e-12)
     assert all(math.isfinite(x) for x in sums)
+    assert read._channel_sums(np.arange(12.0).reshape(4, 3)) == [18.0, 22.0, 26.0]
     assert read._channel_sums(np.zeros((4, 2), dtype=np.float32)) is None     # not 3-vectors
     assert read._channel_sums(np.zeros((4, 3), dtype=np.int32)) is None
     assert read._channel_sums(3.0) is None

@@ -1,7 +1,8 @@
 """Each command imports what it runs: ``envydepth --help`` and ``info`` start
 without the selection engine (numba, scipy), ``--help`` without numpy, pxr
-or OpenImageIO, and ``info`` with pxr alone: no stage writer, numpy or
-OpenImageIO (their start-up time: benchmarks/bench_extract.py)."""
+or OpenImageIO, and ``info`` with pxr alone: no stage writer, no
+OpenImageIO, and numpy only for a layer of two million VPLs or more (their
+start-up time: benchmarks/bench_extract.py)."""
 
 import json
 import subprocess

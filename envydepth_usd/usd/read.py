@@ -408,14 +408,19 @@ def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
     return _VPLTotals(count=n, power=tuple(math.pi * x for x in sums))
 
 
+#: VPLs in a layer from which numpy sums it: Python's loop costs about 30 ns
+#: a VPL, numpy's pairwise sum of a column 6 ns after its import (about
+#: 0.08 s of ``envydepth info``), so below it (1600x800 and smaller) numpy is
+#: not imported at all.
+_NUMPY_FROM = 2_000_000
+
+
 def _channel_sums(value):
     """The per-channel float64 sums of a Vt array of 3-vectors of float32 or
-    float64, in array order (the bits of numpy's ``sum(axis=0)``), or None
-    for any other value.
-
-    Python's loop over the array's buffer: about 40 ns a VPL on the 2-core
-    machine, as fast as numpy's ``sum(axis=0)`` over 3 channels, without
-    numpy's import (about 0.1 s of ``envydepth info``'s start-up)."""
+    float64, or None for any other value: below :data:`_NUMPY_FROM` by
+    Python's loop over the array's buffer, in array order (the bits of
+    numpy's ``sum(axis=0)``), from it by numpy's pairwise sum of each
+    column (the same to about 1e-15)."""
     try:
         view = memoryview(value)
     except TypeError:
@@ -423,6 +428,10 @@ def _channel_sums(value):
     if view.ndim != 2 or view.shape[1] != 3 or view.format not in ("f", "d") \
             or not view.c_contiguous:
         return None
+    if len(view) >= _NUMPY_FROM:
+        import numpy as np
+        columns = np.asarray(view)
+        return [float(columns[:, c].sum(dtype=np.float64)) for c in range(3)]
     flat = view.cast("B").cast(view.format)
     return [sum(flat[c::3]) for c in range(3)]
 
