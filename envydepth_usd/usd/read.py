@@ -384,12 +384,6 @@ class _VPLTotals:
     power: tuple
 
 
-#: VPLs in a layer from which its sums are taken by numpy: below, Python's
-#: loop over the array (about 60 ns a VPL) costs less than importing numpy
-#: (about 0.1 s) and its pass.
-_NUMPY_FROM = 1_000_000
-
-
 def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
     """The VPL count and ``pi * sum(I)`` of a layer (the
     :meth:`VPLSet.total_power` of :func:`_read_vpls`'s set), from the points'
@@ -414,10 +408,19 @@ def _vpl_totals(layer_prim: Usd.Prim, path: Path) -> _VPLTotals:
     return _VPLTotals(count=n, power=tuple(math.pi * x for x in sums))
 
 
+#: VPLs in a layer from which numpy sums it: Python's loop costs about 30 ns
+#: a VPL, numpy's pairwise sum of a column 6 ns after its import (about
+#: 0.08 s of ``envydepth info``), so below it (1600x800 and smaller) numpy is
+#: not imported at all.
+_NUMPY_FROM = 2_000_000
+
+
 def _channel_sums(value):
     """The per-channel float64 sums of a Vt array of 3-vectors of float32 or
-    float64 (in array order, as numpy's ``sum(axis=0)``), or None for any
-    other value."""
+    float64, or None for any other value: below :data:`_NUMPY_FROM` by
+    Python's loop over the array's buffer, in array order (the bits of
+    numpy's ``sum(axis=0)``), from it by numpy's pairwise sum of each
+    column (the same to about 1e-15)."""
     try:
         view = memoryview(value)
     except TypeError:
@@ -427,7 +430,8 @@ def _channel_sums(value):
         return None
     if len(view) >= _NUMPY_FROM:
         import numpy as np
-        return np.asarray(view, dtype=np.float64).sum(axis=0).tolist()
+        columns = np.asarray(view)
+        return [float(columns[:, c].sum(dtype=np.float64)) for c in range(3)]
     flat = view.cast("B").cast(view.format)
     return [sum(flat[c::3]) for c in range(3)]
 
