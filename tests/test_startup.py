@@ -76,18 +76,9 @@ def test_info_imports_the_reader_alone(args, allowed):
     assert not {"UsdUtils", "UsdImaging", "UsdImagingGL", "UsdAppUtils", "Usdviewq", "Glf"} & pxr
 
 
-def test_the_readers_names_are_the_writers():
-    # usd/names.py repeats the writer's names so that reading does not import
-    # the writer; they must not drift apart.
-    from envydepth_usd.usd import author, emissive, lights, names
-    for name in ("FORMAT_VERSION", "READ_FORMATS", "ROOT_PATH", "DISTANT_PATH", "LAYERS_PATH",
-                 "KEY_FORMAT", "KEY_ANNOTATIONS", "KEY_COLORSPACE"):
-        assert getattr(names, name) == getattr(author, name), name
+def test_the_readers_schema_attributes_are_the_writers():
+    # The stage's names live in usd/names.py, which the writer imports too;
+    # only the schema attributes are listed twice (the writer's with their
+    # types), and they must not drift apart.
+    from envydepth_usd.usd import author, names
     assert names.SCHEMA_ATTRIBUTE_NAMES == tuple(author.SCHEMA_ATTRIBUTES)
-    assert (names.VARIANT_SET, names.VARIANTS) == (lights.VARIANT_SET, lights.VARIANTS)
-    for name in ("REPRESENTATION_SET", "MESH_NAME", "LATTICE_ATTRIBUTE"):
-        assert getattr(names, name) == getattr(emissive, name), name
-    for text in ("Error in 'pxrInternal::Sdf_Foo' at line 3 in file x.cpp : 'bad layer'",
-                 "no quote here\nsecond", ""):
-        e = RuntimeError(text)
-        assert names.tf_message(e) == author.tf_message(e)

@@ -135,6 +135,8 @@ from .emissive import (DEFAULT_REPRESENTATION, REPRESENTATION_SET, REPRESENTATIO
 from .sun import author_suns
 from .residual import (STAGE_EXTENSIONS, is_residual_name, remove_unreferenced_residuals,
                        residual_digest, residual_path_for)
+from .names import (DISTANT_PATH, FORMAT_VERSION, KEY_ANNOTATIONS, KEY_COLORSPACE, KEY_FORMAT,
+                    LAYERS_PATH, READ_FORMATS, ROOT_PATH, tf_message)
 from .textures import TextureWrite, plan_residual, plan_textures
 
 __all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "DISTANT_PATH",
@@ -144,19 +146,8 @@ __all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "D
            "proxy_faces", "non_finite_attributes", "tf_message", "REPRESENTATION_SET",
            "REPRESENTATIONS", "DEFAULT_REPRESENTATION", "plan_textures"]
 
-#: Output stage format number (customLayerData ``envydepth:format``).
-FORMAT_VERSION = 2
-#: Formats :mod:`.read` reads (a format-1 stage is a format-2 stage without a sun).
-READ_FORMATS = (1, 2)
-
-ROOT_PATH = Sdf.Path("/EnvyDepth")
-DISTANT_PATH = ROOT_PATH.AppendChild("Distant")
-LAYERS_PATH = ROOT_PATH.AppendChild("Layers")
-
-#: customLayerData keys.
-KEY_FORMAT = "envydepth:format"
-KEY_ANNOTATIONS = "envydepth:annotations"
-KEY_COLORSPACE = "envydepth:workingColorspace"
+# The stage's names (the format number, prim paths, customLayerData keys)
+# are the readers' too: defined once, in .names.
 
 
 
@@ -360,15 +351,6 @@ def _export_layer(layer: Sdf.Layer, tmp: Path, fmt: str, final: Path) -> None:
         raise InputError(f"cannot write the stage ({tf_message(e)})", str(final)) from None
     if not ok:
         raise InputError("cannot write the stage (USD reported a failure)", str(final))
-
-
-def tf_message(e: Exception) -> str:
-    """The first quoted message of a Tf error, without the C++ location."""
-    text = str(e).strip()
-    for line in text.splitlines():
-        if ": '" in line:
-            return line.split(": '", 1)[1].rstrip("'")
-    return text.splitlines()[0] if text else type(e).__name__
 
 
 # --------------------------------------------------------------------------

@@ -65,22 +65,19 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdLux, UsdShade, Vt
 from ..annotations import sanitize_prim_name
 from ..errors import InputError
 from .geometry import bounds, vec3f
+from .names import LATTICE_ATTRIBUTE, MESH_NAME, REPRESENTATION_SET
 from .residual import residual_digest, texture_path_for
 
 __all__ = ["REPRESENTATION_SET", "REPRESENTATIONS", "DEFAULT_REPRESENTATION", "Texture",
            "EmissiveFiles", "plan_emissive", "check_representation", "author_representations",
            "select_representation", "MATERIAL_NAME", "MESH_NAME", "LATTICE_ATTRIBUTE"]
 
-#: The variant set on ``/EnvyDepth`` and its variants, in authoring order.
-REPRESENTATION_SET = "representation"
+#: The variants of :data:`REPRESENTATION_SET` (on ``/EnvyDepth``), in authoring order.
 REPRESENTATIONS = ("lights", "emissive")
 #: The variant selected unless asked otherwise.
 DEFAULT_REPRESENTATION = "lights"
 
-MESH_NAME = "Emissive"
 MATERIAL_NAME = "EmissiveMaterial"
-#: The mesh's lattice (pixels per cell side), a custom attribute.
-LATTICE_ATTRIBUTE = "envydepth:lattice"
 
 _T = Sdf.ValueTypeNames
 

@@ -79,13 +79,12 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, Vt
 from ..errors import InputError
 from ..lights import LightSet, palette
 from .lights_text import light_values, lights_prim_text, non_finite_lights, parse_usda
+from .names import VARIANT_SET, VARIANTS
 
 __all__ = ["VARIANT_SET", "VARIANTS", "DEFAULT_VARIANT", "LIGHT_RADIUS",
            "BulkLights", "lights_layer", "place_lights", "author_lights", "read_lights",
            "orientation_quaternions", "light_radii", "light_spec"]
 
-VARIANT_SET = "lightRepresentation"
-VARIANTS = ("disks", "spheres", "instanced", "none")
 DEFAULT_VARIANT = "disks"
 #: Radius of the authored lights (m), capped at a quarter of the distance.
 LIGHT_RADIUS = 0.05

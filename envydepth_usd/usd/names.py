@@ -1,12 +1,13 @@
-"""The output stage's names, for its readers: prim paths, customLayerData
-keys, schema attribute names, variant sets and variants
-(docs/formats/output-stage.md).
+"""The output stage's names: prim paths, customLayerData keys, schema
+attribute names, variant sets and variants (docs/formats/output-stage.md).
 
-:mod:`.read` and :mod:`.read_emissive` take them from here, not from the
-writer's modules (:mod:`.author`, :mod:`.lights`, :mod:`.emissive`), so that
-``envydepth info`` does not import the writer and what it imports (the
-light-budget reduction, the texture and atomic writes, the geometry). The
-writer defines the same names; ``tests/test_startup.py`` keeps both equal.
+Defined here once, for the writer (:mod:`.author`, :mod:`.lights`,
+:mod:`.emissive`, :mod:`.sun`) and the readers (:mod:`.read`,
+:mod:`.read_emissive`): a module of names alone, so that ``envydepth info``
+imports none of the writer (the light-budget reduction, the texture and
+atomic writes, the geometry). The writer's schema attributes with their
+types (``author.SCHEMA_ATTRIBUTES``) are kept equal to
+:data:`SCHEMA_ATTRIBUTE_NAMES` by ``tests/test_startup.py``.
 """
 
 from __future__ import annotations

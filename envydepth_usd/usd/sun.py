@@ -28,10 +28,10 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
 from ..errors import InputError
 from ..reconstruction import DistantSource
+from .names import SUN_NAME
 
 __all__ = ["SUN_NAME", "ATTR_SHARE", "ATTR_ORIGIN", "sun_path", "author_suns", "read_suns"]
 
-SUN_NAME = "Sun"
 ATTR_SHARE = "envydepth:powerShare"
 ATTR_ORIGIN = "envydepth:origin"
 
