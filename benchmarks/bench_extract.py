@@ -19,6 +19,12 @@ timed once per process, apart. Then the start-up of ``envydepth --help``
 and ``envydepth info STAGE`` (median of ``--start-runs`` fresh processes,
 beside a bare ``python -c pass``).
 
+``--ab-thread RUNS`` also times the stage write alone (everything after the
+extraction) at the first size, in this process, taking turns: the textures
+on their second thread (the writer's default) against the same steps one
+after the other on the calling thread (``texture_thread=False``): the
+median of each and their ratio.
+
 ``--fully-local RUNS`` also times ``usd.write_stage`` of a fully local
 1024x512 reconstruction (every pixel a VPL on a floor or a ceiling, 524,288
 VPLs, built without the pipeline): the stage write's worst case.
@@ -136,6 +142,37 @@ def time_fully_local(runs):
     return times, rec.vpl_count()
 
 
+def ab_thread(width: int, runs: int, lights: int) -> None:
+    """The write with its textures beside it against one after the other."""
+    import warnings
+
+    from envydepth_usd.annotations import load_annotations
+    from envydepth_usd.errors import EnvyDepthWarning
+    from envydepth_usd.pipeline import extract
+    from envydepth_usd.usd.author import write_stage_files
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", EnvyDepthWarning)
+        folder = Path(tmp)
+        t0 = time.perf_counter()
+        recon = extract(load_annotations(prepare(folder, width)))
+        extraction = time.perf_counter() - t0
+        write_stage_files(recon, folder / "warm.usdc", lights=lights)
+        times = {True: [], False: []}
+        for i in range(runs):
+            for beside in (True, False):
+                t0 = time.perf_counter()
+                w = write_stage_files(recon, folder / f"s{i}{beside}.usdc", lights=lights,
+                                      texture_thread=beside)
+                times[beside].append(time.perf_counter() - t0)
+                w.stage.unlink()
+    a, b = statistics.median(times[True]), statistics.median(times[False])
+    print(f"\n{width}x{width // 2} stage write alone (the extraction before it: "
+          f"{extraction:.2f} s), median of {runs}, taking turns in one process:\n"
+          f"  textures beside the authoring  {a:7.3f} s\n"
+          f"  one step after the other       {b:7.3f} s\n"
+          f"  ratio {a / b:.2f}; load average {os.getloadavg()[0]:.1f}", flush=True)
+
+
 def child(folder: str, runs: int, lights: int) -> None:
     """Run the exports in this (fresh) process; print the figures as JSON."""
     import resource
@@ -165,7 +202,7 @@ def child(folder: str, runs: int, lights: int) -> None:
                 with timing.collect() as prof:
                     res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(prof.seconds)
-                beside = dict(prof.beside)
+                beside = dict(getattr(prof, "beside", {}))
             else:
                 res = export_stage(ann, folder / f"stage{i}.usdc", lights=lights)
                 steps = dict(old)
@@ -222,6 +259,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fully-local", type=int, default=0, metavar="RUNS",
                     help="also time write_stage of a fully local 1024x512 reconstruction "
                          "(524,288 VPLs on a floor and a ceiling, built without the pipeline)")
+    ap.add_argument("--ab-thread", type=int, default=0, metavar="RUNS",
+                    help="also time the stage write with its textures on a second thread "
+                         "against one step after the other, in this process")
     ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -235,6 +275,8 @@ def main(argv=None) -> int:
         times, nvpl = time_fully_local(args.fully_local)
         print(f"1024x512 fully local ({nvpl:,} VPLs), write_stage alone: median "
               f"{statistics.median(times):.3f} s (spread {max(times) - min(times):.3f} s)")
+    if args.ab_thread > 0 and args.sizes:
+        ab_thread(args.sizes[0], args.ab_thread, args.lights)
     stage_for_info = None
     with tempfile.TemporaryDirectory() as tmp:
         for width in args.sizes:

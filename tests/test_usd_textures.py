@@ -93,3 +93,21 @@ def test_a_failure_while_building_stops_the_textures_and_removes_what_they_wrote
     assert written and not set(written) & set(before)
     after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
     assert after == before
+
+
+def test_the_textures_on_the_calling_thread_give_the_same_stage_and_files(tmp_path):
+    from pxr import Sdf
+
+    from envydepth_usd.imagefile import read_image
+    recon = make_recon(tmp_path)
+    out = {}
+    for beside in (True, False):
+        folder = tmp_path / str(beside)
+        folder.mkdir()
+        written = author.write_stage_files(recon, folder / "room.usdc", lights=8,
+                                           texture_thread=beside)
+        out[beside] = (Sdf.Layer.OpenAsAnonymous(str(written.stage)).ExportToString(),
+                       [(p.name, read_image(p)[0].tobytes()) for p in
+                        (written.residual, *written.textures)])
+    assert out[True] == out[False]
+    assert len(out[True][1]) > 2

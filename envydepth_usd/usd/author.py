@@ -253,8 +253,10 @@ def write_stage(recon: Reconstruction, path, *, progress: ProgressFn | None = No
 def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | None = None,
                       lights: int = DEFAULT_BUDGET, protect=(),
                       representation: str = DEFAULT_REPRESENTATION, emissive=None,
-                      lattice: int | None = None) -> WrittenStage:
-    """:func:`write_stage`, returning every path written."""
+                      lattice: int | None = None, texture_thread: bool = True) -> WrittenStage:
+    """:func:`write_stage`, returning every path written. ``texture_thread``
+    False computes and writes the textures on the calling thread
+    (:class:`~.textures.TextureWrite`), one step after the other."""
     path = Path(path)
     fmt = stage_format(path)
     check_light_budget(lights)
@@ -270,7 +272,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     residual = res.path
     # The textures are computed and written on a second thread while this
     # one builds the stage (.textures); the stage needs only their names.
-    textures = TextureWrite(recon, path, res, emissive, lattice)
+    textures = TextureWrite(recon, path, res, emissive, lattice, beside=texture_thread)
     tmp_stage = atomic.temp_path_for(path)
     committed = False
     try:

@@ -113,6 +113,11 @@ class TextureWrite:
         The emissive representation; computed from ``recon`` when None.
     lattice : int, optional
         Its lattice when computed.
+    beside : bool
+        On a second thread (default). False: everything on the caller's
+        thread, when :meth:`files` is first called (for a process held to
+        one core, where a second thread only competes; and the benchmark's
+        baseline).
 
     Notes
     -----
@@ -123,14 +128,17 @@ class TextureWrite:
     """
 
     def __init__(self, recon, path: Path, residual: Texture, emissive=None,
-                 lattice: int | None = None) -> None:
+                 lattice: int | None = None, beside: bool = True) -> None:
         self.created: list[Path] = []
         self._lock = threading.Lock()
         self._cancel = threading.Event()
         self._planned: Future = Future()
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="envydepth-textures")
-        plan = _Plan(recon, Path(path), residual, emissive, lattice)
-        self._done = self._pool.submit(contextvars.copy_context().run, self._run, plan)
+        self._plan = _Plan(recon, Path(path), residual, emissive, lattice)
+        self._pool = self._done = None
+        if beside:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="envydepth-textures")
+            self._done = self._pool.submit(contextvars.copy_context().run, self._run,
+                                           self._plan)
 
     def _run(self, plan: _Plan) -> None:
         try:
@@ -167,17 +175,28 @@ class TextureWrite:
     def files(self) -> EmissiveFiles:
         """The emissive representation and its textures' names (their pixels
         None), as soon as they are computed; re-raises the thread's error."""
+        if self._done is None:              # not beside: all of it, here and now
+            self._done = Future()
+            try:
+                self._run(self._plan)
+            except BaseException as e:
+                self._done.set_exception(e)
+                raise
+            self._done.set_result(None)
         return self._planned.result()
 
     def wait(self) -> None:
         """Until every texture is written; re-raises the thread's error."""
+        if self._pool is None:
+            self.files()
         self._done.result()
 
     def close(self, committed: bool) -> None:
         """Stop writing (after the texture in hand), wait for the thread, and,
         unless the stage was ``committed``, remove the textures it created."""
         self._cancel.set()
-        self._pool.shutdown(wait=True)
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
         if not committed:
             with self._lock:
                 created = list(self.created)
