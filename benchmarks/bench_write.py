@@ -62,7 +62,7 @@ STEPS = {"write_stage_files": "whole write",
          "_author_vpls": "VPL points",
          "author_vpls": "VPL points",
          "non_finite_attributes": "non-finite check (walk of the layer)",
-         "_write_residual": "residual EXR",
+         "write_texture": "textures (EXR; cProfile sees the calling thread only)",
          "_export_layer": "usdc write (Sdf.Layer.Export)"}
 
 
