@@ -10,19 +10,19 @@ annotation document; then ``envydepth extract`` runs in a fresh process
 .usdc stage. Printed per size: wall time, peak RSS, the estimate and the
 estimate's error. The estimate must stay within 25 % of the measured peak.
 
-Measured on a 2-core machine shared with other work (fine engine, default
-sigma_s; the estimate of the model as committed)::
+Measured on a 2-core machine (fine engine, default sigma_s; the estimate of
+the model as committed; 2026-12-17, both representations)::
 
          probe     time  peak RSS  estimate
-      512x256      4.0s    0.43GB    0.44GB
-     1024x512      4.9s    0.54GB    0.57GB
-    2048x1024     11.9s    1.07GB    1.09GB
-    4096x2048     35.2s    3.18GB    3.20GB
-    8192x4096    151.1s   11.30GB   11.63GB
+      512x256      2.5s    0.54GB    0.65GB
+     1024x512      4.9s    0.75GB    0.78GB
+    2048x1024      8.7s    1.36GB    1.29GB
+    4096x2048     22.8s    3.36GB    3.37GB
 
-and with ``--sigma-s 1e-4`` (a work grid as fine as the probe): 512x256
-0.86 GB (estimate 0.86), 1024x512 4.39 GB (4.36); ``--sigma-s 1e-3`` at
-1024x512 (a 211x422 grid): 0.82 GB (0.80).
+and, before the emissive representation (the model then: 390 MB + 235 B a
+pixel), 8192x4096 in 151 s at 11.30 GB (the model now: 11.67 GB); with
+``--sigma-s 1e-4`` (a work grid as fine as the probe): 512x256 0.86 GB,
+1024x512 4.39 GB; ``--sigma-s 1e-3`` at 1024x512 (a 211x422 grid): 0.82 GB.
 """
 
 from __future__ import annotations

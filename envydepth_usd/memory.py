@@ -28,9 +28,10 @@ __all__ = ["BASE_BYTES", "PIXEL_BYTES", "LAYER_PIXEL_BYTES", "NODE_BYTES", "NODE
            "memory_message"]
 
 #: Fixed part: the interpreter and the libraries loaded (bytes).
-BASE_BYTES = 390e6
-#: Per probe pixel, whatever the layers (bytes).
-PIXEL_BYTES = 235.0
+BASE_BYTES = 600e6
+#: Per probe pixel, whatever the layers (bytes): with the emissive
+#: representation's textures and meshes, computed beside the stage's authoring.
+PIXEL_BYTES = 230.0
 #: Per probe pixel and layer (bytes).
 LAYER_PIXEL_BYTES = 20.0
 #: The selection's work grid: ``NODE_BYTES * nodes ** NODE_EXPONENT``. An
