@@ -149,8 +149,6 @@ __all__ = ["FORMAT_VERSION", "READ_FORMATS", "STAGE_EXTENSIONS", "ROOT_PATH", "D
 # The stage's names (the format number, prim paths, customLayerData keys)
 # are the readers' too: defined once, in .names.
 
-
-
 #: The EnvyDepthLayerAPI attributes: name -> (value type, variability).
 SCHEMA_ATTRIBUTES: dict[str, tuple] = {
     "envydepth:primitive": (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
@@ -267,7 +265,7 @@ def write_stage_files(recon: Reconstruction, path, *, progress: ProgressFn | Non
     atomic.remove_stale_temps(folder)
     report = progress if progress is not None else (lambda f, m: None)
 
-    report(0.0, "the emissive representation")
+    report(0.0, "the emissive representation and the textures (on a second thread)")
     res = plan_residual(recon, path)
     residual = res.path
     # The textures are computed and written on a second thread while this
