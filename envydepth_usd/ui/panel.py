@@ -86,10 +86,11 @@ class EnvyDepthPanel(QtWidgets.QWidget):
         # pxr is imported now, before any of the panel's threads runs:
         # imported by the export thread (or on the UI thread) while the
         # propagation thread ran the 3D preview, the import of pxr.Tf hung
-        # both threads (1 run in 4 of tests/test_ui.py alone).
+        # both threads (1 run in 4 of tests/test_ui.py alone). The writer
+        # and the reader too: the package imports them on first use.
         # The export reports a failed import.
         try:
-            from .. import usd  # noqa: F401
+            from ..usd import author, read  # noqa: F401
         except ImportError:
             pass
         self.doc: m.Document | None = None
