@@ -65,10 +65,7 @@ def prepare(folder: Path, width: int) -> Path:
 
     room = box_room()
     write_exr(folder / "probe.exr", room.render(width // 2, width)[0])
-    doc = room_annotation(room, probe="probe.exr", window_distance=3.0)
-    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                       "points": [[0.5, 0.5]]}]})
+    doc = room_annotation(room, probe="probe.exr", window_distance=3.0, distant_rest=True)
     path = folder / "ann.json"
     path.write_text(json.dumps(doc), encoding="utf-8")
     return path

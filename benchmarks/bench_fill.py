@@ -57,14 +57,20 @@ from envydepth_usd.probe import probe_from_array  # noqa: E402
 WORLDS = Path("/usr/share/blender/datafiles/studiolights/world")
 
 
-def canyon_case(h):
+def canyon_extraction(h):
+    """The street canyon's scene, its extraction at ``h`` rows and that
+    extraction's emissive representation."""
     scene = synthetic.street_canyon()
     cp = synthetic.canyon_probe(h, scene)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         rec = extract(parse_annotations(synthetic.canyon_annotation()),
                       probe=probe_from_array(cp.radiance))
-    rep = emissive_representation(rec)
+    return scene, rec, emissive_representation(rec)
+
+
+def canyon_case(h):
+    scene, rec, rep = canyon_extraction(h)
     dome = rec.radiance.copy()
     for s in rec.suns:
         dome[s.pixels] = s.fill
@@ -178,13 +184,7 @@ def picture(path, h):
     from envydepth_usd.imagefile import write_png
     from envydepth_usd.latlong import pixel_solid_angles
 
-    scene = synthetic.street_canyon()
-    cp = synthetic.canyon_probe(h, scene)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        rec = extract(parse_annotations(synthetic.canyon_annotation()),
-                      probe=probe_from_array(cp.radiance))
-    rep = emissive_representation(rec)
+    _, rec, rep = canyon_extraction(h)
     holed = rep.dome.copy()
     holed[rep.filled] = 0.0
     stack = np.concatenate([rec.radiance, holed, rep.dome], axis=0)

@@ -66,10 +66,7 @@ STEPS = ("authoring", "texture write", "layer write")
 def synthetic_room(width):
     """The six-layer box room extracted at ``width x width / 2``."""
     room = synthetic.box_room()
-    doc = synthetic.room_annotation(room, window_distance=3.0)
-    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                       "points": [[0.5, 0.5]]}]})
+    doc = synthetic.room_annotation(room, window_distance=3.0, distant_rest=True)
     probe = probe_from_array(room.render(width // 2, width)[0])
     return extract(parse_annotations(doc), probe=probe)
 

@@ -68,10 +68,7 @@ STEPS = {"write_stage_files": "whole write",
 
 def room_case(width):
     room = synthetic.box_room()
-    doc = synthetic.room_annotation(room, window_distance=3.0)
-    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                       "points": [[0.5, 0.5]]}]})
+    doc = synthetic.room_annotation(room, window_distance=3.0, distant_rest=True)
     probe = probe_from_array(room.render(width // 2, width)[0])
     return f"{width}x{width // 2} synthetic room, 6 layers", extract(parse_annotations(doc),
                                                                       probe=probe)

@@ -273,14 +273,17 @@ def _line(v, u0=0.02, u1=0.98, n=9):
     return [[round(float(u), 4), round(float(v), 4)] for u in np.linspace(u0, u1, n)]
 
 
-def room_annotation(room: Room, probe: str = "room.exr", window_distance: float | None = None) -> dict:
+def room_annotation(room: Room, probe: str = "room.exr", window_distance: float | None = None,
+                    distant_rest: bool = False) -> dict:
     """An annotation document (format 1) a user would paint on
     :func:`box_room`'s or :func:`polygon_room`'s probe: floor and ceiling as
     horizontal planes at their true heights, the walls extruded from the
     floor, and (for a box room) the window as a vertical plane and the lamp
     as a patch of the ceiling plane. Strokes are placed from the known
     geometry, like an artist's rough strokes: bands through each region's
-    middle, and exclude bands on its neighbours."""
+    middle, and exclude bands on its neighbours. ``distant_rest`` adds a
+    last, distant layer ``rest`` (one stroke at the image centre): it keeps
+    only what no earlier layer takes."""
     from .latlong import direction_to_uv
 
     layers = []
@@ -327,6 +330,10 @@ def room_annotation(room: Room, probe: str = "room.exr", window_distance: float 
     else:
         layers.append({"name": "sky", "primitive": {"type": "distant"},
                        "strokes": [{"mode": "include", "radius_deg": 3.0, "points": _line(0.2)}]})
+    if distant_rest:
+        layers.append({"name": "rest", "primitive": {"type": "distant"},
+                       "strokes": [{"mode": "include", "radius_deg": 2.0,
+                                    "points": [[0.5, 0.5]]}]})
     return {"format": "envydepth-annotations", "version": 1, "probe": probe,
             "probe_colorspace": None,
             "selection": {"sigma_r": 0.05, "sigma_s": 0.02, "iterations": 200, "epsilon": 1e-4},

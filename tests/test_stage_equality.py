@@ -48,10 +48,7 @@ def six_layer_room(width=256):
     """The synthetic box room (window, lamp, floor, ceiling, walls) and a
     distant catch-all: six layers."""
     room = box_room()
-    doc = room_annotation(room, window_distance=3.0)
-    doc["layers"].append({"name": "rest", "primitive": {"type": "distant"},
-                          "strokes": [{"mode": "include", "radius_deg": 2.0,
-                                       "points": [[0.5, 0.5]]}]})
+    doc = room_annotation(room, window_distance=3.0, distant_rest=True)
     ann = parse_annotations(doc)
     return _extract(ann, probe_from_array(room.render(width // 2, width)[0]))
 
